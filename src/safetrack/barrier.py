@@ -1,0 +1,49 @@
+"""The governor-parameterized barrier function: eq. (2), (8), (10), (14) and Remark 2.
+
+Pure functions on numpy arrays; leading dimensions broadcast.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def lyapunov_value(x: np.ndarray, g: np.ndarray, X: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """V(x; g) = (x - Xg)ᵀ P (x - Xg), eq. (8)."""
+    x = np.asarray(x, dtype=float)
+    g = np.asarray(g, dtype=float)
+    if x.ndim == 1 and g.ndim == 1:
+        xbar = x - X @ g
+        return xbar @ P @ xbar
+    xbar = x - g @ X.T
+    return np.einsum("...i,ij,...j->...", xbar, P, xbar)
+
+
+def truncated_signed_distance(signed_distance: np.ndarray, sensing_range: float) -> np.ndarray:
+    """d_s of eq. (2): the signed distance to ∂O (negative inside O) truncated to [-β, β]."""
+    return np.clip(signed_distance, -sensing_range, sensing_range)
+
+
+def constrained_coordinates(y: np.ndarray, n_constrained: int) -> np.ndarray:
+    """P₁y of Remark 2: the first m₁ output coordinates, the only ones obstacles constrain."""
+    return np.asarray(y)[..., :n_constrained]
+
+
+def parameterized_barrier(
+    distance: np.ndarray, lyapunov: np.ndarray, lipschitz: float
+) -> np.ndarray:
+    """b(x; g) = d_s²(g, O) - L² V(x; g), eq. (10); this is the DSM ΔE of Lemma 2.
+
+    The paper defines b for g ∈ F (d_s >= 0). For g inside O we use -d_s² so that a governor in
+    an obstacle never reads as safe; for g ∈ F this is exactly eq. (10).
+    """
+    return distance * abs(distance) - lipschitz**2 * lyapunov
+
+
+def local_safe_zone_radius(delta_e: np.ndarray, l: float) -> np.ndarray:
+    """Radius √(max(ΔE, 0)/l) of the local safe zone LS(x, g), eq. (14)."""
+    if isinstance(delta_e, float | int):
+        return math.sqrt(max(delta_e, 0.0) / l)
+    return np.sqrt(np.maximum(delta_e, 0.0) / l)

@@ -1,0 +1,160 @@
+"""The ``safetrack`` command line: run scenarios, list the built-in ones."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from safetrack import __version__
+from safetrack.errors import SafetrackError
+
+DEFAULT_SCENARIO = "fig3"
+EXIT_BAD_INPUT = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line and exit code 2, like every other bad input."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise SafetrackError(f"{self.prog}: {message}")
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="safetrack", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"safetrack {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    run = sub.add_parser("run", help="simulate a scenario and write its outputs")
+    run.add_argument("scenario_file", nargs="?", help="scenario YAML (default: built-in)")
+    run.add_argument("--scenario", help="name of a built-in scenario (see 'safetrack scenarios')")
+    run.add_argument("--out", default="out", help="output folder (default: ./out)")
+    run.add_argument("--no-figure", action="store_true", help="skip the figure")
+    sub.add_parser("scenarios", help="list the built-in scenarios")
+    return parser
+
+
+def _resolve_scenario(args: argparse.Namespace) -> Any:
+    from safetrack.scenario import load_builtin, load_scenario
+
+    if args.scenario_file and args.scenario:
+        raise SafetrackError("give either a scenario file or --scenario NAME, not both")
+    if args.scenario_file:
+        return load_scenario(args.scenario_file)
+    return load_builtin(args.scenario or DEFAULT_SCENARIO)
+
+
+def _progress(total_steps: int) -> Any:
+    if not sys.stderr.isatty():
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(total=total_steps, unit="step", leave=False, file=sys.stderr)
+    return bar, (lambda k, t: bar.update(1))
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from safetrack.output import write_summary, write_trajectory
+    from safetrack.scenario import build
+    from safetrack.simulator import simulate
+
+    scenario = _resolve_scenario(args)
+    loop, x0 = build(scenario)
+    out = Path(args.out)
+    steps = int(loop.config.t_max / loop.config.dt)
+    bar, on_step = _progress(steps)
+    try:
+        result = simulate(loop, x0, on_step=on_step)
+    finally:
+        if bar is not None:
+            bar.close()
+    summary = {
+        "scenario": scenario.name,
+        **result.summary(),
+        "design": loop.design.as_dict(),
+        "version": __version__,
+    }
+    write_trajectory(out / "trajectory.npz", result)
+    write_summary(out / "summary.json", summary)
+    if not args.no_figure and result.steps:
+        from safetrack.plotting import figure_run
+
+        path = loop.reference.update(0.0, x0, None)
+        figure_run(
+            out / "figure.png",
+            result.trajectory,
+            loop.world,
+            path,
+            loop.design.lipschitz,
+            loop.governor.l,
+            scenario.simulation.snapshot_time,
+            title=scenario.name,
+        )
+    _print_summary(summary, out)
+    if result.termination == "interrupted":
+        return 130
+    if result.termination == "error":
+        return 1
+    return 0
+
+
+def _print_summary(summary: dict[str, Any], out: Path) -> None:
+    keys = [
+        "scenario",
+        "termination",
+        "reached_goal",
+        "time_to_goal",
+        "min_delta_e",
+        "min_true_clearance",
+        "collisions",
+        "steps",
+        "wall_time_s",
+    ]
+    for key in keys:
+        value = summary.get(key)
+        text = f"{value:.4g}" if isinstance(value, float) else str(value)
+        print(f"{key:>20}: {text}")
+    if summary.get("incomplete_reason"):
+        print(f"{'incomplete':>20}: {summary['incomplete_reason']}")
+    print(f"{'outputs':>20}: {out}/")
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from safetrack.scenario import builtin_scenarios
+
+    for name, description in builtin_scenarios().items():
+        marker = " (default)" if name == DEFAULT_SCENARIO else ""
+        print(f"{name}{marker}: {description}")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "scenarios": cmd_scenarios}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; bad input exits with code 2 and one line on stderr, never a traceback."""
+    try:
+        args = _build_parser().parse_args(argv)
+        logging.basicConfig(
+            level=logging.INFO if args.verbose else logging.WARNING,
+            format="%(levelname)s %(name)s: %(message)s",
+        )
+        return COMMANDS[args.command](args)
+    except SafetrackError as exc:
+        print(f"safetrack: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("safetrack: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        # The reader (e.g. `| head`) went away; nothing is wrong with the run.
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

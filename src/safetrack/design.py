@@ -1,0 +1,203 @@
+"""Design of the output regulator: Theorem 1, Assumption 1, eq. (4), (5), (8) and Lemma 1."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import scipy.linalg as sla
+
+from safetrack.errors import AssumptionViolatedError, DesignError
+from safetrack.system import LTISystem, as_matrix
+
+_TOL = 1e-9
+
+
+def is_stabilizable(A: np.ndarray, B: np.ndarray, tol: float = _TOL) -> bool:
+    """PBH test: rank [A - λI, B] = n for every eigenvalue λ of A with Re λ >= 0."""
+    n = A.shape[0]
+    for lam in np.linalg.eigvals(A):
+        if lam.real >= -tol:
+            M = np.hstack([A - lam * np.eye(n), B])
+            if np.linalg.matrix_rank(M, tol=tol * max(1.0, np.abs(M).max())) < n:
+                return False
+    return True
+
+
+def check_assumption_1(system: LTISystem) -> None:
+    """Raise :class:`AssumptionViolatedError` unless (A, B) is stabilizable and rank (7) holds."""
+    A, B, C = system.A, system.B, system.C
+    n, m = system.n_states, system.n_outputs
+    if not is_stabilizable(A, B):
+        raise AssumptionViolatedError(
+            "system",
+            "Assumption 1 fails: (A, B) is not stabilizable (PBH test)",
+            None,
+            "every unstable mode of A must be reachable from B",
+        )
+    M = np.block([[A, B], [C, np.zeros((m, system.n_inputs))]])
+    rank = np.linalg.matrix_rank(M)
+    if rank != n + m:
+        raise AssumptionViolatedError(
+            "system",
+            f"Assumption 1 fails: rank [[A, B], [C, 0]] = {rank}, eq. (7) needs n + m = {n + m}",
+            None,
+            "the outputs must be independently steerable to constant set points",
+        )
+
+
+def solve_regulator_equations(system: LTISystem) -> tuple[np.ndarray, np.ndarray]:
+    """Solve eq. (4), 0 = AX + BU and 0 = CX - I, for X (n×m) and U (p×m)."""
+    check_assumption_1(system)
+    A, B, C = system.A, system.B, system.C
+    n, p, m = system.n_states, system.n_inputs, system.n_outputs
+    M = np.block([[A, B], [C, np.zeros((m, p))]])
+    rhs = np.vstack([np.zeros((n, m)), np.eye(m)])
+    sol, *_ = np.linalg.lstsq(M, rhs, rcond=None)
+    X, U = sol[:n], sol[n:]
+    X[np.abs(X) < 1e-14] = 0.0
+    U[np.abs(U) < 1e-14] = 0.0
+    return X, U
+
+
+def lqr_gain(system: LTISystem, state_weight: np.ndarray, input_weight: np.ndarray) -> np.ndarray:
+    """LQR gain K with u = Kx (so A + BK is Hurwitz), from the continuous Riccati equation."""
+    Qw = as_matrix(state_weight, "lqr.state_weight", (system.n_states, system.n_states))
+    Rw = as_matrix(input_weight, "lqr.input_weight", (system.n_inputs, system.n_inputs))
+    _require_spd(Rw, "lqr.input_weight")
+    try:
+        S = sla.solve_continuous_are(system.A, system.B, Qw, Rw)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError(
+            "lqr",
+            f"the Riccati equation has no stabilizing solution ({exc})",
+            None,
+            "make the state weight positive semi-definite with (A, sqrt(Q)) detectable",
+        ) from exc
+    return -np.linalg.solve(Rw, system.B.T @ S)
+
+
+def lyapunov_matrix(closed_loop: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """P solving (A + BK)ᵀP + P(A + BK) = -Q (the Lyapunov equation under eq. (8))."""
+    P = sla.solve_continuous_lyapunov(closed_loop.T, -Q)
+    return 0.5 * (P + P.T)
+
+
+def lipschitz_constant(P: np.ndarray, C: np.ndarray) -> float:
+    """Lemma 1: L = λmax^{1/2}(L⁻¹CᵀCL⁻ᵀ) with P = LLᵀ, so ‖C(x1 - x2)‖ <= L‖x1 - x2‖_P (9)."""
+    P = np.asarray(P, dtype=float)
+    C = np.asarray(C, dtype=float)
+    chol = np.linalg.cholesky(P)
+    Linv_Ct = sla.solve_triangular(chol, C.T, lower=True)
+    return float(np.sqrt(np.max(np.linalg.eigvalsh(Linv_Ct.T @ Linv_Ct))))
+
+
+def induced_p_norm(P: np.ndarray, X: np.ndarray) -> float:
+    """sup ‖Xv‖_P / ‖v‖ = λmax^{1/2}(XᵀPX): how far a unit move of g moves x_g = Xg in P-norm."""
+    return float(np.sqrt(max(np.max(np.linalg.eigvalsh(X.T @ P @ X)), 0.0)))
+
+
+def _require_spd(M: np.ndarray, field: str) -> None:
+    if not np.allclose(M, M.T, rtol=1e-9, atol=1e-12):
+        raise DesignError(field, "must be symmetric", M.tolist(), "use (M + Mᵀ)/2")
+    if np.min(np.linalg.eigvalsh(0.5 * (M + M.T))) <= 0:
+        raise DesignError(field, "must be positive definite", M.tolist(), "all eigenvalues > 0")
+
+
+@dataclass(frozen=True, eq=False)
+class RegulatorDesign:
+    """Everything the governor needs: K, X, U of (5), P and Q of (8), L of (9).
+
+    ``x_gain`` is ‖X‖ measured from the output metric into the P-norm (used by the sampled-data
+    guard of :mod:`safetrack.governor`).
+    """
+
+    system: LTISystem
+    K: np.ndarray
+    X: np.ndarray
+    U: np.ndarray
+    P: np.ndarray
+    Q: np.ndarray
+    lipschitz: float
+    x_gain: float
+
+    @cached_property
+    def closed_loop(self) -> np.ndarray:
+        return self.system.A + self.system.B @ self.K
+
+    @cached_property
+    def feedforward(self) -> np.ndarray:
+        """U - KX, the governor feed-forward gain of eq. (5)."""
+        return self.U - self.K @ self.X
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "K": self.K.tolist(),
+            "P": self.P.tolist(),
+            "Q": self.Q.tolist(),
+            "X": self.X.tolist(),
+            "U": self.U.tolist(),
+            "L": self.lipschitz,
+        }
+
+
+def design_output_regulator(
+    system: LTISystem,
+    K: np.ndarray | None = None,
+    P: np.ndarray | None = None,
+    Q: np.ndarray | None = None,
+    lqr_state_weight: np.ndarray | None = None,
+    lqr_input_weight: np.ndarray | None = None,
+) -> RegulatorDesign:
+    """Design the regulator of Theorem 1 and the Lyapunov function (8).
+
+    K is used as given (checked Hurwitz) or designed by LQR from the weights (identity weights
+    when neither is given). P is used as given (checked symmetric positive definite with
+    (A+BK)ᵀP + P(A+BK) negative definite) or solved from Q (identity by default).
+    """
+    n, p = system.n_states, system.n_inputs
+    X, U = solve_regulator_equations(system)
+    if K is None:
+        Qw = np.eye(n) if lqr_state_weight is None else lqr_state_weight
+        Rw = np.eye(p) if lqr_input_weight is None else lqr_input_weight
+        K = lqr_gain(system, Qw, Rw)
+    else:
+        K = np.array(as_matrix(K, "K", (p, n)))
+    A_cl = system.A + system.B @ K
+    max_real = float(np.max(np.linalg.eigvals(A_cl).real))
+    if max_real >= 0:
+        raise DesignError(
+            "K",
+            f"A + BK is not Hurwitz (largest eigenvalue real part {max_real:.4g})",
+            None,
+            "choose K so that A + BK is stable, or omit K to design it by LQR",
+        )
+    if P is None:
+        Qm = np.eye(n) if Q is None else np.array(as_matrix(Q, "Q", (n, n)))
+        _require_spd(Qm, "Q")
+        P = lyapunov_matrix(A_cl, Qm)
+    else:
+        P = np.array(as_matrix(P, "P", (n, n)))
+        _require_spd(P, "P")
+        Qm = -(A_cl.T @ P + P @ A_cl)
+        Qm = 0.5 * (Qm + Qm.T)
+        if np.min(np.linalg.eigvalsh(Qm)) <= 0:
+            raise DesignError(
+                "P",
+                "does not satisfy the Lyapunov inequality (A+BK)ᵀP + P(A+BK) < 0",
+                None,
+                "solve P from the Lyapunov equation for a positive definite Q",
+            )
+    for arr in (K, X, U, P, Qm):
+        arr.setflags(write=False)
+    return RegulatorDesign(
+        system=system,
+        K=K,
+        X=X,
+        U=U,
+        P=P,
+        Q=Qm,
+        lipschitz=lipschitz_constant(P, system.C),
+        x_gain=induced_p_norm(P, X),
+    )

@@ -1,0 +1,203 @@
+"""The reference governor: Def. 2 (eq. 12), the local projected goal (Def. 5, eq. 15) and the
+sampled-data guard that keeps ΔE >= 0 between control samples.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numba
+import numpy as np
+
+from safetrack.barrier import local_safe_zone_radius, parameterized_barrier
+from safetrack.errors import InvalidParameterError, PathOutsideSafeZoneError
+
+
+class Status(IntEnum):
+    """What the governor did in a control period."""
+
+    TRACKING = 0
+    HOLDING = 1
+    GOAL_REACHED = 2
+
+
+@dataclass(frozen=True)
+class GovernorParams:
+    """Governor constants of §5/§6: l > 1 of (14), k_g > 0 of (12), sensing range β of (2).
+
+    ``sampled_data_guard`` limits each governor step so that ΔE stays >= 0 for the whole control
+    period, not only at the samples (see :func:`sampled_data_step_limit`).
+    """
+
+    l: float = 1.001
+    k_g: float = 1.0
+    sensing_range: float = 25.0
+    sampled_data_guard: bool = True
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.l) and self.l > 1):
+            raise InvalidParameterError("l", "must be > 1 (Remark 3)", self.l, "use e.g. 1.001")
+        if not (math.isfinite(self.k_g) and self.k_g > 0):
+            raise InvalidParameterError("k_g", "must be > 0 (Def. 2)", self.k_g, "use e.g. 1.0")
+        if not (math.isfinite(self.sensing_range) and self.sensing_range > 0):
+            raise InvalidParameterError(
+                "beta", "sensing range must be > 0", self.sensing_range, "use e.g. 25"
+            )
+
+
+def path_arc_lengths(path: np.ndarray) -> np.ndarray:
+    """Cumulative arc length at each waypoint of a polyline (N, m), starting at 0."""
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(seg)])
+
+
+def local_projected_goal(
+    path: np.ndarray,
+    center: np.ndarray,
+    radius: float,
+    arc_lengths: np.ndarray | None = None,
+) -> tuple[np.ndarray, float]:
+    """ḡ = r(σ̄) with σ̄ the LARGEST arc-length parameter whose point lies in the closed ball
+    ‖q - center‖ <= radius, eq. (15); σ is normalised arc length in [0, 1].
+
+    Works on polylines in Rᵐ. Each segment is intersected with the ball in closed form (the foot
+    of the perpendicular from the centre plus the half-chord); the segments are scanned from the
+    path's end in compiled code, so the first hit is the answer. Points within 1e-12 (relative)
+    of the sphere count as inside, which makes radius 0 and tangent segments exact.
+    ``arc_lengths`` (from :func:`path_arc_lengths`) may be passed to reuse them across calls on
+    the same path. Raises :class:`PathOutsideSafeZoneError` when no path point lies in the ball.
+    """
+    path = np.ascontiguousarray(path, dtype=float)
+    center = np.ascontiguousarray(center, dtype=float)
+    if path.ndim != 2 or path.shape[0] < 1 or path.shape[1] != center.shape[-1]:
+        raise InvalidParameterError(
+            "path", f"must be (N, {center.shape[-1]}) waypoints", path.shape, "give N >= 1 rows"
+        )
+    radius = float(radius)
+    if not radius >= 0:
+        raise InvalidParameterError("radius", "must be >= 0", radius, "")
+    if arc_lengths is None:
+        arc_lengths = path_arc_lengths(path)
+    index, t, sigma = _projected_goal_kernel(path, center, radius, arc_lengths)
+    if index < 0:
+        raise PathOutsideSafeZoneError("no point of the path lies in the local safe zone")
+    if t >= 1.0:
+        return path[min(index + 1, path.shape[0] - 1)].copy(), sigma
+    return path[index] + t * (path[index + 1] - path[index]), sigma
+
+
+@numba.njit(cache=True)
+def _projected_goal_kernel(
+    path: np.ndarray, center: np.ndarray, radius: float, arc: np.ndarray
+) -> tuple[int, float, float]:
+    """(segment index i, t ∈ [0, 1], σ̄) of the furthest path point in the ball; i = -1 if none.
+
+    A one-point path is treated as the degenerate segment (p, p)."""
+    n, m = path.shape
+    scale = 1.0 + radius
+    for j in range(m):
+        scale = max(scale, abs(center[j]))
+    tol = radius + 1e-12 * scale
+    tol2 = tol * tol
+    total = arc[n - 1]
+    for i in range(max(n - 2, 0), -1, -1):
+        a = path[i]
+        b = path[i + 1] if n > 1 else path[i]
+        len2 = 0.0
+        dot = 0.0
+        for j in range(m):
+            d = b[j] - a[j]
+            len2 += d * d
+            dot += d * (a[j] - center[j])
+        if len2 == 0.0:
+            h2 = 0.0
+            for j in range(m):
+                h2 += (a[j] - center[j]) ** 2
+            if h2 <= tol2:
+                return i, 1.0, (arc[min(i + 1, n - 1)] / total) if total > 0 else 1.0
+        else:
+            t_foot = -dot / len2
+            h2 = 0.0
+            for j in range(m):
+                f = a[j] - center[j] + t_foot * (b[j] - a[j])
+                h2 += f * f
+            if h2 <= tol2:
+                half = np.sqrt((tol2 - h2) / len2)
+                t_hi = t_foot + half
+                t_lo = t_foot - half
+                if t_lo <= 1.0 and t_hi >= 0.0:
+                    t = min(t_hi, 1.0)
+                    sigma = (arc[i] + t * (arc[i + 1] - arc[i])) / total
+                    return i, t, min(max(sigma, 0.0), 1.0)
+    return -1, 0.0, 0.0
+
+
+def governor_rate(g: np.ndarray, g_bar: np.ndarray, k_g: float) -> np.ndarray:
+    """ġ = -k_g (g - ḡ), eq. (12)."""
+    return -k_g * (np.asarray(g) - np.asarray(g_bar))
+
+
+def governor_flow(g: np.ndarray, g_bar: np.ndarray, k_g: float, dt: float) -> np.ndarray:
+    """Exact solution of eq. (12) after time dt with ḡ held: ḡ + (g - ḡ)e^{-k_g dt}."""
+    return g_bar + (g - g_bar) * math.exp(-k_g * dt)
+
+
+def sampled_data_step_limit(
+    distance: float, lyapunov: float, lipschitz: float, x_gain: float
+) -> float:
+    """Largest governor displacement s over one period that keeps ΔE >= 0 throughout it.
+
+    With ḡ held, g moves on the segment towards ḡ, so ∫‖ġ‖ = ‖g(t) - g_k‖ <= s. As ‖·‖_P is
+    non-increasing under A + BK, ‖x̄(t)‖_P <= √V_k + σ_X s with σ_X = ‖X‖ into the P-norm, and
+    d_s(g(t)) >= d_s(g_k) - s (Lemma 3). Hence ΔE(t) >= 0 on the whole period when
+    L√V_k + (1 + Lσ_X) s <= d_s(g_k), giving s <= (d_s - L√V_k) / (1 + Lσ_X).
+    """
+    slack = distance - lipschitz * math.sqrt(max(lyapunov, 0.0))
+    return max(slack, 0.0) / (1.0 + lipschitz * x_gain)
+
+
+@dataclass(frozen=True)
+class GovernorDecision:
+    """One governor update: the held input ḡ, where it lies on the path, and the PBF terms."""
+
+    g_bar: np.ndarray
+    sigma: float
+    delta_e: float
+    radius: float
+    status: Status
+
+
+def governor_decision(
+    path: np.ndarray,
+    g: np.ndarray,
+    distance: float,
+    lyapunov: float,
+    lipschitz: float,
+    x_gain: float,
+    params: GovernorParams,
+    dt: float,
+    arc_lengths: np.ndarray | None = None,
+) -> GovernorDecision:
+    """PBF (10) → local safe zone (14) → local projected goal (15) → guarded ḡ for one period.
+
+    If the safe zone holds no path point the governor holds (ḡ = g), which is safe: with g fixed,
+    Proposition 1 applies.
+    """
+    delta_e = float(parameterized_barrier(distance, lyapunov, lipschitz))
+    radius = float(local_safe_zone_radius(delta_e, params.l))
+    try:
+        g_bar, sigma = local_projected_goal(path, g, radius, arc_lengths)
+    except PathOutsideSafeZoneError:
+        return GovernorDecision(g.copy(), math.nan, delta_e, radius, Status.HOLDING)
+    offset = g_bar - g
+    length = math.sqrt(float(offset @ offset))
+    if params.sampled_data_guard and length > 0.0:
+        step = length * (1.0 - math.exp(-params.k_g * dt))
+        limit = sampled_data_step_limit(distance, lyapunov, lipschitz, x_gain)
+        if step > limit:
+            g_bar = g + (limit / step) * offset
+            length *= limit / step
+    status = Status.TRACKING if length > 0.0 else Status.HOLDING
+    return GovernorDecision(g_bar, sigma, delta_e, radius, status)

@@ -1,0 +1,183 @@
+"""The omnidirectional robot of §6: nonlinear model (20), linearising input (23), LTI model (24).
+
+State order is the paper's: x = [x, ẋ, y, ẏ, θ, θ̇]; output y = [x, y, θ].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from safetrack.design import RegulatorDesign
+from safetrack.errors import InvalidParameterError
+from safetrack.plant.base import PeriodIntegrator
+from safetrack.system import LTISystem
+
+#: K = -I ⊗ [2.553, 1.9478] of §6 (u = K x̄).
+PAPER_GAIN = -np.kron(np.eye(3), np.array([[2.553, 1.9478]]))
+#: P of eq. (25).
+PAPER_LYAPUNOV = np.kron(np.eye(3), np.array([[1.7508, 0.7769], [0.7769, 0.9739]]))
+
+_SQ3_2 = math.sqrt(3.0) / 2.0
+
+
+def rotation(theta: float) -> np.ndarray:
+    """R(θ) of eq. (20)."""
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def wheel_jacobian(wheel_distance: float) -> np.ndarray:
+    """J₁ of eq. (20) for three wheels at 120° and distance d from the centre."""
+    d = wheel_distance
+    return np.array([[-_SQ3_2, 0.5, d], [0.0, -1.0, d], [_SQ3_2, 0.5, d]])
+
+
+@dataclass(frozen=True)
+class OmniRobotParams:
+    """Physical parameters of the three-wheel omnidirectional robot (Fig. 2).
+
+    The paper gives none; the defaults describe a small research platform: 10 kg, inertia
+    0.2 kg·m² (a 0.2 m radius disc: ½·m·r²), wheels 0.2 m from the centre, wheel radius 0.05 m.
+    """
+
+    mass: float = 10.0
+    inertia: float = 0.2
+    wheel_distance: float = 0.2
+    wheel_radius: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in ("mass", "inertia", "wheel_distance", "wheel_radius"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise InvalidParameterError(
+                    f"robot.{name}", "must be a positive finite number", value, "e.g. the default"
+                )
+
+
+def omni_accelerations(
+    state: np.ndarray, forces: np.ndarray, params: OmniRobotParams
+) -> np.ndarray:
+    """[ẍ, ÿ, θ̈] from eq. (20): M₁Rᵀ(θ)q̈ = -J₁ᵀJ₃⁻¹μ."""
+    theta = state[4]
+    M1 = np.array([params.mass, params.mass, params.inertia])
+    rhs = -(wheel_jacobian(params.wheel_distance).T @ forces) / params.wheel_radius
+    return rotation(theta) @ (rhs / M1)
+
+
+def linearizing_input(state: np.ndarray, u: np.ndarray, params: OmniRobotParams) -> np.ndarray:
+    """Generalised forces μ that make q̈ = u, eq. (23).
+
+    Eq. (23) as printed, μ = J₃J₁⁻ᵀM₁Rᵀ(θ)u, gives q̈ = -u under the sign of eq. (20); we use
+    μ = -J₃J₁⁻ᵀM₁Rᵀ(θ)u so that the closed loop is exactly the LTI model (24).
+    """
+    theta = state[4]
+    M1 = np.array([params.mass, params.mass, params.inertia])
+    body = M1 * (rotation(theta).T @ u)
+    return -params.wheel_radius * np.linalg.solve(wheel_jacobian(params.wheel_distance).T, body)
+
+
+def omni_lti_system() -> LTISystem:
+    """Eq. (24): three decoupled double integrators, A = diag(Aᵢ), B = diag(bᵢ), C = diag(cᵢᵀ)."""
+    Ai = np.array([[0.0, 1.0], [0.0, 0.0]])
+    bi = np.array([[0.0], [1.0]])
+    ci = np.array([[1.0, 0.0]])
+    eye = np.eye(3)
+    return LTISystem(np.kron(eye, Ai), np.kron(eye, bi), np.kron(eye, ci))
+
+
+@dataclass(frozen=True, eq=False)
+class OmniRobotPlant:
+    """The nonlinear robot (20) driven through the linearising input (23).
+
+    ``model_params`` are what the controller believes (used in (23)); ``params`` are the true
+    ones (used in (20)). They differ only to study model mismatch.
+    """
+
+    params: OmniRobotParams = field(default_factory=OmniRobotParams)
+    model_params: OmniRobotParams | None = None
+    model: LTISystem = field(default_factory=omni_lti_system)
+
+    def derivative(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
+        believed = self.params if self.model_params is None else self.model_params
+        forces = linearizing_input(state, u, believed)
+        acc = omni_accelerations(state, forces, self.params)
+        return np.array([state[1], acc[0], state[3], acc[1], state[5], acc[2]])
+
+    def period_integrator(
+        self, design: RegulatorDesign, k_g: float, dt: float, substeps: int
+    ) -> PeriodIntegrator:
+        """RK4 on the nonlinear model (20) under (23) and (5), compiled with numba."""
+        believed = self.params if self.model_params is None else self.model_params
+        true = self.params
+        K = np.ascontiguousarray(design.K)
+        F = np.ascontiguousarray(design.feedforward)
+        C = np.ascontiguousarray(design.system.C)
+        # μ = -r_b J₁⁻ᵀ (M_b ⊙ Rᵀu) and q̈ = R(-J₁ᵀμ / r_t) / M_t collapse, for the wheel part,
+        # to q̈ = R (W ⊙ (Rᵀu)) with W = J₁ᵀJ₁⁻ᵀ·diag(M_b)·(r_b/r_t) / M_t row-wise.
+        J1_true = wheel_jacobian(true.wheel_distance)
+        J1_model = wheel_jacobian(believed.wheel_distance)
+        M_model = np.array([believed.mass, believed.mass, believed.inertia])
+        M_true = np.array([true.mass, true.mass, true.inertia])
+        W = (J1_true.T @ np.linalg.inv(J1_model.T)) * M_model[None, :]
+        W *= believed.wheel_radius / true.wheel_radius
+        W /= M_true[:, None]
+        W = np.ascontiguousarray(W)
+        h = dt / substeps
+        decay = np.exp(-k_g * h * 0.5 * np.arange(2 * substeps + 1))
+
+        def step(
+            x: np.ndarray, g: np.ndarray, g_bar: np.ndarray
+        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            return _omni_period(x, g, g_bar, K, F, C, W, h, substeps, decay)
+
+        return step
+
+
+@numba.njit(cache=True)
+def _omni_closed_loop(
+    x: np.ndarray, g: np.ndarray, K: np.ndarray, F: np.ndarray, W: np.ndarray
+) -> np.ndarray:
+    u = K @ x + F @ g
+    c, s = np.cos(x[4]), np.sin(x[4])
+    body = np.array([c * u[0] + s * u[1], -s * u[0] + c * u[1], u[2]])
+    wb = W @ body
+    out = np.empty(6)
+    out[0] = x[1]
+    out[1] = c * wb[0] - s * wb[1]
+    out[2] = x[3]
+    out[3] = s * wb[0] + c * wb[1]
+    out[4] = x[5]
+    out[5] = wb[2]
+    return out
+
+
+@numba.njit(cache=True)
+def _omni_period(
+    x: np.ndarray,
+    g: np.ndarray,
+    g_bar: np.ndarray,
+    K: np.ndarray,
+    F: np.ndarray,
+    C: np.ndarray,
+    W: np.ndarray,
+    h: float,
+    substeps: int,
+    decay: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    offset = g - g_bar
+    outputs = np.empty((substeps, C.shape[0]))
+    for i in range(substeps):
+        g0 = g_bar + offset * decay[2 * i]
+        gm = g_bar + offset * decay[2 * i + 1]
+        g1 = g_bar + offset * decay[2 * i + 2]
+        k1 = _omni_closed_loop(x, g0, K, F, W)
+        k2 = _omni_closed_loop(x + 0.5 * h * k1, gm, K, F, W)
+        k3 = _omni_closed_loop(x + 0.5 * h * k2, gm, K, F, W)
+        k4 = _omni_closed_loop(x + h * k3, g1, K, F, W)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        outputs[i] = C @ x
+    return x, g_bar + offset * decay[2 * substeps], outputs

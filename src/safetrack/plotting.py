@@ -1,0 +1,134 @@
+"""Figures like the paper's Fig. 3 and Fig. 4 (matplotlib, headless)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.patches import Circle, Polygon
+
+from safetrack.world import World
+
+
+def draw_world(ax: Axes, world: World, color: str = "0.55") -> None:
+    """True obstacles: circles and polygons."""
+    for c, r in zip(world.circle_centers, world.circle_radii, strict=True):
+        ax.add_patch(Circle(c, r, color=color, zorder=1))
+    for poly in world.polygons:
+        ax.add_patch(Polygon(np.asarray(poly.exterior.coords), closed=True, color=color, zorder=1))
+        for hole in poly.interiors:
+            ax.add_patch(Polygon(np.asarray(hole.coords), closed=True, color="white", zorder=1))
+
+
+def snapshot_index(t: np.ndarray, snapshot_time: float | None) -> int:
+    """The sample nearest the requested time (the middle of the run by default)."""
+    if len(t) == 0:
+        return 0
+    if snapshot_time is None:
+        return len(t) // 2
+    return int(np.argmin(np.abs(t - snapshot_time)))
+
+
+def _frame(ax: Axes, world: World, title: str) -> None:
+    xmin, ymin, xmax, ymax = world.bounds
+    ax.set_xlim(xmin, xmax)
+    ax.set_ylim(ymin, ymax)
+    ax.set_aspect("equal")
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+
+
+def draw_snapshot(
+    ax: Axes,
+    tr: dict[str, np.ndarray],
+    k: int,
+    l: float,
+    path: np.ndarray | None = None,
+    hits: np.ndarray | None = None,
+) -> None:
+    """Robot, governor, ḡ, the obstacle-distance ball and the local safe zone at sample k."""
+    y, g, gb = tr["y"][k, :2], tr["g"][k, :2], tr["g_bar"][k, :2]
+    d = max(float(tr["distance"][k]), 0.0)
+    rho = float(np.sqrt(max(tr["delta_e"][k], 0.0) / l))
+    ax.add_patch(Circle(g, d, color="0.6", alpha=0.35, zorder=2, label="d_s(g, O) ball"))
+    ax.add_patch(Circle(g, rho, color="gold", alpha=0.6, zorder=3, label="local safe zone"))
+    if path is not None:
+        ax.plot(path[:, 0], path[:, 1], "-", color="tab:blue", lw=1.2, zorder=4, label="path r")
+    if hits is not None and len(hits):
+        ax.plot(hits[:, 0], hits[:, 1], ".", color="red", ms=2, zorder=4, label="lidar hits")
+    ax.plot(*y, "o", color="green", ms=6, zorder=5, label="output y")
+    ax.plot(*g, "o", color="blue", ms=5, zorder=5, label="governor g")
+    ax.plot(*gb, "o", color="purple", ms=5, zorder=5, label="local goal ḡ")
+
+
+def draw_energy(ax: Axes, tr: dict[str, np.ndarray], lipschitz: float) -> None:
+    """ΔE = d_s² - L²V with its two components against time (Fig. 3, bottom)."""
+    t = tr["t"]
+    ax.plot(t, tr["delta_e"], color="tab:blue", label="ΔE = b(x, g)")
+    ax.plot(t, np.sign(tr["distance"]) * tr["distance"] ** 2, color="tab:green", label="d_s²(g, O)")
+    ax.plot(t, lipschitz**2 * tr["lyapunov"], color="tab:orange", label="L²·V(x, g)")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("t [s]")
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title("PBF and its safety and stability components", fontsize=10)
+
+
+def figure_run(
+    out: Path,
+    tr: dict[str, np.ndarray],
+    world: World,
+    path: np.ndarray,
+    lipschitz: float,
+    l: float,
+    snapshot_time: float | None = None,
+    title: str = "",
+    hits: np.ndarray | None = None,
+    grid: dict[str, Any] | None = None,
+    snapshot_path: np.ndarray | None = None,
+) -> None:
+    """Fig. 3 / Fig. 4 style figure: paths, a snapshot, (the occupancy grid), ΔE against time."""
+    k = snapshot_index(tr["t"], snapshot_time)
+    ncols = 3 if grid is not None else 2
+    fig = plt.figure(figsize=(6 * ncols, 9))
+    gs = fig.add_gridspec(2, ncols, height_ratios=[1.3, 1])
+    ax0 = fig.add_subplot(gs[0, 0])
+    draw_world(ax0, world)
+    ax0.plot(path[:, 0], path[:, 1], "--", color="tab:blue", lw=1, label="reference path")
+    ax0.plot(tr["y"][:, 0], tr["y"][:, 1], color="green", lw=1.5, label="system output y")
+    ax0.plot(tr["g"][:, 0], tr["g"][:, 1], color="blue", lw=1, alpha=0.7, label="governor g")
+    ax0.plot(*path[-1, :2], "*", color="green", ms=12, label="goal")
+    _frame(ax0, world, title or "paths")
+    ax0.legend(loc="lower left", fontsize=7)
+    ax1 = fig.add_subplot(gs[0, 1])
+    draw_world(ax1, world)
+    draw_snapshot(ax1, tr, k, l, snapshot_path if snapshot_path is not None else path, hits)
+    _frame(ax1, world, f"snapshot at t = {tr['t'][k]:.1f} s" if len(tr["t"]) else "snapshot")
+    ax1.legend(loc="lower left", fontsize=7)
+    if grid is not None:
+        ax2 = fig.add_subplot(gs[0, 2])
+        occ = grid["occupied"].astype(float) + 0.5 * grid["inflated"].astype(float)
+        ax2.imshow(
+            np.minimum(occ, 1.0).T,
+            origin="lower",
+            cmap="Greys",
+            extent=grid["extent"],
+            vmin=0,
+            vmax=1,
+            interpolation="nearest",
+        )
+        ax2.plot(tr["y"][:, 0], tr["y"][:, 1], color="green", lw=1)
+        _frame(ax2, world, f"occupancy grid ({grid['resolution']} m/cell, inflated)")
+    ax3 = fig.add_subplot(gs[1, :])
+    draw_energy(ax3, tr, lipschitz)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)

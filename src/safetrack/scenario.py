@@ -1,0 +1,356 @@
+"""Scenario files (YAML) at the configuration edge: validated with pydantic, then turned into
+the frozen library objects of a :class:`~safetrack.simulator.ClosedLoop`.
+"""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from safetrack.barrier import constrained_coordinates, lyapunov_value, parameterized_barrier
+from safetrack.design import RegulatorDesign, design_output_regulator
+from safetrack.errors import InvalidParameterError, ScenarioError
+from safetrack.governor import GovernorParams
+from safetrack.planner.reference import FixedReference, validate_path
+from safetrack.plant import (
+    PAPER_GAIN,
+    PAPER_LYAPUNOV,
+    LinearPlant,
+    OmniRobotParams,
+    OmniRobotPlant,
+    omni_lti_system,
+)
+from safetrack.sensor.distance import ExactDistanceSensor
+from safetrack.simulator import ClosedLoop, SimulationConfig
+from safetrack.system import LTISystem
+from safetrack.world import World
+
+Matrix = list[list[float]]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class RobotConfig(_Strict):
+    """The plant: the paper's omnidirectional robot, or any LTI system given by A, B, C."""
+
+    model: Literal["omni", "lti"] = "omni"
+    mass: float = Field(10.0, gt=0)
+    inertia: float = Field(0.2, gt=0)
+    wheel_distance: float = Field(0.2, gt=0)
+    wheel_radius: float = Field(0.05, gt=0)
+    footprint_radius: float = Field(0.0, ge=0)
+    A: Matrix | None = None
+    B: Matrix | None = None
+    C: Matrix | None = None
+    n_constrained: int = Field(2, ge=1)
+
+
+class LqrConfig(_Strict):
+    state_weight: Matrix
+    input_weight: Matrix
+
+
+class ControllerConfig(_Strict):
+    """K and P: "paper" (§6, omni only), explicit matrices, or designed (LQR / Lyapunov from Q).
+
+    Left out, they are "paper" for the omni robot and designed for an LTI model.
+    """
+
+    K: Literal["paper", "lqr"] | Matrix | None = None
+    P: Literal["paper", "lyapunov"] | Matrix | None = None
+    Q: Matrix | None = None
+    lqr: LqrConfig | None = None
+
+
+class GovernorConfig(_Strict):
+    l: float = 1.001
+    k_g: float = 1.0
+    beta: float = 25.0
+    sampled_data_guard: bool = True
+
+    @field_validator("l")
+    @classmethod
+    def _l_above_one(cls, v: float) -> float:
+        if not (math.isfinite(v) and v > 1):
+            raise ValueError("must be > 1 (Remark 3); use e.g. 1.001")
+        return v
+
+    @field_validator("k_g")
+    @classmethod
+    def _k_g_positive(cls, v: float) -> float:
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError("must be > 0 (Def. 2); use e.g. 1.0")
+        return v
+
+    @field_validator("beta")
+    @classmethod
+    def _beta_positive(cls, v: float) -> float:
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError("sensing range must be > 0; use e.g. 25")
+        return v
+
+
+class CircleConfig(_Strict):
+    center: tuple[float, float]
+    radius: float = Field(gt=0)
+
+
+class WorldConfig(_Strict):
+    circles: list[CircleConfig] = []
+    polygons: list[list[tuple[float, float]]] = []
+    bounds: tuple[float, float, float, float] | None = None
+
+
+class SimulationSettings(_Strict):
+    dt: float = Field(0.01, gt=0)
+    t_max: float = Field(120.0, gt=0)
+    substeps: int = Field(4, ge=1)
+    goal_tolerance: float = Field(0.1, gt=0)
+    snapshot_time: float | None = None
+
+
+class Scenario(_Strict):
+    """A whole experiment: robot, controller, governor, world, start, reference and timing."""
+
+    name: str = "scenario"
+    description: str = ""
+    robot: RobotConfig = RobotConfig()
+    controller: ControllerConfig = ControllerConfig()
+    governor: GovernorConfig = GovernorConfig()
+    world: WorldConfig = WorldConfig()
+    start: list[float]
+    initial_state: list[float] | None = None
+    path: list[list[float]]
+    simulation: SimulationSettings = SimulationSettings()
+
+
+def _format_validation_error(exc: ValidationError, source: str) -> ScenarioError:
+    err = exc.errors()[0]
+    loc = ".".join(str(p) for p in err["loc"]) or "scenario"
+    msg = err["msg"].removeprefix("Value error, ")
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key"
+        return ScenarioError(f"{source}: {loc}", msg, None, "remove it or check its spelling")
+    if err["type"] == "missing":
+        return ScenarioError(f"{source}: {loc}", "is required", None, "add it")
+    return ScenarioError(f"{source}: {loc}", msg, err.get("input"), "")
+
+
+def parse_scenario(data: Any, source: str = "scenario") -> Scenario:
+    """Validate a mapping (e.g. loaded YAML) as a :class:`Scenario`."""
+    if not isinstance(data, dict):
+        raise ScenarioError(source, "must be a mapping of keys to values", type(data).__name__, "")
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise _format_validation_error(exc, source) from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise ScenarioError(str(p), "file not found", None, "check the path") from None
+    except OSError as exc:
+        raise ScenarioError(str(p), f"cannot be read ({exc.strerror})", None, "") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or "malformed YAML"
+        raise ScenarioError(str(p), f"malformed YAML{where}: {problem}", None, "") from None
+    return parse_scenario(data, p.name)
+
+
+def builtin_scenarios() -> dict[str, str]:
+    """Names and one-line descriptions of the scenarios shipped with safetrack."""
+    out = {}
+    for entry in sorted(resources.files("safetrack.scenarios").iterdir(), key=lambda e: e.name):
+        if entry.name.endswith(".yaml"):
+            data = yaml.safe_load(entry.read_text())
+            out[entry.name.removesuffix(".yaml")] = str(data.get("description", ""))
+    return out
+
+
+def load_builtin(name: str) -> Scenario:
+    """A built-in scenario by name (see :func:`builtin_scenarios`)."""
+    names = builtin_scenarios()
+    if name not in names:
+        raise ScenarioError(
+            "--scenario",
+            f"no built-in scenario named {name!r}",
+            None,
+            f"choose one of: {', '.join(names)}",
+        )
+    text = resources.files("safetrack.scenarios").joinpath(f"{name}.yaml").read_text()
+    return parse_scenario(yaml.safe_load(text), name)
+
+
+def _matrix(value: Any, field: str) -> np.ndarray:
+    from safetrack.system import as_matrix
+
+    return np.array(as_matrix(value, field))
+
+
+def build_system(robot: RobotConfig) -> tuple[LTISystem, Any]:
+    """The LTI model the regulator sees and the plant that realises it."""
+    if robot.model == "omni":
+        for key in ("A", "B", "C"):
+            if getattr(robot, key) is not None:
+                raise ScenarioError(
+                    f"robot.{key}", "is only for model: lti", None, "remove it or set model: lti"
+                )
+        params = OmniRobotParams(
+            robot.mass, robot.inertia, robot.wheel_distance, robot.wheel_radius
+        )
+        return omni_lti_system(), OmniRobotPlant(params)
+    missing = [k for k in ("A", "B", "C") if getattr(robot, k) is None]
+    if missing:
+        raise ScenarioError(f"robot.{missing[0]}", "is required for model: lti", None, "add it")
+    system = LTISystem(
+        _matrix(robot.A, "robot.A"), _matrix(robot.B, "robot.B"), _matrix(robot.C, "robot.C")
+    )
+    return system, LinearPlant(system)
+
+
+def build_design(system: LTISystem, controller: ControllerConfig, model: str) -> RegulatorDesign:
+    """K, P, X, U, L from the controller section (see :class:`ControllerConfig`)."""
+    kwargs: dict[str, Any] = {}
+    default = "paper" if model == "omni" else None
+    controller = controller.model_copy(
+        update={"K": controller.K or default, "P": controller.P or default}
+    )
+    if (controller.K == "paper" or controller.P == "paper") and model != "omni":
+        raise ScenarioError(
+            "controller.K" if controller.K == "paper" else "controller.P",
+            "'paper' values exist only for the omni robot",
+            None,
+            "give a matrix, or 'lqr' / 'lyapunov' to design it",
+        )
+    if controller.K == "paper":
+        kwargs["K"] = PAPER_GAIN
+    elif isinstance(controller.K, list):
+        kwargs["K"] = _matrix(controller.K, "controller.K")
+    elif controller.lqr is not None:
+        kwargs["lqr_state_weight"] = _matrix(controller.lqr.state_weight, "controller.lqr")
+        kwargs["lqr_input_weight"] = _matrix(controller.lqr.input_weight, "controller.lqr")
+    if controller.P == "paper":
+        kwargs["P"] = PAPER_LYAPUNOV
+    elif isinstance(controller.P, list):
+        kwargs["P"] = _matrix(controller.P, "controller.P")
+    elif controller.Q is not None:
+        kwargs["Q"] = _matrix(controller.Q, "controller.Q")
+    try:
+        return design_output_regulator(system, **kwargs)
+    except InvalidParameterError as exc:
+        raise ScenarioError(
+            f"controller.{exc.field}" if exc.field in ("K", "P", "Q") else exc.field,
+            exc.problem,
+            exc.value,
+            exc.fix,
+        ) from None
+
+
+def build_world(world: WorldConfig) -> World:
+    return World.from_shapes(
+        circles=[(c.center, c.radius) for c in world.circles],
+        polygons=world.polygons,
+        bounds=world.bounds,
+    )
+
+
+def build(scenario: Scenario) -> tuple[ClosedLoop, np.ndarray]:
+    """The closed loop and initial state x0 = X·start (at rest at the start output).
+
+    Checks the conditions of Theorem 2 (eq. 17): the start is collision-free, the path starts at
+    the start, and ΔE(x0, g0) > 0.
+    """
+    system, plant = build_system(scenario.robot)
+    design = build_design(system, scenario.controller, scenario.robot.model)
+    m = system.n_outputs
+    m1 = scenario.robot.n_constrained
+    if m1 > m:
+        raise ScenarioError("robot.n_constrained", f"must be <= the {m} outputs", m1, "")
+    if m1 != 2:
+        raise ScenarioError(
+            "robot.n_constrained",
+            "obstacle worlds are planar: must be 2",
+            m1,
+            "order the outputs so that the first two are the position",
+        )
+    start = np.array(scenario.start, dtype=float)
+    if start.shape != (m,):
+        raise ScenarioError("start", f"must have {m} coordinates", scenario.start, "")
+    try:
+        path = validate_path(scenario.path, m)
+    except InvalidParameterError as exc:
+        raise ScenarioError(exc.field, exc.problem, exc.value, exc.fix) from None
+    if np.linalg.norm(path[0] - start) > 1e-9:
+        raise ScenarioError(
+            "path",
+            f"must start at the start {start.tolist()} (Problem 1: r(0) = y(t0))",
+            path[0].tolist(),
+            "make the first waypoint equal to start",
+        )
+    try:
+        world = build_world(scenario.world)
+    except InvalidParameterError as exc:
+        raise ScenarioError(exc.field, exc.problem, exc.value, exc.fix) from None
+    gov = scenario.governor
+    params = GovernorParams(gov.l, gov.k_g, gov.beta, gov.sampled_data_guard)
+    footprint = scenario.robot.footprint_radius
+    clearance = float(world.clearance(constrained_coordinates(start, m1), footprint))
+    if not world.is_empty and clearance <= 0:
+        raise ScenarioError(
+            "start",
+            f"is in collision (clearance {clearance:.3g} m)",
+            scenario.start,
+            "move the start into free space",
+        )
+    sim = scenario.simulation
+    config = SimulationConfig(
+        dt=sim.dt,
+        t_max=sim.t_max,
+        substeps=sim.substeps,
+        goal_tolerance=sim.goal_tolerance,
+        n_constrained=m1,
+        footprint_radius=footprint,
+    )
+    sensor = ExactDistanceSensor(world, gov.beta, footprint)
+    x0 = design.X @ start
+    if scenario.initial_state is not None:
+        x0 = np.array(scenario.initial_state, dtype=float)
+        if x0.shape != (system.n_states,):
+            raise ScenarioError(
+                "initial_state", f"must have {system.n_states} entries", scenario.initial_state, ""
+            )
+        if np.linalg.norm(system.C @ x0 - start) > 1e-9:
+            raise ScenarioError(
+                "initial_state",
+                f"has output Cx0 = {(system.C @ x0).tolist()}, not the start",
+                None,
+                "make C·initial_state equal start (eq. 17: g0 = y(t0))",
+            )
+    d0 = sensor.distance(sensor.sense(start[:m1]), start[:m1])
+    V0 = lyapunov_value(x0, start, design.X, design.P)
+    de0 = float(parameterized_barrier(d0, V0, design.lipschitz))
+    if not de0 > 0:
+        raise ScenarioError(
+            "initial_state",
+            f"ΔE(x0, g0) = {de0:.3g} must be > 0 (eq. 17)",
+            None,
+            "start slower or further from obstacles",
+        )
+    loop = ClosedLoop(plant, design, params, sensor, FixedReference(path), config, world)
+    return loop, x0

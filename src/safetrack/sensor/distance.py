@@ -1,0 +1,43 @@
+"""The obstacle-distance measurement d_s(g, O) of eq. (2) used by the PBF."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from safetrack.barrier import truncated_signed_distance
+from safetrack.world import World
+
+
+class DistanceSensor(Protocol):
+    """Senses from the robot position, then estimates d_s at the governor position.
+
+    ``distance(observation, g)`` must be 1-Lipschitz in g and never exceed the true truncated
+    distance minus the footprint radius: the safety argument rests on both.
+    """
+
+    sensing_range: float
+
+    def sense(self, position: np.ndarray) -> Any: ...
+
+    def distance(self, observation: Any, point: np.ndarray) -> float: ...
+
+
+@dataclass(frozen=True, eq=False)
+class ExactDistanceSensor:
+    """A perfect distance sensor on a known world: d_s of eq. (2) minus the footprint radius."""
+
+    world: World
+    sensing_range: float = 25.0
+    footprint_radius: float = 0.0
+
+    def sense(self, position: np.ndarray) -> None:
+        return None
+
+    def distance(self, observation: Any, point: np.ndarray) -> float:
+        d = float(self.world.signed_distance(np.asarray(point)[:2])) - self.footprint_radius
+        if self.world.is_empty:
+            d = np.inf
+        return float(truncated_signed_distance(d, self.sensing_range))

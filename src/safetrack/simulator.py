@@ -1,0 +1,241 @@
+"""The simulator: wires plant, sensor, reference, governor and output regulator (Fig. 1) into
+the sampled closed loop (16).
+
+Timing: every control period dt the sensor is read, the reference updated, and the governor
+computes ḡ, held until the next sample. Within the period the output regulator (5) acts as
+continuous state feedback and g follows (12) exactly (it has a closed form with ḡ held); the
+plant is integrated by classical RK4 with ``substeps`` steps per period. The true clearance of the
+output is checked at every RK4 sub-step, so between samples as well as at them.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from safetrack.barrier import constrained_coordinates, lyapunov_value
+from safetrack.design import RegulatorDesign
+from safetrack.errors import InvalidParameterError
+from safetrack.governor import GovernorParams, Status, governor_decision, path_arc_lengths
+from safetrack.planner.reference import ReferenceSource
+from safetrack.plant.base import Plant
+from safetrack.sensor.distance import DistanceSensor
+from safetrack.world import World
+
+log = logging.getLogger(__name__)
+
+#: Names and meaning of the per-step record (trajectory.npz keys).
+RECORD_FIELDS: dict[str, str] = {
+    "t": "sample time [s]",
+    "x": "plant state at the sample",
+    "y": "output y = Cx",
+    "g": "governor state",
+    "g_bar": "governor input ḡ held over the period (after the sampled-data guard)",
+    "sigma": "path parameter σ̄ of the local projected goal (NaN when holding off-path)",
+    "delta_e": "ΔE = b(x; g), eq. (10)",
+    "distance": "measured d_s(g, O), eq. (2)",
+    "lyapunov": "V(x; g), eq. (8)",
+    "radius": "local safe zone radius √(ΔE/l), eq. (14)",
+    "true_clearance": "least true clearance of y over the period that starts at the sample",
+    "status": "0 tracking, 1 holding, 2 goal reached",
+}
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Timing and termination of a run."""
+
+    dt: float = 0.01
+    t_max: float = 120.0
+    substeps: int = 4
+    goal_tolerance: float = 0.1
+    n_constrained: int = 2
+    footprint_radius: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise InvalidParameterError(
+                "simulation.dt", "control period must be > 0", self.dt, "use e.g. 0.01"
+            )
+        if not (math.isfinite(self.t_max) and self.t_max > 0):
+            raise InvalidParameterError("simulation.t_max", "must be > 0", self.t_max, "")
+        if self.substeps < 1:
+            raise InvalidParameterError("simulation.substeps", "must be >= 1", self.substeps, "")
+        if not self.goal_tolerance > 0:
+            raise InvalidParameterError(
+                "simulation.goal_tolerance", "must be > 0", self.goal_tolerance, ""
+            )
+        if self.footprint_radius < 0:
+            raise InvalidParameterError(
+                "robot.footprint_radius", "must be >= 0", self.footprint_radius, ""
+            )
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoop:
+    """The block diagram of Fig. 1: which plant, regulator, governor, sensor and reference."""
+
+    plant: Plant
+    design: RegulatorDesign
+    governor: GovernorParams
+    sensor: DistanceSensor
+    reference: ReferenceSource
+    config: SimulationConfig = field(default_factory=SimulationConfig)
+    world: World | None = None
+
+
+@dataclass
+class SimulationResult:
+    """The per-step record and how the run ended.
+
+    ``termination`` is one of ``goal_reached``, ``timeout``, ``interrupted``, ``error``; the last
+    two mark the record as incomplete, with the reason in ``incomplete_reason``.
+    """
+
+    trajectory: dict[str, np.ndarray]
+    termination: str
+    time_to_goal: float | None
+    wall_time_s: float
+    incomplete_reason: str | None = None
+    extras: dict[str, Any] = field(default_factory=dict)
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def reached_goal(self) -> bool:
+        return self.termination == "goal_reached"
+
+    @property
+    def steps(self) -> int:
+        return int(self.trajectory["t"].shape[0])
+
+    def summary(self) -> dict[str, Any]:
+        tr = self.trajectory
+        n = self.steps
+        clearance = tr["true_clearance"] if n else np.zeros(0)
+        finite = clearance[np.isfinite(clearance)]
+        return {
+            "complete": self.incomplete_reason is None,
+            "incomplete_reason": self.incomplete_reason,
+            "termination": self.termination,
+            "reached_goal": self.reached_goal,
+            "time_to_goal": self.time_to_goal,
+            "min_delta_e": float(np.min(tr["delta_e"])) if n else None,
+            "min_true_clearance": float(np.min(finite)) if finite.size else None,
+            "collisions": int(np.count_nonzero(finite < 0)),
+            "steps": n,
+            "wall_time_s": self.wall_time_s,
+            **self.extras,
+        }
+
+
+class _Recorder:
+    """Collects per-step rows; turns them into arrays whenever asked, even mid-run."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, list[Any]] = {k: [] for k in RECORD_FIELDS}
+
+    def add(self, **row: Any) -> None:
+        for key, value in row.items():
+            self.rows[key].append(value)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        n = min(len(v) for v in self.rows.values())
+        out = {}
+        for key, values in self.rows.items():
+            dtype = np.int8 if key == "status" else float
+            out[key] = np.array(values[:n], dtype=dtype)
+        return out
+
+
+def simulate(
+    loop: ClosedLoop,
+    x0: np.ndarray,
+    g0: np.ndarray | None = None,
+    on_step: Callable[[int, float], None] | None = None,
+) -> SimulationResult:
+    """Run the closed loop (16) from x0 with g0 = y(t0) (eq. 17) until the goal or t_max.
+
+    An exception or Ctrl-C mid-run does not lose the record: the result comes back marked
+    incomplete (``termination`` "error" or "interrupted") with the rows finished so far.
+    """
+    cfg = loop.config
+    design = loop.design
+    C = design.system.C
+    m1 = cfg.n_constrained
+    x = np.array(x0, dtype=float)
+    g = C @ x if g0 is None else np.array(g0, dtype=float)
+    rec = _Recorder()
+    advance = loop.plant.period_integrator(design, loop.governor.k_g, cfg.dt, cfg.substeps)
+    n_steps = math.ceil(cfg.t_max / cfg.dt - 1e-9)
+    termination, reason, time_to_goal = "timeout", None, None
+    started = time.perf_counter()
+    k = 0
+    last_path: np.ndarray | None = None
+    arc = np.zeros(0)
+    try:
+        for k in range(n_steps + 1):
+            t = k * cfg.dt
+            y = C @ x
+            position = constrained_coordinates(y, m1)
+            observation = loop.sensor.sense(position)
+            path = loop.reference.update(t, g, observation)
+            if path is not last_path:
+                last_path, arc = path, path_arc_lengths(path)
+            distance = loop.sensor.distance(observation, constrained_coordinates(g, m1))
+            V = float(lyapunov_value(x, g, design.X, design.P))
+            goal = loop.reference.goal
+            at_goal = (
+                np.linalg.norm(y - goal) <= cfg.goal_tolerance
+                and np.linalg.norm(g - goal) <= cfg.goal_tolerance
+            )
+            decision = governor_decision(
+                path, g, distance, V, design.lipschitz, design.x_gain, loop.governor, cfg.dt, arc
+            )
+            status = Status.GOAL_REACHED if at_goal else decision.status
+            row = dict(
+                t=t,
+                x=x,
+                y=y,
+                g=g,
+                g_bar=decision.g_bar,
+                sigma=decision.sigma,
+                delta_e=decision.delta_e,
+                distance=distance,
+                lyapunov=V,
+                radius=decision.radius,
+                status=int(status),
+            )
+            if at_goal or k == n_steps:
+                clearance = _clearance(loop, cfg, position[None, :])
+                rec.add(true_clearance=clearance, **row)
+                if at_goal:
+                    termination, time_to_goal = "goal_reached", t
+                break
+            x_next, g_next, outputs = advance(x, g, decision.g_bar)
+            sub_positions = np.vstack([position, constrained_coordinates(outputs, m1)])
+            rec.add(true_clearance=_clearance(loop, cfg, sub_positions), **row)
+            x, g = x_next, g_next
+            if not np.all(np.isfinite(x)):
+                raise FloatingPointError(f"the plant state diverged at t = {t:.3f} s")
+            if on_step is not None:
+                on_step(k, t)
+    except KeyboardInterrupt:
+        termination, reason = "interrupted", f"interrupted by the user at step {k}"
+        log.warning("run interrupted at step %d; keeping the record so far", k)
+    except Exception as exc:
+        termination, reason = "error", f"{type(exc).__name__} at step {k}: {exc}"
+        log.error("run failed at step %d: %s", k, exc)
+    wall = time.perf_counter() - started
+    return SimulationResult(rec.arrays(), termination, time_to_goal, wall, reason)
+
+
+def _clearance(loop: ClosedLoop, cfg: SimulationConfig, positions: np.ndarray) -> float:
+    if loop.world is None or loop.world.is_empty:
+        return math.inf
+    return float(np.min(loop.world.clearance(positions, cfg.footprint_radius)))

@@ -1,0 +1,25 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared"
+
+
+@pytest.fixture(scope="session")
+def paper_design():
+    from safetrack.design import design_output_regulator
+    from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV, omni_lti_system
+
+    return design_output_regulator(omni_lti_system(), K=PAPER_GAIN, P=PAPER_LYAPUNOV)
+
+
+@pytest.fixture(scope="session")
+def fig3_run():
+    from safetrack.scenario import build, load_builtin
+    from safetrack.simulator import simulate
+
+    loop, x0 = build(load_builtin("fig3"))
+    return loop, simulate(loop, x0)

@@ -1,0 +1,81 @@
+import numpy as np
+import pytest
+
+from safetrack.design import design_output_regulator
+from safetrack.errors import InvalidParameterError
+from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV, OmniRobotParams, OmniRobotPlant
+from safetrack.plant.base import LinearPlant, exact_linear_period_integrator, rk4_period_integrator
+from safetrack.plant.omni import linearizing_input, omni_accelerations, omni_lti_system
+
+
+def test_linearizing_input_makes_accelerations_equal_u():
+    rng = np.random.default_rng(1)
+    params = OmniRobotParams()
+    for _ in range(50):
+        state = rng.normal(size=6) * 3
+        u = rng.normal(size=3)
+        acc = omni_accelerations(state, linearizing_input(state, u, params), params)
+        np.testing.assert_allclose(acc, u, atol=1e-12)
+
+
+def test_lti_model_eq24():
+    sys = omni_lti_system()
+    assert sys.A.shape == (6, 6) and sys.B.shape == (6, 3) and sys.C.shape == (3, 6)
+    np.testing.assert_array_equal(sys.A[0], [0, 1, 0, 0, 0, 0])
+    np.testing.assert_array_equal(sys.B[:, 1], [0, 0, 0, 1, 0, 0])
+    np.testing.assert_array_equal(sys.C[2], [0, 0, 0, 0, 1, 0])
+
+
+@pytest.fixture(scope="module")
+def design():
+    return design_output_regulator(omni_lti_system(), K=PAPER_GAIN, P=PAPER_LYAPUNOV)
+
+
+def test_nonlinear_simulation_matches_lti_model(design):
+    """The compiled RK4 of (20)+(23) tracks the exact LTI flow of (16) to integration error."""
+    plant = OmniRobotPlant()
+    nonlinear = plant.period_integrator(design, 1.0, 0.01, 4)
+    generic = rk4_period_integrator(plant, design, 1.0, 0.01, 4)
+    exact = exact_linear_period_integrator(design, 1.0, 0.01, 4)
+    x_nl = x_gen = x_ex = np.array([0.0, 0.5, 0.0, -0.2, 0.3, 0.1])
+    g = g_ex = np.array([0.0, 0.0, 0.3])
+    g_bar = np.array([3.0, -2.0, 0.0])
+    for _ in range(500):
+        x_nl, g, out_nl = nonlinear(x_nl, g, g_bar)
+        x_gen, _, _ = generic(x_gen, g_ex, g_bar)
+        x_ex, g_ex, out_ex = exact(x_ex, g_ex, g_bar)
+    np.testing.assert_allclose(x_nl, x_ex, atol=1e-9)
+    np.testing.assert_allclose(x_gen, x_ex, atol=1e-9)
+    np.testing.assert_allclose(out_nl, out_ex, atol=1e-9)
+    np.testing.assert_allclose(g, g_ex, atol=1e-12)
+    # The state moved: the comparison is not between two resting robots.
+    assert np.linalg.norm(x_ex[[0, 2]] - [0.0, 0.0]) > 2.0
+
+
+def test_model_mismatch_changes_the_motion(design):
+    wrong = OmniRobotPlant(OmniRobotParams(mass=12.0), model_params=OmniRobotParams(mass=10.0))
+    right = OmniRobotPlant(OmniRobotParams(mass=12.0))
+    x = np.zeros(6)
+    g, gb = np.zeros(3), np.array([1.0, 0.0, 0.0])
+    xw, _, _ = wrong.period_integrator(design, 1.0, 0.01, 4)(x, g, gb)
+    xr, _, _ = right.period_integrator(design, 1.0, 0.01, 4)(x, g, gb)
+    assert abs(xw[1] - xr[1]) > 1e-6
+    # Mass believed 10 kg, really 12 kg: the acceleration is 10/12 of the one asked for.
+    state = np.array([0.0, 0.0, 0.0, 0.0, 0.7, 0.0])
+    u = np.array([1.0, -2.0, 0.0])
+    mu = linearizing_input(state, u, OmniRobotParams(mass=10.0))
+    acc = omni_accelerations(state, mu, OmniRobotParams(mass=12.0))
+    np.testing.assert_allclose(acc, u * 10 / 12, atol=1e-12)
+
+
+def test_linear_plant_uses_exact_flow(design):
+    plant = LinearPlant(omni_lti_system())
+    step = plant.period_integrator(design, 1.0, 0.01, 2)
+    _, g1, outs = step(np.zeros(6), np.zeros(3), np.ones(3))
+    assert outs.shape == (2, 3)
+    np.testing.assert_allclose(g1, 1 - np.exp(-0.01))
+
+
+def test_params_validated():
+    with pytest.raises(InvalidParameterError, match="robot.mass: must be a positive"):
+        OmniRobotParams(mass=0.0)

@@ -1,0 +1,102 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from safetrack.cli import main
+
+BASE = {
+    "world": {"circles": [{"center": [4.0, 1.0], "radius": 0.6}]},
+    "start": [0.0, 0.0, 0.0],
+    "path": [[0.0, 0.0, 0.0], [6.0, 0.0, 0.0]],
+    "simulation": {"t_max": 30.0},
+}
+
+
+def _write(tmp_path: Path, data, name="s.yaml") -> str:
+    p = tmp_path / name
+    p.write_text(data if isinstance(data, str) else yaml.safe_dump(data))
+    return str(p)
+
+
+def test_run_default_writes_three_outputs(tmp_path):
+    assert main(["run", "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["reached_goal"] is True
+    assert summary["collisions"] == 0
+    assert summary["min_delta_e"] >= 0
+    for key in ("time_to_goal", "min_true_clearance", "steps", "wall_time_s"):
+        assert key in summary
+    assert round(summary["design"]["L"], 4) == 0.9403
+    assert {"K", "P", "X", "U"} <= set(summary["design"])
+    with np.load(tmp_path / "trajectory.npz") as tr:
+        assert tr["t"].shape[0] == summary["steps"]
+        assert np.all(tr["delta_e"] >= 0)
+    assert (tmp_path / "figure.png").stat().st_size > 10_000
+
+
+def test_scenarios_lists_builtins(capsys):
+    assert main(["scenarios"]) == 0
+    assert "fig3" in capsys.readouterr().out
+
+
+def _one_line_error(capsys, argv) -> str:
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    ("patch", "expected"),
+    [
+        ({"colour": 1}, "colour: unknown key"),
+        ({"governor": {"k_g": "fast"}}, "governor.k_g: Input should be a valid number"),
+        ({"governor": {"l": 1.0}}, "governor.l: must be > 1 (Remark 3)"),
+        ({"governor": {"k_g": 0.0}}, "governor.k_g: must be > 0"),
+        ({"governor": {"beta": -1.0}}, "governor.beta: sensing range must be > 0"),
+        (
+            {"start": [4.0, 1.0, 0.0], "path": [[4.0, 1.0, 0.0], [6, 0, 0]]},
+            "start: is in collision",
+        ),
+        ({"path": [[1.0, 0.0, 0.0], [6.0, 0.0, 0.0]]}, "path: must start at the start"),
+        ({"path": [[0.0, 0.0, 0.0]]}, "path: needs at least 2 waypoints"),
+        (
+            {
+                "start": [3.0, 0.0, 0.0],
+                "path": [[3, 0, 0], [6, 0, 0]],
+                "initial_state": [3.0, 0.0, 0.0, 9.0, 0.0, 0.0],
+            },
+            "initial_state: ΔE(x0, g0) = ",
+        ),
+        ({"simulation": {"dt": 0.0}}, "simulation.dt: Input should be greater than 0"),
+    ],
+)
+def test_bad_scenarios_exit_2_with_one_line(tmp_path, capsys, patch, expected):
+    data = {**BASE, **patch}
+    line = _one_line_error(capsys, ["run", _write(tmp_path, data), "--out", str(tmp_path / "o")])
+    assert expected in line
+
+
+def test_malformed_yaml_and_missing_file(tmp_path, capsys):
+    line = _one_line_error(capsys, ["run", _write(tmp_path, "start: [0, 0\npath: x")])
+    assert "malformed YAML at line" in line
+    line = _one_line_error(capsys, ["run", str(tmp_path / "nope.yaml")])
+    assert "nope.yaml: file not found" in line
+
+
+def test_console_script_has_no_traceback(tmp_path):
+    p = _write(tmp_path, {**BASE, "governor": {"l": 0.5}})
+    proc = subprocess.run(
+        [sys.executable, "-m", "safetrack.cli", "run", p], capture_output=True, text=True
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("safetrack: error: s.yaml: governor.l: must be > 1")
+    assert "Traceback" not in proc.stderr

@@ -1,0 +1,102 @@
+import numpy as np
+import pytest
+
+from safetrack.design import (
+    check_assumption_1,
+    design_output_regulator,
+    lipschitz_constant,
+    solve_regulator_equations,
+)
+from safetrack.errors import AssumptionViolatedError, DesignError, InvalidParameterError
+from safetrack.plant import omni_lti_system
+from safetrack.system import LTISystem
+
+
+def test_paper_constants_give_x_ct_u_zero_and_l(paper_design):
+    C = omni_lti_system().C
+    np.testing.assert_allclose(paper_design.X, C.T, atol=1e-12)
+    np.testing.assert_allclose(paper_design.U, 0.0, atol=1e-12)
+    assert round(paper_design.lipschitz, 4) == 0.9403
+
+
+def test_lipschitz_constant_hand_case():
+    # P = diag(4, 1), C = [1, 0]: ‖Δy‖ = |Δx1| <= ½ · 2|Δx1| <= ½ ‖Δx‖_P  →  L = 1/2.
+    assert lipschitz_constant(np.diag([4.0, 1.0]), np.array([[1.0, 0.0]])) == pytest.approx(0.5)
+    # C = [0, 1]: L = 1.
+    assert lipschitz_constant(np.diag([4.0, 1.0]), np.array([[0.0, 1.0]])) == pytest.approx(1.0)
+
+
+def test_lipschitz_bound_holds_on_random_pairs(paper_design):
+    rng = np.random.default_rng(0)
+    C, P, L = paper_design.system.C, paper_design.P, paper_design.lipschitz
+    for _ in range(200):
+        d = rng.normal(size=6)
+        assert np.linalg.norm(C @ d) <= L * np.sqrt(d @ P @ d) + 1e-12
+
+
+def test_regulator_equations_satisfied_for_a_generic_system():
+    sys = LTISystem([[0, 1], [-2, -3]], [[0], [1]], [[1, 0]])
+    X, U = solve_regulator_equations(sys)
+    np.testing.assert_allclose(sys.A @ X + sys.B @ U, 0, atol=1e-12)
+    np.testing.assert_allclose(sys.C @ X, np.eye(1), atol=1e-12)
+    np.testing.assert_allclose(U, [[2.0]])  # x_g = [g, 0] needs u = 2g
+
+
+def test_not_stabilizable_is_named():
+    sys = LTISystem([[1.0, 0.0], [0.0, -1.0]], [[0.0], [1.0]], [[1.0, 1.0]])
+    with pytest.raises(AssumptionViolatedError, match="not stabilizable"):
+        check_assumption_1(sys)
+
+
+def test_rank_condition_failure_is_named():
+    # Velocity output of a double integrator: a zero at s = 0 makes (7) fail.
+    sys = LTISystem([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], [[0.0, 1.0]])
+    with pytest.raises(AssumptionViolatedError, match=r"rank .* = 2, eq. \(7\) needs n \+ m = 3"):
+        check_assumption_1(sys)
+
+
+def test_non_hurwitz_gain_rejected():
+    with pytest.raises(DesignError, match="K: A \\+ BK is not Hurwitz"):
+        design_output_regulator(omni_lti_system(), K=np.kron(np.eye(3), [[1.0, 1.0]]))
+
+
+def test_p_not_positive_definite_rejected():
+    from safetrack.plant import PAPER_GAIN
+
+    with pytest.raises(DesignError, match="P: must be positive definite"):
+        design_output_regulator(omni_lti_system(), K=PAPER_GAIN, P=-np.eye(6))
+
+
+def test_p_failing_lyapunov_inequality_rejected():
+    from safetrack.plant import PAPER_GAIN
+
+    with pytest.raises(DesignError, match="Lyapunov inequality"):
+        design_output_regulator(omni_lti_system(), K=PAPER_GAIN, P=np.diag([1.0, 100.0] * 3))
+
+
+def test_lqr_and_lyapunov_design():
+    sys = omni_lti_system()
+    design = design_output_regulator(sys, Q=2 * np.eye(6))
+    assert np.max(np.linalg.eigvals(design.closed_loop).real) < 0
+    A_cl = design.closed_loop
+    np.testing.assert_allclose(A_cl.T @ design.P + design.P @ A_cl, -2 * np.eye(6), atol=1e-9)
+    # LQR with identity weights on a double integrator: K = -[1, √3].
+    np.testing.assert_allclose(design.K[0, :2], [-1.0, -np.sqrt(3.0)], atol=1e-9)
+
+
+def test_lti_system_validation_messages():
+    with pytest.raises(InvalidParameterError, match="A: has NaN or infinite entries"):
+        LTISystem([[np.nan]], [[1.0]], [[1.0]])
+    with pytest.raises(InvalidParameterError, match=r"B: has shape \(3, 1\), expected \(2, \*\)"):
+        LTISystem(np.eye(2), np.ones((3, 1)), np.ones((1, 2)))
+    with pytest.raises(InvalidParameterError, match="A: must be square"):
+        LTISystem(np.ones((2, 3)), np.ones((2, 1)), np.ones((1, 3)))
+
+
+def test_from_python_control_statespace():
+    control = pytest.importorskip("control")
+    ss = control.ss([[0, 1], [0, 0]], [[0], [1]], [[1, 0]], [[0]])
+    sys = LTISystem.from_statespace(ss)
+    np.testing.assert_array_equal(sys.A, [[0, 1], [0, 0]])
+    with pytest.raises(InvalidParameterError, match="sys.D: must be zero"):
+        LTISystem.from_statespace(control.ss([[0]], [[1]], [[1]], [[1]]))

@@ -1,0 +1,127 @@
+import dataclasses
+
+import numpy as np
+import pytest
+
+from safetrack.errors import InvalidParameterError
+from safetrack.governor import Status
+from safetrack.scenario import build, parse_scenario
+from safetrack.simulator import SimulationConfig, simulate
+
+
+def test_fig3_reaches_goal_safely(fig3_run):
+    """Theorem 2 on the built-in Fig. 3 scenario: goal reached, ΔE >= 0, true clearance >= 0."""
+    loop, result = fig3_run
+    tr = result.trajectory
+    assert result.reached_goal
+    assert np.all(tr["delta_e"] >= 0)
+    assert np.all(tr["true_clearance"] >= 0)
+    np.testing.assert_allclose(tr["y"][-1], loop.reference.goal, atol=0.1)
+    assert tr["status"][-1] == Status.GOAL_REACHED
+    # ΔE is eq. (10) of the recorded terms, and the safe-zone radius is eq. (14).
+    L = loop.design.lipschitz
+    np.testing.assert_allclose(tr["delta_e"], tr["distance"] ** 2 - L**2 * tr["lyapunov"])
+    np.testing.assert_allclose(tr["radius"], np.sqrt(np.maximum(tr["delta_e"], 0) / 1.001))
+
+
+def test_record_has_every_field(fig3_run):
+    _, result = fig3_run
+    tr = result.trajectory
+    n = result.steps
+    for key in ("t", "delta_e", "distance", "lyapunov", "radius", "true_clearance", "status"):
+        assert tr[key].shape == (n,)
+    assert tr["x"].shape == (n, 6)
+    for key in ("y", "g", "g_bar"):
+        assert tr[key].shape == (n, 3)
+
+
+def test_same_scenario_same_result_bit_for_bit():
+    data = {
+        "world": {"circles": [{"center": [4.0, 0.8], "radius": 0.5}]},
+        "start": [0, 0, 0],
+        "path": [[0, 0, 0], [8, 0, 0]],
+        "simulation": {"t_max": 5.0},
+    }
+    runs = [simulate(*build(parse_scenario(data))) for _ in range(2)]
+    for key in runs[0].trajectory:
+        np.testing.assert_array_equal(runs[0].trajectory[key], runs[1].trajectory[key])
+
+
+TIGHT = {
+    "world": {
+        "circles": [
+            {"center": [5.0, 1.0], "radius": 0.9},
+            {"center": [10.0, -1.0], "radius": 0.9},
+        ]
+    },
+    "start": [0, 0, 0],
+    "path": [[0, 0, 0], [15, 0, 0]],
+}
+
+
+@pytest.mark.parametrize("dt", [0.3, 0.5])
+def test_coarse_period_keeps_delta_e_nonnegative_with_guard(dt):
+    scenario = parse_scenario(
+        {**TIGHT, "governor": {"k_g": 10.0}, "simulation": {"dt": dt, "t_max": 60.0}}
+    )
+    result = simulate(*build(scenario))
+    assert result.reached_goal
+    assert np.all(result.trajectory["delta_e"] >= 0)
+    assert np.all(result.trajectory["true_clearance"] >= 0)
+
+
+def test_coarse_period_without_guard_breaks_delta_e():
+    scenario = parse_scenario(
+        {
+            **TIGHT,
+            "governor": {"k_g": 10.0, "sampled_data_guard": False},
+            "simulation": {"dt": 0.3, "t_max": 60.0},
+        }
+    )
+    result = simulate(*build(scenario))
+    assert np.min(result.trajectory["delta_e"]) < 0
+
+
+def test_general_lti_system_with_lqr_design():
+    """A planar double integrator that is not the omni robot, K by LQR and P from Q."""
+    A = np.kron(np.eye(2), [[0.0, 1.0], [0.0, -0.5]])
+    B = np.kron(np.eye(2), [[0.0], [1.0]])
+    C = np.kron(np.eye(2), [[1.0, 0.0]])
+    data = {
+        "robot": {"model": "lti", "A": A.tolist(), "B": B.tolist(), "C": C.tolist()},
+        "controller": {"K": "lqr", "P": "lyapunov"},
+        "world": {"circles": [{"center": [3.0, 1.0], "radius": 0.6}]},
+        "start": [0, 0],
+        "path": [[0, 0], [3, 0], [6, 2]],
+        "simulation": {"t_max": 80.0},
+    }
+    result = simulate(*build(parse_scenario(data)))
+    assert result.reached_goal
+    assert np.all(result.trajectory["delta_e"] >= 0)
+    assert np.all(result.trajectory["true_clearance"] >= 0)
+
+
+def test_error_mid_run_keeps_record():
+    loop, x0 = build(parse_scenario({**TIGHT, "simulation": {"t_max": 5.0}}))
+
+    class Failing:
+        goal = loop.reference.goal
+        status = "test"
+        calls = 0
+
+        def update(self, t, g, obs):
+            self.calls += 1
+            if self.calls > 50:
+                raise RuntimeError("planner crashed")
+            return loop.reference.path
+
+    result = simulate(dataclasses.replace(loop, reference=Failing()), x0)
+    assert result.termination == "error"
+    assert result.steps == 50
+    assert "planner crashed" in result.incomplete_reason
+    assert result.summary()["complete"] is False
+
+
+def test_config_validation():
+    with pytest.raises(InvalidParameterError, match="simulation.dt: control period must be > 0"):
+        SimulationConfig(dt=0.0)
