@@ -109,6 +109,9 @@ def test_error_mid_run_keeps_record():
         status = "test"
         calls = 0
 
+        def begin(self):
+            return self
+
         def update(self, t, g, obs):
             self.calls += 1
             if self.calls > 50:

@@ -81,18 +81,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     write_trajectory(out / "trajectory.npz", result)
     write_summary(out / "summary.json", summary)
     if not args.no_figure and result.steps:
-        from safetrack.plotting import figure_run
+        from safetrack.plotting import figure_for_result
 
-        path = loop.reference.update(0.0, x0, None)
-        figure_run(
-            out / "figure.png",
-            result.trajectory,
-            loop.world,
-            path,
-            loop.design.lipschitz,
-            loop.governor.l,
-            scenario.simulation.snapshot_time,
-            title=scenario.name,
+        figure_for_result(
+            out / "figure.png", loop, result, scenario.simulation.snapshot_time, scenario.name
         )
     _print_summary(summary, out)
     if result.termination == "interrupted":

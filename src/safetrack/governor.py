@@ -21,6 +21,7 @@ class Status(IntEnum):
     TRACKING = 0
     HOLDING = 1
     GOAL_REACHED = 2
+    BLOCKED = 3  # holding because the planner finds no path to the goal on the map
 
 
 @dataclass(frozen=True)

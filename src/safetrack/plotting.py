@@ -13,11 +13,24 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.patches import Circle, Polygon
 
-from safetrack.world import World
+from safetrack.world import Obstacles, RasterWorld
 
 
-def draw_world(ax: Axes, world: World, color: str = "0.55") -> None:
-    """True obstacles: circles and polygons."""
+def draw_world(ax: Axes, world: Obstacles, color: str = "0.55") -> None:
+    """True obstacles: circles and polygons, or the occupied cells of a raster."""
+    if isinstance(world, RasterWorld):
+        x0, y0, x1, y1 = world.bounds
+        ax.imshow(
+            np.where(world.occupied.T, 0.55, 1.0),
+            origin="lower",
+            cmap="gray",
+            vmin=0,
+            vmax=1,
+            extent=(x0, x1, y0, y1),
+            interpolation="nearest",
+            zorder=0,
+        )
+        return
     for c, r in zip(world.circle_centers, world.circle_radii, strict=True):
         ax.add_patch(Circle(c, r, color=color, zorder=1))
     for poly in world.polygons:
@@ -35,7 +48,7 @@ def snapshot_index(t: np.ndarray, snapshot_time: float | None) -> int:
     return int(np.argmin(np.abs(t - snapshot_time)))
 
 
-def _frame(ax: Axes, world: World, title: str) -> None:
+def _frame(ax: Axes, world: Obstacles, title: str) -> None:
     xmin, ymin, xmax, ymax = world.bounds
     ax.set_xlim(xmin, xmax)
     ax.set_ylim(ymin, ymax)
@@ -84,7 +97,7 @@ def draw_energy(ax: Axes, tr: dict[str, np.ndarray], lipschitz: float) -> None:
 def figure_run(
     out: Path,
     tr: dict[str, np.ndarray],
-    world: World,
+    world: Obstacles,
     path: np.ndarray,
     lipschitz: float,
     l: float,
@@ -114,7 +127,7 @@ def figure_run(
     ax1.legend(loc="lower left", fontsize=7)
     if grid is not None:
         ax2 = fig.add_subplot(gs[0, 2])
-        occ = grid["occupied"].astype(float) + 0.5 * grid["inflated"].astype(float)
+        occ = (grid["state"] == 1).astype(float) + 0.45 * grid["inflated"].astype(float)
         ax2.imshow(
             np.minimum(occ, 1.0).T,
             origin="lower",
@@ -125,10 +138,67 @@ def figure_run(
             interpolation="nearest",
         )
         ax2.plot(tr["y"][:, 0], tr["y"][:, 1], color="green", lw=1)
-        _frame(ax2, world, f"occupancy grid ({grid['resolution']} m/cell, inflated)")
+        ax2.plot(path[:, 0], path[:, 1], "-", color="tab:blue", lw=1)
+        _frame(ax2, world, f"occupancy grid ({grid['resolution']} m/cell; gray: inflated)")
     ax3 = fig.add_subplot(gs[1, :])
     draw_energy(ax3, tr, lipschitz)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)
+
+
+def plan_at(arrays: dict[str, np.ndarray], t: float) -> np.ndarray | None:
+    """The reference path in force at time t, from a run's plan history (None if none)."""
+    times = arrays.get("plan_times")
+    if times is None or len(times) == 0:
+        return None
+    i = int(np.searchsorted(times, t, side="right")) - 1
+    if i < 0:
+        return None
+    starts = arrays["plan_starts"]
+    end = starts[i + 1] if i + 1 < len(starts) else len(arrays["plan_points"])
+    return arrays["plan_points"][starts[i] : end]
+
+
+def figure_for_result(
+    out: Path, loop: Any, result: Any, snapshot_time: float | None, title: str
+) -> None:
+    """The run figure: Fig. 3 style for a fixed path, Fig. 4 style (hits, grid) with a planner."""
+    tr = result.trajectory
+    k = snapshot_index(tr["t"], snapshot_time)
+    arrays = result.arrays
+    grid = None
+    hits = None
+    snapshot_path = plan_at(arrays, float(tr["t"][k]))
+    if "map_state" in arrays:
+        state = arrays["map_state"]
+        x0, y0 = arrays["map_origin"]
+        res = float(arrays["map_resolution"])
+        grid = {
+            "state": state,
+            "inflated": arrays["map_inflated"],
+            "resolution": res,
+            "extent": (x0, x0 + state.shape[0] * res, y0, y0 + state.shape[1] * res),
+        }
+    observation = loop.sensor.sense(tr["y"][k, :2], k)
+    if observation is not None and hasattr(observation, "hits"):
+        hits = observation.hits
+    if hasattr(loop.reference, "path"):
+        path = loop.reference.path
+    else:
+        final = plan_at(arrays, float(tr["t"][-1]))
+        path = final if final is not None else tr["g"]
+    figure_run(
+        out,
+        tr,
+        loop.world,
+        path,
+        loop.design.lipschitz,
+        loop.governor.l,
+        snapshot_time,
+        title=title,
+        hits=hits,
+        grid=grid,
+        snapshot_path=snapshot_path,
+    )

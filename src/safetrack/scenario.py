@@ -17,6 +17,9 @@ from safetrack.barrier import constrained_coordinates, lyapunov_value, parameter
 from safetrack.design import RegulatorDesign, design_output_regulator
 from safetrack.errors import InvalidParameterError, ScenarioError
 from safetrack.governor import GovernorParams
+from safetrack.mapping.formats import load_world_file
+from safetrack.mapping.occupancy import GridParams
+from safetrack.planner.grid_planner import GridPlanner, GridPlannerParams
 from safetrack.planner.reference import FixedReference, validate_path
 from safetrack.plant import (
     PAPER_GAIN,
@@ -27,9 +30,10 @@ from safetrack.plant import (
     omni_lti_system,
 )
 from safetrack.sensor.distance import ExactDistanceSensor
+from safetrack.sensor.lidar import LidarDistanceSensor, LidarParams
 from safetrack.simulator import ClosedLoop, SimulationConfig
 from safetrack.system import LTISystem
-from safetrack.world import World
+from safetrack.world import Obstacles, World
 
 Matrix = list[list[float]]
 
@@ -104,9 +108,44 @@ class CircleConfig(_Strict):
 
 
 class WorldConfig(_Strict):
+    """Obstacles as shapes, or a map ``file`` (ROS map YAML, MovingAI .map, BARN .world, shapes
+    YAML), relative to the scenario file. ``resolution`` is for MovingAI grids [m/cell]."""
+
     circles: list[CircleConfig] = []
     polygons: list[list[tuple[float, float]]] = []
     bounds: tuple[float, float, float, float] | None = None
+    file: str | None = None
+    resolution: float | None = Field(None, gt=0)
+
+
+class SensingConfig(_Strict):
+    """``exact``: the true distance d_s (a known world); ``lidar``: a simulated 2-D lidar at y
+    with range β = governor.beta (an unknown world)."""
+
+    type: Literal["exact", "lidar"] = "exact"
+    n_beams: int = Field(360, ge=1)
+    fov_deg: float = Field(360.0, gt=0, le=360)
+    angle_min_deg: float = 0.0
+    noise_std: float = Field(0.0, ge=0)
+    dropout: float = Field(0.0, ge=0, lt=1)
+    seed: int = 0
+    margin: float = Field(0.0, ge=0)
+
+
+class MappingConfig(_Strict):
+    resolution: float = Field(0.5, gt=0)
+    inflation: float = Field(0.5, ge=0)
+    clear_free: bool = False
+    bounds: tuple[float, float, float, float] | None = None
+
+
+class PlannerConfig(_Strict):
+    """``fixed``: follow ``path``; ``astar``: replan on the occupancy grid to ``goal``."""
+
+    type: Literal["fixed", "astar"] = "fixed"
+    replan_period: float = Field(1.0, gt=0)
+    backend: Literal["numba", "pyastar2d"] = "numba"
+    inflation_cost: float = Field(10.0, ge=0)
 
 
 class SimulationSettings(_Strict):
@@ -115,6 +154,7 @@ class SimulationSettings(_Strict):
     substeps: int = Field(4, ge=1)
     goal_tolerance: float = Field(0.1, gt=0)
     snapshot_time: float | None = None
+    stop_on_collision: bool = False
 
 
 class Scenario(_Strict):
@@ -126,10 +166,16 @@ class Scenario(_Strict):
     controller: ControllerConfig = ControllerConfig()
     governor: GovernorConfig = GovernorConfig()
     world: WorldConfig = WorldConfig()
+    sensing: SensingConfig = SensingConfig()
+    mapping: MappingConfig = MappingConfig()
+    planner: PlannerConfig = PlannerConfig()
     start: list[float]
     initial_state: list[float] | None = None
-    path: list[list[float]]
+    path: list[list[float]] | None = None
+    goal: list[float] | None = None
     simulation: SimulationSettings = SimulationSettings()
+    #: Folder that relative file names in the scenario are resolved against.
+    base_dir: str | None = Field(None, exclude=True)
 
 
 def _format_validation_error(exc: ValidationError, source: str) -> ScenarioError:
@@ -170,6 +216,8 @@ def load_scenario(path: str | Path) -> Scenario:
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or "malformed YAML"
         raise ScenarioError(str(p), f"malformed YAML{where}: {problem}", None, "") from None
+    if isinstance(data, dict) and "base_dir" not in data:
+        data = {**data, "base_dir": str(p.resolve().parent)}
     return parse_scenario(data, p.name)
 
 
@@ -262,12 +310,26 @@ def build_design(system: LTISystem, controller: ControllerConfig, model: str) ->
         ) from None
 
 
-def build_world(world: WorldConfig) -> World:
+def build_world(world: WorldConfig, base_dir: str | None = None) -> Obstacles:
+    """The true obstacles: shapes, or the map file (shapes given too are an error)."""
+    if world.file is not None:
+        if world.circles or world.polygons:
+            raise ScenarioError(
+                "world.file", "cannot be combined with circles/polygons", None, "use one"
+            )
+        path = Path(world.file)
+        if not path.is_absolute() and base_dir is not None:
+            path = Path(base_dir) / path
+        return load_world_file(path, world.resolution)
     return World.from_shapes(
         circles=[(c.center, c.radius) for c in world.circles],
         polygons=world.polygons,
         bounds=world.bounds,
     )
+
+
+def _rewrap(exc: InvalidParameterError) -> ScenarioError:
+    return ScenarioError(exc.field, exc.problem, exc.value, exc.fix)
 
 
 def build(scenario: Scenario) -> tuple[ClosedLoop, np.ndarray]:
@@ -293,31 +355,33 @@ def build(scenario: Scenario) -> tuple[ClosedLoop, np.ndarray]:
     if start.shape != (m,):
         raise ScenarioError("start", f"must have {m} coordinates", scenario.start, "")
     try:
-        path = validate_path(scenario.path, m)
+        world = build_world(scenario.world, scenario.base_dir)
+    except ScenarioError:
+        raise
     except InvalidParameterError as exc:
-        raise ScenarioError(exc.field, exc.problem, exc.value, exc.fix) from None
-    if np.linalg.norm(path[0] - start) > 1e-9:
-        raise ScenarioError(
-            "path",
-            f"must start at the start {start.tolist()} (Problem 1: r(0) = y(t0))",
-            path[0].tolist(),
-            "make the first waypoint equal to start",
-        )
-    try:
-        world = build_world(scenario.world)
-    except InvalidParameterError as exc:
-        raise ScenarioError(exc.field, exc.problem, exc.value, exc.fix) from None
+        raise _rewrap(exc) from None
     gov = scenario.governor
     params = GovernorParams(gov.l, gov.k_g, gov.beta, gov.sampled_data_guard)
     footprint = scenario.robot.footprint_radius
-    clearance = float(world.clearance(constrained_coordinates(start, m1), footprint))
-    if not world.is_empty and clearance <= 0:
-        raise ScenarioError(
-            "start",
-            f"is in collision (clearance {clearance:.3g} m)",
-            scenario.start,
-            "move the start into free space",
-        )
+    reference = _build_reference(scenario, start, m, m1, world)
+    goal = reference.goal
+    if not world.is_empty:
+        clearance = float(world.clearance(constrained_coordinates(start, m1), footprint))
+        if clearance <= 0:
+            raise ScenarioError(
+                "start",
+                f"is in collision (clearance {clearance:.3g} m)",
+                scenario.start,
+                "move the start into free space",
+            )
+        goal_clearance = float(world.clearance(constrained_coordinates(goal, m1), footprint))
+        if goal_clearance <= 0:
+            raise ScenarioError(
+                "goal",
+                f"is inside an obstacle (clearance {goal_clearance:.3g} m)",
+                np.asarray(goal).tolist(),
+                "move the goal into free space",
+            )
     sim = scenario.simulation
     config = SimulationConfig(
         dt=sim.dt,
@@ -326,8 +390,9 @@ def build(scenario: Scenario) -> tuple[ClosedLoop, np.ndarray]:
         goal_tolerance=sim.goal_tolerance,
         n_constrained=m1,
         footprint_radius=footprint,
+        stop_on_collision=sim.stop_on_collision,
     )
-    sensor = ExactDistanceSensor(world, gov.beta, footprint)
+    sensor = _build_sensor(scenario, world)
     x0 = design.X @ start
     if scenario.initial_state is not None:
         x0 = np.array(scenario.initial_state, dtype=float)
@@ -342,7 +407,7 @@ def build(scenario: Scenario) -> tuple[ClosedLoop, np.ndarray]:
                 None,
                 "make C·initial_state equal start (eq. 17: g0 = y(t0))",
             )
-    d0 = sensor.distance(sensor.sense(start[:m1]), start[:m1])
+    d0 = sensor.distance(sensor.sense(start[:m1], 0), start[:m1])
     V0 = lyapunov_value(x0, start, design.X, design.P)
     de0 = float(parameterized_barrier(d0, V0, design.lipschitz))
     if not de0 > 0:
@@ -352,5 +417,85 @@ def build(scenario: Scenario) -> tuple[ClosedLoop, np.ndarray]:
             None,
             "start slower or further from obstacles",
         )
-    loop = ClosedLoop(plant, design, params, sensor, FixedReference(path), config, world)
+    loop = ClosedLoop(plant, design, params, sensor, reference, config, world)
     return loop, x0
+
+
+def _build_reference(
+    scenario: Scenario, start: np.ndarray, m: int, m1: int, world: Obstacles
+) -> FixedReference | GridPlanner:
+    planner = scenario.planner
+    if planner.type == "fixed":
+        if scenario.path is None:
+            raise ScenarioError(
+                "path",
+                "is required with planner type 'fixed'",
+                None,
+                "give the reference path, or set planner.type: astar and a goal",
+            )
+        try:
+            path = validate_path(scenario.path, m)
+        except InvalidParameterError as exc:
+            raise _rewrap(exc) from None
+        if np.linalg.norm(path[0] - start) > 1e-9:
+            raise ScenarioError(
+                "path",
+                f"must start at the start {start.tolist()} (Problem 1: r(0) = y(t0))",
+                path[0].tolist(),
+                "make the first waypoint equal to start",
+            )
+        if scenario.goal is not None and np.linalg.norm(path[-1] - scenario.goal) > 1e-9:
+            raise ScenarioError("goal", "must be the last waypoint of path", scenario.goal, "")
+        return FixedReference(path)
+    if scenario.goal is None:
+        if scenario.path is None:
+            raise ScenarioError("goal", "is required with planner type 'astar'", None, "add it")
+        goal = np.array(scenario.path[-1], dtype=float)
+    else:
+        goal = np.array(scenario.goal, dtype=float)
+    if goal.shape != (m,) or not np.all(np.isfinite(goal)):
+        raise ScenarioError("goal", f"must have {m} finite coordinates", scenario.goal, "")
+    mapping = scenario.mapping
+    bounds = mapping.bounds or _padded_bounds(world.bounds, start, goal)
+    try:
+        grid = GridParams(
+            mapping.resolution,
+            mapping.inflation,
+            scenario.robot.footprint_radius,
+            mapping.clear_free,
+        )
+        params = GridPlannerParams(planner.replan_period, planner.backend, planner.inflation_cost)
+    except InvalidParameterError as exc:
+        raise _rewrap(exc) from None
+    return GridPlanner(goal, bounds, grid, params, m1)
+
+
+def _padded_bounds(
+    bounds: tuple[float, float, float, float], start: np.ndarray, goal: np.ndarray
+) -> tuple[float, float, float, float]:
+    xmin = min(bounds[0], start[0], goal[0]) - 2.0
+    ymin = min(bounds[1], start[1], goal[1]) - 2.0
+    xmax = max(bounds[2], start[0], goal[0]) + 2.0
+    ymax = max(bounds[3], start[1], goal[1]) + 2.0
+    return (xmin, ymin, xmax, ymax)
+
+
+def _build_sensor(scenario: Scenario, world: Obstacles) -> Any:
+    sensing = scenario.sensing
+    beta = scenario.governor.beta
+    footprint = scenario.robot.footprint_radius
+    if sensing.type == "exact":
+        return ExactDistanceSensor(world, beta, footprint)
+    try:
+        lidar = LidarParams(
+            n_beams=sensing.n_beams,
+            fov=math.radians(sensing.fov_deg),
+            angle_min=math.radians(sensing.angle_min_deg),
+            max_range=beta,
+            noise_std=sensing.noise_std,
+            dropout=sensing.dropout,
+            seed=sensing.seed,
+        )
+    except InvalidParameterError as exc:
+        raise _rewrap(exc) from None
+    return LidarDistanceSensor(world, lidar, footprint, sensing.margin)

@@ -26,7 +26,7 @@ from safetrack.governor import GovernorParams, Status, governor_decision, path_a
 from safetrack.planner.reference import ReferenceSource
 from safetrack.plant.base import Plant
 from safetrack.sensor.distance import DistanceSensor
-from safetrack.world import World
+from safetrack.world import Obstacles
 
 log = logging.getLogger(__name__)
 
@@ -43,7 +43,7 @@ RECORD_FIELDS: dict[str, str] = {
     "lyapunov": "V(x; g), eq. (8)",
     "radius": "local safe zone radius √(ΔE/l), eq. (14)",
     "true_clearance": "least true clearance of y over the period that starts at the sample",
-    "status": "0 tracking, 1 holding, 2 goal reached",
+    "status": "0 tracking, 1 holding, 2 goal reached, 3 blocked (no path on the map)",
 }
 
 
@@ -57,6 +57,7 @@ class SimulationConfig:
     goal_tolerance: float = 0.1
     n_constrained: int = 2
     footprint_radius: float = 0.0
+    stop_on_collision: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt) and self.dt > 0):
@@ -87,15 +88,16 @@ class ClosedLoop:
     sensor: DistanceSensor
     reference: ReferenceSource
     config: SimulationConfig = field(default_factory=SimulationConfig)
-    world: World | None = None
+    world: Obstacles | None = None
 
 
 @dataclass
 class SimulationResult:
     """The per-step record and how the run ended.
 
-    ``termination`` is one of ``goal_reached``, ``timeout``, ``interrupted``, ``error``; the last
-    two mark the record as incomplete, with the reason in ``incomplete_reason``.
+    ``termination`` is one of ``goal_reached``, ``timeout``, ``collision`` (only with
+    ``stop_on_collision``), ``interrupted``, ``error``; the last two mark the record as
+    incomplete, with the reason in ``incomplete_reason``.
     """
 
     trajectory: dict[str, np.ndarray]
@@ -171,6 +173,7 @@ def simulate(
     x = np.array(x0, dtype=float)
     g = C @ x if g0 is None else np.array(g0, dtype=float)
     rec = _Recorder()
+    reference = loop.reference.begin()
     advance = loop.plant.period_integrator(design, loop.governor.k_g, cfg.dt, cfg.substeps)
     n_steps = math.ceil(cfg.t_max / cfg.dt - 1e-9)
     termination, reason, time_to_goal = "timeout", None, None
@@ -183,13 +186,13 @@ def simulate(
             t = k * cfg.dt
             y = C @ x
             position = constrained_coordinates(y, m1)
-            observation = loop.sensor.sense(position)
-            path = loop.reference.update(t, g, observation)
+            observation = loop.sensor.sense(position, k)
+            path = reference.update(t, g, observation)
             if path is not last_path:
                 last_path, arc = path, path_arc_lengths(path)
             distance = loop.sensor.distance(observation, constrained_coordinates(g, m1))
             V = float(lyapunov_value(x, g, design.X, design.P))
-            goal = loop.reference.goal
+            goal = reference.goal
             at_goal = (
                 np.linalg.norm(y - goal) <= cfg.goal_tolerance
                 and np.linalg.norm(g - goal) <= cfg.goal_tolerance
@@ -198,6 +201,8 @@ def simulate(
                 path, g, distance, V, design.lipschitz, design.x_gain, loop.governor, cfg.dt, arc
             )
             status = Status.GOAL_REACHED if at_goal else decision.status
+            if status == Status.HOLDING and reference.status == "blocked":
+                status = Status.BLOCKED
             row = dict(
                 t=t,
                 x=x,
@@ -219,8 +224,12 @@ def simulate(
                 break
             x_next, g_next, outputs = advance(x, g, decision.g_bar)
             sub_positions = np.vstack([position, constrained_coordinates(outputs, m1)])
-            rec.add(true_clearance=_clearance(loop, cfg, sub_positions), **row)
+            clearance = _clearance(loop, cfg, sub_positions)
+            rec.add(true_clearance=clearance, **row)
             x, g = x_next, g_next
+            if cfg.stop_on_collision and clearance < 0:
+                termination = "collision"
+                break
             if not np.all(np.isfinite(x)):
                 raise FloatingPointError(f"the plant state diverged at t = {t:.3f} s")
             if on_step is not None:
@@ -232,7 +241,12 @@ def simulate(
         termination, reason = "error", f"{type(exc).__name__} at step {k}: {exc}"
         log.error("run failed at step %d: %s", k, exc)
     wall = time.perf_counter() - started
-    return SimulationResult(rec.arrays(), termination, time_to_goal, wall, reason)
+    result = SimulationResult(rec.arrays(), termination, time_to_goal, wall, reason)
+    if hasattr(reference, "report"):
+        result.extras.update(reference.report())
+    if hasattr(reference, "arrays"):
+        result.arrays.update(reference.arrays())
+    return result
 
 
 def _clearance(loop: ClosedLoop, cfg: SimulationConfig, positions: np.ndarray) -> float:

@@ -5,14 +5,17 @@ This is the ground truth: sensors measure it, the audit checks clearance against
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numba
 import numpy as np
 import shapely
+from scipy.spatial import cKDTree
 
 from safetrack.errors import InvalidParameterError
+from safetrack.raycast import cast_grid, cast_shapes
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,6 +62,7 @@ class World:
         object.__setattr__(self, "polygons", tuple(self.polygons))
         object.__setattr__(self, "_union", union)
         object.__setattr__(self, "_boundary", boundary)
+        object.__setattr__(self, "edges", _polygon_edges(self.polygons))
         if self.bounds is None:
             object.__setattr__(self, "bounds", self._default_bounds())
 
@@ -107,6 +111,22 @@ class World:
             signed = _combine_signed(signed, np.where(inside, -d_b, d_b))
         return signed.reshape(pts.shape[:-1])
 
+    def raycast(
+        self, origin: np.ndarray, angle_min: float, step: float, n: int, max_range: float
+    ) -> np.ndarray:
+        """Exact ranges of n beams (angles angle_min + j·step) to the obstacles; inf: no hit."""
+        return cast_shapes(
+            float(origin[0]),
+            float(origin[1]),
+            angle_min,
+            step,
+            n,
+            max_range,
+            self.circle_centers,
+            self.circle_radii,
+            self.edges,
+        )
+
     def clearance(self, points: np.ndarray, footprint_radius: float = 0.0) -> np.ndarray:
         """Signed distance minus a footprint radius: < 0 means a robot of that radius collides."""
         return self.signed_distance(points) - footprint_radius
@@ -141,3 +161,108 @@ def _combine_signed(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Signed distance to the union of two obstacle sets (inside wins; depth as documented)."""
     both_out = (a >= 0) & (b >= 0)
     return np.where(both_out, np.minimum(a, b), np.minimum(np.minimum(a, 0), np.minimum(b, 0)))
+
+
+def _polygon_edges(polygons: tuple[shapely.Polygon, ...]) -> np.ndarray:
+    """All boundary edges (exterior and holes) as (E, 4) rows (ax, ay, bx, by)."""
+    rows = []
+    for poly in polygons:
+        for ring in (poly.exterior, *poly.interiors):
+            xy = np.asarray(ring.coords, dtype=float)
+            rows.append(np.hstack([xy[:-1], xy[1:]]))
+    return np.ascontiguousarray(np.vstack(rows)) if rows else np.zeros((0, 4))
+
+
+@dataclass(frozen=True, eq=False)
+class RasterWorld:
+    """Obstacles given as occupied cells of a raster (ROS maps, MovingAI grids).
+
+    ``occupied[ix, iy]`` is cell [x0 + ix·res, x0 + (ix+1)·res) × [y0 + iy·res, …); the true
+    obstacle set is the union of the occupied squares. Distances are exact outside (nearest
+    occupied cells from a KD-tree of cell centres, then the exact point-to-square distance).
+    """
+
+    occupied: np.ndarray
+    origin: tuple[float, float] = (0.0, 0.0)
+    resolution: float = 1.0
+
+    def __post_init__(self) -> None:
+        occ = np.ascontiguousarray(np.asarray(self.occupied, dtype=bool))
+        if occ.ndim != 2 or occ.size == 0:
+            raise InvalidParameterError("map", "must be a non-empty 2-D raster", occ.shape, "")
+        if not (math.isfinite(self.resolution) and self.resolution > 0):
+            raise InvalidParameterError("map.resolution", "must be > 0", self.resolution, "")
+        object.__setattr__(self, "occupied", occ)
+        centers = (np.argwhere(occ) + 0.5) * self.resolution + np.asarray(self.origin)
+        object.__setattr__(self, "_centers", centers)
+        object.__setattr__(self, "_tree", cKDTree(centers) if len(centers) else None)
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        x0, y0 = self.origin
+        nx, ny = self.occupied.shape
+        return (x0, y0, x0 + nx * self.resolution, y0 + ny * self.resolution)
+
+    @property
+    def is_empty(self) -> bool:
+        return self._tree is None
+
+    def _cell_of(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        idx = np.floor((flat - np.asarray(self.origin)) / self.resolution).astype(np.int64)
+        nx, ny = self.occupied.shape
+        inside = (idx[:, 0] >= 0) & (idx[:, 0] < nx) & (idx[:, 1] >= 0) & (idx[:, 1] < ny)
+        occ = np.zeros(len(flat), dtype=bool)
+        occ[inside] = self.occupied[idx[inside, 0], idx[inside, 1]]
+        return idx, occ
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        """Exact distance to the occupied squares outside them; inside, minus the distance to
+        the cell's own boundary (a lower bound on the depth)."""
+        pts = np.asarray(points, dtype=float)
+        flat = pts.reshape(-1, 2)
+        if self._tree is None:
+            return np.full(pts.shape[:-1], np.inf)
+        half = 0.5 * self.resolution
+        nearest, _ = self._tree.query(flat)
+        out = np.empty(len(flat))
+        for i, p in enumerate(flat):
+            # Any square whose centre is within nearest + half-diagonal may be the closest one.
+            cand = self._tree.query_ball_point(p, nearest[i] + half * math.sqrt(2.0) + 1e-12)
+            c = self._centers[cand]
+            dx = np.maximum(np.abs(p[0] - c[:, 0]) - half, 0.0)
+            dy = np.maximum(np.abs(p[1] - c[:, 1]) - half, 0.0)
+            out[i] = np.sqrt(dx * dx + dy * dy).min()
+        idx, occ = self._cell_of(flat)
+        if np.any(occ):
+            lo = idx[occ] * self.resolution + np.asarray(self.origin)
+            rel = flat[occ] - lo
+            depth = np.minimum(rel, self.resolution - rel).min(axis=1)
+            out[occ] = -depth
+        return out.reshape(pts.shape[:-1])
+
+    def clearance(self, points: np.ndarray, footprint_radius: float = 0.0) -> np.ndarray:
+        return self.signed_distance(points) - footprint_radius
+
+    def collides(self, points: np.ndarray, footprint_radius: float = 0.0) -> np.ndarray:
+        return self.clearance(points, footprint_radius) < 0
+
+    def raycast(
+        self, origin: np.ndarray, angle_min: float, step: float, n: int, max_range: float
+    ) -> np.ndarray:
+        """Ranges of n beams by grid traversal; inf where nothing is hit within max_range."""
+        return cast_grid(
+            float(origin[0]),
+            float(origin[1]),
+            angle_min,
+            step,
+            n,
+            max_range,
+            self.occupied,
+            float(self.origin[0]),
+            float(self.origin[1]),
+            float(self.resolution),
+        )
+
+
+#: Anything the simulator can use as ground truth.
+Obstacles = World | RasterWorld

@@ -10,15 +10,22 @@ import numpy as np
 from safetrack.errors import InvalidParameterError
 
 
-class ReferenceSource(Protocol):
-    """Gives the reference path r (N, m) to use at time t, given the governor and the scan."""
+class ReferenceRun(Protocol):
+    """One run's reference: the path r (N, m) to use at time t, given the governor and scan.
+
+    ``status`` is "tracking", "fixed", "planning" or "blocked" (no path to the goal on the map).
+    """
 
     goal: np.ndarray
+    status: str
 
     def update(self, t: float, g: np.ndarray, observation: Any) -> np.ndarray: ...
 
-    @property
-    def status(self) -> str: ...
+
+class ReferenceSource(Protocol):
+    """Configuration of a reference; ``begin()`` makes the (possibly stateful) run object."""
+
+    def begin(self) -> ReferenceRun: ...
 
 
 def validate_path(path: Any, n_outputs: int, field: str = "path") -> np.ndarray:
@@ -57,6 +64,9 @@ class FixedReference:
     @property
     def status(self) -> str:
         return "fixed"
+
+    def begin(self) -> FixedReference:
+        return self
 
     def update(self, t: float, g: np.ndarray, observation: Any) -> np.ndarray:
         return self.path

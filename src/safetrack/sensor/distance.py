@@ -8,7 +8,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from safetrack.barrier import truncated_signed_distance
-from safetrack.world import World
+from safetrack.world import Obstacles
 
 
 class DistanceSensor(Protocol):
@@ -20,7 +20,7 @@ class DistanceSensor(Protocol):
 
     sensing_range: float
 
-    def sense(self, position: np.ndarray) -> Any: ...
+    def sense(self, position: np.ndarray, step: int = 0) -> Any: ...
 
     def distance(self, observation: Any, point: np.ndarray) -> float: ...
 
@@ -29,11 +29,11 @@ class DistanceSensor(Protocol):
 class ExactDistanceSensor:
     """A perfect distance sensor on a known world: d_s of eq. (2) minus the footprint radius."""
 
-    world: World
+    world: Obstacles
     sensing_range: float = 25.0
     footprint_radius: float = 0.0
 
-    def sense(self, position: np.ndarray) -> None:
+    def sense(self, position: np.ndarray, step: int = 0) -> None:
         return None
 
     def distance(self, observation: Any, point: np.ndarray) -> float:

@@ -1,0 +1,216 @@
+"""Map files usable in scenarios: ROS map_server (YAML + PGM/PNG), MovingAI ``.map`` grids,
+BARN Gazebo worlds (``.world`` SDF of cylinders), and shapes in YAML."""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from safetrack.errors import MapFormatError
+from safetrack.world import RasterWorld, World
+
+#: BARN challenge protocol (its run.py): start, heading, goal, success radius, time limit.
+BARN_START = (-2.25, 3.0)
+BARN_HEADING = math.pi / 2
+BARN_GOAL = (-2.25, 13.0)
+BARN_SUCCESS_RADIUS = 1.0
+BARN_TIME_LIMIT = 100.0
+BARN_CYLINDER_RADIUS = 0.075
+BARN_BOUNDS = (-5.0, 0.0, 0.5, 14.5)
+
+
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text()
+    except FileNotFoundError:
+        raise MapFormatError(str(path), "map file not found", None, "check the path") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MapFormatError(str(path), f"map file cannot be read ({exc})", None, "") from None
+
+
+def load_ros_map(path: str | Path) -> RasterWorld:
+    """A ROS map_server map: YAML with image, resolution, origin, negate, occupied_thresh,
+    free_thresh (trinary mode: a pixel is occupied when its occupancy probability
+    p = (255 - v)/255, or v/255 with negate, exceeds occupied_thresh)."""
+    p = Path(path)
+    try:
+        meta = yaml.safe_load(_read_text(p))
+    except yaml.YAMLError as exc:
+        raise MapFormatError(str(p), f"malformed YAML ({exc})", None, "") from None
+    if not isinstance(meta, dict):
+        raise MapFormatError(str(p), "must be a mapping", None, "")
+    for key in ("image", "resolution", "origin"):
+        if key not in meta:
+            raise MapFormatError(f"{p.name}: {key}", "is required in a ROS map YAML", None, "")
+    try:
+        resolution = float(meta["resolution"])
+        origin = [float(v) for v in meta["origin"]][:2]
+        negate = int(meta.get("negate", 0))
+        occupied_thresh = float(meta.get("occupied_thresh", 0.65))
+    except (TypeError, ValueError) as exc:
+        raise MapFormatError(str(p), f"bad value ({exc})", None, "") from None
+    if not resolution > 0:
+        raise MapFormatError(f"{p.name}: resolution", "must be > 0", resolution, "")
+    image_path = (p.parent / str(meta["image"])).resolve()
+    pixels = _read_image(image_path)
+    prob = pixels / 255.0 if negate else (255.0 - pixels) / 255.0
+    occupied_rows = prob > occupied_thresh
+    # Image row 0 is the top (largest y); the raster is indexed [ix, iy] from the origin.
+    occupied = np.ascontiguousarray(occupied_rows[::-1].T)
+    return RasterWorld(occupied, (origin[0], origin[1]), resolution)
+
+
+def _read_image(path: Path) -> np.ndarray:
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as img:
+            return np.asarray(img.convert("L"), dtype=float)
+    except FileNotFoundError:
+        raise MapFormatError(str(path), "map image not found", None, "check 'image:'") from None
+    except (UnidentifiedImageError, OSError) as exc:
+        raise MapFormatError(
+            str(path), f"map image is corrupt or unreadable ({exc})", None, ""
+        ) from None
+
+
+MOVINGAI_BLOCKED = set("@OTW")
+MOVINGAI_FREE = set(".GS")
+
+
+def load_movingai_map(
+    path: str | Path, resolution: float = 1.0, origin: tuple[float, float] = (0.0, 0.0)
+) -> RasterWorld:
+    """A MovingAI benchmark ``.map`` grid ('@', 'O', 'T', 'W' blocked; '.', 'G', 'S' free)."""
+    p = Path(path)
+    lines = _read_text(p).splitlines()
+    header: dict[str, str] = {}
+    i = 0
+    while i < len(lines) and lines[i].strip() != "map":
+        parts = lines[i].split()
+        if len(parts) == 2:
+            header[parts[0]] = parts[1]
+        i += 1
+    try:
+        height, width = int(header["height"]), int(header["width"])
+    except (KeyError, ValueError):
+        raise MapFormatError(
+            str(p), "MovingAI header needs 'height N' and 'width N' before 'map'", None, ""
+        ) from None
+    rows = lines[i + 1 : i + 1 + height]
+    if len(rows) != height or any(len(r) < width for r in rows):
+        raise MapFormatError(str(p), f"expected {height} rows of {width} cells", None, "")
+    chars = np.array([list(r[:width]) for r in rows])
+    unknown = set(np.unique(chars)) - MOVINGAI_BLOCKED - MOVINGAI_FREE
+    if unknown:
+        raise MapFormatError(str(p), f"unknown cell characters {sorted(unknown)}", None, "")
+    blocked = np.isin(chars, list(MOVINGAI_BLOCKED))
+    return RasterWorld(np.ascontiguousarray(blocked[::-1].T), origin, resolution)
+
+
+def load_barn_world(path: str | Path) -> World:
+    """Cylinders of a BARN Gazebo world: the first pose of each ``unit_cylinder`` model."""
+    p = Path(path)
+    try:
+        root = ET.fromstring(_read_text(p))
+    except ET.ParseError as exc:
+        raise MapFormatError(str(p), f"corrupt SDF/XML ({exc})", None, "") from None
+    centers: dict[str, tuple[float, float]] = {}
+    radii: dict[str, float] = {}
+    for model in root.iter("model"):
+        name = model.get("name", "")
+        if not name.startswith("unit_cylinder") or name in centers:
+            continue
+        pose = model.find("pose")
+        if pose is None or not pose.text:
+            continue
+        try:
+            x, y = (float(v) for v in pose.text.split()[:2])
+        except ValueError:
+            raise MapFormatError(str(p), f"bad pose for {name}", pose.text, "") from None
+        centers[name] = (x, y)
+        r = model.find(".//cylinder/radius")
+        radii[name] = float(r.text) if r is not None and r.text else BARN_CYLINDER_RADIUS
+    if not centers:
+        raise MapFormatError(str(p), "no unit_cylinder models found", None, "is this a BARN world?")
+    names = sorted(centers, key=lambda n: (len(n), n))
+    return World(
+        np.array([centers[n] for n in names]),
+        np.array([radii[n] for n in names]),
+        bounds=BARN_BOUNDS,
+    )
+
+
+def barn_reference_path(world_path: str | Path) -> np.ndarray | None:
+    """The challenge's reference path for world N (``path_files/path_N.npy`` beside it), in
+    world coordinates; None when there is no such file."""
+    p = Path(world_path)
+    stem = p.stem
+    if not stem.startswith("world_"):
+        return None
+    npy = p.parent / "path_files" / f"path_{stem.removeprefix('world_')}.npy"
+    if not npy.exists():
+        return None
+    cells = np.load(npy)
+    return np.column_stack([0.15 * cells[:, 0] - 4.575, 0.15 * cells[:, 1] + 5.075])
+
+
+def barn_score(success: bool, time_s: float | None, path_xy: np.ndarray | None) -> dict[str, Any]:
+    """The BARN navigation score: success · T*/clip(t, 2T*, 8T*), T* = L/(2 m/s), L the length
+    of start → reference path → goal (the straight start-goal distance without a path)."""
+    pts = [np.array(BARN_START)]
+    if path_xy is not None and len(path_xy):
+        pts.extend(path_xy)
+    pts.append(np.array(BARN_GOAL))
+    pts = np.vstack(pts)
+    length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+    t_star = length / 2.0
+    score = 0.0
+    if success and time_s is not None:
+        score = t_star / float(np.clip(time_s, 2 * t_star, 8 * t_star))
+    return {
+        "path_length": length,
+        "optimal_time": t_star,
+        "score": score,
+        "reference_path": "challenge" if path_xy is not None else "straight-line",
+    }
+
+
+def load_world_file(path: str | Path, resolution: float | None = None) -> World | RasterWorld:
+    """Any supported map file, by its ending."""
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix == ".world":
+        return load_barn_world(p)
+    if suffix == ".map":
+        return load_movingai_map(p, resolution or 1.0)
+    if suffix in (".yaml", ".yml"):
+        try:
+            meta = yaml.safe_load(_read_text(p))
+        except yaml.YAMLError as exc:
+            raise MapFormatError(str(p), f"malformed YAML ({exc})", None, "") from None
+        if isinstance(meta, dict) and "image" in meta:
+            return load_ros_map(p)
+        if isinstance(meta, dict) and ("circles" in meta or "polygons" in meta):
+            return World.from_shapes(
+                circles=[(c["center"], c["radius"]) for c in meta.get("circles", [])],
+                polygons=meta.get("polygons", []),
+                bounds=tuple(meta["bounds"]) if "bounds" in meta else None,
+            )
+        raise MapFormatError(
+            str(p),
+            "YAML is neither a ROS map (image: …) nor shapes (circles: / polygons:)",
+            None,
+            "",
+        )
+    raise MapFormatError(
+        str(p),
+        f"unknown map format '{suffix}'",
+        None,
+        "use .yaml (ROS or shapes), .map (MovingAI) or .world (BARN)",
+    )

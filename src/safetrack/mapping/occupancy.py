@@ -1,0 +1,162 @@
+"""Occupancy grid from lidar hits (§6: 0.5 m cells, 0.5 m inflation), inflated with
+scipy.ndimage.
+
+Cells are -1 unknown, 0 free, 1 occupied; unknown counts as free for planning. Occupied cells are
+never cleared (the worlds are static); the optional free-space clearing marks the unknown cells
+that beams passed through as free.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from scipy import ndimage
+
+from safetrack.errors import InvalidParameterError
+from safetrack.sensor.lidar import Scan
+
+UNKNOWN, FREE, OCCUPIED = -1, 0, 1
+
+
+@dataclass(frozen=True)
+class GridParams:
+    """Grid resolution [m/cell], planning inflation radius [m], the lethal radius [m] (robot
+    footprint: the robot centre may not enter), and whether beams clear unknown cells."""
+
+    resolution: float = 0.5
+    inflation: float = 0.5
+    lethal_radius: float = 0.0
+    clear_free: bool = False
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.resolution) and self.resolution > 0):
+            raise InvalidParameterError("mapping.resolution", "must be > 0", self.resolution, "")
+        if not self.inflation >= 0:
+            raise InvalidParameterError("mapping.inflation", "must be >= 0", self.inflation, "")
+        if not self.lethal_radius >= 0:
+            raise InvalidParameterError("mapping.lethal_radius", "must be >= 0", None, "")
+
+
+def disk(radius_cells: float) -> np.ndarray:
+    """Boolean disk structuring element of the given radius in cells."""
+    r = int(math.floor(radius_cells + 1e-9))
+    ii, jj = np.mgrid[-r : r + 1, -r : r + 1]
+    return ii * ii + jj * jj <= radius_cells * radius_cells + 1e-9
+
+
+def inflate(occupied: np.ndarray, radius: float, resolution: float) -> np.ndarray:
+    """Cells within ``radius`` of an occupied cell centre (scipy.ndimage binary dilation)."""
+    if radius <= 0:
+        return occupied.copy()
+    return ndimage.binary_dilation(occupied, structure=disk(radius / resolution))
+
+
+class OccupancyGrid:
+    """A growing occupancy grid over ``bounds`` (xmin, ymin, xmax, ymax). One per run."""
+
+    def __init__(self, params: GridParams, bounds: tuple[float, float, float, float]) -> None:
+        xmin, ymin, xmax, ymax = bounds
+        if not (xmax > xmin and ymax > ymin):
+            raise InvalidParameterError(
+                "mapping.bounds", "must have xmax > xmin, ymax > ymin", bounds, ""
+            )
+        self.params = params
+        self.origin = np.array([xmin, ymin], dtype=float)
+        res = params.resolution
+        self.shape = (int(math.ceil((xmax - xmin) / res)), int(math.ceil((ymax - ymin) / res)))
+        self.state = np.full(self.shape, UNKNOWN, dtype=np.int8)
+        self.lethal = np.zeros(self.shape, dtype=bool)
+        self.inflated = np.zeros(self.shape, dtype=bool)
+        self._lethal_disk = disk(params.lethal_radius / res)
+        self._inflation_disk = disk(max(params.inflation, params.lethal_radius) / res)
+
+    @property
+    def resolution(self) -> float:
+        return self.params.resolution
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        x0, y0 = self.origin
+        return (x0, x0 + self.shape[0] * self.resolution, y0, y0 + self.shape[1] * self.resolution)
+
+    def cells_of(self, points: np.ndarray) -> np.ndarray:
+        """Integer (ix, iy) of each point (k, 2); may lie outside the grid."""
+        return np.floor((np.asarray(points)[:, :2] - self.origin) / self.resolution).astype(
+            np.int64
+        )
+
+    def centers_of(self, cells: np.ndarray) -> np.ndarray:
+        return (np.asarray(cells, dtype=float) + 0.5) * self.resolution + self.origin
+
+    def in_grid(self, cells: np.ndarray) -> np.ndarray:
+        return (
+            (cells[:, 0] >= 0)
+            & (cells[:, 0] < self.shape[0])
+            & (cells[:, 1] >= 0)
+            & (cells[:, 1] < self.shape[1])
+        )
+
+    def integrate(self, scan: Scan) -> np.ndarray:
+        """Mark the scan's hit cells occupied (and clear beams if asked); returns the newly
+        occupied cells (k, 2)."""
+        if self.params.clear_free:
+            _clear_beams(
+                self.state,
+                scan.origin,
+                scan.angles,
+                scan.ranges,
+                scan.valid,
+                scan.max_range,
+                self.origin,
+                self.resolution,
+            )
+        cells = self.cells_of(scan.hits)
+        cells = cells[self.in_grid(cells)]
+        if len(cells) == 0:
+            return cells
+        new = cells[self.state[cells[:, 0], cells[:, 1]] != OCCUPIED]
+        if len(new) == 0:
+            return new
+        new = np.unique(new, axis=0)
+        self.state[new[:, 0], new[:, 1]] = OCCUPIED
+        self._dilate_around(new)
+        return new
+
+    def _dilate_around(self, new: np.ndarray) -> None:
+        # Dilation is local: re-dilate only the window the new cells can reach.
+        r = self._inflation_disk.shape[0] // 2
+        lo = np.maximum(new.min(axis=0) - 2 * r, 0)
+        hi = np.minimum(new.max(axis=0) + 2 * r + 1, self.shape)
+        window = (slice(lo[0], hi[0]), slice(lo[1], hi[1]))
+        occ = self.state[window] == OCCUPIED
+        self.inflated[window] |= ndimage.binary_dilation(occ, structure=self._inflation_disk)
+        self.lethal[window] |= ndimage.binary_dilation(occ, structure=self._lethal_disk)
+
+
+@numba.njit(cache=True)
+def _clear_beams(
+    state: np.ndarray,
+    origin: np.ndarray,
+    angles: np.ndarray,
+    ranges: np.ndarray,
+    valid: np.ndarray,
+    max_range: float,
+    grid_origin: np.ndarray,
+    res: float,
+) -> None:
+    nx, ny = state.shape
+    for j in range(angles.shape[0]):
+        if not valid[j]:
+            continue
+        r = min(ranges[j], max_range)
+        n_samples = int(r / (0.5 * res))
+        c, s = math.cos(angles[j]), math.sin(angles[j])
+        for i in range(n_samples):
+            t = i * 0.5 * res
+            ix = int(math.floor((origin[0] + t * c - grid_origin[0]) / res))
+            iy = int(math.floor((origin[1] + t * s - grid_origin[1]) / res))
+            if 0 <= ix < nx and 0 <= iy < ny and state[ix, iy] == -1:
+                state[ix, iy] = 0

@@ -1,0 +1,145 @@
+"""Replanning on the growing occupancy grid (§6, Remark 1): A* from the governor to the goal,
+periodically and at once when the current path runs into newly occupied cells."""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from safetrack.errors import InvalidParameterError
+from safetrack.mapping.occupancy import GridParams, OccupancyGrid
+from safetrack.planner.astar import astar_grid, astar_pyastar2d, merge_collinear
+from safetrack.sensor.lidar import Scan
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class GridPlannerParams:
+    """Replanning period [s], the A* backend, and the extra cost per metre in inflated cells.
+
+    Cells within ``lethal_radius`` of a hit are impassable; cells within the inflation radius
+    cost ``1 + inflation_cost`` per metre, so paths keep the inflation margin where the map
+    allows and can still leave a start that lies inside it.
+    """
+
+    replan_period: float = 1.0
+    backend: str = "numba"
+    inflation_cost: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.replan_period) and self.replan_period > 0):
+            raise InvalidParameterError(
+                "planner.replan_period", "must be > 0", self.replan_period, "use e.g. 1.0"
+            )
+        if self.backend not in ("numba", "pyastar2d"):
+            raise InvalidParameterError(
+                "planner.backend", "must be 'numba' or 'pyastar2d'", self.backend, ""
+            )
+        if not self.inflation_cost >= 0:
+            raise InvalidParameterError("planner.inflation_cost", "must be >= 0", None, "")
+
+
+@dataclass(frozen=True, eq=False)
+class GridPlanner:
+    """Configuration of the replanning reference source; :meth:`begin` starts a run's state."""
+
+    goal: np.ndarray
+    bounds: tuple[float, float, float, float]
+    grid: GridParams = field(default_factory=GridParams)
+    params: GridPlannerParams = field(default_factory=GridPlannerParams)
+    n_constrained: int = 2
+
+    def begin(self) -> GridPlannerRun:
+        return GridPlannerRun(self)
+
+
+class GridPlannerRun:
+    """The mutable state of one run: the map, the current path, replanning bookkeeping."""
+
+    def __init__(self, config: GridPlanner) -> None:
+        self.config = config
+        self.goal = np.asarray(config.goal, dtype=float)
+        self.grid = OccupancyGrid(config.grid, config.bounds)
+        self.path: np.ndarray | None = None
+        self._path_cells = np.zeros((0, 2), dtype=np.int64)
+        self._last_plan = -math.inf
+        self.status = "planning"
+        self.replans = 0
+        self.blocked_plans = 0
+        self.history: list[tuple[float, np.ndarray]] = []
+
+    def _cost(self) -> np.ndarray:
+        cost = np.ones(self.grid.shape)
+        cost[self.grid.inflated] += self.config.params.inflation_cost
+        cost[self.grid.lethal] = np.inf
+        return cost
+
+    def plan(self, t: float, g: np.ndarray) -> np.ndarray:
+        m1 = self.config.n_constrained
+        start = tuple(int(v) for v in self.grid.cells_of(g[None, :m1])[0])
+        goal = tuple(int(v) for v in self.grid.cells_of(self.goal[None, :m1])[0])
+        cost = self._cost()
+        if self.config.params.backend == "numba":
+            cells = astar_grid(cost, start, goal)
+        else:
+            cells = astar_pyastar2d(cost, start, goal)
+        self._last_plan = t
+        self.replans += 1
+        if len(cells) == 0:
+            self.status = "blocked"
+            self.blocked_plans += 1
+            self.path = g[None, :].copy()
+            self._path_cells = np.zeros((0, 2), dtype=np.int64)
+            log.info("t=%.2f: goal unreachable on the current map; governor holds", t)
+            return self.path
+        xy = self.grid.centers_of(cells)
+        xy[0] = g[:m1]
+        xy[-1] = self.goal[:m1]
+        xy = merge_collinear(xy)
+        path = np.repeat(self.goal[None, :], len(xy), axis=0)
+        path[:, :m1] = xy
+        path[0] = g
+        if len(path) == 1 or np.linalg.norm(path[-1] - path[0]) == 0:
+            path = np.vstack([g, self.goal])
+        self.path = path
+        self._path_cells = cells
+        self.status = "tracking"
+        self.history.append((t, path))
+        return path
+
+    def _path_hit(self, new_cells: np.ndarray) -> bool:
+        if len(new_cells) == 0 or len(self._path_cells) == 0:
+            return False
+        c = self._path_cells
+        return bool(np.any(self.grid.lethal[c[:, 0], c[:, 1]]))
+
+    def update(self, t: float, g: np.ndarray, observation: Any) -> np.ndarray:
+        new_cells = np.zeros((0, 2), dtype=np.int64)
+        if isinstance(observation, Scan):
+            new_cells = self.grid.integrate(observation)
+        due = t - self._last_plan >= self.config.params.replan_period - 1e-9
+        if self.path is None or due or self._path_hit(new_cells):
+            return self.plan(t, g)
+        return self.path
+
+    def report(self) -> dict[str, Any]:
+        return {"replans": self.replans, "blocked_plans": self.blocked_plans}
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The final map and every planned path (concatenated, with start indices and times)."""
+        paths = [p for _, p in self.history] or [np.zeros((0, len(self.goal)))]
+        starts = np.cumsum([0] + [len(p) for p in paths[:-1]])
+        return {
+            "map_state": self.grid.state,
+            "map_inflated": self.grid.inflated,
+            "map_origin": self.grid.origin,
+            "map_resolution": np.array(self.grid.resolution),
+            "plan_times": np.array([t for t, _ in self.history]),
+            "plan_starts": starts,
+            "plan_points": np.vstack(paths),
+        }

@@ -1,0 +1,215 @@
+"""A simulated 2-D lidar at the robot's position output, and the governor distance estimate
+built from one scan (eq. 22, made safe against what the scan does not show).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numba
+import numpy as np
+
+from safetrack.errors import InvalidParameterError
+
+
+class RayCastable(Protocol):
+    def raycast(
+        self, origin: np.ndarray, angle_min: float, step: float, n: int, max_range: float
+    ) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class LidarParams:
+    """Beams (count, field of view, first-beam angle in the world frame), range β, noise.
+
+    ``noise_std`` is Gaussian range noise [m]; ``dropout`` the probability that a beam returns
+    nothing valid; both draw from a generator seeded by (seed, step), so a scan is a pure
+    function of the position, the step index and the seed.
+    """
+
+    n_beams: int = 360
+    fov: float = 2.0 * math.pi
+    angle_min: float = 0.0
+    max_range: float = 25.0
+    noise_std: float = 0.0
+    dropout: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.n_beams, int) and self.n_beams >= 1):
+            raise InvalidParameterError(
+                "lidar.n_beams", "must be a whole number >= 1", self.n_beams, "use e.g. 360"
+            )
+        if not (0 < self.fov <= 2.0 * math.pi + 1e-12):
+            raise InvalidParameterError("lidar.fov", "must be in (0, 2π]", self.fov, "")
+        if not (math.isfinite(self.max_range) and self.max_range > 0):
+            raise InvalidParameterError("lidar.max_range", "must be > 0", self.max_range, "")
+        if not self.noise_std >= 0:
+            raise InvalidParameterError("lidar.noise_std", "must be >= 0", self.noise_std, "")
+        if not 0 <= self.dropout < 1:
+            raise InvalidParameterError("lidar.dropout", "must be in [0, 1)", self.dropout, "")
+
+    @property
+    def full_circle(self) -> bool:
+        return self.fov >= 2.0 * math.pi - 1e-12
+
+    @property
+    def angle_step(self) -> float:
+        if self.full_circle:
+            return 2.0 * math.pi / self.n_beams
+        return self.fov / max(self.n_beams - 1, 1)
+
+    @property
+    def angles(self) -> np.ndarray:
+        return self.angle_min + self.angle_step * np.arange(self.n_beams)
+
+
+@dataclass(frozen=True, eq=False)
+class Scan:
+    """One lidar scan from ``origin``: per beam the range (inf: no return within range) and
+    whether the return is valid (False: dropped out)."""
+
+    origin: np.ndarray
+    angles: np.ndarray
+    ranges: np.ndarray
+    valid: np.ndarray
+    max_range: float
+    full_circle: bool
+
+    @property
+    def hit_mask(self) -> np.ndarray:
+        return self.valid & np.isfinite(self.ranges)
+
+    @property
+    def hits(self) -> np.ndarray:
+        """Hit points P(t) on the obstacle surfaces, (k, 2)."""
+        m = self.hit_mask
+        r = self.ranges[m]
+        return self.origin + r[:, None] * np.column_stack(
+            [np.cos(self.angles[m]), np.sin(self.angles[m])]
+        )
+
+
+def scan(world: RayCastable, position: np.ndarray, params: LidarParams, step: int = 0) -> Scan:
+    """Cast the beams from ``position``; add the seeded noise and dropouts of ``params``."""
+    origin = np.asarray(position, dtype=float)[:2].copy()
+    ranges = world.raycast(
+        origin, params.angle_min, params.angle_step, params.n_beams, params.max_range
+    )
+    valid = np.ones(params.n_beams, dtype=bool)
+    if params.noise_std > 0 or params.dropout > 0:
+        rng = np.random.default_rng((params.seed, step))
+        if params.noise_std > 0:
+            hit = np.isfinite(ranges)
+            noisy = ranges + rng.normal(0.0, params.noise_std, params.n_beams)
+            ranges = np.where(hit, np.clip(noisy, 0.0, params.max_range), ranges)
+        if params.dropout > 0:
+            valid = rng.random(params.n_beams) >= params.dropout
+    return Scan(origin, params.angles, ranges, valid, params.max_range, params.full_circle)
+
+
+def visible_distance(scan: Scan, point: np.ndarray) -> float:
+    """Radius of the largest disc around ``point`` that the scan shows to be free.
+
+    The scan shows free space as its visibility polygon V: from the origin, along each valid
+    beam, up to the hit (or to β without a hit), joined beam to beam. The estimate is the
+    distance from the point to ∂V, capped by β - ‖point - origin‖ (beyond β the world is
+    unknown), and 0 when the point is outside V. Every hit point is a vertex of ∂V, so this never
+    exceeds eq. (22)'s min over hits; it also counts the shadow edges behind occluders, which
+    eq. (22) misses. It is 1-Lipschitz in the point. What it cannot see is an obstacle that fits
+    between two adjacent beams; the distance margin of the robustness study bounds that.
+    """
+    return float(
+        _visible_distance_kernel(
+            scan.origin,
+            scan.angles,
+            scan.ranges,
+            scan.valid,
+            scan.max_range,
+            scan.full_circle,
+            np.asarray(point, dtype=float)[:2],
+        )
+    )
+
+
+@numba.njit(cache=True)
+def _visible_distance_kernel(
+    origin: np.ndarray,
+    angles: np.ndarray,
+    ranges: np.ndarray,
+    valid: np.ndarray,
+    max_range: float,
+    full_circle: bool,
+    point: np.ndarray,
+) -> float:
+    n = angles.shape[0]
+    ox, oy = origin[0], origin[1]
+    qx, qy = point[0] - ox, point[1] - oy
+    cap = max_range - math.sqrt(qx * qx + qy * qy)
+    if cap <= 0.0:
+        return 0.0
+    # Vertices of V (relative to the origin): valid beam endpoints in angular order.
+    xs = np.empty(n + 2)
+    ys = np.empty(n + 2)
+    k = 0
+    if not full_circle:
+        xs[k], ys[k] = 0.0, 0.0
+        k += 1
+    for j in range(n):
+        if not valid[j]:
+            continue
+        r = ranges[j] if ranges[j] <= max_range else max_range
+        xs[k] = r * math.cos(angles[j])
+        ys[k] = r * math.sin(angles[j])
+        k += 1
+    if k < 2:
+        return 0.0
+    best = cap
+    inside = False
+    for i in range(k):
+        ax, ay = xs[i], ys[i]
+        bx, by = xs[(i + 1) % k], ys[(i + 1) % k]
+        ex, ey = bx - ax, by - ay
+        len2 = ex * ex + ey * ey
+        if len2 > 0.0:
+            u = ((qx - ax) * ex + (qy - ay) * ey) / len2
+            u = min(max(u, 0.0), 1.0)
+        else:
+            u = 0.0
+        dx, dy = qx - (ax + u * ex), qy - (ay + u * ey)
+        d = math.sqrt(dx * dx + dy * dy)
+        if d < best:
+            best = d
+        # Even-odd rule for the polygon containment test.
+        if (ay > qy) != (by > qy):
+            x_cross = ax + (qy - ay) * ex / ey
+            if qx < x_cross:
+                inside = not inside
+    return best if inside else 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class LidarDistanceSensor:
+    """The paper's sensing (§6): a lidar at y; d_s(g) from the current scan.
+
+    ``distance`` = visible distance at g (see :func:`visible_distance`) minus the footprint
+    radius and a safety ``margin``, truncated at β.
+    """
+
+    world: RayCastable
+    lidar: LidarParams = LidarParams()
+    footprint_radius: float = 0.0
+    margin: float = 0.0
+
+    @property
+    def sensing_range(self) -> float:
+        return self.lidar.max_range
+
+    def sense(self, position: np.ndarray, step: int = 0) -> Scan:
+        return scan(self.world, position, self.lidar, step)
+
+    def distance(self, observation: Scan, point: np.ndarray) -> float:
+        d = visible_distance(observation, point) - self.footprint_radius - self.margin
+        return min(d, self.lidar.max_range)
