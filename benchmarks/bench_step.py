@@ -8,9 +8,9 @@ repeated timings; run with `python benchmarks/bench_step.py`.
 from __future__ import annotations
 
 import statistics
-import time
 
 import numpy as np
+from _timing import median_seconds
 
 from safetrack.barrier import lyapunov_value
 from safetrack.design import design_output_regulator
@@ -23,17 +23,6 @@ from safetrack.governor import (
 from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV, omni_lti_system
 from safetrack.scenario import build, load_builtin
 from safetrack.simulator import simulate
-
-
-def median_time(fn, repeats: int = 7, number: int = 2000) -> float:
-    fn()
-    samples = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        samples.append((time.perf_counter() - t0) / number)
-    return statistics.median(samples)
 
 
 def main() -> None:
@@ -57,7 +46,7 @@ def main() -> None:
             )
             governor_flow(g, dec.g_bar, params.k_g, 0.01)
 
-        print(f"  {n:5d} waypoints: {median_time(step) * 1e6:8.2f} µs")
+        print(f"  {n:5d} waypoints: {median_seconds(step, number=2000) * 1e6:8.2f} µs")
     loop, x0 = build(load_builtin("fig3"))
     simulate(loop, x0)  # compile and warm caches
     walls, sim_times = [], []

@@ -1,19 +1,18 @@
 """The governor-parameterized barrier function: eq. (2), (8), (10), (14) and Remark 2.
 
-Pure functions on numpy arrays; leading dimensions broadcast.
+Pure functions on numpy arrays; leading dimensions broadcast. The scalar ones are also compiled
+as they stand (numba) inside the governor step, so each equation has this one definition.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
 
 def lyapunov_value(x: np.ndarray, g: np.ndarray, X: np.ndarray, P: np.ndarray) -> np.ndarray:
     """V(x; g) = (x - Xg)ᵀ P (x - Xg), eq. (8)."""
-    x = np.asarray(x, dtype=float)
-    g = np.asarray(g, dtype=float)
+    if not isinstance(x, np.ndarray) or not isinstance(g, np.ndarray):
+        x, g = np.asarray(x, dtype=float), np.asarray(g, dtype=float)
     if x.ndim == 1 and g.ndim == 1:
         xbar = x - X @ g
         return xbar @ P @ xbar
@@ -44,6 +43,4 @@ def parameterized_barrier(
 
 def local_safe_zone_radius(delta_e: np.ndarray, l: float) -> np.ndarray:
     """Radius √(max(ΔE, 0)/l) of the local safe zone LS(x, g), eq. (14)."""
-    if isinstance(delta_e, float | int):
-        return math.sqrt(max(delta_e, 0.0) / l)
     return np.sqrt(np.maximum(delta_e, 0.0) / l)

@@ -13,7 +13,9 @@ from typing import Any
 from safetrack import __version__
 from safetrack.errors import SafetrackError
 
-DEFAULT_SCENARIO = "fig3"
+log = logging.getLogger("safetrack")
+
+DEFAULT_SCENARIO = "fig4"
 EXIT_BAD_INPUT = 2
 
 
@@ -34,6 +36,11 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--scenario", help="name of a built-in scenario (see 'safetrack scenarios')")
     run.add_argument("--out", default="out", help="output folder (default: ./out)")
     run.add_argument("--no-figure", action="store_true", help="skip the figure")
+    run.add_argument("--animate", action="store_true", help="also write animation.gif (+ .mp4)")
+    run.add_argument("--world", help="run a BARN Gazebo world (.world) under the challenge rules")
+    run.add_argument(
+        "--footprint", type=float, default=0.2, help="robot radius for --world [m] (default 0.2)"
+    )
     sub.add_parser("scenarios", help="list the built-in scenarios")
     return parser
 
@@ -41,8 +48,13 @@ def _build_parser() -> argparse.ArgumentParser:
 def _resolve_scenario(args: argparse.Namespace) -> Any:
     from safetrack.scenario import load_builtin, load_scenario
 
-    if args.scenario_file and args.scenario:
-        raise SafetrackError("give either a scenario file or --scenario NAME, not both")
+    chosen = [a for a in (args.scenario_file, args.scenario, args.world) if a]
+    if len(chosen) > 1:
+        raise SafetrackError("give one of a scenario file, --scenario NAME or --world FILE")
+    if args.world:
+        from safetrack.scenario import barn_scenario
+
+        return barn_scenario(args.world, args.footprint)
     if args.scenario_file:
         return load_scenario(args.scenario_file)
     return load_builtin(args.scenario or DEFAULT_SCENARIO)
@@ -78,6 +90,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         "design": loop.design.as_dict(),
         "version": __version__,
     }
+    if args.world:
+        from safetrack.scenario import barn_verdict
+
+        summary["barn"] = barn_verdict(args.world, summary)
     write_trajectory(out / "trajectory.npz", result)
     write_summary(out / "summary.json", summary)
     if not args.no_figure and result.steps:
@@ -86,6 +102,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         figure_for_result(
             out / "figure.png", loop, result, scenario.simulation.snapshot_time, scenario.name
         )
+    if args.animate and result.steps:
+        from safetrack.plotting import animate_run
+
+        for written in animate_run(out / "animation", loop, result, scenario.name):
+            log.info("wrote %s", written)
     _print_summary(summary, out)
     if result.termination == "interrupted":
         return 130
@@ -110,6 +131,18 @@ def _print_summary(summary: dict[str, Any], out: Path) -> None:
         value = summary.get(key)
         text = f"{value:.4g}" if isinstance(value, float) else str(value)
         print(f"{key:>20}: {text}")
+    barn = summary.get("barn")
+    if barn:
+        print(f"{'BARN verdict':>20}: {barn['verdict']}")
+        print(
+            f"{'BARN score':>20}: {barn['score']:.4f} (T* = {barn['optimal_time']:.2f} s, "
+            f"{barn['reference_path']} reference path)"
+        )
+        if barn["reference_path"] != "challenge":
+            print(
+                f"{'':>20}  no path_files/path_N.npy beside the world: L is the straight "
+                "start-goal distance"
+            )
     if summary.get("incomplete_reason"):
         print(f"{'incomplete':>20}: {summary['incomplete_reason']}")
     print(f"{'outputs':>20}: {out}/")

@@ -184,21 +184,67 @@ def governor_decision(
     """PBF (10) → local safe zone (14) → local projected goal (15) → guarded ḡ for one period.
 
     If the safe zone holds no path point the governor holds (ḡ = g), which is safe: with g fixed,
-    Proposition 1 applies.
+    Proposition 1 applies. Runs as one compiled kernel (the same functions as above, compiled).
     """
-    delta_e = float(parameterized_barrier(distance, lyapunov, lipschitz))
-    radius = float(local_safe_zone_radius(delta_e, params.l))
-    try:
-        g_bar, sigma = local_projected_goal(path, g, radius, arc_lengths)
-    except PathOutsideSafeZoneError:
-        return GovernorDecision(g.copy(), math.nan, delta_e, radius, Status.HOLDING)
+    path = np.ascontiguousarray(path, dtype=float)
+    g = np.ascontiguousarray(g, dtype=float)
+    if path.ndim != 2 or path.shape[0] < 1 or path.shape[1] != g.shape[-1]:
+        raise InvalidParameterError(
+            "path", f"must be (N, {g.shape[-1]}) waypoints", path.shape, "give N >= 1 rows"
+        )
+    if arc_lengths is None:
+        arc_lengths = path_arc_lengths(path)
+    g_bar, sigma, delta_e, radius, code = _decision_kernel(
+        path,
+        arc_lengths,
+        g,
+        float(distance),
+        float(lyapunov),
+        lipschitz,
+        x_gain,
+        params.l,
+        params.k_g,
+        dt,
+        params.sampled_data_guard,
+    )
+    return GovernorDecision(g_bar, sigma, delta_e, radius, Status(code))
+
+
+_barrier_jit = numba.njit(cache=True)(parameterized_barrier)
+_radius_jit = numba.njit(cache=True)(local_safe_zone_radius)
+_step_limit_jit = numba.njit(cache=True)(sampled_data_step_limit)
+
+
+@numba.njit(cache=True)
+def _decision_kernel(
+    path: np.ndarray,
+    arc: np.ndarray,
+    g: np.ndarray,
+    distance: float,
+    lyapunov: float,
+    lipschitz: float,
+    x_gain: float,
+    l: float,
+    k_g: float,
+    dt: float,
+    guard: bool,
+) -> tuple[np.ndarray, float, float, float, int]:
+    delta_e = _barrier_jit(distance, lyapunov, lipschitz)
+    radius = _radius_jit(delta_e, l)
+    index, t, sigma = _projected_goal_kernel(path, g, radius, arc)
+    if index < 0:
+        return g.copy(), np.nan, delta_e, radius, 1
+    n = path.shape[0]
+    if t >= 1.0:
+        g_bar = path[min(index + 1, n - 1)].copy()
+    else:
+        g_bar = path[index] + t * (path[index + 1] - path[index])
     offset = g_bar - g
-    length = math.sqrt(float(offset @ offset))
-    if params.sampled_data_guard and length > 0.0:
-        step = length * (1.0 - math.exp(-params.k_g * dt))
-        limit = sampled_data_step_limit(distance, lyapunov, lipschitz, x_gain)
+    length = np.sqrt(np.sum(offset * offset))
+    if guard and length > 0.0:
+        step = length * (1.0 - np.exp(-k_g * dt))
+        limit = _step_limit_jit(distance, lyapunov, lipschitz, x_gain)
         if step > limit:
             g_bar = g + (limit / step) * offset
             length *= limit / step
-    status = Status.TRACKING if length > 0.0 else Status.HOLDING
-    return GovernorDecision(g_bar, sigma, delta_e, radius, status)
+    return g_bar, sigma, delta_e, radius, 0 if length > 0.0 else 1

@@ -36,6 +36,7 @@ def _atomic_write(path: Path, write: Any, suffix: str) -> None:
     os.close(fd)
     try:
         write(tmp)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.collections import PatchCollection
 from matplotlib.patches import Circle, Polygon
 
 from safetrack.world import Obstacles, RasterWorld
@@ -31,12 +32,16 @@ def draw_world(ax: Axes, world: Obstacles, color: str = "0.55") -> None:
             zorder=0,
         )
         return
-    for c, r in zip(world.circle_centers, world.circle_radii, strict=True):
-        ax.add_patch(Circle(c, r, color=color, zorder=1))
-    for poly in world.polygons:
-        ax.add_patch(Polygon(np.asarray(poly.exterior.coords), closed=True, color=color, zorder=1))
-        for hole in poly.interiors:
-            ax.add_patch(Polygon(np.asarray(hole.coords), closed=True, color="white", zorder=1))
+    # One collection per kind: hundreds of separate patches make animations crawl.
+    shapes = [Circle(c, r) for c, r in zip(world.circle_centers, world.circle_radii, strict=True)]
+    shapes += [Polygon(np.asarray(p.exterior.coords), closed=True) for p in world.polygons]
+    holes = [
+        Polygon(np.asarray(h.coords), closed=True) for p in world.polygons for h in p.interiors
+    ]
+    if shapes:
+        ax.add_collection(PatchCollection(shapes, facecolor=color, edgecolor="none", zorder=1))
+    if holes:
+        ax.add_collection(PatchCollection(holes, facecolor="white", edgecolor="none", zorder=1))
 
 
 def snapshot_index(t: np.ndarray, snapshot_time: float | None) -> int:
@@ -202,3 +207,66 @@ def figure_for_result(
         grid=grid,
         snapshot_path=snapshot_path,
     )
+
+
+def animate_run(
+    out_stem: Path, loop: Any, result: Any, title: str = "", frames: int = 120, fps: int = 15
+) -> list[Path]:
+    """An animation of the run: GIF always (Pillow), MP4 too when ffmpeg is available.
+
+    The world is drawn once; each frame only moves the robot, governor, ḡ, the two balls, the
+    lidar hits and the current path."""
+    from matplotlib import animation
+
+    tr = result.trajectory
+    n = len(tr["t"])
+    if n == 0:
+        return []
+    picks = np.unique(np.linspace(0, n - 1, min(frames, n)).astype(int))
+    fig, ax = plt.subplots(figsize=(7, 6))
+    draw_world(ax, loop.world)
+    _frame(ax, loop.world, title)
+    ball = Circle((0, 0), 0, color="0.6", alpha=0.35, zorder=2)
+    zone = Circle((0, 0), 0, color="gold", alpha=0.6, zorder=3)
+    ax.add_patch(ball)
+    ax.add_patch(zone)
+    (trail,) = ax.plot([], [], color="green", lw=1, zorder=4)
+    (path_line,) = ax.plot([], [], "-", color="tab:blue", lw=1.2, zorder=4)
+    (hit_dots,) = ax.plot([], [], ".", color="red", ms=2, zorder=4)
+    (robot,) = ax.plot([], [], "o", color="green", ms=6, zorder=5)
+    (gov,) = ax.plot([], [], "o", color="blue", ms=5, zorder=5)
+    (goal,) = ax.plot([], [], "o", color="purple", ms=5, zorder=5)
+    fixed_path = getattr(loop.reference, "path", None)
+
+    def draw(i: int) -> None:
+        k = int(picks[i])
+        y, g, gb = tr["y"][k, :2], tr["g"][k, :2], tr["g_bar"][k, :2]
+        ball.set_center(g)
+        ball.set_radius(max(float(tr["distance"][k]), 0.0))
+        zone.set_center(g)
+        zone.set_radius(float(tr["radius"][k]))
+        trail.set_data(tr["y"][: k + 1, 0], tr["y"][: k + 1, 1])
+        path = plan_at(result.arrays, float(tr["t"][k]))
+        path = fixed_path if path is None else path
+        if path is not None:
+            path_line.set_data(path[:, 0], path[:, 1])
+        observation = loop.sensor.sense(tr["y"][k, :2], k)
+        if hasattr(observation, "hits"):
+            hits = observation.hits
+            hit_dots.set_data(hits[:, 0], hits[:, 1])
+        robot.set_data([y[0]], [y[1]])
+        gov.set_data([g[0]], [g[1]])
+        goal.set_data([gb[0]], [gb[1]])
+        ax.set_title(f"{title}  t = {tr['t'][k]:.1f} s  ΔE = {tr['delta_e'][k]:.3g}", fontsize=10)
+
+    anim = animation.FuncAnimation(fig, draw, frames=len(picks))
+    written = []
+    gif = out_stem.with_suffix(".gif")
+    anim.save(gif, writer=animation.PillowWriter(fps=fps), dpi=80)
+    written.append(gif)
+    if animation.FFMpegWriter.isAvailable():
+        mp4 = out_stem.with_suffix(".mp4")
+        anim.save(mp4, writer=animation.FFMpegWriter(fps=fps), dpi=100)
+        written.append(mp4)
+    plt.close(fig)
+    return written

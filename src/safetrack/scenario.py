@@ -146,6 +146,7 @@ class PlannerConfig(_Strict):
     replan_period: float = Field(1.0, gt=0)
     backend: Literal["numba", "pyastar2d"] = "numba"
     inflation_cost: float = Field(10.0, ge=0)
+    smooth: bool = True
 
 
 class SimulationSettings(_Strict):
@@ -464,7 +465,9 @@ def _build_reference(
             scenario.robot.footprint_radius,
             mapping.clear_free,
         )
-        params = GridPlannerParams(planner.replan_period, planner.backend, planner.inflation_cost)
+        params = GridPlannerParams(
+            planner.replan_period, planner.backend, planner.inflation_cost, planner.smooth
+        )
     except InvalidParameterError as exc:
         raise _rewrap(exc) from None
     return GridPlanner(goal, bounds, grid, params, m1)
@@ -499,3 +502,50 @@ def _build_sensor(scenario: Scenario, world: Obstacles) -> Any:
     except InvalidParameterError as exc:
         raise _rewrap(exc) from None
     return LidarDistanceSensor(world, lidar, footprint, sensing.margin)
+
+
+def barn_scenario(world_file: str | Path, footprint_radius: float = 0.2) -> Scenario:
+    """The BARN challenge protocol on one world: start (-2.25, 3) heading +y, goal 10 m ahead,
+    success within 1 m, 100 s limit, a collision ends the run; lidar and an unknown map."""
+    from safetrack.mapping.formats import BARN_GOAL, BARN_HEADING, BARN_START, BARN_TIME_LIMIT
+
+    if footprint_radius < 0:
+        raise ScenarioError("--footprint", "must be >= 0", footprint_radius, "")
+    path = Path(world_file)
+    start = [BARN_START[0], BARN_START[1], BARN_HEADING]
+    return parse_scenario(
+        {
+            "name": f"barn-{path.stem}",
+            "description": f"BARN challenge run on {path.name}",
+            "robot": {"model": "omni", "footprint_radius": footprint_radius},
+            "governor": {"beta": 25.0},
+            "sensing": {"type": "lidar", "n_beams": 360, "margin": 0.02},
+            "mapping": {"resolution": 0.1, "inflation": footprint_radius + 0.15},
+            "planner": {"type": "astar", "replan_period": 0.5},
+            "world": {"file": str(path.resolve())},
+            "start": start,
+            "goal": [BARN_GOAL[0], BARN_GOAL[1], BARN_HEADING],
+            "simulation": {
+                "t_max": BARN_TIME_LIMIT,
+                "goal_tolerance": 1.0,
+                "stop_on_collision": True,
+                "snapshot_time": 10.0,
+            },
+        },
+        path.name,
+    )
+
+
+def barn_verdict(world_file: str | Path, summary: dict[str, Any]) -> dict[str, Any]:
+    """The challenge's verdict and navigation score for a finished run."""
+    from safetrack.mapping.formats import barn_reference_path, barn_score
+
+    if summary["collisions"] > 0:
+        verdict = "collision"
+    elif summary["reached_goal"]:
+        verdict = "success"
+    else:
+        verdict = "timeout"
+    ref = barn_reference_path(world_file)
+    score = barn_score(verdict == "success", summary["time_to_goal"], ref)
+    return {"verdict": verdict, **score}

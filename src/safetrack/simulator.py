@@ -140,18 +140,18 @@ class _Recorder:
     """Collects per-step rows; turns them into arrays whenever asked, even mid-run."""
 
     def __init__(self) -> None:
-        self.rows: dict[str, list[Any]] = {k: [] for k in RECORD_FIELDS}
+        self.rows: list[tuple[Any, ...]] = []
 
-    def add(self, **row: Any) -> None:
-        for key, value in row.items():
-            self.rows[key].append(value)
+    def add(self, *row: Any) -> None:
+        """One row, its values in the order of :data:`RECORD_FIELDS`."""
+        self.rows.append(row)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        n = min(len(v) for v in self.rows.values())
         out = {}
-        for key, values in self.rows.items():
+        columns = list(zip(*self.rows, strict=True)) if self.rows else [()] * len(RECORD_FIELDS)
+        for key, values in zip(RECORD_FIELDS, columns, strict=True):
             dtype = np.int8 if key == "status" else float
-            out[key] = np.array(values[:n], dtype=dtype)
+            out[key] = np.array(values, dtype=dtype)
         return out
 
 
@@ -180,6 +180,8 @@ def simulate(
     started = time.perf_counter()
     k = 0
     last_path: np.ndarray | None = None
+    tol2 = cfg.goal_tolerance**2
+    sub_positions = np.empty((cfg.substeps + 1, m1))
     arc = np.zeros(0)
     try:
         for k in range(n_steps + 1):
@@ -193,44 +195,42 @@ def simulate(
             distance = loop.sensor.distance(observation, constrained_coordinates(g, m1))
             V = float(lyapunov_value(x, g, design.X, design.P))
             goal = reference.goal
-            at_goal = (
-                np.linalg.norm(y - goal) <= cfg.goal_tolerance
-                and np.linalg.norm(g - goal) <= cfg.goal_tolerance
-            )
+            dy, dg = y - goal, g - goal
+            at_goal = float(dy @ dy) <= tol2 and float(dg @ dg) <= tol2
             decision = governor_decision(
                 path, g, distance, V, design.lipschitz, design.x_gain, loop.governor, cfg.dt, arc
             )
             status = Status.GOAL_REACHED if at_goal else decision.status
             if status == Status.HOLDING and reference.status == "blocked":
                 status = Status.BLOCKED
-            row = dict(
-                t=t,
-                x=x,
-                y=y,
-                g=g,
-                g_bar=decision.g_bar,
-                sigma=decision.sigma,
-                delta_e=decision.delta_e,
-                distance=distance,
-                lyapunov=V,
-                radius=decision.radius,
-                status=int(status),
+            row = (
+                t,
+                x,
+                y,
+                g,
+                decision.g_bar,
+                decision.sigma,
+                decision.delta_e,
+                distance,
+                V,
+                decision.radius,
             )
             if at_goal or k == n_steps:
                 clearance = _clearance(loop, cfg, position[None, :])
-                rec.add(true_clearance=clearance, **row)
+                rec.add(*row, clearance, int(status))
                 if at_goal:
                     termination, time_to_goal = "goal_reached", t
                 break
             x_next, g_next, outputs = advance(x, g, decision.g_bar)
-            sub_positions = np.vstack([position, constrained_coordinates(outputs, m1)])
+            sub_positions[0] = position
+            sub_positions[1:] = outputs[:, :m1]
             clearance = _clearance(loop, cfg, sub_positions)
-            rec.add(true_clearance=clearance, **row)
+            rec.add(*row, clearance, int(status))
             x, g = x_next, g_next
             if cfg.stop_on_collision and clearance < 0:
                 termination = "collision"
                 break
-            if not np.all(np.isfinite(x)):
+            if not math.isfinite(float(x @ x)):
                 raise FloatingPointError(f"the plant state diverged at t = {t:.3f} s")
             if on_step is not None:
                 on_step(k, t)
@@ -252,4 +252,4 @@ def simulate(
 def _clearance(loop: ClosedLoop, cfg: SimulationConfig, positions: np.ndarray) -> float:
     if loop.world is None or loop.world.is_empty:
         return math.inf
-    return float(np.min(loop.world.clearance(positions, cfg.footprint_radius)))
+    return float(loop.world.signed_distance(positions).min()) - cfg.footprint_radius

@@ -22,9 +22,11 @@ from safetrack.raycast import cast_grid, cast_shapes
 class World:
     """Obstacles O₁ ⊂ R²: circles (centres (k, 2), radii (k,)) and polygons (shapely).
 
-    Distances are exact: circles analytically, polygons with shapely 2's vectorised distance to
-    the polygon boundary. ``bounds`` is the region of interest (xmin, ymin, xmax, ymax) used by
-    maps and plots.
+    Distances are exact: circles analytically, polygons by point-to-edge distances in compiled
+    code (shapely 2 builds and validates the polygons; :meth:`signed_distance_shapely` is the
+    shapely reference, slower per call on the few points a control step asks about, see
+    benchmarks/bench_sensing.py). ``bounds`` is the region of interest (xmin, ymin, xmax, ymax)
+    used by maps and plots.
     """
 
     circle_centers: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
@@ -62,7 +64,9 @@ class World:
         object.__setattr__(self, "polygons", tuple(self.polygons))
         object.__setattr__(self, "_union", union)
         object.__setattr__(self, "_boundary", boundary)
-        object.__setattr__(self, "edges", _polygon_edges(self.polygons))
+        edges, owner = _polygon_edges(self.polygons)
+        object.__setattr__(self, "edges", edges)
+        object.__setattr__(self, "_edge_owner", owner)
         if self.bounds is None:
             object.__setattr__(self, "bounds", self._default_bounds())
 
@@ -104,12 +108,22 @@ class World:
         """
         pts = np.asarray(points, dtype=float)
         flat = np.ascontiguousarray(pts.reshape(-1, 2))
-        signed = _circle_signed_distance(flat, self.circle_centers, self.circle_radii)
-        if self._union is not None:
-            d_b = shapely.distance(shapely.points(flat), self._boundary)
-            inside = shapely.contains_xy(self._union, flat[:, 0], flat[:, 1])
-            signed = _combine_signed(signed, np.where(inside, -d_b, d_b))
+        signed = _signed_distance_kernel(
+            flat,
+            self.circle_centers,
+            self.circle_radii,
+            self.edges,
+            self._edge_owner,
+            len(self.polygons),
+        )
         return signed.reshape(pts.shape[:-1])
+
+    def signed_distance_shapely(self, points: np.ndarray) -> np.ndarray:
+        """The same signed distance to the polygons computed with shapely (reference)."""
+        flat = np.asarray(points, dtype=float).reshape(-1, 2)
+        d_b = shapely.distance(shapely.points(flat), self._boundary)
+        inside = shapely.contains_xy(self._union, flat[:, 0], flat[:, 1])
+        return np.where(inside, -d_b, d_b)
 
     def raycast(
         self, origin: np.ndarray, angle_min: float, step: float, n: int, max_range: float
@@ -157,20 +171,56 @@ def _circle_signed_distance(
     return out
 
 
-def _combine_signed(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Signed distance to the union of two obstacle sets (inside wins; depth as documented)."""
-    both_out = (a >= 0) & (b >= 0)
-    return np.where(both_out, np.minimum(a, b), np.minimum(np.minimum(a, 0), np.minimum(b, 0)))
-
-
-def _polygon_edges(polygons: tuple[shapely.Polygon, ...]) -> np.ndarray:
-    """All boundary edges (exterior and holes) as (E, 4) rows (ax, ay, bx, by)."""
-    rows = []
-    for poly in polygons:
+def _polygon_edges(polygons: tuple[shapely.Polygon, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """All boundary edges (exterior and holes) as (E, 4) rows (ax, ay, bx, by), and the index
+    of the polygon each belongs to."""
+    rows, owner = [], []
+    for i, poly in enumerate(polygons):
         for ring in (poly.exterior, *poly.interiors):
             xy = np.asarray(ring.coords, dtype=float)
             rows.append(np.hstack([xy[:-1], xy[1:]]))
-    return np.ascontiguousarray(np.vstack(rows)) if rows else np.zeros((0, 4))
+            owner.append(np.full(len(xy) - 1, i, dtype=np.int64))
+    if not rows:
+        return np.zeros((0, 4)), np.zeros(0, dtype=np.int64)
+    return np.ascontiguousarray(np.vstack(rows)), np.concatenate(owner)
+
+
+@numba.njit(cache=True)
+def _polygon_signed_distance(
+    points: np.ndarray, edges: np.ndarray, owner: np.ndarray, n_polygons: int
+) -> np.ndarray:
+    """Per point: exact distance to the nearest polygon edge, negative (the depth in the
+    deepest containing polygon) inside; containment by the even-odd rule per polygon."""
+    n = points.shape[0]
+    out = np.empty(n)
+    crossings = np.zeros(n_polygons, dtype=np.int64)
+    own_dist = np.empty(n_polygons)
+    for i in range(n):
+        px, py = points[i, 0], points[i, 1]
+        crossings[:] = 0
+        own_dist[:] = np.inf
+        best = np.inf
+        for e in range(edges.shape[0]):
+            ax, ay, bx, by = edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]
+            ex, ey = bx - ax, by - ay
+            len2 = ex * ex + ey * ey
+            u = 0.0 if len2 == 0.0 else ((px - ax) * ex + (py - ay) * ey) / len2
+            u = min(max(u, 0.0), 1.0)
+            dx, dy = px - ax - u * ex, py - ay - u * ey
+            d = np.sqrt(dx * dx + dy * dy)
+            k = owner[e]
+            if d < own_dist[k]:
+                own_dist[k] = d
+            if d < best:
+                best = d
+            if (ay > py) != (by > py) and px < ax + (py - ay) * ex / ey:
+                crossings[k] += 1
+        depth = 0.0
+        for k in range(n_polygons):
+            if crossings[k] % 2 == 1 and own_dist[k] > depth:
+                depth = own_dist[k]
+        out[i] = -depth if depth > 0.0 else best
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -266,3 +316,24 @@ class RasterWorld:
 
 #: Anything the simulator can use as ground truth.
 Obstacles = World | RasterWorld
+
+
+@numba.njit(cache=True)
+def _signed_distance_kernel(
+    points: np.ndarray,
+    centers: np.ndarray,
+    radii: np.ndarray,
+    edges: np.ndarray,
+    owner: np.ndarray,
+    n_polygons: int,
+) -> np.ndarray:
+    """Signed distance to circles ∪ polygons: the minimum outside, the deepest depth inside."""
+    circ = _circle_signed_distance(points, centers, radii)
+    if n_polygons == 0:
+        return circ
+    poly = _polygon_signed_distance(points, edges, owner, n_polygons)
+    out = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        a, b = circ[i], poly[i]
+        out[i] = min(a, b) if (a >= 0.0 and b >= 0.0) else min(min(a, 0.0), min(b, 0.0))
+    return out

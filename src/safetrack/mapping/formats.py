@@ -73,7 +73,7 @@ def _read_image(path: Path) -> np.ndarray:
             return np.asarray(img.convert("L"), dtype=float)
     except FileNotFoundError:
         raise MapFormatError(str(path), "map image not found", None, "check 'image:'") from None
-    except (UnidentifiedImageError, OSError) as exc:
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
         raise MapFormatError(
             str(path), f"map image is corrupt or unreadable ({exc})", None, ""
         ) from None

@@ -113,16 +113,17 @@ class OccupancyGrid:
                 self.origin,
                 self.resolution,
             )
-        cells = self.cells_of(scan.hits)
-        cells = cells[self.in_grid(cells)]
-        if len(cells) == 0:
-            return cells
-        new = cells[self.state[cells[:, 0], cells[:, 1]] != OCCUPIED]
-        if len(new) == 0:
-            return new
-        new = np.unique(new, axis=0)
-        self.state[new[:, 0], new[:, 1]] = OCCUPIED
-        self._dilate_around(new)
+        new = _mark_hits(
+            self.state,
+            scan.origin,
+            scan.angles,
+            scan.ranges,
+            scan.valid,
+            self.origin,
+            self.resolution,
+        )
+        if len(new):
+            self._dilate_around(new)
         return new
 
     def _dilate_around(self, new: np.ndarray) -> None:
@@ -160,3 +161,31 @@ def _clear_beams(
             iy = int(math.floor((origin[1] + t * s - grid_origin[1]) / res))
             if 0 <= ix < nx and 0 <= iy < ny and state[ix, iy] == -1:
                 state[ix, iy] = 0
+
+
+@numba.njit(cache=True)
+def _mark_hits(
+    state: np.ndarray,
+    origin: np.ndarray,
+    angles: np.ndarray,
+    ranges: np.ndarray,
+    valid: np.ndarray,
+    grid_origin: np.ndarray,
+    res: float,
+) -> np.ndarray:
+    """Mark the cells of valid finite returns occupied; return the cells that were not yet."""
+    nx, ny = state.shape
+    new = np.empty((angles.shape[0], 2), dtype=np.int64)
+    k = 0
+    for j in range(angles.shape[0]):
+        r = ranges[j]
+        if not valid[j] or not np.isfinite(r):
+            continue
+        ix = int(math.floor((origin[0] + r * math.cos(angles[j]) - grid_origin[0]) / res))
+        iy = int(math.floor((origin[1] + r * math.sin(angles[j]) - grid_origin[1]) / res))
+        if 0 <= ix < nx and 0 <= iy < ny and state[ix, iy] != 1:
+            state[ix, iy] = 1
+            new[k, 0] = ix
+            new[k, 1] = iy
+            k += 1
+    return new[:k].copy()

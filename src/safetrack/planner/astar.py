@@ -148,3 +148,63 @@ def merge_collinear(points: np.ndarray, tol: float = 1e-9) -> np.ndarray:
 
 def path_length(points: np.ndarray) -> float:
     return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
+
+
+@numba.njit(cache=True)
+def _segment_max_cost(
+    ax: float,
+    ay: float,
+    bx: float,
+    by: float,
+    cost: np.ndarray,
+    x0: float,
+    y0: float,
+    res: float,
+) -> float:
+    """Largest cell cost met on the segment a→b, sampled at a quarter cell."""
+    nx, ny = cost.shape
+    length = math.hypot(bx - ax, by - ay)
+    n = max(int(length / (0.25 * res)), 1)
+    worst = 0.0
+    for i in range(n + 1):
+        t = i / n
+        ix = int(math.floor((ax + t * (bx - ax) - x0) / res))
+        iy = int(math.floor((ay + t * (by - ay) - y0) / res))
+        if 0 <= ix < nx and 0 <= iy < ny:
+            c = cost[ix, iy]
+            if c > worst:
+                worst = c
+    return worst
+
+
+@numba.njit(cache=True)
+def shortcut_path(xy: np.ndarray, cost: np.ndarray, x0: float, y0: float, res: float) -> np.ndarray:
+    """Greedy line-of-sight smoothing of a grid path: from each kept waypoint, jump to the
+    furthest later one whose straight segment meets no costlier cell than the grid path it
+    replaces (the first segment leaving the start is exempt from the start cell's own cost)."""
+    n = xy.shape[0]
+    if n <= 2:
+        return xy.copy()
+    seg_cost = np.empty(n - 1)
+    for i in range(n - 1):
+        seg_cost[i] = _segment_max_cost(
+            xy[i, 0], xy[i, 1], xy[i + 1, 0], xy[i + 1, 1], cost, x0, y0, res
+        )
+    keep = [0]
+    i = 0
+    while i < n - 1:
+        best = i + 1
+        allowed = seg_cost[i]
+        for j in range(i + 2, n):
+            if seg_cost[j - 1] > allowed:
+                allowed = seg_cost[j - 1]
+            if _segment_max_cost(xy[i, 0], xy[i, 1], xy[j, 0], xy[j, 1], cost, x0, y0, res) <= (
+                allowed
+            ):
+                best = j
+        keep.append(best)
+        i = best
+    out = np.empty((len(keep), 2))
+    for k in range(len(keep)):
+        out[k] = xy[keep[k]]
+    return out

@@ -12,7 +12,12 @@ import numpy as np
 
 from safetrack.errors import InvalidParameterError
 from safetrack.mapping.occupancy import GridParams, OccupancyGrid
-from safetrack.planner.astar import astar_grid, astar_pyastar2d, merge_collinear
+from safetrack.planner.astar import (
+    astar_grid,
+    astar_pyastar2d,
+    merge_collinear,
+    shortcut_path,
+)
 from safetrack.sensor.lidar import Scan
 
 log = logging.getLogger(__name__)
@@ -24,12 +29,15 @@ class GridPlannerParams:
 
     Cells within ``lethal_radius`` of a hit are impassable; cells within the inflation radius
     cost ``1 + inflation_cost`` per metre, so paths keep the inflation margin where the map
-    allows and can still leave a start that lies inside it.
+    allows and can still leave a start that lies inside it. ``smooth`` shortcuts the grid path
+    by line of sight where that crosses no costlier cells (see
+    :func:`~safetrack.planner.astar.shortcut_path`).
     """
 
     replan_period: float = 1.0
     backend: str = "numba"
     inflation_cost: float = 10.0
+    smooth: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.replan_period) and self.replan_period > 0):
@@ -101,6 +109,9 @@ class GridPlannerRun:
         xy[0] = g[:m1]
         xy[-1] = self.goal[:m1]
         xy = merge_collinear(xy)
+        if self.config.params.smooth:
+            x0, y0 = self.grid.origin
+            xy = shortcut_path(np.ascontiguousarray(xy), cost, x0, y0, self.grid.resolution)
         path = np.repeat(self.goal[None, :], len(xy), axis=0)
         path[:, :m1] = xy
         path[0] = g

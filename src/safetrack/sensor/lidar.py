@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol
 
 import numba
@@ -61,9 +62,17 @@ class LidarParams:
             return 2.0 * math.pi / self.n_beams
         return self.fov / max(self.n_beams - 1, 1)
 
-    @property
+    @cached_property
+    def all_valid(self) -> np.ndarray:
+        valid = np.ones(self.n_beams, dtype=bool)
+        valid.setflags(write=False)
+        return valid
+
+    @cached_property
     def angles(self) -> np.ndarray:
-        return self.angle_min + self.angle_step * np.arange(self.n_beams)
+        angles = self.angle_min + self.angle_step * np.arange(self.n_beams)
+        angles.setflags(write=False)
+        return angles
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,7 +107,7 @@ def scan(world: RayCastable, position: np.ndarray, params: LidarParams, step: in
     ranges = world.raycast(
         origin, params.angle_min, params.angle_step, params.n_beams, params.max_range
     )
-    valid = np.ones(params.n_beams, dtype=bool)
+    valid = params.all_valid
     if params.noise_std > 0 or params.dropout > 0:
         rng = np.random.default_rng((params.seed, step))
         if params.noise_std > 0:
@@ -108,6 +117,17 @@ def scan(world: RayCastable, position: np.ndarray, params: LidarParams, step: in
         if params.dropout > 0:
             valid = rng.random(params.n_beams) >= params.dropout
     return Scan(origin, params.angles, ranges, valid, params.max_range, params.full_circle)
+
+
+def nearest_hit_distance(scan: Scan, point: np.ndarray) -> float:
+    """Eq. (22) as printed: min over the scan's hit points of ‖P₁g - p‖ (inf without hits).
+
+    Not safe on its own: it ignores what the scan does not see (see :func:`visible_distance`).
+    """
+    hits = scan.hits
+    if len(hits) == 0:
+        return math.inf
+    return float(np.min(np.linalg.norm(hits - np.asarray(point, dtype=float)[:2], axis=1)))
 
 
 def visible_distance(scan: Scan, point: np.ndarray) -> float:

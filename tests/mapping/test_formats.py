@@ -1,0 +1,109 @@
+import numpy as np
+import pytest
+from conftest import SHARED
+from PIL import Image
+
+from safetrack.errors import MapFormatError
+from safetrack.mapping.formats import (
+    BARN_GOAL,
+    BARN_START,
+    barn_reference_path,
+    barn_score,
+    load_barn_world,
+    load_movingai_map,
+    load_ros_map,
+    load_world_file,
+)
+from safetrack.world import RasterWorld, World
+
+
+def _ros_map(tmp_path, negate=0, suffix="pgm"):
+    pixels = np.full((4, 6), 254, dtype=np.uint8)  # free
+    pixels[0, 5] = 0  # occupied, top-right pixel
+    pixels[3, 0] = 0  # occupied, bottom-left pixel
+    pixels[1, 1] = 205  # unknown (p = 0.196 < 0.65)
+    if negate:
+        pixels = 255 - pixels
+    Image.fromarray(pixels).save(tmp_path / f"m.{suffix}")
+    (tmp_path / "m.yaml").write_text(
+        f"image: m.{suffix}\nresolution: 0.5\norigin: [-1.0, 2.0, 0.0]\nnegate: {negate}\n"
+        "occupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    )
+    return tmp_path / "m.yaml"
+
+
+@pytest.mark.parametrize(("negate", "suffix"), [(0, "pgm"), (1, "png")])
+def test_ros_map(tmp_path, negate, suffix):
+    w = load_ros_map(_ros_map(tmp_path, negate, suffix))
+    assert isinstance(w, RasterWorld)
+    assert w.occupied.shape == (6, 4)
+    assert w.occupied.sum() == 2
+    assert w.occupied[0, 0] and w.occupied[5, 3]  # bottom-left and top-right
+    assert w.bounds == (-1.0, 2.0, 2.0, 4.0)
+    # Exact distance to the bottom-left occupied square [-1, -0.5] × [2, 2.5].
+    assert w.signed_distance(np.array([0.0, 2.25])) == pytest.approx(0.5)
+    assert w.signed_distance(np.array([-0.75, 2.25])) < 0
+
+
+def test_movingai_map(tmp_path):
+    p = tmp_path / "a.map"
+    p.write_text("type octile\nheight 3\nwidth 4\nmap\n@...\n.T..\n...@\n")
+    w = load_movingai_map(p, resolution=2.0)
+    assert w.occupied.shape == (4, 3)
+    assert w.occupied[0, 2] and w.occupied[1, 1] and w.occupied[3, 0]
+    assert w.occupied.sum() == 3
+    assert w.signed_distance(np.array([5.0, 1.0])) == pytest.approx(1.0)
+
+
+def test_barn_world_and_reference_path():
+    path = SHARED / "data/barn/world_0.world"
+    w = load_barn_world(path)
+    assert isinstance(w, World)
+    assert len(w.circle_radii) == 209
+    np.testing.assert_allclose(w.circle_radii, 0.075)
+    assert w.signed_distance(np.array(BARN_START)) > 0
+    ref = barn_reference_path(path)
+    assert ref.shape[1] == 2
+    assert ref[0, 1] == pytest.approx(5.075)
+
+
+def test_barn_score_formula():
+    ref = np.array([[-2.25, 5.0], [-2.25, 10.0]])
+    s = barn_score(True, 30.0, ref)
+    assert s["path_length"] == pytest.approx(10.0)
+    assert s["optimal_time"] == pytest.approx(5.0)
+    assert s["score"] == pytest.approx(5.0 / 30.0)
+    assert barn_score(True, 1.0, ref)["score"] == pytest.approx(0.5)
+    assert barn_score(False, 30.0, ref)["score"] == 0.0
+    straight = barn_score(True, 40.0, None)
+    assert straight["reference_path"] == "straight-line"
+    assert straight["path_length"] == pytest.approx(BARN_GOAL[1] - BARN_START[1])
+    assert straight["score"] == pytest.approx(5.0 / 40.0)
+
+
+def test_shapes_yaml(tmp_path):
+    p = tmp_path / "s.yaml"
+    p.write_text("circles: [{center: [1, 2], radius: 0.5}]\npolygons: [[[3, 3], [4, 3], [4, 4]]]\n")
+    w = load_world_file(p)
+    assert len(w.circle_radii) == 1 and len(w.polygons) == 1
+
+
+def test_map_file_errors(tmp_path):
+    with pytest.raises(MapFormatError, match="map file not found"):
+        load_world_file(tmp_path / "missing.world")
+    bad = tmp_path / "bad.world"
+    bad.write_text("<sdf><world><model name='unit_cylinder_1'>")
+    with pytest.raises(MapFormatError, match="corrupt SDF/XML"):
+        load_world_file(bad)
+    (tmp_path / "m.yaml").write_text("image: nope.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n")
+    with pytest.raises(MapFormatError, match="map image not found"):
+        load_world_file(tmp_path / "m.yaml")
+    (tmp_path / "nope.pgm").write_bytes(b"P5 garbage")
+    with pytest.raises(MapFormatError, match="corrupt or unreadable"):
+        load_world_file(tmp_path / "m.yaml")
+    (tmp_path / "x.txt").write_text("")
+    with pytest.raises(MapFormatError, match="unknown map format"):
+        load_world_file(tmp_path / "x.txt")
+    (tmp_path / "a.map").write_text("type octile\nheight 2\nwidth 2\nmap\n..\n")
+    with pytest.raises(MapFormatError, match="expected 2 rows of 2 cells"):
+        load_world_file(tmp_path / "a.map")

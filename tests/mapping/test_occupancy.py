@@ -1,0 +1,55 @@
+import numpy as np
+import pytest
+
+from safetrack.errors import InvalidParameterError
+from safetrack.mapping.occupancy import GridParams, OccupancyGrid, inflate
+from safetrack.sensor.lidar import LidarParams, scan
+from safetrack.world import World
+
+
+def test_hits_marked_and_reported_once():
+    w = World.from_shapes(polygons=[[(3, -1), (4, -1), (4, 1), (3, 1)]])
+    grid = OccupancyGrid(GridParams(resolution=0.5, inflation=0.0), (-5, -5, 5, 5))
+    s = scan(w, np.zeros(2), LidarParams(n_beams=360))
+    new = grid.integrate(s)
+    assert len(new) > 0
+    ix = grid.cells_of(s.hits)
+    assert np.all(grid.state[ix[:, 0], ix[:, 1]] == 1)
+    # Every newly occupied cell holds a hit: the face x = 3 lies in column (3 + 5)/0.5 = 16.
+    assert set(new[:, 0]) <= {15, 16}
+    assert len(grid.integrate(s)) == 0
+
+
+def test_incremental_inflation_equals_full_dilation():
+    rng = np.random.default_rng(0)
+    grid = OccupancyGrid(
+        GridParams(resolution=0.5, inflation=1.0, lethal_radius=0.5), (0, 0, 20, 20)
+    )
+    w = World.from_shapes(circles=[(tuple(rng.uniform(2, 18, 2)), 0.5) for _ in range(12)])
+    for origin in rng.uniform(1, 19, (6, 2)):
+        grid.integrate(scan(w, origin, LidarParams(n_beams=180)))
+    occupied = grid.state == 1
+    np.testing.assert_array_equal(grid.inflated, inflate(occupied, 1.0, 0.5))
+    np.testing.assert_array_equal(grid.lethal, inflate(occupied, 0.5, 0.5))
+
+
+def test_inflation_radius_against_brute_force():
+    occ = np.zeros((21, 21), dtype=bool)
+    occ[10, 10] = True
+    infl = inflate(occ, 1.0, 0.25)  # 4 cells
+    ii, jj = np.mgrid[0:21, 0:21]
+    np.testing.assert_array_equal(infl, (ii - 10) ** 2 + (jj - 10) ** 2 <= 16)
+
+
+def test_free_space_clearing_marks_unknown_only():
+    w = World.from_shapes(circles=[((4.0, 0.0), 0.5)])
+    grid = OccupancyGrid(GridParams(resolution=0.5, clear_free=True), (-5, -5, 5, 5))
+    grid.integrate(scan(w, np.zeros(2), LidarParams(n_beams=90, max_range=4.0)))
+    assert grid.state[10, 10] == 0  # the robot's own cell was seen free
+    assert np.any(grid.state == 1)
+    assert np.any(grid.state == -1)
+
+
+def test_grid_params_validated():
+    with pytest.raises(InvalidParameterError, match="mapping.resolution: must be > 0"):
+        GridParams(resolution=0.0)

@@ -1,0 +1,82 @@
+import itertools
+import math
+
+import numpy as np
+import pytest
+from scipy.sparse import lil_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from safetrack.planner.astar import astar_grid, astar_pyastar2d, merge_collinear, path_length
+
+
+def _path_cost(cost, cells):
+    total = 0.0
+    for a, b in itertools.pairwise(cells):
+        total += math.dist(a, b) * cost[tuple(b)]
+    return total
+
+
+def _dijkstra_cost(cost, start, goal):
+    nx, ny = cost.shape
+    graph = lil_matrix((nx * ny, nx * ny))
+    for x in range(nx):
+        for y in range(ny):
+            for dx in (-1, 0, 1):
+                for dy in (-1, 0, 1):
+                    u, v = x + dx, y + dy
+                    inside = (dx, dy) != (0, 0) and 0 <= u < nx and 0 <= v < ny
+                    if inside and np.isfinite(cost[u, v]):
+                        graph[x * ny + y, u * ny + v] = math.hypot(dx, dy) * cost[u, v]
+    dist = dijkstra(graph.tocsr(), indices=start[0] * ny + start[1])
+    return dist[goal[0] * ny + goal[1]]
+
+
+def test_wall_detour_is_optimal():
+    cost = np.ones((10, 10))
+    cost[5, :8] = np.inf
+    cells = astar_grid(cost, (0, 0), (9, 0))
+    assert tuple(cells[0]) == (0, 0) and tuple(cells[-1]) == (9, 0)
+    assert _path_cost(cost, cells) == pytest.approx(5 * math.sqrt(2) + 3 + 4 * math.sqrt(2) + 4)
+
+
+def test_matches_dijkstra_on_random_weighted_grids():
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        cost = rng.choice([1.0, 1.0, 1.0, 5.0, np.inf], size=(14, 12))
+        cost[0, 0] = cost[13, 11] = 1.0
+        cells = astar_grid(cost, (0, 0), (13, 11))
+        ref = _dijkstra_cost(cost, (0, 0), (13, 11))
+        if np.isinf(ref):
+            assert len(cells) == 0
+        else:
+            assert _path_cost(cost, cells) == pytest.approx(ref)
+
+
+def test_unreachable_and_blocked_goal():
+    cost = np.ones((5, 5))
+    cost[2, :] = np.inf
+    assert len(astar_grid(cost, (0, 0), (4, 4))) == 0
+    cost = np.ones((5, 5))
+    cost[4, 4] = np.inf
+    assert len(astar_grid(cost, (0, 0), (4, 4))) == 0
+
+
+def test_start_inside_impassable_cell_may_leave():
+    cost = np.ones((5, 5))
+    cost[0, 0] = np.inf
+    cells = astar_grid(cost, (0, 0), (3, 0))
+    assert len(cells) == 4
+
+
+def test_pyastar2d_paths_are_longer_in_euclidean_metric():
+    pytest.importorskip("pyastar2d")
+    cost = np.ones((10, 10))
+    cost[5, :8] = np.inf
+    ours = astar_grid(cost, (0, 0), (9, 0)).astype(float)
+    theirs = astar_pyastar2d(cost, (0, 0), (9, 0)).astype(float)
+    assert path_length(theirs) > path_length(ours)
+
+
+def test_merge_collinear():
+    pts = np.array([[0, 0], [1, 1], [2, 2], [3, 2], [4, 2], [4, 3.0]])
+    np.testing.assert_array_equal(merge_collinear(pts), [[0, 0], [2, 2], [4, 2], [4, 3]])
