@@ -6,6 +6,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
+#: Tests that read ../shared (the BARN worlds) skip, saying why, where it is not beside the checkout.
+requires_shared = pytest.mark.skipif(
+    not (SHARED / "data/barn").is_dir(), reason="../shared/data/barn is not beside this checkout"
+)
 
 
 @pytest.fixture(scope="session")

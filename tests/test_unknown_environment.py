@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import SHARED
+from conftest import SHARED, requires_shared
 
 from safetrack.cli import main
 from safetrack.scenario import barn_scenario, barn_verdict, build, load_builtin, parse_scenario
@@ -54,6 +54,7 @@ def test_safety_does_not_depend_on_the_planner():
     assert tr["y"][-1, 0] < 6.0  # it stopped in front of the wall
 
 
+@requires_shared
 def test_barn_world_0_run():
     world = SHARED / "data/barn/world_0.world"
     loop, x0 = build(barn_scenario(world))
@@ -66,6 +67,7 @@ def test_barn_world_0_run():
     assert summary["time_to_goal"] < 100
 
 
+@requires_shared
 def test_cli_world_option(tmp_path, capsys):
     world = SHARED / "data/barn/world_1.world"
     assert main(["run", "--world", str(world), "--out", str(tmp_path), "--no-figure"]) == 0
@@ -74,6 +76,7 @@ def test_cli_world_option(tmp_path, capsys):
     assert "BARN verdict" in capsys.readouterr().out
 
 
+@requires_shared
 def test_cli_world_without_path_file_says_so(tmp_path, capsys):
     copy = tmp_path / "my_world.world"
     copy.write_text((SHARED / "data/barn/world_2.world").read_text())

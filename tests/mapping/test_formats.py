@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from conftest import SHARED
+from conftest import SHARED, requires_shared
 from PIL import Image
 
 from safetrack.errors import MapFormatError
@@ -55,6 +55,7 @@ def test_movingai_map(tmp_path):
     assert w.signed_distance(np.array([5.0, 1.0])) == pytest.approx(1.0)
 
 
+@requires_shared
 def test_barn_world_and_reference_path():
     path = SHARED / "data/barn/world_0.world"
     w = load_barn_world(path)
