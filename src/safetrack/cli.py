@@ -42,6 +42,28 @@ def _build_parser() -> argparse.ArgumentParser:
         "--footprint", type=float, default=0.2, help="robot radius for --world [m] (default 0.2)"
     )
     sub.add_parser("scenarios", help="list the built-in scenarios")
+    audit = sub.add_parser("audit", help="Monte Carlo safety audit over generated worlds")
+    audit.add_argument("--runs", type=int, default=100, help="number of runs (default 100)")
+    audit.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
+    audit.add_argument(
+        "--jobs",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="worker processes (default: all cores)",
+    )
+    audit.add_argument("--out", default="audit", help="folder for runs.csv and summary.json")
+    audit.add_argument(
+        "--kinds",
+        default="circles,polygons,maze",
+        help="world generators, comma-separated (circles, polygons, maze)",
+    )
+    audit.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override the audit scenario, e.g. --set sensing.noise_std=0.05",
+    )
     return parser
 
 
@@ -157,7 +179,51 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "scenarios": cmd_scenarios}
+def cmd_audit(args: argparse.Namespace) -> int:
+    from safetrack.audit import AuditSettings, format_table, parse_override, run_audit
+    from safetrack.generate import KINDS
+
+    if args.runs < 1:
+        raise SafetrackError(f"--runs: must be >= 1 (got {args.runs})")
+    if args.jobs < 1:
+        raise SafetrackError(f"--jobs: must be >= 1 (got {args.jobs})")
+    kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
+    unknown = [k for k in kinds if k not in KINDS]
+    if unknown or not kinds:
+        raise SafetrackError(f"--kinds: unknown kind(s) {unknown}; choose from {', '.join(KINDS)}")
+    settings = AuditSettings(
+        runs=args.runs,
+        seed=args.seed,
+        kinds=kinds,
+        overrides=tuple(parse_override(o) for o in args.set),
+    )
+    out = Path(args.out)
+    bar = None
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.runs, unit="run", file=sys.stderr)
+    try:
+        _, table = run_audit(settings, out, args.jobs, (lambda row: bar.update(1)) if bar else None)
+    except KeyboardInterrupt:
+        print(
+            f"safetrack: audit interrupted; finished rows are kept in {out}/runs.partial.csv, "
+            "run the same command again to resume",
+            file=sys.stderr,
+        )
+        return 130
+    finally:
+        if bar is not None:
+            bar.close()
+    print(format_table(table))
+    print(
+        f"wall time {table['wall_time_s']:.1f} s with {args.jobs} job(s); "
+        f"rows in {out}/runs.csv, table in {out}/summary.json"
+    )
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "scenarios": cmd_scenarios, "audit": cmd_audit}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -179,6 +245,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         # The reader (e.g. `| head`) went away; nothing is wrong with the run.
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115
         return 0
+    except (OSError, MemoryError, RuntimeError) as exc:
+        print(f"safetrack: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

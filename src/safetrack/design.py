@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -201,3 +202,23 @@ def design_output_regulator(
         lipschitz=lipschitz_constant(P, system.C),
         x_gain=induced_p_norm(P, X),
     )
+
+
+def saturation_distance_cap(design: RegulatorDesign, max_input: float) -> float:
+    """A distance cap that keeps the regulator inside its input limits: L·√V_max.
+
+    On {V <= V_max} each |uᵢ| = |Kᵢx̄| <= √(V_max·KᵢP⁻¹Kᵢᵀ) (when U = 0, so u = Kx̄). With the
+    measured distance capped at L√V_max, ΔE >= 0 implies L²V <= d² <= L²V_max, so u never
+    saturates and the linear closed loop, hence the guarantee, stays valid.
+    """
+    if not np.allclose(design.U, 0.0):
+        raise DesignError(
+            "governor.saturation_aware",
+            "needs U = 0 (u = Kx̄ at every set point)",
+            None,
+            "use it with plants whose regulator equations give U = 0",
+        )
+    Pinv = np.linalg.inv(design.P)
+    gains = np.einsum("ij,jk,ik->i", design.K, Pinv, design.K)
+    v_max = float(np.min(max_input**2 / gains))
+    return design.lipschitz * math.sqrt(v_max)

@@ -25,6 +25,10 @@ class InvalidParameterError(SafetrackError, ValueError):
             msg += f"; {fix}"
         super().__init__(msg)
 
+    def __reduce__(self) -> tuple[object, ...]:
+        # Picklable, so that errors cross process boundaries (audit workers).
+        return (type(self), (self.field, self.problem, self.value, self.fix))
+
 
 class AssumptionViolatedError(InvalidParameterError):
     """Assumption 1 of the paper (stabilisability, rank condition (7)) does not hold."""

@@ -29,13 +29,18 @@ class GovernorParams:
     """Governor constants of §5/§6: l > 1 of (14), k_g > 0 of (12), sensing range β of (2).
 
     ``sampled_data_guard`` limits each governor step so that ΔE stays >= 0 for the whole control
-    period, not only at the samples (see :func:`sampled_data_step_limit`).
+    period, not only at the samples (see :func:`sampled_data_step_limit`). ``distance_cap``
+    caps the measured distance (see :func:`safetrack.design.saturation_distance_cap`).
+    ``carry_distance`` keeps the previous sample's distance certificate (see
+    :func:`carried_distance`).
     """
 
     l: float = 1.001
     k_g: float = 1.0
     sensing_range: float = 25.0
     sampled_data_guard: bool = True
+    distance_cap: float = math.inf
+    carry_distance: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.l) and self.l > 1):
@@ -135,6 +140,17 @@ def _projected_goal_kernel(
     return -1, 0.0, 0.0
 
 
+def carried_distance(measured: float, previous: float, moved: float) -> float:
+    """The distance certificate carried from sample to sample: max(measured, previous - moved).
+
+    Both are lower bounds of the true distance at the new governor position (the true distance is
+    1-Lipschitz and the obstacles are static), so their maximum is one too. It makes
+    d_s(g_{k+1}) >= d_s(g_k) - ‖g_{k+1} - g_k‖ hold even when a new scan sees the world
+    differently, which the sampled-data guard needs for ΔE >= 0 at every sample.
+    """
+    return max(measured, previous - moved)
+
+
 def governor_rate(g: np.ndarray, g_bar: np.ndarray, k_g: float) -> np.ndarray:
     """ġ = -k_g (g - ḡ), eq. (12)."""
     return -k_g * (np.asarray(g) - np.asarray(g_bar))
@@ -155,7 +171,8 @@ def sampled_data_step_limit(
     d_s(g(t)) >= d_s(g_k) - s (Lemma 3). Hence ΔE(t) >= 0 on the whole period when
     L√V_k + (1 + Lσ_X) s <= d_s(g_k), giving s <= (d_s - L√V_k) / (1 + Lσ_X).
     """
-    slack = distance - lipschitz * math.sqrt(max(lyapunov, 0.0))
+    # A nanometre of slack keeps ΔE >= 0 through floating-point rounding near ΔE = 0.
+    slack = distance - lipschitz * math.sqrt(max(lyapunov, 0.0)) - 1e-9 * (1.0 + abs(distance))
     return max(slack, 0.0) / (1.0 + lipschitz * x_gain)
 
 

@@ -14,7 +14,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from safetrack.barrier import constrained_coordinates, lyapunov_value, parameterized_barrier
-from safetrack.design import RegulatorDesign, design_output_regulator
+from safetrack.design import RegulatorDesign, design_output_regulator, saturation_distance_cap
 from safetrack.errors import InvalidParameterError, ScenarioError
 from safetrack.governor import GovernorParams
 from safetrack.mapping.formats import load_world_file
@@ -30,7 +30,7 @@ from safetrack.plant import (
     omni_lti_system,
 )
 from safetrack.sensor.distance import ExactDistanceSensor
-from safetrack.sensor.lidar import LidarDistanceSensor, LidarParams
+from safetrack.sensor.lidar import LidarDistanceSensor, LidarParams, beam_gap_margin
 from safetrack.simulator import ClosedLoop, SimulationConfig
 from safetrack.system import LTISystem
 from safetrack.world import Obstacles, World
@@ -42,6 +42,13 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+class MismatchConfig(_Strict):
+    """Relative error of the controller's model: the true mass is (1 + mass)·mass, etc."""
+
+    mass: float = Field(0.0, gt=-1)
+    inertia: float = Field(0.0, gt=-1)
+
+
 class RobotConfig(_Strict):
     """The plant: the paper's omnidirectional robot, or any LTI system given by A, B, C."""
 
@@ -51,6 +58,8 @@ class RobotConfig(_Strict):
     wheel_distance: float = Field(0.2, gt=0)
     wheel_radius: float = Field(0.05, gt=0)
     footprint_radius: float = Field(0.0, ge=0)
+    max_acceleration: float | None = Field(None, gt=0)
+    mismatch: MismatchConfig = MismatchConfig()
     A: Matrix | None = None
     B: Matrix | None = None
     C: Matrix | None = None
@@ -79,6 +88,7 @@ class GovernorConfig(_Strict):
     k_g: float = 1.0
     beta: float = 25.0
     sampled_data_guard: bool = True
+    saturation_aware: bool = False
 
     @field_validator("l")
     @classmethod
@@ -130,6 +140,9 @@ class SensingConfig(_Strict):
     dropout: float = Field(0.0, ge=0, lt=1)
     seed: int = 0
     margin: float = Field(0.0, ge=0)
+    gap_margin: bool = False
+    trusted_range: float | None = Field(None, gt=0)
+    noise_k: float = Field(0.0, ge=0)
 
 
 class MappingConfig(_Strict):
@@ -156,6 +169,7 @@ class SimulationSettings(_Strict):
     goal_tolerance: float = Field(0.1, gt=0)
     snapshot_time: float | None = None
     stop_on_collision: bool = False
+    control_delay_steps: int = Field(0, ge=0, le=1)
 
 
 class Scenario(_Strict):
@@ -270,7 +284,8 @@ def build_system(robot: RobotConfig) -> tuple[LTISystem, Any]:
     system = LTISystem(
         _matrix(robot.A, "robot.A"), _matrix(robot.B, "robot.B"), _matrix(robot.C, "robot.C")
     )
-    return system, LinearPlant(system)
+    limit = math.inf if robot.max_acceleration is None else robot.max_acceleration
+    return system, LinearPlant(system, max_input=limit)
 
 
 def build_design(system: LTISystem, controller: ControllerConfig, model: str) -> RegulatorDesign:
@@ -333,11 +348,12 @@ def _rewrap(exc: InvalidParameterError) -> ScenarioError:
     return ScenarioError(exc.field, exc.problem, exc.value, exc.fix)
 
 
-def build(scenario: Scenario) -> tuple[ClosedLoop, np.ndarray]:
+def build(scenario: Scenario, world: Obstacles | None = None) -> tuple[ClosedLoop, np.ndarray]:
     """The closed loop and initial state x0 = X·start (at rest at the start output).
 
-    Checks the conditions of Theorem 2 (eq. 17): the start is collision-free, the path starts at
-    the start, and ΔE(x0, g0) > 0.
+    ``world`` replaces the scenario's own world section (e.g. a generated one). Checks the
+    conditions of Theorem 2 (eq. 17): the start is collision-free, the path starts at the start,
+    and ΔE(x0, g0) > 0.
     """
     system, plant = build_system(scenario.robot)
     design = build_design(system, scenario.controller, scenario.robot.model)
@@ -355,14 +371,25 @@ def build(scenario: Scenario) -> tuple[ClosedLoop, np.ndarray]:
     start = np.array(scenario.start, dtype=float)
     if start.shape != (m,):
         raise ScenarioError("start", f"must have {m} coordinates", scenario.start, "")
-    try:
-        world = build_world(scenario.world, scenario.base_dir)
-    except ScenarioError:
-        raise
-    except InvalidParameterError as exc:
-        raise _rewrap(exc) from None
+    if world is None:
+        try:
+            world = build_world(scenario.world, scenario.base_dir)
+        except ScenarioError:
+            raise
+        except InvalidParameterError as exc:
+            raise _rewrap(exc) from None
     gov = scenario.governor
-    params = GovernorParams(gov.l, gov.k_g, gov.beta, gov.sampled_data_guard)
+    cap = math.inf
+    if gov.saturation_aware:
+        if scenario.robot.max_acceleration is None:
+            raise ScenarioError(
+                "governor.saturation_aware", "needs robot.max_acceleration", None, "set it"
+            )
+        try:
+            cap = saturation_distance_cap(design, scenario.robot.max_acceleration)
+        except InvalidParameterError as exc:
+            raise _rewrap(exc) from None
+    params = GovernorParams(gov.l, gov.k_g, gov.beta, gov.sampled_data_guard, cap)
     footprint = scenario.robot.footprint_radius
     reference = _build_reference(scenario, start, m, m1, world)
     goal = reference.goal
@@ -392,6 +419,7 @@ def build(scenario: Scenario) -> tuple[ClosedLoop, np.ndarray]:
         n_constrained=m1,
         footprint_radius=footprint,
         stop_on_collision=sim.stop_on_collision,
+        control_delay_steps=sim.control_delay_steps,
     )
     sensor = _build_sensor(scenario, world)
     x0 = design.X @ start
@@ -459,11 +487,16 @@ def _build_reference(
     mapping = scenario.mapping
     bounds = mapping.bounds or _padded_bounds(world.bounds, start, goal)
     try:
+        # Cell centres within the footprint plus the estimate's margins of a hit are impassable
+        # (a hit lies anywhere in its cell: add half a cell diagonal); the paper's inflation is
+        # the soft zone beyond that.
+        lethal = (
+            scenario.robot.footprint_radius
+            + _estimate_margin(scenario)
+            + mapping.resolution * math.sqrt(0.5)
+        )
         grid = GridParams(
-            mapping.resolution,
-            mapping.inflation,
-            scenario.robot.footprint_radius,
-            mapping.clear_free,
+            mapping.resolution, lethal + mapping.inflation, lethal, mapping.clear_free
         )
         params = GridPlannerParams(
             planner.replan_period, planner.backend, planner.inflation_cost, planner.smooth
@@ -471,6 +504,19 @@ def _build_reference(
     except InvalidParameterError as exc:
         raise _rewrap(exc) from None
     return GridPlanner(goal, bounds, grid, params, m1)
+
+
+def _estimate_margin(scenario: Scenario) -> float:
+    """The margin the lidar distance estimate subtracts, for the nominal beam spacing."""
+    sensing = scenario.sensing
+    if sensing.type != "lidar":
+        return 0.0
+    margin = sensing.margin + sensing.noise_k * sensing.noise_std
+    if sensing.gap_margin:
+        trusted = sensing.trusted_range or scenario.governor.beta
+        step = math.radians(sensing.fov_deg) / sensing.n_beams
+        margin += beam_gap_margin(step, trusted)
+    return margin
 
 
 def _padded_bounds(
@@ -501,7 +547,18 @@ def _build_sensor(scenario: Scenario, world: Obstacles) -> Any:
         )
     except InvalidParameterError as exc:
         raise _rewrap(exc) from None
-    return LidarDistanceSensor(world, lidar, footprint, sensing.margin)
+    try:
+        return LidarDistanceSensor(
+            world,
+            lidar,
+            footprint,
+            sensing.margin,
+            sensing.gap_margin,
+            sensing.trusted_range,
+            sensing.noise_k,
+        )
+    except InvalidParameterError as exc:
+        raise _rewrap(exc) from None
 
 
 def barn_scenario(world_file: str | Path, footprint_radius: float = 0.2) -> Scenario:
@@ -519,7 +576,12 @@ def barn_scenario(world_file: str | Path, footprint_radius: float = 0.2) -> Scen
             "description": f"BARN challenge run on {path.name}",
             "robot": {"model": "omni", "footprint_radius": footprint_radius},
             "governor": {"beta": 25.0},
-            "sensing": {"type": "lidar", "n_beams": 360, "margin": 0.02},
+            "sensing": {
+                "type": "lidar",
+                "n_beams": 360,
+                "gap_margin": True,
+                "trusted_range": 3.0,
+            },
             "mapping": {"resolution": 0.1, "inflation": footprint_radius + 0.15},
             "planner": {"type": "astar", "replan_period": 0.5},
             "world": {"file": str(path.resolve())},

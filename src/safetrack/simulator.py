@@ -22,9 +22,16 @@ import numpy as np
 from safetrack.barrier import constrained_coordinates, lyapunov_value
 from safetrack.design import RegulatorDesign
 from safetrack.errors import InvalidParameterError
-from safetrack.governor import GovernorParams, Status, governor_decision, path_arc_lengths
+from safetrack.governor import (
+    GovernorParams,
+    Status,
+    carried_distance,
+    governor_decision,
+    path_arc_lengths,
+)
 from safetrack.planner.reference import ReferenceSource
 from safetrack.plant.base import Plant
+from safetrack.regulator import output_regulator_input
 from safetrack.sensor.distance import DistanceSensor
 from safetrack.world import Obstacles
 
@@ -58,6 +65,7 @@ class SimulationConfig:
     n_constrained: int = 2
     footprint_radius: float = 0.0
     stop_on_collision: bool = False
+    control_delay_steps: int = 0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt) and self.dt > 0):
@@ -71,6 +79,10 @@ class SimulationConfig:
         if not self.goal_tolerance > 0:
             raise InvalidParameterError(
                 "simulation.goal_tolerance", "must be > 0", self.goal_tolerance, ""
+            )
+        if self.control_delay_steps not in (0, 1):
+            raise InvalidParameterError(
+                "simulation.control_delay_steps", "must be 0 or 1", self.control_delay_steps, ""
             )
         if self.footprint_radius < 0:
             raise InvalidParameterError(
@@ -180,6 +192,9 @@ def simulate(
     started = time.perf_counter()
     k = 0
     last_path: np.ndarray | None = None
+    u_prev: np.ndarray | None = None
+    prev_distance: float | None = None
+    prev_position = np.zeros(m1)
     tol2 = cfg.goal_tolerance**2
     sub_positions = np.empty((cfg.substeps + 1, m1))
     arc = np.zeros(0)
@@ -192,7 +207,13 @@ def simulate(
             path = reference.update(t, g, observation)
             if path is not last_path:
                 last_path, arc = path, path_arc_lengths(path)
-            distance = loop.sensor.distance(observation, constrained_coordinates(g, m1))
+            g_position = constrained_coordinates(g, m1)
+            distance = loop.sensor.distance(observation, g_position)
+            if loop.governor.carry_distance and prev_distance is not None:
+                step = g_position - prev_position
+                distance = carried_distance(distance, prev_distance, math.sqrt(float(step @ step)))
+            distance = min(distance, loop.governor.distance_cap)
+            prev_distance, prev_position = distance, g_position
             V = float(lyapunov_value(x, g, design.X, design.P))
             goal = reference.goal
             dy, dg = y - goal, g - goal
@@ -221,7 +242,14 @@ def simulate(
                 if at_goal:
                     termination, time_to_goal = "goal_reached", t
                 break
-            x_next, g_next, outputs = advance(x, g, decision.g_bar)
+            if cfg.control_delay_steps:
+                # One-step delay: hold over this period the input computed at the last sample.
+                u_now = output_regulator_input(x, g, design)
+                u_applied = u_now if u_prev is None else u_prev
+                u_prev = u_now
+                x_next, g_next, outputs = advance(x, g, decision.g_bar, u_applied)
+            else:
+                x_next, g_next, outputs = advance(x, g, decision.g_bar)
             sub_positions[0] = position
             sub_positions[1:] = outputs[:, :m1]
             clearance = _clearance(loop, cfg, sub_positions)

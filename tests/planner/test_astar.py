@@ -25,7 +25,10 @@ def _dijkstra_cost(cost, start, goal):
                 for dy in (-1, 0, 1):
                     u, v = x + dx, y + dy
                     inside = (dx, dy) != (0, 0) and 0 <= u < nx and 0 <= v < ny
-                    if inside and np.isfinite(cost[u, v]):
+                    corner_ok = inside and (
+                        dx == 0 or dy == 0 or (np.isfinite(cost[u, y]) and np.isfinite(cost[x, v]))
+                    )
+                    if corner_ok and np.isfinite(cost[u, v]):
                         graph[x * ny + y, u * ny + v] = math.hypot(dx, dy) * cost[u, v]
     dist = dijkstra(graph.tocsr(), indices=start[0] * ny + start[1])
     return dist[goal[0] * ny + goal[1]]
@@ -36,7 +39,9 @@ def test_wall_detour_is_optimal():
     cost[5, :8] = np.inf
     cells = astar_grid(cost, (0, 0), (9, 0))
     assert tuple(cells[0]) == (0, 0) and tuple(cells[-1]) == (9, 0)
-    assert _path_cost(cost, cells) == pytest.approx(5 * math.sqrt(2) + 3 + 4 * math.sqrt(2) + 4)
+    # Around the wall end without cutting its corner: (0,0)→(4,8) is 4√2 + 4, then (5,8) and
+    # (6,8) straight (the diagonals would cut the corner of (5,7)), then (9,0) is 3√2 + 5.
+    assert _path_cost(cost, cells) == pytest.approx(7 * math.sqrt(2) + 11)
 
 
 def test_matches_dijkstra_on_random_weighted_grids():
@@ -61,6 +66,13 @@ def test_unreachable_and_blocked_goal():
     assert len(astar_grid(cost, (0, 0), (4, 4))) == 0
 
 
+def test_no_corner_cutting():
+    cost = np.ones((3, 3))
+    cost[1, 0] = cost[0, 1] = np.inf  # (0,0) and (1,1) touch only at a corner
+    cells = astar_grid(cost, (0, 0), (2, 2))
+    assert len(cells) == 0
+
+
 def test_start_inside_impassable_cell_may_leave():
     cost = np.ones((5, 5))
     cost[0, 0] = np.inf
@@ -68,13 +80,13 @@ def test_start_inside_impassable_cell_may_leave():
     assert len(cells) == 4
 
 
-def test_pyastar2d_paths_are_longer_in_euclidean_metric():
+def test_pyastar2d_is_not_shorter_in_euclidean_metric():
     pytest.importorskip("pyastar2d")
-    cost = np.ones((10, 10))
-    cost[5, :8] = np.inf
-    ours = astar_grid(cost, (0, 0), (9, 0)).astype(float)
-    theirs = astar_pyastar2d(cost, (0, 0), (9, 0)).astype(float)
-    assert path_length(theirs) > path_length(ours)
+    cost = np.ones((20, 20))
+    ours = astar_grid(cost, (0, 0), (19, 5)).astype(float)
+    theirs = astar_pyastar2d(cost, (0, 0), (19, 5)).astype(float)
+    assert path_length(ours) == pytest.approx(5 * math.sqrt(2) + 14)
+    assert path_length(theirs) >= path_length(ours) - 1e-9
 
 
 def test_merge_collinear():

@@ -23,8 +23,9 @@ UNKNOWN, FREE, OCCUPIED = -1, 0, 1
 
 @dataclass(frozen=True)
 class GridParams:
-    """Grid resolution [m/cell], planning inflation radius [m], the lethal radius [m] (robot
-    footprint: the robot centre may not enter), and whether beams clear unknown cells."""
+    """Grid resolution [m/cell], the inflation radius [m] (cells within it of a hit cost more),
+    the lethal radius [m] (cells within it are impassable: the robot centre may not go there),
+    and whether beams clear unknown cells. Radii are measured between cell centres."""
 
     resolution: float = 0.5
     inflation: float = 0.5
@@ -72,6 +73,7 @@ class OccupancyGrid:
         self.inflated = np.zeros(self.shape, dtype=bool)
         self._lethal_disk = disk(params.lethal_radius / res)
         self._inflation_disk = disk(max(params.inflation, params.lethal_radius) / res)
+        self._lethal_disk = disk(params.lethal_radius / res)
 
     @property
     def resolution(self) -> float:

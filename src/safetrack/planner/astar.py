@@ -55,8 +55,9 @@ def astar_grid(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) 
     """Cells (k, 2) of a least-cost 8-connected path from start to goal; empty if none.
 
     ``cost[ix, iy]`` >= 1 is the price per metre of entering a cell, inf for impassable. A step
-    costs its length (1 or √2 cells) times the cost of the cell entered; the start cell may be
-    impassable (the search only leaves it)."""
+    costs its length (1 or √2 cells) times the cost of the cell entered; a diagonal step may not
+    cut between two impassable cells; the start cell may be impassable (the search only leaves
+    it)."""
     nx, ny = cost.shape
     n = nx * ny
     sx, sy = start
@@ -93,6 +94,9 @@ def astar_grid(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) 
                 continue
             c = cost[x, y]
             if not np.isfinite(c):
+                continue
+            # No corner cutting: a diagonal step needs both cells it squeezes between.
+            if k >= 4 and not (np.isfinite(cost[x, cy]) and np.isfinite(cost[cx, y])):
                 continue
             nb = x * ny + y
             if closed[nb]:

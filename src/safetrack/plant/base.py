@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -14,10 +15,9 @@ from safetrack.governor import governor_flow
 from safetrack.regulator import output_regulator_input
 from safetrack.system import LTISystem
 
-#: (x, g, ḡ) -> (x after one period, g after one period, outputs (substeps, m) at sub-step ends)
-PeriodIntegrator = Callable[
-    [np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]
-]
+#: (x, g, ḡ[, u_held]) -> (x and g after one period, outputs (substeps, m) at sub-step ends).
+#: With ``u_held`` the input is that constant over the period instead of the law (5).
+PeriodIntegrator = Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
 class Plant(Protocol):
@@ -46,9 +46,11 @@ def rk4_period_integrator(
     C = design.system.C
 
     def step(
-        x: np.ndarray, g: np.ndarray, g_bar: np.ndarray
+        x: np.ndarray, g: np.ndarray, g_bar: np.ndarray, u_held: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         def f(state: np.ndarray, tau: float) -> np.ndarray:
+            if u_held is not None:
+                return plant.derivative(state, u_held)
             g_tau = governor_flow(g, g_bar, k_g, tau)
             return plant.derivative(state, output_regulator_input(state, g_tau, design))
 
@@ -82,8 +84,10 @@ def exact_linear_period_integrator(
     C = sys.C
 
     def step(
-        x: np.ndarray, g: np.ndarray, g_bar: np.ndarray
+        x: np.ndarray, g: np.ndarray, g_bar: np.ndarray, u_held: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if u_held is not None:
+            raise ValueError("the exact LTI integrator has no input hold; use RK4")
         z = np.concatenate([x, g, g_bar])
         outputs = np.empty((substeps, m))
         for i in range(substeps):
@@ -96,14 +100,20 @@ def exact_linear_period_integrator(
 
 @dataclass(frozen=True, eq=False)
 class LinearPlant:
-    """The LTI system (1) itself: ẋ = Ax + Bu, integrated exactly."""
+    """The LTI system (1) itself: ẋ = Ax + Bu, integrated exactly — or by RK4 when the input
+    saturates at ±``max_input`` or is held (control delay), which break linearity."""
 
     model: LTISystem
+    max_input: float = math.inf
+    exact: bool = True
 
     def derivative(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
+        u = np.clip(u, -self.max_input, self.max_input)
         return self.model.A @ state + self.model.B @ u
 
     def period_integrator(
         self, design: RegulatorDesign, k_g: float, dt: float, substeps: int
     ) -> PeriodIntegrator:
-        return exact_linear_period_integrator(design, k_g, dt, substeps)
+        if self.exact and math.isinf(self.max_input):
+            return exact_linear_period_integrator(design, k_g, dt, substeps)
+        return rk4_period_integrator(self, design, k_g, dt, substeps)

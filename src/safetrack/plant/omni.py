@@ -94,15 +94,19 @@ class OmniRobotPlant:
     """The nonlinear robot (20) driven through the linearising input (23).
 
     ``model_params`` are what the controller believes (used in (23)); ``params`` are the true
-    ones (used in (20)). They differ only to study model mismatch.
+    ones (used in (20)). They differ only to study model mismatch. ``max_acceleration`` clips
+    the regulator's u (input saturation).
     """
 
     params: OmniRobotParams = field(default_factory=OmniRobotParams)
     model_params: OmniRobotParams | None = None
     model: LTISystem = field(default_factory=omni_lti_system)
+    #: Actuator limit: each component of u (the commanded acceleration) is clipped to ±this.
+    max_acceleration: float = math.inf
 
     def derivative(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
         believed = self.params if self.model_params is None else self.model_params
+        u = np.clip(u, -self.max_acceleration, self.max_acceleration)
         forces = linearizing_input(state, u, believed)
         acc = omni_accelerations(state, forces, self.params)
         return np.array([state[1], acc[0], state[3], acc[1], state[5], acc[2]])
@@ -110,7 +114,11 @@ class OmniRobotPlant:
     def period_integrator(
         self, design: RegulatorDesign, k_g: float, dt: float, substeps: int
     ) -> PeriodIntegrator:
-        """RK4 on the nonlinear model (20) under (23) and (5), compiled with numba."""
+        """RK4 on the nonlinear model (20) under (23) and (5), compiled with numba.
+
+        The step takes an optional ``u_held``: then u is that constant over the period (a
+        zero-order hold, used to model a control delay) instead of the continuous law (5).
+        """
         believed = self.params if self.model_params is None else self.model_params
         true = self.params
         K = np.ascontiguousarray(design.K)
@@ -129,19 +137,33 @@ class OmniRobotPlant:
         h = dt / substeps
         decay = np.exp(-k_g * h * 0.5 * np.arange(2 * substeps + 1))
 
+        sat = float(self.max_acceleration)
+        no_hold = np.zeros(K.shape[0])
+
         def step(
-            x: np.ndarray, g: np.ndarray, g_bar: np.ndarray
+            x: np.ndarray, g: np.ndarray, g_bar: np.ndarray, u_held: np.ndarray | None = None
         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            return _omni_period(x, g, g_bar, K, F, C, W, h, substeps, decay)
+            held = u_held is not None
+            u = no_hold if u_held is None else u_held
+            return _omni_period(x, g, g_bar, K, F, C, W, h, substeps, decay, sat, held, u)
 
         return step
 
 
 @numba.njit(cache=True)
 def _omni_closed_loop(
-    x: np.ndarray, g: np.ndarray, K: np.ndarray, F: np.ndarray, W: np.ndarray
+    x: np.ndarray,
+    g: np.ndarray,
+    K: np.ndarray,
+    F: np.ndarray,
+    W: np.ndarray,
+    sat: float,
+    held: bool,
+    u_held: np.ndarray,
 ) -> np.ndarray:
-    u = K @ x + F @ g
+    u = u_held.copy() if held else K @ x + F @ g
+    for i in range(u.shape[0]):
+        u[i] = min(max(u[i], -sat), sat)
     c, s = np.cos(x[4]), np.sin(x[4])
     body = np.array([c * u[0] + s * u[1], -s * u[0] + c * u[1], u[2]])
     wb = W @ body
@@ -167,6 +189,9 @@ def _omni_period(
     h: float,
     substeps: int,
     decay: np.ndarray,
+    sat: float,
+    held: bool,
+    u_held: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     offset = g - g_bar
     outputs = np.empty((substeps, C.shape[0]))
@@ -174,10 +199,10 @@ def _omni_period(
         g0 = g_bar + offset * decay[2 * i]
         gm = g_bar + offset * decay[2 * i + 1]
         g1 = g_bar + offset * decay[2 * i + 2]
-        k1 = _omni_closed_loop(x, g0, K, F, W)
-        k2 = _omni_closed_loop(x + 0.5 * h * k1, gm, K, F, W)
-        k3 = _omni_closed_loop(x + 0.5 * h * k2, gm, K, F, W)
-        k4 = _omni_closed_loop(x + h * k3, g1, K, F, W)
+        k1 = _omni_closed_loop(x, g0, K, F, W, sat, held, u_held)
+        k2 = _omni_closed_loop(x + 0.5 * h * k1, gm, K, F, W, sat, held, u_held)
+        k3 = _omni_closed_loop(x + 0.5 * h * k2, gm, K, F, W, sat, held, u_held)
+        k4 = _omni_closed_loop(x + h * k3, g1, K, F, W, sat, held, u_held)
         x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         outputs[i] = C @ x
     return x, g_bar + offset * decay[2 * substeps], outputs

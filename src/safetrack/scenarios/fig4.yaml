@@ -7,6 +7,8 @@ sensing:
   type: lidar
   n_beams: 360
   fov_deg: 360
+  gap_margin: true      # covers what can hide between beams (README: sensing an unknown world)
+  trusted_range: 8.0
 mapping: {resolution: 0.5, inflation: 0.5}
 planner: {type: astar, replan_period: 1.0}
 world:

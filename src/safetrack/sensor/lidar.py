@@ -210,18 +210,56 @@ def _visible_distance_kernel(
     return best if inside else 0.0
 
 
+def max_beam_gap(scan: Scan) -> float:
+    """The widest angle between two consecutive valid beams (dropouts widen it)."""
+    a = scan.angles[scan.valid]
+    if len(a) < 2:
+        return 2.0 * math.pi
+    gaps = np.diff(a)
+    widest = float(gaps.max())
+    if scan.full_circle:
+        widest = max(widest, float(a[0] + 2.0 * math.pi - a[-1]))
+    return widest
+
+
+def beam_gap_margin(gap: float, trusted_range: float) -> float:
+    """Distance margin m = 2R·sin(δ/2) for beams δ apart, trusted out to range R.
+
+    An obstacle point x inside the visibility polygon V that the scan missed lies between two
+    adjacent valid beams, at range r <= R, on the far side of a beam that saw free space there;
+    so it is within the wedge width 2r·sin(δ/2) <= m of the chord that bounds V, and
+    ‖g - x‖ >= dist(g, ∂V) - m. Holds when no obstacle is thin enough to fit wholly between two
+    beams within R (every obstacle wider than m); corners, curved surfaces and occlusion edges
+    are covered.
+    """
+    return 2.0 * trusted_range * math.sin(0.5 * min(gap, math.pi))
+
+
 @dataclass(frozen=True, eq=False)
 class LidarDistanceSensor:
     """The paper's sensing (§6): a lidar at y; d_s(g) from the current scan.
 
-    ``distance`` = visible distance at g (see :func:`visible_distance`) minus the footprint
-    radius and a safety ``margin``, truncated at β.
+    ``distance`` = visible distance at g (see :func:`visible_distance`), capped by
+    ``trusted_range`` - ‖g - y‖ (β by default), minus the footprint radius, a fixed ``margin``,
+    ``noise_k``·σ for range noise (each polygon vertex moves by at most the noise), and, with
+    ``gap_margin``, :func:`beam_gap_margin` for the widest gap of the scan; truncated at β.
     """
 
     world: RayCastable
     lidar: LidarParams = LidarParams()
     footprint_radius: float = 0.0
     margin: float = 0.0
+    gap_margin: bool = False
+    trusted_range: float | None = None
+    noise_k: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.trusted_range is not None and not 0 < self.trusted_range <= self.lidar.max_range:
+            raise InvalidParameterError(
+                "sensing.trusted_range", "must be in (0, β]", self.trusted_range, ""
+            )
+        if not self.margin >= 0 or not self.noise_k >= 0:
+            raise InvalidParameterError("sensing.margin", "margins must be >= 0", None, "")
 
     @property
     def sensing_range(self) -> float:
@@ -231,5 +269,12 @@ class LidarDistanceSensor:
         return scan(self.world, position, self.lidar, step)
 
     def distance(self, observation: Scan, point: np.ndarray) -> float:
-        d = visible_distance(observation, point) - self.footprint_radius - self.margin
-        return min(d, self.lidar.max_range)
+        d = visible_distance(observation, point)
+        margin = self.footprint_radius + self.margin + self.noise_k * self.lidar.noise_std
+        if self.trusted_range is not None or self.gap_margin:
+            trusted = self.trusted_range or self.lidar.max_range
+            offset = np.asarray(point, dtype=float)[:2] - observation.origin
+            d = min(d, trusted - math.sqrt(float(offset @ offset)))
+            if self.gap_margin:
+                margin += beam_gap_margin(max_beam_gap(observation), trusted)
+        return min(d - margin, self.lidar.max_range)

@@ -1,0 +1,322 @@
+"""Monte Carlo safety audit: many generated worlds, every run checked against the true geometry.
+
+Each run is a pure function of (seed, index, settings), so the CSV does not depend on how many
+processes ran it, and an interrupted audit resumes from the rows it finished.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import logging
+import math
+import os
+import statistics
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from safetrack.errors import SafetrackError, ScenarioError
+from safetrack.generate import GOAL, KINDS, START, generate
+from safetrack.governor import Status
+
+log = logging.getLogger(__name__)
+
+#: The scenario every audit run starts from; ``--set key=value`` changes any of it.
+AUDIT_TEMPLATE: dict[str, Any] = {
+    "name": "audit",
+    "robot": {"model": "omni", "footprint_radius": 0.2},
+    "governor": {"l": 1.001, "k_g": 1.0, "beta": 25.0},
+    "sensing": {"type": "lidar", "n_beams": 360, "gap_margin": True, "trusted_range": 8.0},
+    "mapping": {"resolution": 0.5, "inflation": 0.5},
+    "planner": {"type": "astar", "replan_period": 1.0},
+    "start": [START[0], START[1], 0.0],
+    "goal": [GOAL[0], GOAL[1], 0.0],
+    "simulation": {"dt": 0.01, "t_max": 60.0},
+}
+
+CSV_FIELDS = [
+    "index",
+    "kind",
+    "world",
+    "outcome",
+    "reached_goal",
+    "time_to_goal",
+    "min_true_clearance",
+    "min_delta_e",
+    "collisions",
+    "steps",
+    "replans",
+    "blocked_plans",
+    "blocked_fraction",
+    "error",
+]
+
+
+@dataclass(frozen=True)
+class AuditSettings:
+    """What an audit runs: how many runs, the seed, the world kinds, and scenario overrides."""
+
+    runs: int = 100
+    seed: int = 0
+    kinds: tuple[str, ...] = KINDS
+    overrides: tuple[tuple[str, Any], ...] = ()
+    template: dict[str, Any] = field(default_factory=lambda: copy.deepcopy(AUDIT_TEMPLATE))
+
+    def identity(self) -> dict[str, Any]:
+        """Everything that decides the rows (not how many of them)."""
+        return {
+            "seed": self.seed,
+            "kinds": list(self.kinds),
+            "overrides": [list(o) for o in self.overrides],
+        }
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``key.sub=value`` with a YAML value (numbers, booleans, lists)."""
+    if "=" not in text:
+        raise ScenarioError(
+            "--set", "must look like key.subkey=value", text, "e.g. --set sensing.noise_std=0.05"
+        )
+    key, raw = text.split("=", 1)
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        value = raw
+    return key.strip(), value
+
+
+def apply_overrides(template: dict[str, Any], overrides: Iterable[tuple[str, Any]]) -> dict:
+    data = copy.deepcopy(template)
+    for key, value in overrides:
+        node = data
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ScenarioError("--set", f"{key}: {part} is not a section", None, "")
+        node[parts[-1]] = value
+    return data
+
+
+def audit_scenario(settings: AuditSettings) -> Any:
+    """The validated scenario of the audit's runs (raises on bad overrides)."""
+    from safetrack.scenario import parse_scenario
+
+    return parse_scenario(apply_overrides(settings.template, settings.overrides), "audit --set")
+
+
+def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
+    """One run: generate world ``index`` from (seed, index), simulate, check, explain."""
+    from safetrack.scenario import build
+    from safetrack.simulator import simulate
+
+    rng = np.random.default_rng([settings.seed, index])
+    kind = settings.kinds[index % len(settings.kinds)]
+    generated = generate(kind, rng)
+    scenario = audit_scenario(settings)
+    try:
+        loop, x0 = build(scenario, generated.world)
+    except SafetrackError as exc:
+        # The generated world violates eq. (17) for these settings: say so in the row.
+        return {
+            "index": index,
+            "kind": kind,
+            "world": generated.description,
+            "outcome": "invalid-start",
+            "reached_goal": False,
+            "collisions": 0,
+            "steps": 0,
+            "error": str(exc),
+        }
+    result = simulate(loop, x0)
+    tr = result.trajectory
+    summary = result.summary()
+    status = tr["status"]
+    tail = status[-max(1, int(5.0 / loop.config.dt)) :]
+    blocked_fraction = float(np.mean(status == Status.BLOCKED)) if len(status) else 0.0
+    if result.termination == "error":
+        outcome = "error"
+    elif summary["collisions"] > 0:
+        outcome = "collision"
+    elif result.reached_goal:
+        outcome = "reached"
+    elif np.mean(tail == Status.BLOCKED) > 0.5:
+        outcome = "map-blocked"
+    else:
+        outcome = "timeout"
+    return {
+        "index": index,
+        "kind": kind,
+        "world": generated.description,
+        "outcome": outcome,
+        "reached_goal": result.reached_goal,
+        "time_to_goal": result.time_to_goal,
+        "min_true_clearance": summary["min_true_clearance"],
+        "min_delta_e": summary["min_delta_e"],
+        "collisions": summary["collisions"],
+        "steps": summary["steps"],
+        "replans": summary.get("replans", 0),
+        "blocked_plans": summary.get("blocked_plans", 0),
+        "blocked_fraction": round(blocked_fraction, 6),
+        "error": result.incomplete_reason,
+    }
+
+
+def _csv_value(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else str(value)
+    return str(value)
+
+
+def _read_rows(path: Path) -> dict[int, dict[str, str]]:
+    if not path.exists():
+        return {}
+    with path.open(newline="") as fh:
+        return {int(r["index"]): r for r in csv.DictReader(fh)}
+
+
+def _write_rows(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS, extrasaction="ignore")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: _csv_value(row.get(k)) for k in CSV_FIELDS})
+    os.replace(tmp, path)
+
+
+def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The audit table: counts by outcome, the least clearance and ΔE, median time to goal."""
+
+    def num(r: dict[str, Any], key: str) -> float | None:
+        v = r.get(key)
+        return None if v in (None, "") else float(v)
+
+    outcomes: dict[str, int] = {}
+    for r in rows:
+        outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
+    times = [t for r in rows if (t := num(r, "time_to_goal")) is not None]
+    clear = [c for r in rows if (c := num(r, "min_true_clearance")) is not None]
+    dmin = [d for r in rows if (d := num(r, "min_delta_e")) is not None]
+    by_kind: dict[str, dict[str, int]] = {}
+    for r in rows:
+        k = by_kind.setdefault(r["kind"], {"runs": 0, "reached": 0})
+        k["runs"] += 1
+        k["reached"] += r["outcome"] == "reached"
+    n = len(rows)
+    return {
+        "runs": n,
+        "reached_goal": outcomes.get("reached", 0),
+        "reached_fraction": outcomes.get("reached", 0) / n if n else None,
+        "timeouts": outcomes.get("timeout", 0),
+        "map_blocked": outcomes.get("map-blocked", 0),
+        "collisions": sum(int(float(r["collisions"])) for r in rows),
+        "runs_with_collision": outcomes.get("collision", 0),
+        "errors": outcomes.get("error", 0),
+        "invalid_start": outcomes.get("invalid-start", 0),
+        "min_true_clearance": min(clear) if clear else None,
+        "min_delta_e": min(dmin) if dmin else None,
+        "median_time_to_goal": statistics.median(times) if times else None,
+        "by_kind": by_kind,
+    }
+
+
+def format_table(table: dict[str, Any]) -> str:
+    rows = [
+        ("runs", table["runs"]),
+        ("reached goal", f"{table['reached_goal']} ({(table['reached_fraction'] or 0):.1%})"),
+        ("timeouts", table["timeouts"]),
+        ("map-blocked", table["map_blocked"]),
+        ("collisions", table["collisions"]),
+        ("errors", table["errors"]),
+        ("invalid start (eq. 17)", table["invalid_start"]),
+        ("min true clearance [m]", _fmt(table["min_true_clearance"])),
+        ("min ΔE", _fmt(table["min_delta_e"])),
+        ("median time to goal [s]", _fmt(table["median_time_to_goal"])),
+    ]
+    for kind, k in table["by_kind"].items():
+        rows.append((f"  {kind}: reached/runs", f"{k['reached']}/{k['runs']}"))
+    width = max(len(a) for a, _ in rows)
+    return "\n".join(f"{a:<{width}}  {b}" for a, b in rows)
+
+
+def _fmt(v: float | None) -> str:
+    return "-" if v is None else f"{v:.4g}"
+
+
+def run_audit(
+    settings: AuditSettings,
+    out: Path,
+    jobs: int = 1,
+    on_row: Callable[[dict[str, Any]], None] | None = None,
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Run (or resume) the audit into ``out``: runs.csv, summary.json, audit.json.
+
+    Rows are appended to runs.partial.csv as they finish; an interrupt keeps them, and the same
+    command resumes. Raises :class:`ScenarioError` if ``out`` holds a different audit.
+    """
+    audit_scenario(settings)  # fail fast on bad overrides, before any process starts
+    out.mkdir(parents=True, exist_ok=True)
+    meta_path = out / "audit.json"
+    identity = settings.identity()
+    if meta_path.exists():
+        previous = json.loads(meta_path.read_text())
+        if previous.get("identity") != identity:
+            raise ScenarioError(
+                "--out",
+                f"{out} holds an audit with other settings ({previous.get('identity')})",
+                None,
+                "use another --out folder or delete it",
+            )
+    meta_path.write_text(json.dumps({"identity": identity, "runs": settings.runs}, indent=2))
+    partial = out / "runs.partial.csv"
+    done = {i: r for i, r in _read_rows(partial).items() if i < settings.runs}
+    if not done:
+        done = {i: r for i, r in _read_rows(out / "runs.csv").items() if i < settings.runs}
+    pending = [i for i in range(settings.runs) if i not in done]
+    rows: dict[int, dict[str, Any]] = dict(done)
+    started = time.perf_counter()
+    with partial.open("a", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS, extrasaction="ignore")
+        if fh.tell() == 0:
+            writer.writeheader()
+
+        def record(row: dict[str, Any]) -> None:
+            rows[row["index"]] = row
+            writer.writerow({k: _csv_value(row.get(k)) for k in CSV_FIELDS})
+            fh.flush()
+            if on_row is not None:
+                on_row(row)
+
+        if jobs <= 1:
+            for i in pending:
+                record(audit_run(i, settings))
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                futures = [pool.submit(audit_run, i, settings) for i in pending]
+                try:
+                    for fut in as_completed(futures):
+                        record(fut.result())
+                except BaseException:
+                    for f in futures:
+                        f.cancel()
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    raise
+    ordered = [rows[i] for i in sorted(rows)]
+    _write_rows(out / "runs.csv", ordered)
+    partial.unlink(missing_ok=True)
+    table = summarize(ordered)
+    table["wall_time_s"] = time.perf_counter() - started
+    table["settings"] = identity
+    (out / "summary.json").write_text(json.dumps(table, indent=2) + "\n")
+    return ordered, table

@@ -1,0 +1,112 @@
+"""Random worlds for audits and benchmarks: circles, non-convex polygons, and cellular-automaton
+mazes like BARN's. Each is a pure function of a numpy Generator."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from safetrack.mapping.occupancy import disk
+from safetrack.world import Obstacles, RasterWorld, World
+
+#: Arena of every generated world, and its start and goal positions.
+ARENA = (0.0, 0.0, 24.0, 16.0)
+START = (2.0, 8.0)
+GOAL = (22.0, 8.0)
+KEEP_CLEAR = 1.5  # no obstacle within this distance of the start and the goal
+KINDS = ("circles", "polygons", "maze")
+
+
+@dataclass(frozen=True)
+class GeneratedWorld:
+    kind: str
+    world: Obstacles
+    description: str
+
+
+def _clear_of_endpoints(center: np.ndarray, radius: float) -> bool:
+    return all(math.dist(center, p) > radius + KEEP_CLEAR for p in (START, GOAL))
+
+
+def random_circles(rng: np.random.Generator) -> GeneratedWorld:
+    """12-28 circles of radius 0.3-1.5 m away from start and goal."""
+    n = int(rng.integers(12, 29))
+    centers, radii = [], []
+    while len(radii) < n:
+        c = rng.uniform(ARENA[:2], ARENA[2:])
+        r = float(rng.uniform(0.3, 1.5))
+        if _clear_of_endpoints(c, r):
+            centers.append(c)
+            radii.append(r)
+    return GeneratedWorld(
+        "circles", World(np.array(centers), np.array(radii), bounds=ARENA), f"{n} circles"
+    )
+
+
+def star_polygon(rng: np.random.Generator, center: np.ndarray, radius: float) -> np.ndarray:
+    """A random star-shaped, generally non-convex polygon: k angles spread round the circle
+    (jittered within their sectors, so no gap exceeds π), radii in [0.35R, R]."""
+    k = int(rng.integers(6, 11))
+    angles = (np.arange(k) + rng.uniform(0.1, 0.9, k)) * (2 * math.pi / k)
+    radii = rng.uniform(0.35 * radius, radius, k)
+    return center + np.column_stack([radii * np.cos(angles), radii * np.sin(angles)])
+
+
+def random_polygons(rng: np.random.Generator) -> GeneratedWorld:
+    """8-14 random star-shaped non-convex polygons of radius 1-3 m away from start and goal."""
+    n = int(rng.integers(8, 15))
+    polys = []
+    while len(polys) < n:
+        c = rng.uniform(ARENA[:2], ARENA[2:])
+        r = float(rng.uniform(1.0, 3.0))
+        if _clear_of_endpoints(c, r):
+            polys.append(star_polygon(rng, c, r))
+    world = World.from_shapes(polygons=polys, bounds=ARENA)
+    return GeneratedWorld("polygons", world, f"{n} star polygons")
+
+
+def cellular_automaton_maze(
+    rng: np.random.Generator, resolution: float = 0.5, max_tries: int = 50
+) -> GeneratedWorld:
+    """A BARN-like cave: random fill 0.15-0.30, then 2-4 smoothing passes of the automaton B4/S2
+    (a free cell fills with >= 4 of its 8 neighbours filled, a filled one stays with >= 2),
+    start and goal cleared, resampled until a robot-sized corridor connects them."""
+    nx = int((ARENA[2] - ARENA[0]) / resolution)
+    ny = int((ARENA[3] - ARENA[1]) / resolution)
+    ii, jj = np.mgrid[0:nx, 0:ny]
+    centers = (np.stack([ii, jj], axis=-1) + 0.5) * resolution
+    near = np.zeros((nx, ny), dtype=bool)
+    for p in (START, GOAL):
+        near |= np.linalg.norm(centers - np.array(p), axis=-1) <= KEEP_CLEAR
+    kernel = np.ones((3, 3), dtype=int)
+    kernel[1, 1] = 0
+    for _ in range(max_tries):
+        fill = float(rng.uniform(0.15, 0.30))
+        passes = int(rng.integers(2, 5))
+        occ = rng.random((nx, ny)) < fill
+        for _ in range(passes):
+            count = ndimage.convolve(occ.astype(int), kernel, mode="constant", cval=0)
+            occ = np.where(occ, count >= 2, count >= 4)
+        occ[near] = False
+        free = ~ndimage.binary_dilation(occ, structure=disk(1.0))  # 0.5 m of room
+        labels, _ = ndimage.label(free)
+        s = labels[int(START[0] / resolution), int(START[1] / resolution)]
+        g = labels[int(GOAL[0] / resolution), int(GOAL[1] / resolution)]
+        if s != 0 and s == g:
+            world = RasterWorld(occ, (ARENA[0], ARENA[1]), resolution)
+            return GeneratedWorld("maze", world, f"fill {fill:.2f}, {passes} passes")
+    raise RuntimeError("no connected maze found; raise max_tries")
+
+
+GENERATORS = {
+    "circles": random_circles,
+    "polygons": random_polygons,
+    "maze": cellular_automaton_maze,
+}
+
+
+def generate(kind: str, rng: np.random.Generator) -> GeneratedWorld:
+    return GENERATORS[kind](rng)
