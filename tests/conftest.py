@@ -6,7 +6,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
-#: Tests that read ../shared (the BARN worlds) skip, saying why, where it is not beside the checkout.
+#: Tests that read ../shared (the BARN worlds) skip, saying why, where it is absent.
 requires_shared = pytest.mark.skipif(
     not (SHARED / "data/barn").is_dir(), reason="../shared/data/barn is not beside this checkout"
 )

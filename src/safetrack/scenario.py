@@ -263,7 +263,10 @@ def load_builtin(name: str) -> Scenario:
 def _matrix(value: Any, field: str) -> np.ndarray:
     from safetrack.system import as_matrix
 
-    return np.array(as_matrix(value, field))
+    try:
+        return np.array(as_matrix(value, field))
+    except InvalidParameterError as exc:
+        raise _rewrap(exc) from None
 
 
 def build_system(robot: RobotConfig) -> tuple[LTISystem, Any]:
@@ -281,9 +284,13 @@ def build_system(robot: RobotConfig) -> tuple[LTISystem, Any]:
     missing = [k for k in ("A", "B", "C") if getattr(robot, k) is None]
     if missing:
         raise ScenarioError(f"robot.{missing[0]}", "is required for model: lti", None, "add it")
-    system = LTISystem(
-        _matrix(robot.A, "robot.A"), _matrix(robot.B, "robot.B"), _matrix(robot.C, "robot.C")
-    )
+    try:
+        system = LTISystem(
+            _matrix(robot.A, "robot.A"), _matrix(robot.B, "robot.B"), _matrix(robot.C, "robot.C")
+        )
+    except InvalidParameterError as exc:
+        field = exc.field if exc.field.startswith("robot.") else f"robot.{exc.field}"
+        raise ScenarioError(field, exc.problem, exc.value, exc.fix) from None
     limit = math.inf if robot.max_acceleration is None else robot.max_acceleration
     return system, LinearPlant(system, max_input=limit)
 
@@ -318,12 +325,11 @@ def build_design(system: LTISystem, controller: ControllerConfig, model: str) ->
     try:
         return design_output_regulator(system, **kwargs)
     except InvalidParameterError as exc:
-        raise ScenarioError(
-            f"controller.{exc.field}" if exc.field in ("K", "P", "Q") else exc.field,
-            exc.problem,
-            exc.value,
-            exc.fix,
-        ) from None
+        field = f"controller.{exc.field}" if exc.field in ("K", "P", "Q") else exc.field
+        if field == "system":
+            field = "robot (A, B, C)"
+        cls = ScenarioError if type(exc) is InvalidParameterError else type(exc)
+        raise cls(field, exc.problem, exc.value, exc.fix) from None
 
 
 def build_world(world: WorldConfig, base_dir: str | None = None) -> Obstacles:
@@ -344,7 +350,11 @@ def build_world(world: WorldConfig, base_dir: str | None = None) -> Obstacles:
     )
 
 
-def _rewrap(exc: InvalidParameterError) -> ScenarioError:
+def _rewrap(exc: InvalidParameterError) -> InvalidParameterError:
+    """A plain parameter error becomes a ScenarioError; specific classes (map format,
+    assumption, design) keep their class."""
+    if type(exc) is not InvalidParameterError:
+        return exc
     return ScenarioError(exc.field, exc.problem, exc.value, exc.fix)
 
 

@@ -1,0 +1,238 @@
+"""Every bad input ends in a specific library exception and, from the CLI, exit code 2 with one
+line naming the field and the problem — never a traceback."""
+
+import copy
+
+import pytest
+import yaml
+
+from safetrack.cli import main
+from safetrack.errors import (
+    AssumptionViolatedError,
+    DesignError,
+    MapFormatError,
+    ScenarioError,
+)
+from safetrack.scenario import build, load_scenario
+
+OMNI = {
+    "world": {"circles": [{"center": [4.0, 1.0], "radius": 0.6}]},
+    "start": [0.0, 0.0, 0.0],
+    "path": [[0.0, 0.0, 0.0], [6.0, 0.0, 0.0]],
+}
+LTI = {
+    "robot": {
+        "model": "lti",
+        "A": [[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, 0, 0]],
+        "B": [[0, 0], [1, 0], [0, 0], [0, 1]],
+        "C": [[1, 0, 0, 0], [0, 0, 1, 0]],
+    },
+    "controller": {"K": "lqr", "P": "lyapunov"},
+    "world": {"circles": [{"center": [4.0, 1.0], "radius": 0.6}]},
+    "start": [0.0, 0.0],
+    "path": [[0.0, 0.0], [6.0, 0.0]],
+}
+
+
+def _merge(base, patch):
+    out = copy.deepcopy(base)
+    for key, value in patch.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _lti_matrix(name, value):
+    return {"robot": {name: value}}
+
+
+CASES = [
+    # (id, base, patch or raw text, exception class, message fragment)
+    ("malformed-yaml", None, "start: [0, 0\n", ScenarioError, "malformed YAML at line"),
+    ("unknown-key", OMNI, {"speed": 3}, ScenarioError, "speed: unknown key"),
+    (
+        "wrong-type",
+        OMNI,
+        {"governor": {"l": "big"}},
+        ScenarioError,
+        "governor.l: Input should be a valid number",
+    ),
+    (
+        "nan-in-A",
+        LTI,
+        _lti_matrix("A", [[0, 1, 0, 0], [0, ".nan", 0, 0], [0, 0, 0, 1], [0, 0, 0, 0]]),
+        ScenarioError,
+        "robot.A: has NaN or infinite entries",
+    ),
+    (
+        "inf-in-B",
+        LTI,
+        _lti_matrix("B", [[0, 0], [".inf", 0], [0, 0], [0, 1]]),
+        ScenarioError,
+        "robot.B: has NaN or infinite entries",
+    ),
+    (
+        "nan-in-C",
+        LTI,
+        _lti_matrix("C", [[".nan", 0, 0, 0], [0, 0, 1, 0]]),
+        ScenarioError,
+        "robot.C: has NaN or infinite entries",
+    ),
+    (
+        "nan-in-K",
+        LTI,
+        {"controller": {"K": [[".nan", 0, 0, 0], [0, 0, -1, -1]]}},
+        ScenarioError,
+        "controller.K: has NaN or infinite entries",
+    ),
+    (
+        "inf-in-P",
+        OMNI,
+        {"controller": {"P": [[".inf"] * 6] * 6}},
+        ScenarioError,
+        "controller.P: has NaN or infinite entries",
+    ),
+    (
+        "mismatched-shapes",
+        LTI,
+        _lti_matrix("B", [[0, 0], [1, 0], [0, 1]]),
+        ScenarioError,
+        "robot.B: has shape (3, 2), expected (4, *)",
+    ),
+    (
+        "assumption-1",
+        LTI,
+        _lti_matrix("C", [[0, 1, 0, 0], [0, 0, 0, 1]]),
+        AssumptionViolatedError,
+        "Assumption 1 fails: rank",
+    ),
+    (
+        "k-not-stabilising",
+        OMNI,
+        {"controller": {"K": [[1, 1, 0, 0, 0, 0], [0, 0, 1, 1, 0, 0], [0, 0, 0, 0, 1, 1]]}},
+        DesignError,
+        "controller.K: A + BK is not Hurwitz",
+    ),
+    (
+        "p-not-pd",
+        OMNI,
+        {"controller": {"P": [[-1 if i == j else 0 for j in range(6)] for i in range(6)]}},
+        DesignError,
+        "controller.P: must be positive definite",
+    ),
+    ("l-le-1", OMNI, {"governor": {"l": 1.0}}, ScenarioError, "governor.l: must be > 1"),
+    ("kg-le-0", OMNI, {"governor": {"k_g": -2.0}}, ScenarioError, "governor.k_g: must be > 0"),
+    (
+        "beta-le-0",
+        OMNI,
+        {"governor": {"beta": 0.0}},
+        ScenarioError,
+        "governor.beta: sensing range must be > 0",
+    ),
+    (
+        "start-in-collision",
+        OMNI,
+        {"start": [4.0, 1.2, 0.0], "path": [[4.0, 1.2, 0], [6, 0, 0]]},
+        ScenarioError,
+        "start: is in collision",
+    ),
+    (
+        "goal-in-obstacle",
+        OMNI,
+        {"planner": {"type": "astar"}, "path": None, "goal": [4.0, 1.0, 0.0]},
+        ScenarioError,
+        "goal: is inside an obstacle",
+    ),
+    ("empty-path", OMNI, {"path": []}, ScenarioError, "path: must be a list of waypoints"),
+    (
+        "one-point-path",
+        OMNI,
+        {"path": [[0.0, 0.0, 0.0]]},
+        ScenarioError,
+        "path: needs at least 2 waypoints",
+    ),
+    (
+        "map-missing",
+        OMNI,
+        {"world": {"file": "nowhere.world", "circles": []}},
+        MapFormatError,
+        "map file not found",
+    ),
+    (
+        "map-unreadable",
+        OMNI,
+        {"world": {"file": "binary.world", "circles": []}},
+        MapFormatError,
+        "map file cannot be read",
+    ),
+    (
+        "map-corrupt",
+        OMNI,
+        {"world": {"file": "corrupt.world", "circles": []}},
+        MapFormatError,
+        "corrupt SDF/XML",
+    ),
+    (
+        "zero-beams",
+        OMNI,
+        {"sensing": {"type": "lidar", "n_beams": 0}},
+        ScenarioError,
+        "sensing.n_beams: Input should be greater than or equal to 1",
+    ),
+    (
+        "dt-le-0",
+        OMNI,
+        {"simulation": {"dt": -0.01}},
+        ScenarioError,
+        "simulation.dt: Input should be greater than 0",
+    ),
+]
+
+
+def _scenario_file(tmp_path, base, patch):
+    (tmp_path / "corrupt.world").write_text("<sdf><model name='unit_cylinder_0'><pose>1 2")
+    (tmp_path / "binary.world").write_bytes(b"\xff\xfe\x00\x9c not text")
+    path = tmp_path / "s.yaml"
+    if base is None:
+        path.write_text(patch)
+    else:
+        text = yaml.safe_dump(_merge(base, patch))
+        path.write_text(text.replace("'.nan'", ".nan").replace("'.inf'", ".inf"))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("base", "patch", "exc", "message"), [c[1:] for c in CASES], ids=[c[0] for c in CASES]
+)
+def test_library_raises_specific_exception(tmp_path, base, patch, exc, message):
+    path = _scenario_file(tmp_path, base, patch)
+    with pytest.raises(exc, match=None) as info:
+        build(load_scenario(path))
+    assert type(info.value) is exc
+    assert message in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("base", "patch", "exc", "message"), [c[1:] for c in CASES], ids=[c[0] for c in CASES]
+)
+def test_cli_exits_2_with_one_line(tmp_path, capsys, base, patch, exc, message):
+    path = _scenario_file(tmp_path, base, patch)
+    code = main(["run", str(path), "--out", str(tmp_path / "out"), "--no-figure"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1, err
+    assert err.startswith("safetrack: error: ")
+    assert message in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "out").exists()  # nothing ran, nothing half-written
+
+
+def test_cli_usage_errors_are_one_line(capsys):
+    assert main(["audit", "--runs", "0"]) == 2
+    assert "--runs: must be >= 1" in capsys.readouterr().err
+    assert main(["audit", "--kinds", "lava"]) == 2
+    assert "--kinds: unknown kind(s) ['lava']" in capsys.readouterr().err
+    assert main(["run", "--scenario", "fig3", "--world", "x.world"]) == 2
+    assert "give one of" in capsys.readouterr().err
