@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import dataclasses
 import json
 import logging
 import math
@@ -56,8 +57,12 @@ CSV_FIELDS = [
     "replans",
     "blocked_plans",
     "blocked_fraction",
+    "path_length",
+    "method",
     "error",
 ]
+#: Measured compute times: not reproducible, so kept out of runs.csv (timings.csv instead).
+TIMING_FIELDS = ["index", "step_time_median_us", "step_time_p99_us"]
 
 
 @dataclass(frozen=True)
@@ -69,14 +74,39 @@ class AuditSettings:
     kinds: tuple[str, ...] = KINDS
     overrides: tuple[tuple[str, Any], ...] = ()
     template: dict[str, Any] = field(default_factory=lambda: copy.deepcopy(AUDIT_TEMPLATE))
+    #: The safety layer: "pbf" (the paper's governor) or a baseline (see METHODS).
+    method: str = "pbf"
+    #: BARN world files, used by the kind "barn" in turn.
+    barn_worlds: tuple[str, ...] = ()
 
     def identity(self) -> dict[str, Any]:
         """Everything that decides the rows (not how many of them)."""
-        return {
+        ident: dict[str, Any] = {
             "seed": self.seed,
             "kinds": list(self.kinds),
             "overrides": [list(o) for o in self.overrides],
         }
+        if self.method != "pbf":
+            ident["method"] = self.method
+        if self.barn_worlds:
+            ident["barn_worlds"] = [Path(w).name for w in self.barn_worlds]
+        return ident
+
+
+#: Safety layers a campaign can compare.
+METHODS = ("pbf", "unguarded", "cbf-qp")
+
+
+def make_method(name: str) -> Any:
+    """The safety layer object for a method name (None: the PBF governor)."""
+    from safetrack.baselines import CbfQpFilter, UnguardedTracking
+
+    methods = {"pbf": None, "unguarded": UnguardedTracking(), "cbf-qp": CbfQpFilter()}
+    if name not in methods:
+        raise ScenarioError(
+            "--methods", f"unknown method {name!r}", None, f"choose from {', '.join(METHODS)}"
+        )
+    return methods[name]
 
 
 def parse_override(text: str) -> tuple[str, Any]:
@@ -120,10 +150,21 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
 
     rng = np.random.default_rng([settings.seed, index])
     kind = settings.kinds[index % len(settings.kinds)]
-    generated = generate(kind, rng)
-    scenario = audit_scenario(settings)
+    if kind == "barn":
+        from safetrack.scenario import barn_scenario, parse_scenario
+
+        world_file = settings.barn_worlds[
+            (index // len(settings.kinds)) % len(settings.barn_worlds)
+        ]
+        base = barn_scenario(world_file).model_dump(exclude={"base_dir"})
+        scenario = parse_scenario(apply_overrides(base, settings.overrides), "bench --set")
+        description, world = Path(world_file).name, None
+    else:
+        generated = generate(kind, rng)
+        scenario = audit_scenario(settings)
+        description, world = generated.description, generated.world
     try:
-        loop, x0 = build(scenario, generated.world)
+        loop, x0 = build(scenario, world)
     except SafetrackError as exc:
         # The generated world violates eq. (17) for these settings: say so in the row.
         return {
@@ -136,6 +177,9 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
             "steps": 0,
             "error": str(exc),
         }
+    method = make_method(settings.method)
+    if method is not None:
+        loop = dataclasses.replace(loop, method=method)
     result = simulate(loop, x0)
     tr = result.trajectory
     summary = result.summary()
@@ -155,7 +199,8 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
     return {
         "index": index,
         "kind": kind,
-        "world": generated.description,
+        "world": description,
+        "method": settings.method,
         "outcome": outcome,
         "reached_goal": result.reached_goal,
         "time_to_goal": result.time_to_goal,
@@ -166,7 +211,10 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
         "replans": summary.get("replans", 0),
         "blocked_plans": summary.get("blocked_plans", 0),
         "blocked_fraction": round(blocked_fraction, 6),
+        "path_length": summary["path_length"],
         "error": result.incomplete_reason,
+        "step_time_median_us": summary.get("step_time_median_us"),
+        "step_time_p99_us": summary.get("step_time_p99_us"),
     }
 
 
@@ -185,14 +233,44 @@ def _read_rows(path: Path) -> dict[int, dict[str, str]]:
         return {int(r["index"]): r for r in csv.DictReader(fh)}
 
 
-def _write_rows(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+def _write_rows(
+    path: Path, rows: Sequence[dict[str, Any]], fields: Sequence[str] | None = None
+) -> None:
+    fields = list(fields or CSV_FIELDS)
     tmp = path.with_suffix(".tmp")
     with tmp.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS, extrasaction="ignore")
+        writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
         writer.writeheader()
         for row in rows:
-            writer.writerow({k: _csv_value(row.get(k)) for k in CSV_FIELDS})
+            writer.writerow({k: _csv_value(row.get(k)) for k in fields})
     os.replace(tmp, path)
+
+
+def _dask_rows(
+    pending: Sequence[int], settings: AuditSettings, address: str | None
+) -> Iterable[dict[str, Any]]:
+    """Runs on a Dask distributed cluster (``address`` of its scheduler), as they finish."""
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+    except ImportError as exc:
+        raise ScenarioError(
+            "--executor",
+            "dask needs the 'distributed' package",
+            None,
+            "pip install 'safetrack[distributed]'",
+        ) from exc
+    if not address:
+        raise ScenarioError(
+            "--address",
+            "is required with --executor dask",
+            None,
+            "give the scheduler, e.g. tcp://127.0.0.1:8786",
+        )
+    with Client(address) as client:
+        futures = [client.submit(audit_run, i, settings, pure=False) for i in pending]
+        for fut in dask_completed(futures):
+            yield fut.result()
 
 
 def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -259,6 +337,8 @@ def run_audit(
     out: Path,
     jobs: int = 1,
     on_row: Callable[[dict[str, Any]], None] | None = None,
+    executor: str = "local",
+    address: str | None = None,
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Run (or resume) the audit into ``out``: runs.csv, summary.json, audit.json.
 
@@ -298,7 +378,10 @@ def run_audit(
             if on_row is not None:
                 on_row(row)
 
-        if jobs <= 1:
+        if executor == "dask":
+            for row in _dask_rows(pending, settings, address):
+                record(row)
+        elif jobs <= 1:
             for i in pending:
                 record(audit_run(i, settings))
         else:
@@ -314,6 +397,9 @@ def run_audit(
                     raise
     ordered = [rows[i] for i in sorted(rows)]
     _write_rows(out / "runs.csv", ordered)
+    timings = [r for r in ordered if "step_time_median_us" in r]
+    if timings:
+        _write_rows(out / "timings.csv", timings, TIMING_FIELDS)
     partial.unlink(missing_ok=True)
     table = summarize(ordered)
     table["wall_time_s"] = time.perf_counter() - started

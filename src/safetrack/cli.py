@@ -64,7 +64,36 @@ def _build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override the audit scenario, e.g. --set sensing.noise_std=0.05",
     )
+    _executor_options(audit)
+    bench = sub.add_parser("bench", help="compare safety layers: methods × worlds × seeds")
+    bench.add_argument(
+        "--methods",
+        default="pbf,unguarded,cbf-qp",
+        help="comma-separated: pbf, unguarded, cbf-qp (default: all)",
+    )
+    bench.add_argument("--runs", type=int, default=30, help="runs per method (default 30)")
+    bench.add_argument("--seed", type=int, default=0)
+    bench.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    bench.add_argument("--out", default="bench")
+    bench.add_argument(
+        "--kinds",
+        default="circles,polygons,maze",
+        help="generated world kinds (with --worlds, 'barn' is added)",
+    )
+    bench.add_argument("--worlds", help="folder of BARN .world files to include")
+    bench.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    _executor_options(bench)
     return parser
+
+
+def _executor_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--executor",
+        choices=("local", "dask"),
+        default="local",
+        help="local processes (default) or a Dask distributed cluster",
+    )
+    parser.add_argument("--address", help="Dask scheduler address, e.g. tcp://10.0.0.5:8786")
 
 
 def _resolve_scenario(args: argparse.Namespace) -> Any:
@@ -204,7 +233,14 @@ def cmd_audit(args: argparse.Namespace) -> int:
 
         bar = tqdm(total=args.runs, unit="run", file=sys.stderr)
     try:
-        _, table = run_audit(settings, out, args.jobs, (lambda row: bar.update(1)) if bar else None)
+        _, table = run_audit(
+            settings,
+            out,
+            args.jobs,
+            (lambda row: bar.update(1)) if bar else None,
+            args.executor,
+            args.address,
+        )
     except KeyboardInterrupt:
         print(
             f"safetrack: audit interrupted; finished rows are kept in {out}/runs.partial.csv, "
@@ -223,7 +259,71 @@ def cmd_audit(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "scenarios": cmd_scenarios, "audit": cmd_audit}
+def cmd_bench(args: argparse.Namespace) -> int:
+    from safetrack.audit import METHODS, AuditSettings, parse_override
+    from safetrack.bench import bench_figure, format_bench_table, run_bench
+    from safetrack.generate import KINDS
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown or not methods:
+        raise SafetrackError(
+            f"--methods: unknown method(s) {unknown}; choose from {', '.join(METHODS)}"
+        )
+    if args.runs < 1 or args.jobs < 1:
+        raise SafetrackError(f"--runs and --jobs: must be >= 1 (got {args.runs}, {args.jobs})")
+    kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
+    if any(k not in KINDS for k in kinds):
+        raise SafetrackError(f"--kinds: choose from {', '.join(KINDS)} (got {args.kinds})")
+    barn: tuple[str, ...] = ()
+    if args.worlds:
+        folder = Path(args.worlds)
+        barn = tuple(
+            str(p) for p in sorted(folder.glob("*.world"), key=lambda p: (len(p.name), p.name))
+        )
+        if not barn:
+            raise SafetrackError(f"--worlds: no .world files in {folder}")
+        kinds.append("barn")
+    base = AuditSettings(
+        runs=args.runs,
+        seed=args.seed,
+        kinds=tuple(kinds),
+        overrides=tuple(parse_override(o) for o in args.set),
+        barn_worlds=barn,
+    )
+    out = Path(args.out)
+    bar = None
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.runs * len(methods), unit="run", file=sys.stderr)
+    try:
+        _, table = run_bench(
+            methods,
+            base,
+            out,
+            args.jobs,
+            args.executor,
+            args.address,
+            (lambda row: bar.update(1)) if bar else None,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"safetrack: bench interrupted; finished rows are kept under {out}/, run the same "
+            "command again to resume",
+            file=sys.stderr,
+        )
+        return 130
+    finally:
+        if bar is not None:
+            bar.close()
+    bench_figure(out / "comparison.png", table)
+    print(format_bench_table(table))
+    print(f"rows in {out}/bench.csv, table in {out}/summary.json, figure {out}/comparison.png")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "scenarios": cmd_scenarios, "audit": cmd_audit, "bench": cmd_bench}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -23,6 +23,7 @@ from safetrack.barrier import constrained_coordinates, lyapunov_value
 from safetrack.design import RegulatorDesign
 from safetrack.errors import InvalidParameterError
 from safetrack.governor import (
+    GovernorDecision,
     GovernorParams,
     Status,
     carried_distance,
@@ -101,6 +102,8 @@ class ClosedLoop:
     reference: ReferenceSource
     config: SimulationConfig = field(default_factory=SimulationConfig)
     world: Obstacles | None = None
+    #: A baseline safety layer (safetrack.baselines) in place of the PBF governor; None: PBF.
+    method: Any = None
 
 
 @dataclass
@@ -139,7 +142,10 @@ class SimulationResult:
             "termination": self.termination,
             "reached_goal": self.reached_goal,
             "time_to_goal": self.time_to_goal,
-            "min_delta_e": float(np.min(tr["delta_e"])) if n else None,
+            "min_delta_e": _nanmin(tr["delta_e"]),
+            "path_length": float(np.sum(np.linalg.norm(np.diff(tr["y"][:, :2], axis=0), axis=1)))
+            if n
+            else 0.0,
             "min_true_clearance": float(np.min(finite)) if finite.size else None,
             "collisions": int(np.count_nonzero(finite < 0)),
             "steps": n,
@@ -194,6 +200,8 @@ def simulate(
     last_path: np.ndarray | None = None
     u_prev: np.ndarray | None = None
     prev_distance: float | None = None
+    step_times: list[float] = []
+    method_run = None if loop.method is None else loop.method.begin(loop)
     prev_position = np.zeros(m1)
     tol2 = cfg.goal_tolerance**2
     sub_positions = np.empty((cfg.substeps + 1, m1))
@@ -218,9 +226,28 @@ def simulate(
             goal = reference.goal
             dy, dg = y - goal, g - goal
             at_goal = float(dy @ dy) <= tol2 and float(dg @ dg) <= tol2
-            decision = governor_decision(
-                path, g, distance, V, design.lipschitz, design.x_gain, loop.governor, cfg.dt, arc
-            )
+            held: np.ndarray | None = None
+            tick = time.perf_counter()
+            if method_run is None:
+                decision = governor_decision(
+                    path,
+                    g,
+                    distance,
+                    V,
+                    design.lipschitz,
+                    design.x_gain,
+                    loop.governor,
+                    cfg.dt,
+                    arc,
+                )
+            else:
+                # A baseline safety layer in the governor's place: it sets the regulator's set
+                # point directly (and may hold an input); the PBF terms do not apply.
+                command = method_run.step(t, x, path, observation)
+                g = command.g_ref
+                held = command.u_held
+                decision = GovernorDecision(g, math.nan, math.nan, math.nan, Status.TRACKING)
+            step_times.append(time.perf_counter() - tick)
             status = Status.GOAL_REACHED if at_goal else decision.status
             if status == Status.HOLDING and reference.status == "blocked":
                 status = Status.BLOCKED
@@ -242,7 +269,9 @@ def simulate(
                 if at_goal:
                     termination, time_to_goal = "goal_reached", t
                 break
-            if cfg.control_delay_steps:
+            if held is not None:
+                x_next, g_next, outputs = advance(x, g, decision.g_bar, held)
+            elif cfg.control_delay_steps:
                 # One-step delay: hold over this period the input computed at the last sample.
                 u_now = output_regulator_input(x, g, design)
                 u_applied = u_now if u_prev is None else u_prev
@@ -272,9 +301,20 @@ def simulate(
     result = SimulationResult(rec.arrays(), termination, time_to_goal, wall, reason)
     if hasattr(reference, "report"):
         result.extras.update(reference.report())
+    if method_run is not None and hasattr(method_run, "report"):
+        result.extras.update(method_run.report())
+    if step_times:
+        times = np.array(step_times) * 1e6
+        result.extras["step_time_median_us"] = float(np.median(times))
+        result.extras["step_time_p99_us"] = float(np.percentile(times, 99))
     if hasattr(reference, "arrays"):
         result.arrays.update(reference.arrays())
     return result
+
+
+def _nanmin(values: np.ndarray) -> float | None:
+    finite = values[np.isfinite(values)]
+    return float(finite.min()) if finite.size else None
 
 
 def _clearance(loop: ClosedLoop, cfg: SimulationConfig, positions: np.ndarray) -> float:

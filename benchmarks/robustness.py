@@ -1,0 +1,87 @@
+"""Robustness study: the audit under imperfect sensing and actuation, with and without the
+margin that restores safety. Writes docs/robustness_results.md (and the audit folders).
+
+Run: python benchmarks/robustness.py --runs 90 --jobs 2
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from safetrack.audit import AuditSettings, run_audit
+from safetrack.design import design_output_regulator, saturation_distance_cap
+from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV, omni_lti_system
+
+NO_GAP = (("sensing.gap_margin", False),)
+#: name -> (perturbation overrides, margin overrides that restore safety)
+STUDIES: dict[str, tuple[tuple[tuple[str, object], ...], tuple[tuple[str, object], ...]]] = {
+    "nominal (360 beams)": ((), ()),
+    "range noise σ = 5 cm": ((("sensing.noise_std", 0.05),), (("sensing.noise_k", 5.0),)),
+    "dropouts 20 %": ((("sensing.dropout", 0.2),), ()),
+    "36 beams": ((("sensing.n_beams", 36), ("sensing.trusted_range", 2.5)), ()),
+    "mass, inertia +20 %": ((("robot.mismatch.mass", 0.2), ("robot.mismatch.inertia", 0.2)), ()),
+    "mass, inertia −20 %": ((("robot.mismatch.mass", -0.2), ("robot.mismatch.inertia", -0.2)),
+                            ()),
+    "input saturation 1 m/s²": ((("robot.max_acceleration", 1.0),),
+                                (("governor.saturation_aware", True),)),
+    "one-step control delay": ((("simulation.control_delay_steps", 1),),
+                               (("sensing.margin", 0.05),)),
+}
+
+
+def lyapunov_margin_under_gain_error(gamma: float) -> float:
+    """min eigenvalue of Q(γ) = -(A+γBK)ᵀP - P(A+γBK): > 0 means P still certifies (8)."""
+    d = design_output_regulator(omni_lti_system(), K=PAPER_GAIN, P=PAPER_LYAPUNOV)
+    A_cl = d.system.A + gamma * d.system.B @ d.K
+    Q = -(A_cl.T @ d.P + d.P @ A_cl)
+    return float(np.min(np.linalg.eigvalsh(0.5 * (Q + Q.T))))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--runs", type=int, default=90)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--out", default="robustness-runs")
+    ap.add_argument("--doc", default="docs/robustness_results.md")
+    args = ap.parse_args()
+    lines = [
+        f"Audit of {args.runs} runs per row (seed {args.seed}, circles / polygons / mazes), "
+        "360-beam lidar unless stated, footprint 0.2 m; produced by `python "
+        "benchmarks/robustness.py`.",
+        "",
+        "| perturbation | safety margin | reached | timeouts | map-blocked | runs with "
+        "collision | min true clearance [m] | min ΔE |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, (perturbation, margin) in STUDIES.items():
+        variants = [("none", perturbation + NO_GAP)]
+        restore = perturbation + margin
+        variants.append(("beam-gap" + (" + " + ", ".join(k.split(".")[-1] for k, _ in margin)
+                                       if margin else ""), restore))
+        for label, overrides in variants:
+            settings = AuditSettings(runs=args.runs, seed=args.seed, overrides=overrides)
+            slug = "".join(c if c.isalnum() else "-" for c in f"{name}-{label}")
+            _, t = run_audit(settings, Path(args.out) / slug, args.jobs)
+            lines.append(
+                f"| {name} | {label} | {t['reached_goal']}/{t['runs']} | {t['timeouts']} | "
+                f"{t['map_blocked']} | {t['runs_with_collision']} | "
+                f"{t['min_true_clearance']:.4f} | {t['min_delta_e']:.3g} |"
+            )
+            print(lines[-1], flush=True)
+    lines += ["", "Lyapunov decrease of P (eq. 25) when the true gain is γ·K (model mismatch: "
+              "γ = believed mass / true mass):", ""]
+    for gamma in (1 / 1.2, 1 / 0.8):
+        lines.append(f"* γ = {gamma:.3f}: λmin(Q) = {lyapunov_margin_under_gain_error(gamma):.4f}")
+    d = design_output_regulator(omni_lti_system(), K=PAPER_GAIN, P=PAPER_LYAPUNOV)
+    lines.append(f"* saturation distance cap for 1 m/s²: L·√V_max = "
+                 f"{saturation_distance_cap(d, 1.0):.4f} m")
+    Path(args.doc).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.doc).write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()
