@@ -23,12 +23,15 @@ STUDIES: dict[str, tuple[tuple[tuple[str, object], ...], tuple[tuple[str, object
     "dropouts 20 %": ((("sensing.dropout", 0.2),), ()),
     "36 beams": ((("sensing.n_beams", 36), ("sensing.trusted_range", 2.5)), ()),
     "mass, inertia +20 %": ((("robot.mismatch.mass", 0.2), ("robot.mismatch.inertia", 0.2)), ()),
-    "mass, inertia −20 %": ((("robot.mismatch.mass", -0.2), ("robot.mismatch.inertia", -0.2)),
-                            ()),
-    "input saturation 1 m/s²": ((("robot.max_acceleration", 1.0),),
-                                (("governor.saturation_aware", True),)),
-    "one-step control delay": ((("simulation.control_delay_steps", 1),),
-                               (("sensing.margin", 0.05),)),
+    "mass, inertia −20 %": ((("robot.mismatch.mass", -0.2), ("robot.mismatch.inertia", -0.2)), ()),
+    "input saturation 1 m/s²": (
+        (("robot.max_acceleration", 1.0),),
+        (("governor.saturation_aware", True),),
+    ),
+    "one-step control delay": (
+        (("simulation.control_delay_steps", 1),),
+        (("sensing.margin", 0.05),),
+    ),
 }
 
 
@@ -57,14 +60,19 @@ def main() -> None:
         "collision | min true clearance [m] | min ΔE |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for name, (perturbation, margin) in STUDIES.items():
+    for number, (name, (perturbation, margin)) in enumerate(STUDIES.items()):
         variants = [("none", perturbation + NO_GAP)]
         restore = perturbation + margin
-        variants.append(("beam-gap" + (" + " + ", ".join(k.split(".")[-1] for k, _ in margin)
-                                       if margin else ""), restore))
+        variants.append(
+            (
+                "beam-gap"
+                + (" + " + ", ".join(k.split(".")[-1] for k, _ in margin) if margin else ""),
+                restore,
+            )
+        )
         for label, overrides in variants:
             settings = AuditSettings(runs=args.runs, seed=args.seed, overrides=overrides)
-            slug = "".join(c if c.isalnum() else "-" for c in f"{name}-{label}")
+            slug = f"{number:02d}-" + "".join(c if c.isalnum() else "-" for c in f"{name}-{label}")
             _, t = run_audit(settings, Path(args.out) / slug, args.jobs)
             lines.append(
                 f"| {name} | {label} | {t['reached_goal']}/{t['runs']} | {t['timeouts']} | "
@@ -72,13 +80,18 @@ def main() -> None:
                 f"{t['min_true_clearance']:.4f} | {t['min_delta_e']:.3g} |"
             )
             print(lines[-1], flush=True)
-    lines += ["", "Lyapunov decrease of P (eq. 25) when the true gain is γ·K (model mismatch: "
-              "γ = believed mass / true mass):", ""]
+    lines += [
+        "",
+        "Lyapunov decrease of P (eq. 25) when the true gain is γ·K (model mismatch: "
+        "γ = believed mass / true mass):",
+        "",
+    ]
     for gamma in (1 / 1.2, 1 / 0.8):
         lines.append(f"* γ = {gamma:.3f}: λmin(Q) = {lyapunov_margin_under_gain_error(gamma):.4f}")
     d = design_output_regulator(omni_lti_system(), K=PAPER_GAIN, P=PAPER_LYAPUNOV)
-    lines.append(f"* saturation distance cap for 1 m/s²: L·√V_max = "
-                 f"{saturation_distance_cap(d, 1.0):.4f} m")
+    lines.append(
+        f"* saturation distance cap for 1 m/s²: L·√V_max = {saturation_distance_cap(d, 1.0):.4f} m"
+    )
     Path(args.doc).parent.mkdir(parents=True, exist_ok=True)
     Path(args.doc).write_text("\n".join(lines) + "\n")
 

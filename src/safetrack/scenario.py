@@ -277,10 +277,17 @@ def build_system(robot: RobotConfig) -> tuple[LTISystem, Any]:
                 raise ScenarioError(
                     f"robot.{key}", "is only for model: lti", None, "remove it or set model: lti"
                 )
-        params = OmniRobotParams(
+        nominal = OmniRobotParams(
             robot.mass, robot.inertia, robot.wheel_distance, robot.wheel_radius
         )
-        return omni_lti_system(), OmniRobotPlant(params)
+        true = OmniRobotParams(
+            robot.mass * (1 + robot.mismatch.mass),
+            robot.inertia * (1 + robot.mismatch.inertia),
+            robot.wheel_distance,
+            robot.wheel_radius,
+        )
+        limit = math.inf if robot.max_acceleration is None else robot.max_acceleration
+        return omni_lti_system(), OmniRobotPlant(true, nominal, max_acceleration=limit)
     missing = [k for k in ("A", "B", "C") if getattr(robot, k) is None]
     if missing:
         raise ScenarioError(f"robot.{missing[0]}", "is required for model: lti", None, "add it")

@@ -135,7 +135,7 @@ class CbfQpRun:
         lo = np.concatenate([lower, np.full(n_u, -bound)])
         hi = np.concatenate([np.full(n, np.inf), np.full(n_u, bound)])
         self.solver.update(q=-u_nom, l=lo, u=hi, Ax=data)
-        res = self.solver.solve()
+        res = self.solver.solve(raise_error=False)
         if res.info.status_val not in (1, 2) or res.x is None or not np.all(np.isfinite(res.x)):
             # Infeasible (a deadlock or an input bound): brake as hard as allowed.
             self.infeasible += 1

@@ -69,6 +69,13 @@ class LidarParams:
         return valid
 
     @cached_property
+    def directions(self) -> np.ndarray:
+        """Unit vectors of the beams, (n, 2)."""
+        dirs = np.ascontiguousarray(np.column_stack([np.cos(self.angles), np.sin(self.angles)]))
+        dirs.setflags(write=False)
+        return dirs
+
+    @cached_property
     def angles(self) -> np.ndarray:
         angles = self.angle_min + self.angle_step * np.arange(self.n_beams)
         angles.setflags(write=False)
@@ -86,6 +93,12 @@ class Scan:
     valid: np.ndarray
     max_range: float
     full_circle: bool
+    directions: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.directions is None:
+            dirs = np.column_stack([np.cos(self.angles), np.sin(self.angles)])
+            object.__setattr__(self, "directions", dirs)
 
     @property
     def hit_mask(self) -> np.ndarray:
@@ -116,7 +129,15 @@ def scan(world: RayCastable, position: np.ndarray, params: LidarParams, step: in
             ranges = np.where(hit, np.clip(noisy, 0.0, params.max_range), ranges)
         if params.dropout > 0:
             valid = rng.random(params.n_beams) >= params.dropout
-    return Scan(origin, params.angles, ranges, valid, params.max_range, params.full_circle)
+    return Scan(
+        origin,
+        params.angles,
+        ranges,
+        valid,
+        params.max_range,
+        params.full_circle,
+        params.directions,
+    )
 
 
 def nearest_hit_distance(scan: Scan, point: np.ndarray) -> float:
@@ -141,16 +162,20 @@ def visible_distance(scan: Scan, point: np.ndarray) -> float:
     eq. (22) misses. It is 1-Lipschitz in the point. What it cannot see is an obstacle that fits
     between two adjacent beams; the distance margin of the robustness study bounds that.
     """
-    return float(
-        _visible_distance_kernel(
-            scan.origin,
-            scan.angles,
-            scan.ranges,
-            scan.valid,
-            scan.max_range,
-            scan.full_circle,
-            np.asarray(point, dtype=float)[:2],
-        )
+    return _visible_and_gap(scan, point)[0]
+
+
+def _visible_and_gap(scan: Scan, point: np.ndarray) -> tuple[float, float]:
+    """(visible distance at point, widest angle between consecutive valid beams)."""
+    return _visible_distance_kernel(
+        scan.origin,
+        scan.angles,
+        scan.directions,
+        scan.ranges,
+        scan.valid,
+        scan.max_range,
+        scan.full_circle,
+        np.asarray(point, dtype=float)[:2],
     )
 
 
@@ -158,18 +183,33 @@ def visible_distance(scan: Scan, point: np.ndarray) -> float:
 def _visible_distance_kernel(
     origin: np.ndarray,
     angles: np.ndarray,
+    dirs: np.ndarray,
     ranges: np.ndarray,
     valid: np.ndarray,
     max_range: float,
     full_circle: bool,
     point: np.ndarray,
-) -> float:
+) -> tuple[float, float]:
     n = angles.shape[0]
     ox, oy = origin[0], origin[1]
     qx, qy = point[0] - ox, point[1] - oy
+    # Widest angular gap between consecutive valid beams (dropouts widen it).
+    gap = 0.0
+    first, last = -1, -1
+    for j in range(n):
+        if valid[j]:
+            if last >= 0:
+                gap = max(gap, angles[j] - angles[last])
+            else:
+                first = j
+            last = j
+    if first < 0 or first == last:
+        gap = 2.0 * math.pi
+    elif full_circle:
+        gap = max(gap, angles[first] + 2.0 * math.pi - angles[last])
     cap = max_range - math.sqrt(qx * qx + qy * qy)
     if cap <= 0.0:
-        return 0.0
+        return 0.0, gap
     # Vertices of V (relative to the origin): valid beam endpoints in angular order.
     xs = np.empty(n + 2)
     ys = np.empty(n + 2)
@@ -181,11 +221,11 @@ def _visible_distance_kernel(
         if not valid[j]:
             continue
         r = ranges[j] if ranges[j] <= max_range else max_range
-        xs[k] = r * math.cos(angles[j])
-        ys[k] = r * math.sin(angles[j])
+        xs[k] = r * dirs[j, 0]
+        ys[k] = r * dirs[j, 1]
         k += 1
     if k < 2:
-        return 0.0
+        return 0.0, gap
     best = cap
     inside = False
     for i in range(k):
@@ -207,7 +247,7 @@ def _visible_distance_kernel(
             x_cross = ax + (qy - ay) * ex / ey
             if qx < x_cross:
                 inside = not inside
-    return best if inside else 0.0
+    return (best if inside else 0.0), gap
 
 
 def max_beam_gap(scan: Scan) -> float:
@@ -269,12 +309,13 @@ class LidarDistanceSensor:
         return scan(self.world, position, self.lidar, step)
 
     def distance(self, observation: Scan, point: np.ndarray) -> float:
-        d = visible_distance(observation, point)
+        d, gap = _visible_and_gap(observation, point)
         margin = self.footprint_radius + self.margin + self.noise_k * self.lidar.noise_std
         if self.trusted_range is not None or self.gap_margin:
             trusted = self.trusted_range or self.lidar.max_range
-            offset = np.asarray(point, dtype=float)[:2] - observation.origin
-            d = min(d, trusted - math.sqrt(float(offset @ offset)))
+            dx = point[0] - observation.origin[0]
+            dy = point[1] - observation.origin[1]
+            d = min(d, trusted - math.sqrt(dx * dx + dy * dy))
             if self.gap_margin:
-                margin += beam_gap_margin(max_beam_gap(observation), trusted)
+                margin += beam_gap_margin(gap, trusted)
         return min(d - margin, self.lidar.max_range)
