@@ -79,3 +79,25 @@ def test_dask_cluster_reproduces_local_campaign(tmp_path):
     ) as cluster:
         run_audit(settings, tmp_path / "dask", executor="dask", address=cluster.scheduler_address)
     assert (tmp_path / "dask/runs.csv").read_text() == (tmp_path / "local/runs.csv").read_text()
+
+
+def test_nmpc_baseline_plans_around_a_sensed_obstacle():
+    pytest.importorskip("casadi")
+    from safetrack.baselines.nmpc import NmpcController
+
+    scenario = parse_scenario(
+        {
+            "sensing": {"type": "lidar", "n_beams": 180},
+            "planner": {"type": "astar"},
+            "world": {"circles": [{"center": [4.0, 0.3], "radius": 0.8}]},
+            "start": [0, 0, 0],
+            "goal": [8, 0, 0],
+            "simulation": {"t_max": 20.0},
+        }
+    )
+    loop, x0 = build(scenario)
+    result = simulate(dataclasses.replace(loop, method=NmpcController()), x0)
+    assert result.reached_goal
+    assert np.min(result.trajectory["true_clearance"]) >= 0
+    assert result.extras["nmpc_solve_median_us"] > 0
+    assert result.extras["nmpc_failures"] == 0

@@ -94,14 +94,21 @@ class AuditSettings:
 
 
 #: Safety layers a campaign can compare.
-METHODS = ("pbf", "unguarded", "cbf-qp")
+METHODS = ("pbf", "unguarded", "cbf-qp", "nmpc")
 
 
 def make_method(name: str) -> Any:
     """The safety layer object for a method name (None: the PBF governor)."""
     from safetrack.baselines import CbfQpFilter, UnguardedTracking
 
-    methods = {"pbf": None, "unguarded": UnguardedTracking(), "cbf-qp": CbfQpFilter()}
+    from safetrack.baselines.nmpc import NmpcController
+
+    methods = {
+        "pbf": None,
+        "unguarded": UnguardedTracking(),
+        "cbf-qp": CbfQpFilter(),
+        "nmpc": NmpcController(),
+    }
     if name not in methods:
         raise ScenarioError(
             "--methods", f"unknown method {name!r}", None, f"choose from {', '.join(METHODS)}"

@@ -69,7 +69,7 @@ def _build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "--methods",
         default="pbf,unguarded,cbf-qp",
-        help="comma-separated: pbf, unguarded, cbf-qp (default: all)",
+        help="comma-separated: pbf, unguarded, cbf-qp, nmpc (default: pbf,unguarded,cbf-qp)",
     )
     bench.add_argument("--runs", type=int, default=30, help="runs per method (default 30)")
     bench.add_argument("--seed", type=int, default=0)

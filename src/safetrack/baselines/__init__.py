@@ -1,5 +1,6 @@
 """Baseline safety layers that plug into the same simulator as the PBF governor (Fig. 1's
-"governor" block replaced): unguarded carrot tracking and a CBF-QP safety filter."""
+"governor" block replaced): unguarded carrot tracking, a CBF-QP safety filter, and NMPC
+(:mod:`safetrack.baselines.nmpc`, needs the optional extra ``mpc``)."""
 
 from safetrack.baselines.base import Method, MethodCommand, MethodRun, carrot_point
 from safetrack.baselines.carrot import UnguardedTracking
