@@ -30,6 +30,7 @@ def test_carrot_point_is_lookahead_along_path():
     np.testing.assert_allclose(carrot_point(path, np.array([1.0, 0.3]), 1.0, 2), [2.0, 0.0])
     np.testing.assert_allclose(carrot_point(path, np.array([3.5, 0.0]), 1.0, 2), [4.0, 0.5])
     np.testing.assert_allclose(carrot_point(path, np.array([4.0, 3.9]), 5.0, 2), [4.0, 4.0])
+    np.testing.assert_array_equal(carrot_point(path[:1], np.array([3.0, 3.0]), 1.0, 2), [0, 0])
 
 
 def test_unguarded_tracking_drives_into_the_unseen_wall_and_the_governor_does_not():

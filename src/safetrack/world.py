@@ -18,8 +18,24 @@ from safetrack.errors import InvalidParameterError
 from safetrack.raycast import cast_grid, cast_shapes
 
 
+class _ClearanceQueries:
+    """Clearance and collision from a ``signed_distance`` (shared by every world type)."""
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def clearance(self, points: np.ndarray, footprint_radius: float = 0.0) -> np.ndarray:
+        """Signed distance minus a footprint radius: < 0 means a robot of that radius collides."""
+        return self.signed_distance(points) - footprint_radius
+
+    def collides(self, points: np.ndarray, footprint_radius: float = 0.0) -> np.ndarray:
+        """True where a disc robot of ``footprint_radius`` centred at the point touches O₁'s
+        interior."""
+        return self.clearance(points, footprint_radius) < 0
+
+
 @dataclass(frozen=True, eq=False)
-class World:
+class World(_ClearanceQueries):
     """Obstacles O₁ ⊂ R²: circles (centres (k, 2), radii (k,)) and polygons (shapely).
 
     Distances are exact: circles analytically, polygons by point-to-edge distances in compiled
@@ -141,15 +157,6 @@ class World:
             self.edges,
         )
 
-    def clearance(self, points: np.ndarray, footprint_radius: float = 0.0) -> np.ndarray:
-        """Signed distance minus a footprint radius: < 0 means a robot of that radius collides."""
-        return self.signed_distance(points) - footprint_radius
-
-    def collides(self, points: np.ndarray, footprint_radius: float = 0.0) -> np.ndarray:
-        """True where a disc robot of ``footprint_radius`` centred at the point touches O₁'s
-        interior."""
-        return self.clearance(points, footprint_radius) < 0
-
 
 @numba.njit(cache=True)
 def _circle_signed_distance(
@@ -224,7 +231,7 @@ def _polygon_signed_distance(
 
 
 @dataclass(frozen=True, eq=False)
-class RasterWorld:
+class RasterWorld(_ClearanceQueries):
     """Obstacles given as occupied cells of a raster (ROS maps, MovingAI grids).
 
     ``occupied[ix, iy]`` is cell [x0 + ix·res, x0 + (ix+1)·res) × [y0 + iy·res, …); the true
@@ -289,12 +296,6 @@ class RasterWorld:
             depth = np.minimum(rel, self.resolution - rel).min(axis=1)
             out[occ] = -depth
         return out.reshape(pts.shape[:-1])
-
-    def clearance(self, points: np.ndarray, footprint_radius: float = 0.0) -> np.ndarray:
-        return self.signed_distance(points) - footprint_radius
-
-    def collides(self, points: np.ndarray, footprint_radius: float = 0.0) -> np.ndarray:
-        return self.clearance(points, footprint_radius) < 0
 
     def raycast(
         self, origin: np.ndarray, angle_min: float, step: float, n: int, max_range: float

@@ -35,7 +35,10 @@ class Method(Protocol):
 
 def carrot_point(path: np.ndarray, position: np.ndarray, lookahead: float, m1: int) -> np.ndarray:
     """The path point ``lookahead`` metres of arc beyond the path point nearest ``position``
-    (nearest measured in the first m1 coordinates)."""
+    (nearest measured in the first m1 coordinates). A one-point path (the planner is blocked)
+    gives that point."""
+    if len(path) < 2:
+        return path[0].copy()
     a, b = path[:-1], path[1:]
     d = b - a
     rel = position[:m1] - a[:, :m1]

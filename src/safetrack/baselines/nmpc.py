@@ -45,7 +45,9 @@ class NmpcRun:
         try:
             import casadi as ca
         except ImportError as exc:
-            raise RuntimeError("the NMPC baseline needs CasADi: pip install 'safetrack[mpc]'") from exc
+            raise RuntimeError(
+                "the NMPC baseline needs CasADi: pip install 'safetrack[mpc]'"
+            ) from exc
         self.cfg = cfg
         self.C = loop.design.system.C
         self.m1 = loop.config.n_constrained
@@ -78,8 +80,11 @@ class NmpcRun:
                 opti.subject_to(ca.sumsqr(X[0:2, k + 1] - obstacles[:, i]) >= self.radius**2)
         cost += ca.sumsqr(X[2:4, N])
         opti.minimize(cost)
-        opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "max_iter": 100,
-                                                     "sb": "yes", "tol": 1e-4})
+        opti.solver(
+            "ipopt",
+            {"print_time": False},
+            {"print_level": 0, "max_iter": 100, "sb": "yes", "tol": 1e-4},
+        )
         self.ca, self.opti = ca, opti
         self.X, self.U, self.x0, self.goal, self.obstacles = X, U, x0, goal, obstacles
 
