@@ -100,7 +100,6 @@ METHODS = ("pbf", "unguarded", "cbf-qp", "nmpc")
 def make_method(name: str) -> Any:
     """The safety layer object for a method name (None: the PBF governor)."""
     from safetrack.baselines import CbfQpFilter, UnguardedTracking
-
     from safetrack.baselines.nmpc import NmpcController
 
     methods = {
