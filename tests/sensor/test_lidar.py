@@ -158,3 +158,16 @@ def test_sensor_subtracts_footprint_and_margin():
 def test_zero_beams_rejected():
     with pytest.raises(InvalidParameterError, match="lidar.n_beams: must be a whole number >= 1"):
         LidarParams(n_beams=0)
+
+
+def test_widest_gap_counts_dropouts_and_wrap():
+    from safetrack.sensor.lidar import _visible_and_gap, max_beam_gap
+
+    w = World.from_shapes(circles=[((5.0, 0.0), 3.0)])
+    p = LidarParams(n_beams=36, dropout=0.3, seed=2)
+    s = scan(w, np.zeros(2), p, 7)
+    gap = max_beam_gap(s)
+    assert gap >= p.angle_step * 2 - 1e-12  # at least one dropout widened a gap
+    assert _visible_and_gap(s, np.zeros(2))[1] == pytest.approx(gap)
+    full = scan(w, np.zeros(2), LidarParams(n_beams=36))
+    assert max_beam_gap(full) == pytest.approx(2 * math.pi / 36)
