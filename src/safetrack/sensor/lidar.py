@@ -268,9 +268,9 @@ def beam_gap_margin(gap: float, trusted_range: float) -> float:
     An obstacle point x inside the visibility polygon V that the scan missed lies between two
     adjacent valid beams, at range r <= R, on the far side of a beam that saw free space there;
     so it is within the wedge width 2r·sin(δ/2) <= m of the chord that bounds V, and
-    ‖g - x‖ >= dist(g, ∂V) - m. Holds when no obstacle is thin enough to fit wholly between two
-    beams within R (every obstacle wider than m); corners, curved surfaces and occlusion edges
-    are covered.
+    ‖g - x‖ >= dist(g, ∂V) - m. Holds when no part of an obstacle is thinner than m (every
+    obstacle point lies in a disc of diameter m inside the obstacle); blunt corners, curved
+    surfaces and occlusion edges are covered, thin poles, needles and acute tips are not.
     """
     return 2.0 * trusted_range * math.sin(0.5 * min(gap, math.pi))
 
