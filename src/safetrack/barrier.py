@@ -6,6 +6,7 @@ as they stand (numba) inside the governor step, so each equation has this one de
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 
@@ -14,8 +15,7 @@ def lyapunov_value(x: np.ndarray, g: np.ndarray, X: np.ndarray, P: np.ndarray) -
     if not isinstance(x, np.ndarray) or not isinstance(g, np.ndarray):
         x, g = np.asarray(x, dtype=float), np.asarray(g, dtype=float)
     if x.ndim == 1 and g.ndim == 1:
-        xbar = x - X @ g
-        return xbar @ P @ xbar
+        return _lyapunov_single(x, g, X, P)
     xbar = x - g @ X.T
     return np.einsum("...i,ij,...j->...", xbar, P, xbar)
 
@@ -44,3 +44,22 @@ def parameterized_barrier(
 def local_safe_zone_radius(delta_e: np.ndarray, l: float) -> np.ndarray:
     """Radius √(max(ΔE, 0)/l) of the local safe zone LS(x, g), eq. (14)."""
     return np.sqrt(np.maximum(delta_e, 0.0) / l)
+
+
+@numba.njit(cache=True)
+def _lyapunov_single(x: np.ndarray, g: np.ndarray, X: np.ndarray, P: np.ndarray) -> float:
+    """Eq. (8) for one state, compiled: the per-step hot path."""
+    n, m = X.shape
+    xbar = np.empty(n)
+    for i in range(n):
+        acc = x[i]
+        for j in range(m):
+            acc -= X[i, j] * g[j]
+        xbar[i] = acc
+    v = 0.0
+    for i in range(n):
+        row = 0.0
+        for j in range(n):
+            row += P[i, j] * xbar[j]
+        v += xbar[i] * row
+    return v
