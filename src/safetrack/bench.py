@@ -147,14 +147,9 @@ def bench_figure(path: Path, table: dict[str, dict[str, Any]]) -> None:
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4))
     for method, t in table.items():
         if t["median_time_to_goal_s"] is not None:
-            ax0.scatter(t["median_time_to_goal_s"], t["success"], s=60, label=method)
-            ax0.annotate(
-                f"{method} ({t['collision']:.0%} coll.)",
-                (t["median_time_to_goal_s"], t["success"]),
-                fontsize=8,
-                xytext=(4, 4),
-                textcoords="offset points",
-            )
+            label = f"{method} ({t['collision']:.0%} collisions)"
+            ax0.scatter(t["median_time_to_goal_s"], t["success"], s=60, label=label)
+    ax0.legend(fontsize=8, loc="lower right")
     ax0.set_xlabel("median time to goal [s]")
     ax0.set_ylabel("success rate")
     ax0.set_ylim(0, 1.05)
