@@ -17,19 +17,23 @@ point = st.tuples(coord, coord)
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
-def _reference_sigma(path: np.ndarray, center: np.ndarray, radius: float, n: int = 4001):
-    """Largest σ among densely sampled path points inside the ball (None if none)."""
+def _dense_samples(path: np.ndarray, n: int = 4001) -> tuple[np.ndarray, np.ndarray]:
+    """Densely sampled path points and their normalised arc-length parameters σ."""
     arc = path_arc_lengths(path)
-    total = arc[-1]
-    best = None
+    t = np.linspace(0.0, 1.0, n)
+    pts, sig = [], []
     for i in range(len(path) - 1):
-        t = np.linspace(0.0, 1.0, n)
-        pts = path[i] + t[:, None] * (path[i + 1] - path[i])
-        inside = np.linalg.norm(pts - center, axis=1) <= radius
-        if inside.any():
-            s = (arc[i] + t[inside].max() * (arc[i + 1] - arc[i])) / total if total else 1.0
-            best = s if best is None else max(best, s)
-    return best
+        pts.append(path[i] + t[:, None] * (path[i + 1] - path[i]))
+        sig.append((arc[i] + t * (arc[i + 1] - arc[i])) / arc[-1])
+    return np.vstack(pts), np.concatenate(sig)
+
+
+def _point_at(path: np.ndarray, sigma: float) -> np.ndarray:
+    arc = path_arc_lengths(path)
+    s = sigma * arc[-1]
+    i = min(int(np.searchsorted(arc, s, side="right")) - 1, len(path) - 2)
+    seg = arc[i + 1] - arc[i]
+    return path[i] + (0.0 if seg == 0 else (s - arc[i]) / seg) * (path[i + 1] - path[i])
 
 
 @SETTINGS
@@ -38,19 +42,24 @@ def test_local_projected_goal_matches_dense_sampling(waypoints, center, radius):
     path = np.array(waypoints, dtype=float)
     assume(path_arc_lengths(path)[-1] > 1e-3)
     c = np.array(center)
-    ref = _reference_sigma(path, c, radius)
+    pts, sig = _dense_samples(path)
+    inside = np.linalg.norm(pts - c, axis=1) <= radius
     try:
-        point_found, sigma = local_projected_goal(path, c, radius)
+        found, sigma = local_projected_goal(path, c, radius)
     except PathOutsideSafeZoneError:
-        assert ref is None
+        assert not inside.any()
         return
-    assert np.linalg.norm(point_found - c) <= radius + 1e-9
-    total = path_arc_lengths(path)[-1]
-    seg_max = np.max(np.linalg.norm(np.diff(path, axis=0), axis=1))
-    tolerance = seg_max / 4000 / total + 1e-12
-    if ref is not None:
-        assert sigma >= ref - 1e-12
-        assert sigma <= ref + tolerance or np.linalg.norm(point_found - c) >= radius - 1e-6
+    # The answer is r(σ), inside the ball ...
+    np.testing.assert_allclose(found, _point_at(path, sigma), atol=1e-9)
+    assert np.linalg.norm(found - c) <= radius + 1e-9
+    # ... no sampled point inside the ball lies further along ...
+    step = np.max(np.linalg.norm(np.diff(path, axis=0), axis=1)) / 4000 / path_arc_lengths(path)[-1]
+    assert not np.any(inside & (sig > sigma + 1e-12))
+    # ... and σ is within one sample spacing of the last sample inside, unless the sampling
+    # missed a sliver shorter than the spacing, which can only lie at the sphere (a graze).
+    last_inside = sig[inside].max() if inside.any() else -1.0
+    if sigma > last_inside + step + 1e-12:
+        assert abs(np.linalg.norm(found - c) - radius) < 1e-6
 
 
 @st.composite

@@ -4,6 +4,7 @@ and planner; only the safety layer differs)."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import statistics
@@ -27,14 +28,7 @@ def run_bench(
     all_rows: list[dict[str, Any]] = []
     table: dict[str, dict[str, Any]] = {}
     for method in methods:
-        settings = AuditSettings(
-            runs=base.runs,
-            seed=base.seed,
-            kinds=base.kinds,
-            overrides=base.overrides,
-            method=method,
-            barn_worlds=base.barn_worlds,
-        )
+        settings = dataclasses.replace(base, method=method)
         rows, _ = run_audit(settings, out / method, jobs, on_row, executor, address)
         timings = _read_timings(out / method / "timings.csv")
         for r in rows:

@@ -208,8 +208,9 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_audit(args: argparse.Namespace) -> int:
-    from safetrack.audit import AuditSettings, format_table, parse_override, run_audit
+def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = ()) -> Any:
+    """The validated AuditSettings of an audit or bench command line."""
+    from safetrack.audit import AuditSettings, parse_override
     from safetrack.generate import KINDS
 
     if args.runs < 1:
@@ -220,37 +221,46 @@ def cmd_audit(args: argparse.Namespace) -> int:
     unknown = [k for k in kinds if k not in KINDS]
     if unknown or not kinds:
         raise SafetrackError(f"--kinds: unknown kind(s) {unknown}; choose from {', '.join(KINDS)}")
-    settings = AuditSettings(
+    return AuditSettings(
         runs=args.runs,
         seed=args.seed,
-        kinds=kinds,
+        kinds=kinds + (("barn",) if barn_worlds else ()),
         overrides=tuple(parse_override(o) for o in args.set),
+        barn_worlds=barn_worlds,
     )
-    out = Path(args.out)
+
+
+def _with_progress(total: int, interrupted: str, campaign: Any) -> Any:
+    """Run ``campaign(on_row)`` with a progress bar on a terminal; None after Ctrl-C, which
+    keeps the finished rows (the message says where and how to resume)."""
     bar = None
     if sys.stderr.isatty():
         from tqdm import tqdm
 
-        bar = tqdm(total=args.runs, unit="run", file=sys.stderr)
+        bar = tqdm(total=total, unit="run", file=sys.stderr)
     try:
-        _, table = run_audit(
-            settings,
-            out,
-            args.jobs,
-            (lambda row: bar.update(1)) if bar else None,
-            args.executor,
-            args.address,
-        )
+        return campaign((lambda row: bar.update(1)) if bar else None)
     except KeyboardInterrupt:
-        print(
-            f"safetrack: audit interrupted; finished rows are kept in {out}/runs.partial.csv, "
-            "run the same command again to resume",
-            file=sys.stderr,
-        )
-        return 130
+        print(f"safetrack: {interrupted}; run the same command again to resume", file=sys.stderr)
+        return None
     finally:
         if bar is not None:
             bar.close()
+
+
+def cmd_audit(args: argparse.Namespace) -> int:
+    from safetrack.audit import format_table, run_audit
+
+    settings = _campaign_settings(args)
+    out = Path(args.out)
+    done = _with_progress(
+        args.runs,
+        f"audit interrupted; finished rows are kept in {out}/runs.partial.csv",
+        lambda on_row: run_audit(settings, out, args.jobs, on_row, args.executor, args.address),
+    )
+    if done is None:
+        return 130
+    _, table = done
     print(format_table(table))
     print(
         f"wall time {table['wall_time_s']:.1f} s with {args.jobs} job(s); "
@@ -260,9 +270,8 @@ def cmd_audit(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from safetrack.audit import METHODS, AuditSettings, parse_override
+    from safetrack.audit import METHODS
     from safetrack.bench import bench_figure, format_bench_table, run_bench
-    from safetrack.generate import KINDS
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     unknown = [m for m in methods if m not in METHODS]
@@ -270,11 +279,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise SafetrackError(
             f"--methods: unknown method(s) {unknown}; choose from {', '.join(METHODS)}"
         )
-    if args.runs < 1 or args.jobs < 1:
-        raise SafetrackError(f"--runs and --jobs: must be >= 1 (got {args.runs}, {args.jobs})")
-    kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
-    if any(k not in KINDS for k in kinds):
-        raise SafetrackError(f"--kinds: choose from {', '.join(KINDS)} (got {args.kinds})")
     barn: tuple[str, ...] = ()
     if args.worlds:
         folder = Path(args.worlds)
@@ -283,40 +287,18 @@ def cmd_bench(args: argparse.Namespace) -> int:
         )
         if not barn:
             raise SafetrackError(f"--worlds: no .world files in {folder}")
-        kinds.append("barn")
-    base = AuditSettings(
-        runs=args.runs,
-        seed=args.seed,
-        kinds=tuple(kinds),
-        overrides=tuple(parse_override(o) for o in args.set),
-        barn_worlds=barn,
-    )
+    base = _campaign_settings(args, barn)
     out = Path(args.out)
-    bar = None
-    if sys.stderr.isatty():
-        from tqdm import tqdm
-
-        bar = tqdm(total=args.runs * len(methods), unit="run", file=sys.stderr)
-    try:
-        _, table = run_bench(
-            methods,
-            base,
-            out,
-            args.jobs,
-            args.executor,
-            args.address,
-            (lambda row: bar.update(1)) if bar else None,
-        )
-    except KeyboardInterrupt:
-        print(
-            f"safetrack: bench interrupted; finished rows are kept under {out}/, run the same "
-            "command again to resume",
-            file=sys.stderr,
-        )
+    done = _with_progress(
+        args.runs * len(methods),
+        f"bench interrupted; finished rows are kept under {out}/",
+        lambda on_row: run_bench(
+            methods, base, out, args.jobs, args.executor, args.address, on_row
+        ),
+    )
+    if done is None:
         return 130
-    finally:
-        if bar is not None:
-            bar.close()
+    _, table = done
     bench_figure(out / "comparison.png", table)
     print(format_bench_table(table))
     print(f"rows in {out}/bench.csv, table in {out}/summary.json, figure {out}/comparison.png")

@@ -59,6 +59,17 @@ def path_arc_lengths(path: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(seg)])
 
 
+def _path_and_point(path: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Contiguous float copies (views when already so) of a polyline (N, m) and a point in Rᵐ."""
+    path = np.ascontiguousarray(path, dtype=float)
+    point = np.ascontiguousarray(point, dtype=float)
+    if path.ndim != 2 or path.shape[0] < 1 or path.shape[1] != point.shape[-1]:
+        raise InvalidParameterError(
+            "path", f"must be (N, {point.shape[-1]}) waypoints", path.shape, "give N >= 1 rows"
+        )
+    return path, point
+
+
 def local_projected_goal(
     path: np.ndarray,
     center: np.ndarray,
@@ -75,12 +86,7 @@ def local_projected_goal(
     ``arc_lengths`` (from :func:`path_arc_lengths`) may be passed to reuse them across calls on
     the same path. Raises :class:`PathOutsideSafeZoneError` when no path point lies in the ball.
     """
-    path = np.ascontiguousarray(path, dtype=float)
-    center = np.ascontiguousarray(center, dtype=float)
-    if path.ndim != 2 or path.shape[0] < 1 or path.shape[1] != center.shape[-1]:
-        raise InvalidParameterError(
-            "path", f"must be (N, {center.shape[-1]}) waypoints", path.shape, "give N >= 1 rows"
-        )
+    path, center = _path_and_point(path, center)
     radius = float(radius)
     if not radius >= 0:
         raise InvalidParameterError("radius", "must be >= 0", radius, "")
@@ -89,9 +95,15 @@ def local_projected_goal(
     index, t, sigma = _projected_goal_kernel(path, center, radius, arc_lengths)
     if index < 0:
         raise PathOutsideSafeZoneError("no point of the path lies in the local safe zone")
+    return _point_on_segment(path, index, t), sigma
+
+
+@numba.njit(cache=True)
+def _point_on_segment(path: np.ndarray, index: int, t: float) -> np.ndarray:
+    """The path point at parameter t of segment ``index`` (its end point exactly when t = 1)."""
     if t >= 1.0:
-        return path[min(index + 1, path.shape[0] - 1)].copy(), sigma
-    return path[index] + t * (path[index + 1] - path[index]), sigma
+        return path[min(index + 1, path.shape[0] - 1)].copy()
+    return path[index] + t * (path[index + 1] - path[index])
 
 
 @numba.njit(cache=True)
@@ -203,12 +215,7 @@ def governor_decision(
     If the safe zone holds no path point the governor holds (ḡ = g), which is safe: with g fixed,
     Proposition 1 applies. Runs as one compiled kernel (the same functions as above, compiled).
     """
-    path = np.ascontiguousarray(path, dtype=float)
-    g = np.ascontiguousarray(g, dtype=float)
-    if path.ndim != 2 or path.shape[0] < 1 or path.shape[1] != g.shape[-1]:
-        raise InvalidParameterError(
-            "path", f"must be (N, {g.shape[-1]}) waypoints", path.shape, "give N >= 1 rows"
-        )
+    path, g = _path_and_point(path, g)
     if arc_lengths is None:
         arc_lengths = path_arc_lengths(path)
     g_bar, sigma, delta_e, radius, code = _decision_kernel(
@@ -251,11 +258,7 @@ def _decision_kernel(
     index, t, sigma = _projected_goal_kernel(path, g, radius, arc)
     if index < 0:
         return g.copy(), np.nan, delta_e, radius, 1
-    n = path.shape[0]
-    if t >= 1.0:
-        g_bar = path[min(index + 1, n - 1)].copy()
-    else:
-        g_bar = path[index] + t * (path[index + 1] - path[index])
+    g_bar = _point_on_segment(path, index, t)
     offset = g_bar - g
     length = np.sqrt(np.sum(offset * offset))
     if guard and length > 0.0:

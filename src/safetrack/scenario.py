@@ -30,7 +30,7 @@ from safetrack.plant import (
     omni_lti_system,
 )
 from safetrack.sensor.distance import ExactDistanceSensor
-from safetrack.sensor.lidar import LidarDistanceSensor, LidarParams, beam_gap_margin
+from safetrack.sensor.lidar import LidarDistanceSensor, LidarParams
 from safetrack.simulator import ClosedLoop, SimulationConfig
 from safetrack.system import LTISystem
 from safetrack.world import Obstacles, World
@@ -391,8 +391,6 @@ def build(scenario: Scenario, world: Obstacles | None = None) -> tuple[ClosedLoo
     if world is None:
         try:
             world = build_world(scenario.world, scenario.base_dir)
-        except ScenarioError:
-            raise
         except InvalidParameterError as exc:
             raise _rewrap(exc) from None
     gov = scenario.governor
@@ -408,7 +406,8 @@ def build(scenario: Scenario, world: Obstacles | None = None) -> tuple[ClosedLoo
             raise _rewrap(exc) from None
     params = GovernorParams(gov.l, gov.k_g, gov.beta, gov.sampled_data_guard, cap)
     footprint = scenario.robot.footprint_radius
-    reference = _build_reference(scenario, start, m, m1, world)
+    sensor = _build_sensor(scenario, world)
+    reference = _build_reference(scenario, start, m, m1, world, sensor.nominal_margin)
     goal = reference.goal
     if not world.is_empty:
         clearance = float(world.clearance(constrained_coordinates(start, m1), footprint))
@@ -438,7 +437,6 @@ def build(scenario: Scenario, world: Obstacles | None = None) -> tuple[ClosedLoo
         stop_on_collision=sim.stop_on_collision,
         control_delay_steps=sim.control_delay_steps,
     )
-    sensor = _build_sensor(scenario, world)
     x0 = design.X @ start
     if scenario.initial_state is not None:
         x0 = np.array(scenario.initial_state, dtype=float)
@@ -468,8 +466,9 @@ def build(scenario: Scenario, world: Obstacles | None = None) -> tuple[ClosedLoo
 
 
 def _build_reference(
-    scenario: Scenario, start: np.ndarray, m: int, m1: int, world: Obstacles
+    scenario: Scenario, start: np.ndarray, m: int, m1: int, world: Obstacles, margin: float
 ) -> FixedReference | GridPlanner:
+    """The fixed path, or the planner; ``margin`` is what the sensor subtracts from distances."""
     planner = scenario.planner
     if planner.type == "fixed":
         if scenario.path is None:
@@ -504,14 +503,10 @@ def _build_reference(
     mapping = scenario.mapping
     bounds = mapping.bounds or _padded_bounds(world.bounds, start, goal)
     try:
-        # Cell centres within the footprint plus the estimate's margins of a hit are impassable
+        # Cell centres within the sensor's margin (footprint included) of a hit are impassable
         # (a hit lies anywhere in its cell: add half a cell diagonal); the paper's inflation is
         # the soft zone beyond that.
-        lethal = (
-            scenario.robot.footprint_radius
-            + _estimate_margin(scenario)
-            + mapping.resolution * math.sqrt(0.5)
-        )
+        lethal = margin + mapping.resolution * math.sqrt(0.5)
         grid = GridParams(
             mapping.resolution, lethal + mapping.inflation, lethal, mapping.clear_free
         )
@@ -521,19 +516,6 @@ def _build_reference(
     except InvalidParameterError as exc:
         raise _rewrap(exc) from None
     return GridPlanner(goal, bounds, grid, params, m1)
-
-
-def _estimate_margin(scenario: Scenario) -> float:
-    """The margin the lidar distance estimate subtracts, for the nominal beam spacing."""
-    sensing = scenario.sensing
-    if sensing.type != "lidar":
-        return 0.0
-    margin = sensing.margin + sensing.noise_k * sensing.noise_std
-    if sensing.gap_margin:
-        trusted = sensing.trusted_range or scenario.governor.beta
-        step = math.radians(sensing.fov_deg) / sensing.n_beams
-        margin += beam_gap_margin(step, trusted)
-    return margin
 
 
 def _padded_bounds(

@@ -19,6 +19,9 @@ class DistanceSensor(Protocol):
     """
 
     sensing_range: float
+    #: What ``distance`` subtracts from the true distance at the nominal beam spacing
+    #: (footprint and margins); the planner keeps that much clear of every hit.
+    nominal_margin: float
 
     def sense(self, position: np.ndarray, step: int = 0) -> Any: ...
 
@@ -32,6 +35,11 @@ class ExactDistanceSensor:
     world: Obstacles
     sensing_range: float = 25.0
     footprint_radius: float = 0.0
+
+    @property
+    def nominal_margin(self) -> float:
+        """The distance subtracted from the true one: the footprint radius."""
+        return self.footprint_radius
 
     def sense(self, position: np.ndarray, step: int = 0) -> None:
         return None

@@ -308,14 +308,23 @@ class LidarDistanceSensor:
     def sense(self, position: np.ndarray, step: int = 0) -> Scan:
         return scan(self.world, position, self.lidar, step)
 
+    def subtracted(self, gap: float) -> float:
+        """Everything taken off the visible distance when the widest beam gap is ``gap``."""
+        margin = self.footprint_radius + self.margin + self.noise_k * self.lidar.noise_std
+        if self.gap_margin:
+            margin += beam_gap_margin(gap, self.trusted_range or self.lidar.max_range)
+        return margin
+
+    @property
+    def nominal_margin(self) -> float:
+        """:meth:`subtracted` for the nominal beam spacing (no dropouts)."""
+        return self.subtracted(self.lidar.angle_step)
+
     def distance(self, observation: Scan, point: np.ndarray) -> float:
         d, gap = _visible_and_gap(observation, point)
-        margin = self.footprint_radius + self.margin + self.noise_k * self.lidar.noise_std
         if self.trusted_range is not None or self.gap_margin:
             trusted = self.trusted_range or self.lidar.max_range
             dx = point[0] - observation.origin[0]
             dy = point[1] - observation.origin[1]
             d = min(d, trusted - math.sqrt(dx * dx + dy * dy))
-            if self.gap_margin:
-                margin += beam_gap_margin(gap, trusted)
-        return min(d - margin, self.lidar.max_range)
+        return min(d - self.subtracted(gap), self.lidar.max_range)
