@@ -10,8 +10,8 @@ import statistics
 import numpy as np
 from _timing import median_seconds
 
+from safetrack.config import build, load_builtin
 from safetrack.planner.astar import astar_grid, astar_pyastar2d, path_length
-from safetrack.scenario import build, load_builtin
 from safetrack.simulator import simulate
 
 

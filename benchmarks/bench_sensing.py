@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 from _timing import median_seconds
 
-from safetrack.scenario import build_world, load_builtin
+from safetrack.config import build_world, load_builtin
 from safetrack.sensor.lidar import LidarParams, scan, visible_distance
 from safetrack.world import RasterWorld
 

@@ -13,6 +13,7 @@ import numpy as np
 from _timing import median_seconds
 
 from safetrack.barrier import lyapunov_value
+from safetrack.config import build, load_builtin
 from safetrack.design import design_output_regulator
 from safetrack.governor import (
     GovernorParams,
@@ -21,7 +22,6 @@ from safetrack.governor import (
     path_arc_lengths,
 )
 from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV, omni_lti_system
-from safetrack.scenario import build, load_builtin
 from safetrack.simulator import simulate
 
 

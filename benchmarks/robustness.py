@@ -25,8 +25,8 @@ STUDIES: dict[str, tuple[tuple[tuple[str, object], ...], tuple[tuple[str, object
     "mass, inertia +20 %": ((("robot.mismatch.mass", 0.2), ("robot.mismatch.inertia", 0.2)), ()),
     "mass, inertia −20 %": ((("robot.mismatch.mass", -0.2), ("robot.mismatch.inertia", -0.2)), ()),
     "input saturation 1 m/s²": (
-        (("robot.max_acceleration", 1.0),),
-        (("governor.saturation_aware", True),),
+        (("robot.input_limit", 1.0),),
+        (("safety.saturation_aware", True),),
     ),
     "one-step control delay": (
         (("simulation.control_delay_steps", 1),),

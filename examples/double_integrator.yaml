@@ -13,7 +13,8 @@ controller:
     input_weight: [[1, 0], [0, 1]]
   P: lyapunov          # solved from Q below
   Q: [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
-governor: {l: 1.001, k_g: 1.0, beta: 10.0}
+safety: {method: pbf, l: 1.001, k_g: 1.0}
+sensing: {type: exact, sensing_range: 10.0}
 world:
   circles:
     - {center: [6.0, -1.5], radius: 1.0}

@@ -22,7 +22,7 @@ def paper_design():
 
 @pytest.fixture(scope="session")
 def fig3_run():
-    from safetrack.scenario import build, load_builtin
+    from safetrack.config import build, load_builtin
     from safetrack.simulator import simulate
 
     loop, x0 = build(load_builtin("fig3"))

@@ -7,13 +7,13 @@ import pytest
 import yaml
 
 from safetrack.cli import main
+from safetrack.config import build, load_scenario
 from safetrack.errors import (
     AssumptionViolatedError,
     DesignError,
     MapFormatError,
     ScenarioError,
 )
-from safetrack.scenario import build, load_scenario
 
 OMNI = {
     "world": {"circles": [{"center": [4.0, 1.0], "radius": 0.6}]},
@@ -55,9 +55,9 @@ CASES = [
     (
         "wrong-type",
         OMNI,
-        {"governor": {"l": "big"}},
+        {"safety": {"l": "big"}},
         ScenarioError,
-        "governor.l: Input should be a valid number",
+        "safety.l: Input should be a valid number",
     ),
     (
         "nan-in-A",
@@ -122,14 +122,35 @@ CASES = [
         DesignError,
         "controller.P: must be positive definite",
     ),
-    ("l-le-1", OMNI, {"governor": {"l": 1.0}}, ScenarioError, "governor.l: must be > 1"),
-    ("kg-le-0", OMNI, {"governor": {"k_g": -2.0}}, ScenarioError, "governor.k_g: must be > 0"),
+    ("l-le-1", OMNI, {"safety": {"l": 1.0}}, ScenarioError, "safety.l: must be > 1"),
+    ("kg-le-0", OMNI, {"safety": {"k_g": -2.0}}, ScenarioError, "safety.k_g: must be > 0"),
+    (
+        "unknown-layer",
+        OMNI,
+        {"safety": {"method": "magic"}},
+        ScenarioError,
+        "safety.method: unknown safety layer 'magic'; choose from pbf, unguarded, cbf-qp, nmpc",
+    ),
+    (
+        "unknown-layer-parameter",
+        OMNI,
+        {"safety": {"method": "cbf-qp", "l": 1.5}},
+        ScenarioError,
+        "safety.l: unknown key for safety layer 'cbf-qp'",
+    ),
+    (
+        "old-governor-section",
+        OMNI,
+        {"governor": {"l": 1.001}},
+        ScenarioError,
+        "governor: unknown key; the governor's parameters are under safety:",
+    ),
     (
         "beta-le-0",
         OMNI,
-        {"governor": {"beta": 0.0}},
+        {"sensing": {"sensing_range": 0.0}},
         ScenarioError,
-        "governor.beta: sensing range must be > 0",
+        "sensing.sensing_range: must be > 0",
     ),
     (
         "start-in-collision",
@@ -179,14 +200,14 @@ CASES = [
         OMNI,
         {"sensing": {"type": "lidar", "n_beams": 0}},
         ScenarioError,
-        "sensing.n_beams: Input should be greater than or equal to 1",
+        "sensing.n_beams: must be a whole number >= 1",
     ),
     (
         "dt-le-0",
         OMNI,
         {"simulation": {"dt": -0.01}},
         ScenarioError,
-        "simulation.dt: Input should be greater than 0",
+        "simulation.dt: control period must be > 0",
     ),
 ]
 

@@ -58,10 +58,10 @@ def _one_line_error(capsys, argv) -> str:
     ("patch", "expected"),
     [
         ({"colour": 1}, "colour: unknown key"),
-        ({"governor": {"k_g": "fast"}}, "governor.k_g: Input should be a valid number"),
-        ({"governor": {"l": 1.0}}, "governor.l: must be > 1 (Remark 3)"),
-        ({"governor": {"k_g": 0.0}}, "governor.k_g: must be > 0"),
-        ({"governor": {"beta": -1.0}}, "governor.beta: sensing range must be > 0"),
+        ({"safety": {"k_g": "fast"}}, "s.yaml: safety.k_g: Input should be a valid number"),
+        ({"safety": {"l": 1.0}}, "s.yaml: safety.l: must be > 1 (Remark 3)"),
+        ({"safety": {"k_g": 0.0}}, "s.yaml: safety.k_g: must be > 0"),
+        ({"sensing": {"sensing_range": -1.0}}, "s.yaml: sensing.sensing_range: must be > 0"),
         (
             {"start": [4.0, 1.0, 0.0], "path": [[4.0, 1.0, 0.0], [6, 0, 0]]},
             "start: is in collision",
@@ -76,7 +76,7 @@ def _one_line_error(capsys, argv) -> str:
             },
             "initial_state: ΔE(x0, g0) = ",
         ),
-        ({"simulation": {"dt": 0.0}}, "simulation.dt: Input should be greater than 0"),
+        ({"simulation": {"dt": 0.0}}, "s.yaml: simulation.dt: control period must be > 0"),
     ],
 )
 def test_bad_scenarios_exit_2_with_one_line(tmp_path, capsys, patch, expected):
@@ -93,10 +93,10 @@ def test_malformed_yaml_and_missing_file(tmp_path, capsys):
 
 
 def test_console_script_has_no_traceback(tmp_path):
-    p = _write(tmp_path, {**BASE, "governor": {"l": 0.5}})
+    p = _write(tmp_path, {**BASE, "safety": {"l": 0.5}})
     proc = subprocess.run(
         [sys.executable, "-m", "safetrack.cli", "run", p], capture_output=True, text=True
     )
     assert proc.returncode == 2
-    assert proc.stderr.startswith("safetrack: error: s.yaml: governor.l: must be > 1")
+    assert proc.stderr.startswith("safetrack: error: s.yaml: safety.l: must be > 1")
     assert "Traceback" not in proc.stderr

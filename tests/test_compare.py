@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from safetrack.audit import AuditSettings, run_audit
-from safetrack.baselines import CbfQpFilter, UnguardedTracking, carrot_point
-from safetrack.baselines.cbf_qp import CbfQpRun
 from safetrack.bench import method_summary, run_bench
-from safetrack.scenario import build, parse_scenario
+from safetrack.config import build, parse_scenario
+from safetrack.safety import CbfQpFilter, UnguardedTracking, carrot_point
+from safetrack.safety.cbf_qp import CbfQpRun
 from safetrack.sensor.lidar import LidarParams, scan
 from safetrack.simulator import simulate
 from safetrack.world import World
@@ -35,7 +35,7 @@ def test_carrot_point_is_lookahead_along_path():
 
 def test_unguarded_tracking_drives_into_the_unseen_wall_and_the_governor_does_not():
     loop, x0 = build(parse_scenario(WALL_AHEAD))
-    unguarded = simulate(dataclasses.replace(loop, method=UnguardedTracking()), x0)
+    unguarded = simulate(dataclasses.replace(loop, safety=UnguardedTracking()), x0)
     governed = simulate(loop, x0)
     assert np.min(unguarded.trajectory["true_clearance"]) < 0
     assert np.min(governed.trajectory["true_clearance"]) >= 0
@@ -44,14 +44,15 @@ def test_unguarded_tracking_drives_into_the_unseen_wall_and_the_governor_does_no
 
 def test_cbf_qp_keeps_clear_of_the_wall_and_rows_are_hocbf():
     loop, x0 = build(parse_scenario(WALL_AHEAD))
-    result = simulate(dataclasses.replace(loop, method=CbfQpFilter()), x0)
+    result = simulate(dataclasses.replace(loop, safety=CbfQpFilter()), x0)
     assert np.min(result.trajectory["true_clearance"]) >= 0
     assert result.summary()["step_time_median_us"] > 0
     # One hand-checked HOCBF row: robot at the origin moving +x at 1 m/s, hit at (2, 0).
     w = World.from_shapes(polygons=[[(2, -1), (3, -1), (3, 1), (2, 1)]])
     s = scan(w, np.zeros(2), LidarParams(n_beams=4))
-    run = CbfQpRun(CbfQpFilter(alpha1=1.0, alpha2=1.0, extra_radius=0.5), loop)
-    u = run.filter(np.array([5.0, 0.0, 0.0]), np.zeros(2), np.array([1.0, 0.0]), s)
+    run = CbfQpRun(CbfQpFilter(alpha1=1.0, alpha2=1.0, extra_radius=0.5), loop.layer_context())
+    x = np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0])  # p = (0, 0), v = (1, 0) by the plant's maps
+    u = run.filter(np.array([5.0, 0.0, 0.0]), x, s)
     # Row: 2(p - pᵢ)·u >= -2|v|² - 2(α₁+α₂)(p - pᵢ)·v - α₁α₂h with p - pᵢ = (-2, 0), h = 4 - r².
     r2 = run.radius**2
     bound = (-2 * 1.0 - 2 * 2 * (-2.0) - (4 - r2)) / -4.0
@@ -84,7 +85,7 @@ def test_dask_cluster_reproduces_local_campaign(tmp_path):
 
 def test_nmpc_baseline_plans_around_a_sensed_obstacle():
     pytest.importorskip("casadi")
-    from safetrack.baselines.nmpc import NmpcController
+    from safetrack.safety.nmpc import NmpcController
 
     scenario = parse_scenario(
         {
@@ -97,7 +98,7 @@ def test_nmpc_baseline_plans_around_a_sensed_obstacle():
         }
     )
     loop, x0 = build(scenario)
-    result = simulate(dataclasses.replace(loop, method=NmpcController()), x0)
+    result = simulate(dataclasses.replace(loop, safety=NmpcController()), x0)
     assert result.reached_goal
     assert np.min(result.trajectory["true_clearance"]) >= 0
     assert result.extras["nmpc_solve_median_us"] > 0

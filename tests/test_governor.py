@@ -134,5 +134,5 @@ def test_governor_params_validation():
         GovernorParams(l=1.0)
     with pytest.raises(InvalidParameterError, match="k_g: must be > 0"):
         GovernorParams(k_g=0.0)
-    with pytest.raises(InvalidParameterError, match="beta: sensing range must be > 0"):
-        GovernorParams(sensing_range=-1.0)
+    with pytest.raises(InvalidParameterError, match="distance_cap: must be > 0"):
+        GovernorParams(distance_cap=-1.0)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from safetrack.scenario import build, parse_scenario
+from safetrack.config import build, parse_scenario
 from safetrack.simulator import simulate
 
 BASE = {
@@ -22,18 +22,19 @@ def _loop(**patch):
 
 
 def test_model_mismatch_and_saturation_reach_the_plant():
-    loop, _ = _loop(robot={"mismatch": {"mass": 0.2, "inertia": -0.2}, "max_acceleration": 1.5})
+    loop, _ = _loop(robot={"mismatch": {"mass": 0.2, "inertia": -0.2}, "input_limit": 1.5})
     assert loop.plant.params.mass == pytest.approx(12.0)
     assert loop.plant.params.inertia == pytest.approx(0.16)
     assert loop.plant.model_params.mass == pytest.approx(10.0)
-    assert loop.plant.max_acceleration == 1.5
+    assert loop.plant.input_limit == 1.5
 
 
 def test_saturation_aware_governor_caps_the_distance():
-    loop, x0 = _loop(robot={"max_acceleration": 1.0}, governor={"saturation_aware": True})
-    assert loop.governor.distance_cap == pytest.approx(0.43015, abs=1e-4)
+    loop, x0 = _loop(robot={"input_limit": 1.0}, safety={"saturation_aware": True})
+    cap = loop.safety.distance_cap_in(loop.layer_context())
+    assert cap == pytest.approx(0.43015, abs=1e-4)
     tr = simulate(loop, x0).trajectory
-    assert np.max(tr["distance"]) <= loop.governor.distance_cap + 1e-12
+    assert np.max(tr["distance"]) <= cap + 1e-12
     # With ΔE >= 0 and the cap, V stays where |Kx̄| <= 1 m/s²: the input never saturates.
     u = (loop.design.K @ (tr["x"] - tr["g"] @ loop.design.X.T).T).T
     assert np.max(np.abs(u)) <= 1.0 + 1e-6

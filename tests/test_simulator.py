@@ -3,9 +3,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from safetrack.config import build, parse_scenario
 from safetrack.errors import InvalidParameterError
 from safetrack.governor import Status
-from safetrack.scenario import build, parse_scenario
 from safetrack.simulator import SimulationConfig, simulate
 
 
@@ -62,7 +62,7 @@ TIGHT = {
 @pytest.mark.parametrize("dt", [0.3, 0.5])
 def test_coarse_period_keeps_delta_e_nonnegative_with_guard(dt):
     scenario = parse_scenario(
-        {**TIGHT, "governor": {"k_g": 10.0}, "simulation": {"dt": dt, "t_max": 60.0}}
+        {**TIGHT, "safety": {"k_g": 10.0}, "simulation": {"dt": dt, "t_max": 60.0}}
     )
     result = simulate(*build(scenario))
     assert result.reached_goal
@@ -74,7 +74,7 @@ def test_coarse_period_without_guard_breaks_delta_e():
     scenario = parse_scenario(
         {
             **TIGHT,
-            "governor": {"k_g": 10.0, "sampled_data_guard": False},
+            "safety": {"k_g": 10.0, "sampled_data_guard": False},
             "simulation": {"dt": 0.3, "t_max": 60.0},
         }
     )
@@ -118,8 +118,14 @@ def test_error_mid_run_keeps_record():
                 raise RuntimeError("planner crashed")
             return loop.reference.path
 
+        def report(self):
+            return {}
+
+        def arrays(self):
+            return {}
+
     result = simulate(dataclasses.replace(loop, reference=Failing()), x0)
-    assert result.termination == "error"
+    assert result.outcome == "error"
     assert result.steps == 50
     assert "planner crashed" in result.incomplete_reason
     assert result.summary()["complete"] is False

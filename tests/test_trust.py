@@ -7,8 +7,8 @@ import pytest
 
 import safetrack.cli as cli
 from safetrack.audit import AuditSettings, run_audit
+from safetrack.config import build, parse_scenario
 from safetrack.output import load_trajectory
-from safetrack.scenario import build, parse_scenario
 from safetrack.simulator import simulate
 
 CORNER = {
@@ -27,7 +27,7 @@ def test_coarse_period_collides_without_the_guard_and_not_with_it(k_g, dt):
     for guard in (False, True):
         data = {
             **CORNER,
-            "governor": {"k_g": k_g, "sampled_data_guard": guard},
+            "safety": {"k_g": k_g, "sampled_data_guard": guard},
             "simulation": {"dt": dt, "t_max": 30.0},
         }
         runs[guard] = simulate(*build(parse_scenario(data))).trajectory
@@ -50,7 +50,7 @@ def test_ctrl_c_mid_run_keeps_trajectory_and_marks_summary(tmp_path, monkeypatch
     assert code == 130
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["complete"] is False
-    assert summary["termination"] == "interrupted"
+    assert summary["outcome"] == "interrupted"
     assert "interrupted by the user at step 120" in summary["incomplete_reason"]
     tr = load_trajectory(tmp_path / "trajectory.npz")
     assert tr["t"].shape == (121,)
@@ -69,7 +69,7 @@ def test_exception_mid_run_keeps_trajectory(tmp_path, monkeypatch):
     code = cli.main(["run", "--scenario", "fig3", "--out", str(tmp_path), "--no-figure"])
     assert code == 1
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["termination"] == "error"
+    assert summary["outcome"] == "error"
     assert "RuntimeError at step 30: disk on fire" in summary["incomplete_reason"]
     assert load_trajectory(tmp_path / "trajectory.npz")["t"].shape == (31,)
 

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from conftest import SHARED, requires_shared
 
+from safetrack.barn import barn_scenario, barn_verdict
 from safetrack.cli import main
-from safetrack.scenario import barn_scenario, barn_verdict, build, load_builtin, parse_scenario
+from safetrack.config import build, load_builtin, parse_scenario
 from safetrack.simulator import simulate
 
 
@@ -61,7 +62,7 @@ def test_barn_world_0_run():
     result = simulate(loop, x0)
     summary = result.summary()
     verdict = barn_verdict(world, summary)
-    assert verdict["verdict"] == "success"
+    assert verdict["outcome"] == "reached"
     assert summary["collisions"] == 0
     assert 0 < verdict["score"] <= 0.5
     assert summary["time_to_goal"] < 100
@@ -72,8 +73,8 @@ def test_cli_world_option(tmp_path, capsys):
     world = SHARED / "data/barn/world_1.world"
     assert main(["run", "--world", str(world), "--out", str(tmp_path), "--no-figure"]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["barn"]["verdict"] == "success"
-    assert "BARN verdict" in capsys.readouterr().out
+    assert summary["barn"]["outcome"] == "reached"
+    assert "BARN outcome" in capsys.readouterr().out
 
 
 @requires_shared
@@ -97,7 +98,7 @@ def test_map_file_in_scenario(tmp_path):
         "sensing: {type: lidar}\nplanner: {type: astar}\n"
         "start: [1.5, 2.5, 0]\ngoal: [8.5, 2.5, 0]\nsimulation: {t_max: 40}\n"
     )
-    from safetrack.scenario import load_scenario
+    from safetrack.config import load_scenario
 
     result = simulate(*build(load_scenario(tmp_path / "s.yaml")))
     assert result.reached_goal

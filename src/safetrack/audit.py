@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import copy
 import csv
-import dataclasses
 import json
 import logging
 import math
@@ -27,6 +26,7 @@ import yaml
 from safetrack.errors import SafetrackError, ScenarioError
 from safetrack.generate import GOAL, KINDS, START, generate
 from safetrack.governor import Status
+from safetrack.simulator import Outcome
 
 log = logging.getLogger(__name__)
 
@@ -34,8 +34,14 @@ log = logging.getLogger(__name__)
 AUDIT_TEMPLATE: dict[str, Any] = {
     "name": "audit",
     "robot": {"model": "omni", "footprint_radius": 0.2},
-    "governor": {"l": 1.001, "k_g": 1.0, "beta": 25.0},
-    "sensing": {"type": "lidar", "n_beams": 360, "gap_margin": True, "trusted_range": 8.0},
+    "safety": {"method": "pbf", "l": 1.001, "k_g": 1.0},
+    "sensing": {
+        "type": "lidar",
+        "sensing_range": 25.0,
+        "n_beams": 360,
+        "gap_margin": True,
+        "trusted_range": 8.0,
+    },
     "mapping": {"resolution": 0.5, "inflation": 0.5},
     "planner": {"type": "astar", "replan_period": 1.0},
     "start": [START[0], START[1], 0.0],
@@ -74,7 +80,7 @@ class AuditSettings:
     kinds: tuple[str, ...] = KINDS
     overrides: tuple[tuple[str, Any], ...] = ()
     template: dict[str, Any] = field(default_factory=lambda: copy.deepcopy(AUDIT_TEMPLATE))
-    #: The safety layer: "pbf" (the paper's governor) or a baseline (see METHODS).
+    #: The safety layer by its registered name (:func:`safetrack.safety.layer_names`).
     method: str = "pbf"
     #: BARN world files, used by the kind "barn" in turn.
     barn_worlds: tuple[str, ...] = ()
@@ -91,28 +97,6 @@ class AuditSettings:
         if self.barn_worlds:
             ident["barn_worlds"] = [Path(w).name for w in self.barn_worlds]
         return ident
-
-
-#: Safety layers a campaign can compare.
-METHODS = ("pbf", "unguarded", "cbf-qp", "nmpc")
-
-
-def make_method(name: str) -> Any:
-    """The safety layer object for a method name (None: the PBF governor)."""
-    from safetrack.baselines import CbfQpFilter, UnguardedTracking
-    from safetrack.baselines.nmpc import NmpcController
-
-    methods = {
-        "pbf": None,
-        "unguarded": UnguardedTracking(),
-        "cbf-qp": CbfQpFilter(),
-        "nmpc": NmpcController(),
-    }
-    if name not in methods:
-        raise ScenarioError(
-            "--methods", f"unknown method {name!r}", None, f"choose from {', '.join(METHODS)}"
-        )
-    return methods[name]
 
 
 def parse_override(text: str) -> tuple[str, Any]:
@@ -144,70 +128,53 @@ def apply_overrides(template: dict[str, Any], overrides: Iterable[tuple[str, Any
 
 def audit_scenario(settings: AuditSettings) -> Any:
     """The validated scenario of the audit's runs (raises on bad overrides)."""
-    from safetrack.scenario import parse_scenario
+    from safetrack.config import parse_scenario
 
-    return parse_scenario(apply_overrides(settings.template, settings.overrides), "audit --set")
+    return parse_scenario(apply_overrides(settings.template, settings.overrides), "--set")
 
 
 def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
     """One run: generate world ``index`` from (seed, index), simulate, check, explain."""
-    from safetrack.scenario import build
+    from safetrack.barn import barn_scenario
+    from safetrack.config import build, parse_scenario
     from safetrack.simulator import simulate
 
     rng = np.random.default_rng([settings.seed, index])
     kind = settings.kinds[index % len(settings.kinds)]
-    if kind == "barn":
-        from safetrack.scenario import barn_scenario, parse_scenario
-
-        world_file = settings.barn_worlds[
-            (index // len(settings.kinds)) % len(settings.barn_worlds)
-        ]
-        base = barn_scenario(world_file).model_dump(exclude={"base_dir"})
-        scenario = parse_scenario(apply_overrides(base, settings.overrides), "bench --set")
-        description, world = Path(world_file).name, None
-    else:
-        generated = generate(kind, rng)
-        scenario = audit_scenario(settings)
-        description, world = generated.description, generated.world
+    world = None
+    base = {"index": index, "kind": kind, "method": settings.method}
     try:
-        loop, x0 = build(scenario, world)
+        if kind == "barn":
+            world_file = settings.barn_worlds[
+                (index // len(settings.kinds)) % len(settings.barn_worlds)
+            ]
+            description = Path(world_file).name
+            base["world"] = description
+            template = barn_scenario(world_file).model_dump(exclude={"base_dir"})
+            scenario = parse_scenario(apply_overrides(template, settings.overrides), "--set")
+        else:
+            generated = generate(kind, rng)
+            description, world = generated.description, generated.world
+            base["world"] = description
+            scenario = audit_scenario(settings)
+        loop, x0 = build(scenario, world, method=settings.method)
     except SafetrackError as exc:
-        # The generated world violates eq. (17) for these settings: say so in the row.
+        # The world cannot be built or violates eq. (17) for these settings: say so in the row.
         return {
-            "index": index,
-            "kind": kind,
-            "world": generated.description,
-            "outcome": "invalid-start",
+            **base,
+            "outcome": Outcome.INVALID_START.value,
             "reached_goal": False,
             "collisions": 0,
             "steps": 0,
             "error": str(exc),
         }
-    method = make_method(settings.method)
-    if method is not None:
-        loop = dataclasses.replace(loop, method=method)
     result = simulate(loop, x0)
-    tr = result.trajectory
     summary = result.summary()
-    status = tr["status"]
-    tail = status[-max(1, int(5.0 / loop.config.dt)) :]
+    status = result.trajectory["status"]
     blocked_fraction = float(np.mean(status == Status.BLOCKED)) if len(status) else 0.0
-    if result.termination == "error":
-        outcome = "error"
-    elif summary["collisions"] > 0:
-        outcome = "collision"
-    elif result.reached_goal:
-        outcome = "reached"
-    elif np.mean(tail == Status.BLOCKED) > 0.5:
-        outcome = "map-blocked"
-    else:
-        outcome = "timeout"
     return {
-        "index": index,
-        "kind": kind,
-        "world": description,
-        "method": settings.method,
-        "outcome": outcome,
+        **base,
+        "outcome": result.outcome.value,
         "reached_goal": result.reached_goal,
         "time_to_goal": result.time_to_goal,
         "min_true_clearance": summary["min_true_clearance"],

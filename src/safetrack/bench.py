@@ -12,7 +12,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from safetrack.audit import CSV_FIELDS, METHODS, AuditSettings, run_audit
+from safetrack.audit import CSV_FIELDS, AuditSettings, run_audit
 
 
 def run_bench(
@@ -164,4 +164,4 @@ def bench_figure(path: Path, table: dict[str, dict[str, Any]]) -> None:
     plt.close(fig)
 
 
-__all__ = ["METHODS", "bench_figure", "format_bench_table", "method_summary", "run_bench"]
+__all__ = ["bench_figure", "format_bench_table", "method_summary", "run_bench"]

@@ -41,7 +41,12 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--footprint", type=float, default=0.2, help="robot radius for --world [m] (default 0.2)"
     )
+    run.add_argument(
+        "--method",
+        help="safety layer in place of the scenario's (see 'safetrack methods'), e.g. cbf-qp",
+    )
     sub.add_parser("scenarios", help="list the built-in scenarios")
+    sub.add_parser("methods", help="list the registered safety layers")
     audit = sub.add_parser("audit", help="Monte Carlo safety audit over generated worlds")
     audit.add_argument("--runs", type=int, default=100, help="number of runs (default 100)")
     audit.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
@@ -52,6 +57,7 @@ def _build_parser() -> argparse.ArgumentParser:
         help="worker processes (default: all cores)",
     )
     audit.add_argument("--out", default="audit", help="folder for runs.csv and summary.json")
+    audit.add_argument("--method", default="pbf", help="safety layer to audit (default: pbf)")
     audit.add_argument(
         "--kinds",
         default="circles,polygons,maze",
@@ -69,7 +75,7 @@ def _build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "--methods",
         default="pbf,unguarded,cbf-qp",
-        help="comma-separated: pbf, unguarded, cbf-qp, nmpc (default: pbf,unguarded,cbf-qp)",
+        help="comma-separated registered layers (default: pbf,unguarded,cbf-qp)",
     )
     bench.add_argument("--runs", type=int, default=30, help="runs per method (default 30)")
     bench.add_argument("--seed", type=int, default=0)
@@ -97,13 +103,13 @@ def _executor_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _resolve_scenario(args: argparse.Namespace) -> Any:
-    from safetrack.scenario import load_builtin, load_scenario
+    from safetrack.config import load_builtin, load_scenario
 
     chosen = [a for a in (args.scenario_file, args.scenario, args.world) if a]
     if len(chosen) > 1:
         raise SafetrackError("give one of a scenario file, --scenario NAME or --world FILE")
     if args.world:
-        from safetrack.scenario import barn_scenario
+        from safetrack.barn import barn_scenario
 
         return barn_scenario(args.world, args.footprint)
     if args.scenario_file:
@@ -121,12 +127,14 @@ def _progress(total_steps: int) -> Any:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from safetrack.config import build
     from safetrack.output import write_summary, write_trajectory
-    from safetrack.scenario import build
-    from safetrack.simulator import simulate
+    from safetrack.simulator import Outcome, simulate
 
     scenario = _resolve_scenario(args)
-    loop, x0 = build(scenario)
+    if args.method is not None:
+        _check_methods([args.method], "--method")
+    loop, x0 = build(scenario, method=args.method)
     out = Path(args.out)
     steps = int(loop.config.t_max / loop.config.dt)
     bar, on_step = _progress(steps)
@@ -137,12 +145,13 @@ def cmd_run(args: argparse.Namespace) -> int:
             bar.close()
     summary = {
         "scenario": scenario.name,
+        "method": loop.safety.name,
         **result.summary(),
         "design": loop.design.as_dict(),
         "version": __version__,
     }
     if args.world:
-        from safetrack.scenario import barn_verdict
+        from safetrack.barn import barn_verdict
 
         summary["barn"] = barn_verdict(args.world, summary)
     write_trajectory(out / "trajectory.npz", result)
@@ -159,9 +168,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         for written in animate_run(out / "animation", loop, result, scenario.name):
             log.info("wrote %s", written)
     _print_summary(summary, out)
-    if result.termination == "interrupted":
+    if result.outcome == Outcome.INTERRUPTED:
         return 130
-    if result.termination == "error":
+    if result.outcome == Outcome.ERROR:
         return 1
     return 0
 
@@ -169,7 +178,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _print_summary(summary: dict[str, Any], out: Path) -> None:
     keys = [
         "scenario",
-        "termination",
+        "method",
+        "outcome",
         "reached_goal",
         "time_to_goal",
         "min_delta_e",
@@ -184,7 +194,7 @@ def _print_summary(summary: dict[str, Any], out: Path) -> None:
         print(f"{key:>20}: {text}")
     barn = summary.get("barn")
     if barn:
-        print(f"{'BARN verdict':>20}: {barn['verdict']}")
+        print(f"{'BARN outcome':>20}: {barn['outcome']}")
         print(
             f"{'BARN score':>20}: {barn['score']:.4f} (T* = {barn['optimal_time']:.2f} s, "
             f"{barn['reference_path']} reference path)"
@@ -199,8 +209,27 @@ def _print_summary(summary: dict[str, Any], out: Path) -> None:
     print(f"{'outputs':>20}: {out}/")
 
 
+def cmd_methods(args: argparse.Namespace) -> int:
+    from safetrack.safety import layer_class, layer_names
+
+    for name in layer_names():
+        doc = (layer_class(name).__doc__ or "").strip().splitlines()
+        print(f"{name}: {doc[0] if doc else ''}")
+    return 0
+
+
+def _check_methods(methods: Sequence[str], option: str) -> None:
+    from safetrack.safety import layer_names
+
+    unknown = [m for m in methods if m not in layer_names()]
+    if unknown or not methods:
+        raise SafetrackError(
+            f"{option}: unknown method(s) {unknown}; choose from {', '.join(layer_names())}"
+        )
+
+
 def cmd_scenarios(args: argparse.Namespace) -> int:
-    from safetrack.scenario import builtin_scenarios
+    from safetrack.config import builtin_scenarios
 
     for name, description in builtin_scenarios().items():
         marker = " (default)" if name == DEFAULT_SCENARIO else ""
@@ -221,7 +250,10 @@ def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = 
     unknown = [k for k in kinds if k not in KINDS]
     if unknown or not kinds:
         raise SafetrackError(f"--kinds: unknown kind(s) {unknown}; choose from {', '.join(KINDS)}")
+    method = getattr(args, "method", "pbf")
+    _check_methods([method], "--method")
     return AuditSettings(
+        method=method,
         runs=args.runs,
         seed=args.seed,
         kinds=kinds + (("barn",) if barn_worlds else ()),
@@ -270,15 +302,10 @@ def cmd_audit(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from safetrack.audit import METHODS
     from safetrack.bench import bench_figure, format_bench_table, run_bench
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown or not methods:
-        raise SafetrackError(
-            f"--methods: unknown method(s) {unknown}; choose from {', '.join(METHODS)}"
-        )
+    _check_methods(methods, "--methods")
     barn: tuple[str, ...] = ()
     if args.worlds:
         folder = Path(args.worlds)
@@ -305,7 +332,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "scenarios": cmd_scenarios, "audit": cmd_audit, "bench": cmd_bench}
+COMMANDS = {
+    "run": cmd_run,
+    "scenarios": cmd_scenarios,
+    "methods": cmd_methods,
+    "audit": cmd_audit,
+    "bench": cmd_bench,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -26,7 +26,7 @@ class Status(IntEnum):
 
 @dataclass(frozen=True)
 class GovernorParams:
-    """Governor constants of §5/§6: l > 1 of (14), k_g > 0 of (12), sensing range β of (2).
+    """Governor constants of §5/§6: l > 1 of (14) and k_g > 0 of (12).
 
     ``sampled_data_guard`` limits each governor step so that ΔE stays >= 0 for the whole control
     period, not only at the samples (see :func:`sampled_data_step_limit`). ``distance_cap``
@@ -37,7 +37,6 @@ class GovernorParams:
 
     l: float = 1.001
     k_g: float = 1.0
-    sensing_range: float = 25.0
     sampled_data_guard: bool = True
     distance_cap: float = math.inf
     carry_distance: bool = True
@@ -47,9 +46,9 @@ class GovernorParams:
             raise InvalidParameterError("l", "must be > 1 (Remark 3)", self.l, "use e.g. 1.001")
         if not (math.isfinite(self.k_g) and self.k_g > 0):
             raise InvalidParameterError("k_g", "must be > 0 (Def. 2)", self.k_g, "use e.g. 1.0")
-        if not (math.isfinite(self.sensing_range) and self.sensing_range > 0):
+        if not self.distance_cap > 0:
             raise InvalidParameterError(
-                "beta", "sensing range must be > 0", self.sensing_range, "use e.g. 25"
+                "distance_cap", "must be > 0", self.distance_cap, "leave it out for no cap"
             )
 
 

@@ -14,6 +14,8 @@ from matplotlib.axes import Axes
 from matplotlib.collections import PatchCollection
 from matplotlib.patches import Circle, Polygon
 
+from safetrack.planner.reference import FixedReference
+from safetrack.simulator import recorded_scan
 from safetrack.world import Obstacles, RasterWorld
 
 
@@ -63,18 +65,21 @@ def _frame(ax: Axes, world: Obstacles, title: str) -> None:
     ax.set_ylabel("y [m]")
 
 
+def _radius(value: float) -> float:
+    """A ball radius from the record: NaN (a layer without these terms) draws nothing."""
+    return max(float(value), 0.0) if np.isfinite(value) else 0.0
+
+
 def draw_snapshot(
     ax: Axes,
     tr: dict[str, np.ndarray],
     k: int,
-    l: float,
     path: np.ndarray | None = None,
     hits: np.ndarray | None = None,
 ) -> None:
     """Robot, governor, ḡ, the obstacle-distance ball and the local safe zone at sample k."""
     y, g, gb = tr["y"][k, :2], tr["g"][k, :2], tr["g_bar"][k, :2]
-    d = max(float(tr["distance"][k]), 0.0)
-    rho = float(np.sqrt(max(tr["delta_e"][k], 0.0) / l))
+    d, rho = _radius(tr["distance"][k]), _radius(tr["radius"][k])
     ax.add_patch(Circle(g, d, color="0.6", alpha=0.35, zorder=2, label="d_s(g, O) ball"))
     ax.add_patch(Circle(g, rho, color="gold", alpha=0.6, zorder=3, label="local safe zone"))
     if path is not None:
@@ -105,7 +110,6 @@ def figure_run(
     world: Obstacles,
     path: np.ndarray,
     lipschitz: float,
-    l: float,
     snapshot_time: float | None = None,
     title: str = "",
     hits: np.ndarray | None = None,
@@ -127,7 +131,7 @@ def figure_run(
     ax0.legend(loc="lower left", fontsize=7)
     ax1 = fig.add_subplot(gs[0, 1])
     draw_world(ax1, world)
-    draw_snapshot(ax1, tr, k, l, snapshot_path if snapshot_path is not None else path, hits)
+    draw_snapshot(ax1, tr, k, snapshot_path if snapshot_path is not None else path, hits)
     _frame(ax1, world, f"snapshot at t = {tr['t'][k]:.1f} s" if len(tr["t"]) else "snapshot")
     ax1.legend(loc="lower left", fontsize=7)
     if grid is not None:
@@ -186,10 +190,10 @@ def figure_for_result(
             "resolution": res,
             "extent": (x0, x0 + state.shape[0] * res, y0, y0 + state.shape[1] * res),
         }
-    observation = loop.sensor.sense(tr["y"][k, :2], k)
-    if observation is not None and hasattr(observation, "hits"):
-        hits = observation.hits
-    if hasattr(loop.reference, "path"):
+    scan = recorded_scan(arrays, k)
+    if scan is not None:
+        hits = scan.hits
+    if isinstance(loop.reference, FixedReference):
         path = loop.reference.path
     else:
         final = plan_at(arrays, float(tr["t"][-1]))
@@ -200,7 +204,6 @@ def figure_for_result(
         loop.world,
         path,
         loop.design.lipschitz,
-        loop.governor.l,
         snapshot_time,
         title=title,
         hits=hits,
@@ -236,23 +239,23 @@ def animate_run(
     (robot,) = ax.plot([], [], "o", color="green", ms=6, zorder=5)
     (gov,) = ax.plot([], [], "o", color="blue", ms=5, zorder=5)
     (goal,) = ax.plot([], [], "o", color="purple", ms=5, zorder=5)
-    fixed_path = getattr(loop.reference, "path", None)
+    fixed_path = loop.reference.path if isinstance(loop.reference, FixedReference) else None
 
     def draw(i: int) -> None:
         k = int(picks[i])
         y, g, gb = tr["y"][k, :2], tr["g"][k, :2], tr["g_bar"][k, :2]
         ball.set_center(g)
-        ball.set_radius(max(float(tr["distance"][k]), 0.0))
+        ball.set_radius(_radius(tr["distance"][k]))
         zone.set_center(g)
-        zone.set_radius(float(tr["radius"][k]))
+        zone.set_radius(_radius(tr["radius"][k]))
         trail.set_data(tr["y"][: k + 1, 0], tr["y"][: k + 1, 1])
         path = plan_at(result.arrays, float(tr["t"][k]))
         path = fixed_path if path is None else path
         if path is not None:
             path_line.set_data(path[:, 0], path[:, 1])
-        observation = loop.sensor.sense(tr["y"][k, :2], k)
-        if hasattr(observation, "hits"):
-            hits = observation.hits
+        scan = recorded_scan(result.arrays, k)
+        if scan is not None:
+            hits = scan.hits
             hit_dots.set_data(hits[:, 0], hits[:, 1])
         robot.set_data([y[0]], [y[1]])
         gov.set_data([g[0]], [g[1]])

@@ -2,11 +2,25 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from safetrack.design import RegulatorDesign
 
 
+def regulator_law(
+    K: np.ndarray, feedforward: np.ndarray, x: np.ndarray, g: np.ndarray
+) -> np.ndarray:
+    """u = Kx + (U - KX)g, eq. (5), with ``feedforward`` = U - KX; drives y = Cx to a constant
+    g exponentially (eq. 6). Compiled as it stands for the integrators (:data:`regulator_law_jit`).
+    """
+    return K @ x + feedforward @ g
+
+
+#: :func:`regulator_law` compiled, for compiled integrators; the same single definition.
+regulator_law_jit = numba.njit(cache=True)(regulator_law)
+
+
 def output_regulator_input(x: np.ndarray, g: np.ndarray, design: RegulatorDesign) -> np.ndarray:
-    """u = Kx + (U - KX)g, eq. (5); drives y = Cx to a constant g exponentially (eq. 6)."""
-    return design.K @ x + design.feedforward @ g
+    """Eq. (5) for a :class:`~safetrack.design.RegulatorDesign`."""
+    return regulator_law(design.K, design.feedforward, x, g)

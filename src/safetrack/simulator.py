@@ -1,11 +1,16 @@
-"""The simulator: wires plant, sensor, reference, governor and output regulator (Fig. 1) into
-the sampled closed loop (16).
+"""The simulator: wires plant, sensor, reference, safety layer and output regulator (Fig. 1)
+into the sampled closed loop (16).
 
-Timing: every control period dt the sensor is read, the reference updated, and the governor
-computes ḡ, held until the next sample. Within the period the output regulator (5) acts as
-continuous state feedback and g follows (12) exactly (it has a closed form with ḡ held); the
-plant is integrated by classical RK4 with ``substeps`` steps per period. The true clearance of the
-output is checked at every RK4 sub-step, so between samples as well as at them.
+:class:`ClosedLoop` is the frozen description of the diagram (Drake's System);
+:class:`LoopRun` holds one run's state (its Context) and advances it with :meth:`LoopRun.step`,
+so a run can be driven from outside (a Gymnasium environment, a ROS node, a notebook);
+:func:`simulate` is the plain loop over it.
+
+Timing: every control period dt the sensor is read, the reference updated, and the safety layer
+answers with ḡ (and possibly a set point or a held input), held until the next sample. Within
+the period the output regulator (5) acts as continuous state feedback and g follows (12) exactly;
+the plant is integrated by :mod:`safetrack.integrators`. The true clearance of the output is
+checked at every integrator sub-step, so between samples as well as at them.
 """
 
 from __future__ import annotations
@@ -15,25 +20,22 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
 
-from safetrack.barrier import constrained_coordinates, lyapunov_value
+from safetrack.barrier import constrained_coordinates
 from safetrack.design import RegulatorDesign
 from safetrack.errors import InvalidParameterError
-from safetrack.governor import (
-    GovernorDecision,
-    GovernorParams,
-    Status,
-    carried_distance,
-    governor_decision,
-    path_arc_lengths,
-)
+from safetrack.governor import Status
+from safetrack.integrators import period_integrator
 from safetrack.planner.reference import ReferenceSource
 from safetrack.plant.base import Plant
 from safetrack.regulator import output_regulator_input
+from safetrack.safety.base import LayerContext, Observation, SafetyCommand, SafetyLayer
 from safetrack.sensor.distance import DistanceSensor
+from safetrack.sensor.scan import LaserScan
 from safetrack.world import Obstacles
 
 log = logging.getLogger(__name__)
@@ -43,7 +45,7 @@ RECORD_FIELDS: dict[str, str] = {
     "t": "sample time [s]",
     "x": "plant state at the sample",
     "y": "output y = Cx",
-    "g": "governor state",
+    "g": "governor state (the regulator's set point at the sample)",
     "g_bar": "governor input ḡ held over the period (after the sampled-data guard)",
     "sigma": "path parameter σ̄ of the local projected goal (NaN when holding off-path)",
     "delta_e": "ΔE = b(x; g), eq. (10)",
@@ -53,20 +55,38 @@ RECORD_FIELDS: dict[str, str] = {
     "true_clearance": "least true clearance of y over the period that starts at the sample",
     "status": "0 tracking, 1 holding, 2 goal reached, 3 blocked (no path on the map)",
 }
+#: The record fields a safety layer fills through :attr:`SafetyCommand.record` (NaN otherwise).
+LAYER_FIELDS = ("sigma", "delta_e", "distance", "lyapunov", "radius")
+
+
+class Outcome(StrEnum):
+    """How a run ended — one vocabulary for runs, audits, benches and BARN verdicts."""
+
+    REACHED = "reached"
+    COLLISION = "collision"
+    TIMEOUT = "timeout"
+    MAP_BLOCKED = "map-blocked"
+    ERROR = "error"
+    INTERRUPTED = "interrupted"
+    INVALID_START = "invalid-start"
+
+    def __str__(self) -> str:
+        return self.value
 
 
 @dataclass(frozen=True)
 class SimulationConfig:
-    """Timing and termination of a run."""
+    """Timing and termination of a run; ``scan_record_period`` [s] subsamples the scans kept in
+    the record (0: keep none)."""
 
     dt: float = 0.01
     t_max: float = 120.0
     substeps: int = 4
     goal_tolerance: float = 0.1
-    n_constrained: int = 2
     footprint_radius: float = 0.0
     stop_on_collision: bool = False
     control_delay_steps: int = 0
+    scan_record_period: float = 0.1
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt) and self.dt > 0):
@@ -75,9 +95,9 @@ class SimulationConfig:
             )
         if not (math.isfinite(self.t_max) and self.t_max > 0):
             raise InvalidParameterError("simulation.t_max", "must be > 0", self.t_max, "")
-        if self.substeps < 1:
+        if not (isinstance(self.substeps, int) and self.substeps >= 1):
             raise InvalidParameterError("simulation.substeps", "must be >= 1", self.substeps, "")
-        if not self.goal_tolerance > 0:
+        if not (math.isfinite(self.goal_tolerance) and self.goal_tolerance > 0):
             raise InvalidParameterError(
                 "simulation.goal_tolerance", "must be > 0", self.goal_tolerance, ""
             )
@@ -85,47 +105,68 @@ class SimulationConfig:
             raise InvalidParameterError(
                 "simulation.control_delay_steps", "must be 0 or 1", self.control_delay_steps, ""
             )
-        if self.footprint_radius < 0:
+        if not (math.isfinite(self.footprint_radius) and self.footprint_radius >= 0):
             raise InvalidParameterError(
                 "robot.footprint_radius", "must be >= 0", self.footprint_radius, ""
             )
+        if not (math.isfinite(self.scan_record_period) and self.scan_record_period >= 0):
+            raise InvalidParameterError(
+                "simulation.scan_record_period", "must be >= 0", self.scan_record_period, ""
+            )
+
+    @property
+    def n_steps(self) -> int:
+        return math.ceil(self.t_max / self.dt - 1e-9)
 
 
 @dataclass(frozen=True, eq=False)
 class ClosedLoop:
-    """The block diagram of Fig. 1: which plant, regulator, governor, sensor and reference."""
+    """The block diagram of Fig. 1: plant, regulator design, safety layer, sensor, reference;
+    ``world`` (the true obstacles) only for checking the true clearance."""
 
     plant: Plant
     design: RegulatorDesign
-    governor: GovernorParams
+    safety: SafetyLayer
     sensor: DistanceSensor
     reference: ReferenceSource
     config: SimulationConfig = field(default_factory=SimulationConfig)
     world: Obstacles | None = None
-    #: A baseline safety layer (safetrack.baselines) in place of the PBF governor; None: PBF.
-    method: Any = None
+
+    @property
+    def n_constrained(self) -> int:
+        return self.plant.maps.n_constrained
+
+    def layer_context(self) -> LayerContext:
+        return LayerContext(
+            self.design,
+            self.plant.maps,
+            self.plant.input_limit,
+            self.sensor,
+            self.config.dt,
+            self.config.footprint_radius,
+        )
+
+    def begin(self, x0: np.ndarray, g0: np.ndarray | None = None) -> LoopRun:
+        """A run from x0 with g0 = y(t0) (eq. 17) unless given; call :meth:`LoopRun.reset`."""
+        return LoopRun(self, x0, g0)
 
 
 @dataclass
 class SimulationResult:
     """The per-step record and how the run ended.
 
-    ``termination`` is one of ``goal_reached``, ``timeout``, ``collision`` (only with
-    ``stop_on_collision``), ``interrupted``, ``error``; the last two mark the record as
-    incomplete, with the reason in ``incomplete_reason``.
+    ``outcome`` is an :class:`Outcome`; ``incomplete_reason`` says why a record is incomplete
+    (interrupted or failed). ``arrays`` holds the map, the plans and the recorded scans.
     """
 
     trajectory: dict[str, np.ndarray]
-    termination: str
+    outcome: Outcome
+    reached_goal: bool
     time_to_goal: float | None
     wall_time_s: float
     incomplete_reason: str | None = None
     extras: dict[str, Any] = field(default_factory=dict)
     arrays: dict[str, np.ndarray] = field(default_factory=dict)
-
-    @property
-    def reached_goal(self) -> bool:
-        return self.termination == "goal_reached"
 
     @property
     def steps(self) -> int:
@@ -139,7 +180,7 @@ class SimulationResult:
         return {
             "complete": self.incomplete_reason is None,
             "incomplete_reason": self.incomplete_reason,
-            "termination": self.termination,
+            "outcome": self.outcome.value,
             "reached_goal": self.reached_goal,
             "time_to_goal": self.time_to_goal,
             "min_delta_e": _nanmin(tr["delta_e"]),
@@ -154,23 +195,290 @@ class SimulationResult:
         }
 
 
+def run_outcome(stop: Outcome, status: np.ndarray, clearance: np.ndarray, dt: float) -> Outcome:
+    """The outcome from why the loop stopped and what the record shows: a failed or
+    interrupted run says so; any sample with negative true clearance is a collision; a run
+    that ends holding on a blocked map (over half of its last 5 s) is map-blocked."""
+    if stop in (Outcome.ERROR, Outcome.INTERRUPTED):
+        return stop
+    if np.any(clearance < 0):
+        return Outcome.COLLISION
+    if stop == Outcome.REACHED:
+        return stop
+    tail = status[-max(1, int(5.0 / dt)) :]
+    if len(tail) and np.mean(tail == Status.BLOCKED) > 0.5:
+        return Outcome.MAP_BLOCKED
+    return Outcome.TIMEOUT
+
+
+@dataclass(frozen=True, eq=False)
+class StepResult:
+    """What :meth:`LoopRun.step` did: the command applied at the sample, the least true
+    clearance over the period, whether the run is over, and the next observation."""
+
+    command: SafetyCommand
+    status: Status
+    true_clearance: float
+    done: bool
+    observation: Observation | None
+
+
 class _Recorder:
-    """Collects per-step rows; turns them into arrays whenever asked, even mid-run."""
+    """Per-step rows; arrays on demand, even mid-run."""
+
+    _ROW = ("t", "x", "y", "g", "g_bar", "true_clearance", "status")
 
     def __init__(self) -> None:
         self.rows: list[tuple[Any, ...]] = []
+        self.records: list[Any] = []
+        self.scans: list[tuple[int, LaserScan]] = []
 
-    def add(self, *row: Any) -> None:
-        """One row, its values in the order of :data:`RECORD_FIELDS`."""
+    def add(self, row: tuple[Any, ...], record: Any) -> None:
+        """A row in the order of ``_ROW`` and the layer's record (a mapping, kept as is)."""
         self.rows.append(row)
+        self.records.append(record)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        out = {}
-        columns = list(zip(*self.rows, strict=True)) if self.rows else [()] * len(RECORD_FIELDS)
-        for key, values in zip(RECORD_FIELDS, columns, strict=True):
-            dtype = np.int8 if key == "status" else float
-            out[key] = np.array(values, dtype=dtype)
-        return out
+        out: dict[str, np.ndarray] = {}
+        cols = list(zip(*self.rows, strict=True)) if self.rows else [()] * len(self._ROW)
+        for key, values in zip(self._ROW, cols, strict=True):
+            out[key] = np.array(values, dtype=np.int8 if key == "status" else float)
+        keys = list(LAYER_FIELDS)
+        for record in self.records:
+            keys.extend(k for k in record if k not in keys)
+        nan = math.nan
+        for key in keys:
+            values = np.array([r.get(key, nan) for r in self.records], dtype=float)
+            out[key if key in LAYER_FIELDS else f"layer_{key}"] = values
+        return {**{key: out[key] for key in RECORD_FIELDS}, **out}
+
+    def scan_arrays(self) -> dict[str, np.ndarray]:
+        """The kept scans as LaserScan fields (one row per scan; ``scan_step`` its sample)."""
+        if not self.scans:
+            return {}
+        first = self.scans[0][1]
+        if any(s.n_beams != first.n_beams for _, s in self.scans):
+            return {}
+        return {
+            "scan_step": np.array([k for k, _ in self.scans], dtype=np.int64),
+            "scan_stamp": np.array([s.stamp for _, s in self.scans]),
+            "scan_pose": np.array([s.pose for _, s in self.scans]),
+            "scan_ranges": np.array([s.ranges for _, s in self.scans]),
+            "scan_angle_min": np.array([s.angle_min for _, s in self.scans]),
+            "scan_angle_increment": np.array([s.angle_increment for _, s in self.scans]),
+            "scan_range_min": np.array([s.range_min for _, s in self.scans]),
+            "scan_range_max": np.array([s.range_max for _, s in self.scans]),
+        }
+
+
+def recorded_scan(arrays: dict[str, np.ndarray], step: int) -> LaserScan | None:
+    """The recorded scan nearest sample ``step`` (None if the run kept none)."""
+    steps = arrays.get("scan_step")
+    if steps is None or len(steps) == 0:
+        return None
+    i = int(np.argmin(np.abs(steps - step)))
+    return LaserScan(
+        arrays["scan_ranges"][i],
+        float(arrays["scan_angle_min"][i]),
+        float(arrays["scan_angle_increment"][i]),
+        float(arrays["scan_range_min"][i]),
+        float(arrays["scan_range_max"][i]),
+        arrays["scan_pose"][i],
+        float(arrays["scan_stamp"][i]),
+    )
+
+
+class LoopRun:
+    """One run of a :class:`ClosedLoop` (its Context): plant state x, set point g, the sample
+    index, the reference's and the safety layer's run objects, and the record.
+
+    ``reset(seed)`` starts over and returns the first observation; each ``step()`` applies the
+    layer's command for one control period; ``run()`` steps until the goal, a collision stop or
+    t_max; ``result()`` is the record so far (also after an exception or an interrupt).
+    """
+
+    def __init__(self, loop: ClosedLoop, x0: np.ndarray, g0: np.ndarray | None = None) -> None:
+        self.loop = loop
+        self.x0 = np.array(x0, dtype=float)
+        self.g0 = None if g0 is None else np.array(g0, dtype=float)
+        cfg = loop.config
+        self._advance = period_integrator(
+            loop.plant, loop.design, loop.safety.governor_gain, cfg.dt, cfg.substeps
+        )
+        self._scan_stride = (
+            max(1, round(cfg.scan_record_period / cfg.dt)) if cfg.scan_record_period > 0 else 0
+        )
+        self.observation: Observation | None = None
+        self.done = True
+        self.seed: int | None = None
+        self.k = 0
+        self.recorder = _Recorder()
+        self.stop = Outcome.TIMEOUT
+        self.time_to_goal: float | None = None
+        self.incomplete_reason: str | None = None
+        self.step_times: list[float] = []
+        self.reference: Any = None
+        self.layer: Any = None
+        self._started = time.perf_counter()
+        self._wall = 0.0
+
+    # -- state ---------------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> Observation:
+        """Start the run over from x0 (``seed`` replaces the sensor's noise seed)."""
+        loop = self.loop
+        self.seed = seed
+        self.k = 0
+        self.x = self.x0.copy()
+        self.g = loop.design.system.C @ self.x if self.g0 is None else self.g0.copy()
+        self.reference = loop.reference.begin()
+        self.layer = loop.safety.begin(loop.layer_context())
+        self.recorder = _Recorder()
+        self.stop = Outcome.TIMEOUT
+        self.time_to_goal: float | None = None
+        self.incomplete_reason: str | None = None
+        self.step_times: list[float] = []
+        self._u_prev: np.ndarray | None = None
+        self._sub_positions = np.empty((loop.config.substeps + 1, loop.n_constrained))
+        self._started = time.perf_counter()
+        self._wall = 0.0
+        self.done = False
+        self.observation = self._observe()
+        return self.observation
+
+    def _observe(self) -> Observation:
+        loop = self.loop
+        t = self.k * loop.config.dt
+        y = loop.design.system.C @ self.x
+        position = constrained_coordinates(y, loop.n_constrained)
+        scan = loop.sensor.sense(position, self.k, self.seed, t)
+        if scan is not None and self._scan_stride and self.k % self._scan_stride == 0:
+            self.recorder.scans.append((self.k, scan))
+        path = self.reference.update(t, self.g, scan)
+        return Observation(t, self.k, self.x, y, self.g, path, self.reference.goal, scan)
+
+    def step(self, target: np.ndarray | None = None) -> StepResult:
+        """Advance one control period.
+
+        ``target``: a point in the output space (or its constrained coordinates) that replaces
+        the reference for this period — the layer then sees the straight path from g to it (the
+        agent's proposal that a shield makes safe).
+        """
+        if self.done or self.observation is None:
+            raise RuntimeError("the run is over (or not started): call reset()")
+        loop, cfg = self.loop, self.loop.config
+        obs = self.observation
+        if target is not None:
+            obs = self._with_target(obs, target)
+        x, g, y, t, k = obs.x, obs.g, obs.y, obs.t, obs.step
+        goal = obs.goal
+        dy, dg = y - goal, g - goal
+        tol2 = cfg.goal_tolerance**2
+        at_goal = float(dy @ dy) <= tol2 and float(dg @ dg) <= tol2
+        tick = time.perf_counter()
+        command = self.layer.step(obs)
+        self.step_times.append(time.perf_counter() - tick)
+        if command.setpoint is not None:
+            g = np.asarray(command.setpoint, dtype=float)
+        status = Status.GOAL_REACHED if at_goal else command.status
+        if status == Status.HOLDING and self.reference.status == "blocked":
+            status = Status.BLOCKED
+        position = constrained_coordinates(y, loop.n_constrained)
+        if at_goal or k == cfg.n_steps:
+            clearance = _clearance(loop, position[None, :])
+            self.recorder.add((t, x, y, g, command.g_bar, clearance, int(status)), command.record)
+            if at_goal:
+                self.stop, self.time_to_goal = Outcome.REACHED, t
+            return self._finish(command, status, clearance)
+        u = command.u_held
+        if cfg.control_delay_steps:
+            # One-step delay: hold over this period the input computed at the last sample.
+            u_now = output_regulator_input(x, g, loop.design) if u is None else u
+            u, self._u_prev = (u_now if self._u_prev is None else self._u_prev), u_now
+        x_next, g_next, outputs = self._advance(x, g, command.g_bar, u)
+        subs = self._sub_positions
+        subs[0] = position
+        subs[1:] = outputs[:, : loop.n_constrained]
+        clearance = _clearance(loop, subs)
+        self.recorder.add((t, x, y, g, command.g_bar, clearance, int(status)), command.record)
+        self.x, self.g = x_next, g_next
+        self.k += 1
+        if cfg.stop_on_collision and clearance < 0:
+            self.stop = Outcome.COLLISION
+            return self._finish(command, status, clearance)
+        if not math.isfinite(float(x_next @ x_next)):
+            raise FloatingPointError(f"the plant state diverged at t = {t:.3f} s")
+        self.observation = self._observe()
+        return StepResult(command, status, clearance, False, self.observation)
+
+    def _with_target(self, obs: Observation, target: np.ndarray) -> Observation:
+        target = np.asarray(target, dtype=float).reshape(-1)
+        point = obs.goal.copy()
+        if target.shape[0] not in (point.shape[0], self.loop.n_constrained):
+            raise InvalidParameterError(
+                "target",
+                f"must have {self.loop.n_constrained} or {point.shape[0]} coordinates",
+                target.shape,
+                "",
+            )
+        point[: target.shape[0]] = target
+        path = np.ascontiguousarray(np.vstack([obs.g, point]))
+        return Observation(obs.t, obs.step, obs.x, obs.y, obs.g, path, point, obs.scan)
+
+    def _finish(self, command: SafetyCommand, status: Status, clearance: float) -> StepResult:
+        self.done = True
+        self._wall = time.perf_counter() - self._started
+        return StepResult(command, status, clearance, True, None)
+
+    # -- whole runs ----------------------------------------------------------------------
+    def run(self, on_step: Callable[[int, float], None] | None = None) -> SimulationResult:
+        """Reset if needed, then step to the end. An exception or Ctrl-C does not lose the
+        record: the result comes back marked incomplete (outcome error or interrupted)."""
+        k = 0
+        try:
+            if self.observation is None:
+                self.reset()
+            while not self.done:
+                k = self.k
+                out = self.step()
+                if on_step is not None and not out.done:
+                    on_step(k, k * self.loop.config.dt)
+        except KeyboardInterrupt:
+            self._abort(Outcome.INTERRUPTED, f"interrupted by the user at step {k}")
+            log.warning("run interrupted at step %d; keeping the record so far", k)
+        except Exception as exc:
+            self._abort(Outcome.ERROR, f"{type(exc).__name__} at step {k}: {exc}")
+            log.error("run failed at step %d: %s", k, exc)
+        return self.result()
+
+    def _abort(self, stop: Outcome, reason: str) -> None:
+        self.stop, self.incomplete_reason = stop, reason
+        self.done = True
+        self._wall = time.perf_counter() - self._started
+
+    def result(self) -> SimulationResult:
+        """The record so far and how the run ended (or stands)."""
+        tr = self.recorder.arrays()
+        outcome = run_outcome(self.stop, tr["status"], tr["true_clearance"], self.loop.config.dt)
+        wall = self._wall if self.done else time.perf_counter() - self._started
+        result = SimulationResult(
+            tr,
+            outcome,
+            self.stop == Outcome.REACHED,
+            self.time_to_goal,
+            wall,
+            self.incomplete_reason,
+        )
+        if self.reference is not None:
+            result.extras.update(self.reference.report())
+            result.arrays.update(self.reference.arrays())
+        if self.layer is not None:
+            result.extras.update(self.layer.report())
+        if self.step_times:
+            times = np.array(self.step_times) * 1e6
+            result.extras["step_time_median_us"] = float(np.median(times))
+            result.extras["step_time_p99_us"] = float(np.percentile(times, 99))
+        result.arrays.update(self.recorder.scan_arrays())
+        return result
 
 
 def simulate(
@@ -178,138 +486,19 @@ def simulate(
     x0: np.ndarray,
     g0: np.ndarray | None = None,
     on_step: Callable[[int, float], None] | None = None,
+    seed: int | None = None,
 ) -> SimulationResult:
-    """Run the closed loop (16) from x0 with g0 = y(t0) (eq. 17) until the goal or t_max.
-
-    An exception or Ctrl-C mid-run does not lose the record: the result comes back marked
-    incomplete (``termination`` "error" or "interrupted") with the rows finished so far.
-    """
-    cfg = loop.config
-    design = loop.design
-    C = design.system.C
-    m1 = cfg.n_constrained
-    x = np.array(x0, dtype=float)
-    g = C @ x if g0 is None else np.array(g0, dtype=float)
-    rec = _Recorder()
-    reference = loop.reference.begin()
-    advance = loop.plant.period_integrator(design, loop.governor.k_g, cfg.dt, cfg.substeps)
-    n_steps = math.ceil(cfg.t_max / cfg.dt - 1e-9)
-    termination, reason, time_to_goal = "timeout", None, None
-    started = time.perf_counter()
-    k = 0
-    last_path: np.ndarray | None = None
-    u_prev: np.ndarray | None = None
-    prev_distance: float | None = None
-    step_times: list[float] = []
-    method_run = None if loop.method is None else loop.method.begin(loop)
-    prev_position = np.zeros(m1)
-    tol2 = cfg.goal_tolerance**2
-    sub_positions = np.empty((cfg.substeps + 1, m1))
-    arc = np.zeros(0)
+    """Run the closed loop (16) from x0 with g0 = y(t0) (eq. 17) until the goal or t_max."""
+    run = loop.begin(x0, g0)
     try:
-        for k in range(n_steps + 1):
-            t = k * cfg.dt
-            y = C @ x
-            position = constrained_coordinates(y, m1)
-            observation = loop.sensor.sense(position, k)
-            path = reference.update(t, g, observation)
-            if path is not last_path:
-                last_path, arc = path, path_arc_lengths(path)
-            g_position = constrained_coordinates(g, m1)
-            distance = loop.sensor.distance(observation, g_position)
-            if loop.governor.carry_distance and prev_distance is not None:
-                step = g_position - prev_position
-                distance = carried_distance(distance, prev_distance, math.sqrt(float(step @ step)))
-            distance = min(distance, loop.governor.distance_cap)
-            prev_distance, prev_position = distance, g_position
-            V = float(lyapunov_value(x, g, design.X, design.P))
-            goal = reference.goal
-            dy, dg = y - goal, g - goal
-            at_goal = float(dy @ dy) <= tol2 and float(dg @ dg) <= tol2
-            held: np.ndarray | None = None
-            tick = time.perf_counter()
-            if method_run is None:
-                decision = governor_decision(
-                    path,
-                    g,
-                    distance,
-                    V,
-                    design.lipschitz,
-                    design.x_gain,
-                    loop.governor,
-                    cfg.dt,
-                    arc,
-                )
-            else:
-                # A baseline safety layer in the governor's place: it sets the regulator's set
-                # point directly (and may hold an input); the PBF terms do not apply.
-                command = method_run.step(t, x, path, observation)
-                g = command.g_ref
-                held = command.u_held
-                decision = GovernorDecision(g, math.nan, math.nan, math.nan, Status.TRACKING)
-            step_times.append(time.perf_counter() - tick)
-            status = Status.GOAL_REACHED if at_goal else decision.status
-            if status == Status.HOLDING and reference.status == "blocked":
-                status = Status.BLOCKED
-            row = (
-                t,
-                x,
-                y,
-                g,
-                decision.g_bar,
-                decision.sigma,
-                decision.delta_e,
-                distance,
-                V,
-                decision.radius,
-            )
-            if at_goal or k == n_steps:
-                clearance = _clearance(loop, cfg, position[None, :])
-                rec.add(*row, clearance, int(status))
-                if at_goal:
-                    termination, time_to_goal = "goal_reached", t
-                break
-            if held is not None:
-                x_next, g_next, outputs = advance(x, g, decision.g_bar, held)
-            elif cfg.control_delay_steps:
-                # One-step delay: hold over this period the input computed at the last sample.
-                u_now = output_regulator_input(x, g, design)
-                u_applied = u_now if u_prev is None else u_prev
-                u_prev = u_now
-                x_next, g_next, outputs = advance(x, g, decision.g_bar, u_applied)
-            else:
-                x_next, g_next, outputs = advance(x, g, decision.g_bar)
-            sub_positions[0] = position
-            sub_positions[1:] = outputs[:, :m1]
-            clearance = _clearance(loop, cfg, sub_positions)
-            rec.add(*row, clearance, int(status))
-            x, g = x_next, g_next
-            if cfg.stop_on_collision and clearance < 0:
-                termination = "collision"
-                break
-            if not math.isfinite(float(x @ x)):
-                raise FloatingPointError(f"the plant state diverged at t = {t:.3f} s")
-            if on_step is not None:
-                on_step(k, t)
+        run.reset(seed)
     except KeyboardInterrupt:
-        termination, reason = "interrupted", f"interrupted by the user at step {k}"
-        log.warning("run interrupted at step %d; keeping the record so far", k)
+        run._abort(Outcome.INTERRUPTED, "interrupted by the user at step 0")
+        return run.result()
     except Exception as exc:
-        termination, reason = "error", f"{type(exc).__name__} at step {k}: {exc}"
-        log.error("run failed at step %d: %s", k, exc)
-    wall = time.perf_counter() - started
-    result = SimulationResult(rec.arrays(), termination, time_to_goal, wall, reason)
-    if hasattr(reference, "report"):
-        result.extras.update(reference.report())
-    if method_run is not None and hasattr(method_run, "report"):
-        result.extras.update(method_run.report())
-    if step_times:
-        times = np.array(step_times) * 1e6
-        result.extras["step_time_median_us"] = float(np.median(times))
-        result.extras["step_time_p99_us"] = float(np.percentile(times, 99))
-    if hasattr(reference, "arrays"):
-        result.arrays.update(reference.arrays())
-    return result
+        run._abort(Outcome.ERROR, f"{type(exc).__name__} at step 0: {exc}")
+        return run.result()
+    return run.run(on_step)
 
 
 def _nanmin(values: np.ndarray) -> float | None:
@@ -317,7 +506,7 @@ def _nanmin(values: np.ndarray) -> float | None:
     return float(finite.min()) if finite.size else None
 
 
-def _clearance(loop: ClosedLoop, cfg: SimulationConfig, positions: np.ndarray) -> float:
+def _clearance(loop: ClosedLoop, positions: np.ndarray) -> float:
     if loop.world is None or loop.world.is_empty:
         return math.inf
-    return float(loop.world.signed_distance(positions).min()) - cfg.footprint_radius
+    return float(loop.world.signed_distance(positions).min()) - loop.config.footprint_radius

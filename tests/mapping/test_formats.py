@@ -1,20 +1,14 @@
 import numpy as np
 import pytest
-from conftest import SHARED, requires_shared
 from PIL import Image
 
 from safetrack.errors import MapFormatError
 from safetrack.mapping.formats import (
-    BARN_GOAL,
-    BARN_START,
-    barn_reference_path,
-    barn_score,
-    load_barn_world,
     load_movingai_map,
     load_ros_map,
     load_world_file,
 )
-from safetrack.world import RasterWorld, World
+from safetrack.world import RasterWorld
 
 
 def _ros_map(tmp_path, negate=0, suffix="pgm"):
@@ -53,33 +47,6 @@ def test_movingai_map(tmp_path):
     assert w.occupied[0, 2] and w.occupied[1, 1] and w.occupied[3, 0]
     assert w.occupied.sum() == 3
     assert w.signed_distance(np.array([5.0, 1.0])) == pytest.approx(1.0)
-
-
-@requires_shared
-def test_barn_world_and_reference_path():
-    path = SHARED / "data/barn/world_0.world"
-    w = load_barn_world(path)
-    assert isinstance(w, World)
-    assert len(w.circle_radii) == 209
-    np.testing.assert_allclose(w.circle_radii, 0.075)
-    assert w.signed_distance(np.array(BARN_START)) > 0
-    ref = barn_reference_path(path)
-    assert ref.shape[1] == 2
-    assert ref[0, 1] == pytest.approx(5.075)
-
-
-def test_barn_score_formula():
-    ref = np.array([[-2.25, 5.0], [-2.25, 10.0]])
-    s = barn_score(True, 30.0, ref)
-    assert s["path_length"] == pytest.approx(10.0)
-    assert s["optimal_time"] == pytest.approx(5.0)
-    assert s["score"] == pytest.approx(5.0 / 30.0)
-    assert barn_score(True, 1.0, ref)["score"] == pytest.approx(0.5)
-    assert barn_score(False, 30.0, ref)["score"] == 0.0
-    straight = barn_score(True, 40.0, None)
-    assert straight["reference_path"] == "straight-line"
-    assert straight["path_length"] == pytest.approx(BARN_GOAL[1] - BARN_START[1])
-    assert straight["score"] == pytest.approx(5.0 / 40.0)
 
 
 def test_shapes_yaml(tmp_path):

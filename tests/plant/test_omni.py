@@ -3,8 +3,13 @@ import pytest
 
 from safetrack.design import design_output_regulator
 from safetrack.errors import InvalidParameterError
+from safetrack.integrators import (
+    exact_linear_period_integrator,
+    period_integrator,
+    rk4_period_integrator,
+)
 from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV, OmniRobotParams, OmniRobotPlant
-from safetrack.plant.base import LinearPlant, exact_linear_period_integrator, rk4_period_integrator
+from safetrack.plant.base import LinearPlant
 from safetrack.plant.omni import linearizing_input, omni_accelerations, omni_lti_system
 
 
@@ -34,16 +39,16 @@ def design():
 def test_nonlinear_simulation_matches_lti_model(design):
     """The compiled RK4 of (20)+(23) tracks the exact LTI flow of (16) to integration error."""
     plant = OmniRobotPlant()
-    nonlinear = plant.period_integrator(design, 1.0, 0.01, 4)
+    nonlinear = period_integrator(plant, design, 1.0, 0.01, 4)
     generic = rk4_period_integrator(plant, design, 1.0, 0.01, 4)
     exact = exact_linear_period_integrator(design, 1.0, 0.01, 4)
     x_nl = x_gen = x_ex = np.array([0.0, 0.5, 0.0, -0.2, 0.3, 0.1])
     g = g_ex = np.array([0.0, 0.0, 0.3])
     g_bar = np.array([3.0, -2.0, 0.0])
     for _ in range(500):
-        x_nl, g, out_nl = nonlinear(x_nl, g, g_bar)
-        x_gen, _, _ = generic(x_gen, g_ex, g_bar)
-        x_ex, g_ex, out_ex = exact(x_ex, g_ex, g_bar)
+        x_nl, g, out_nl = nonlinear(x_nl, g, g_bar, None)
+        x_gen, _, _ = generic(x_gen, g_ex, g_bar, None)
+        x_ex, g_ex, out_ex = exact(x_ex, g_ex, g_bar, None)
     np.testing.assert_allclose(x_nl, x_ex, atol=1e-9)
     np.testing.assert_allclose(x_gen, x_ex, atol=1e-9)
     np.testing.assert_allclose(out_nl, out_ex, atol=1e-9)
@@ -57,8 +62,8 @@ def test_model_mismatch_changes_the_motion(design):
     right = OmniRobotPlant(OmniRobotParams(mass=12.0))
     x = np.zeros(6)
     g, gb = np.zeros(3), np.array([1.0, 0.0, 0.0])
-    xw, _, _ = wrong.period_integrator(design, 1.0, 0.01, 4)(x, g, gb)
-    xr, _, _ = right.period_integrator(design, 1.0, 0.01, 4)(x, g, gb)
+    xw, _, _ = period_integrator(wrong, design, 1.0, 0.01, 4)(x, g, gb, None)
+    xr, _, _ = period_integrator(right, design, 1.0, 0.01, 4)(x, g, gb, None)
     assert abs(xw[1] - xr[1]) > 1e-6
     # Mass believed 10 kg, really 12 kg: the acceleration is 10/12 of the one asked for.
     state = np.array([0.0, 0.0, 0.0, 0.0, 0.7, 0.0])
@@ -70,8 +75,8 @@ def test_model_mismatch_changes_the_motion(design):
 
 def test_linear_plant_uses_exact_flow(design):
     plant = LinearPlant(omni_lti_system())
-    step = plant.period_integrator(design, 1.0, 0.01, 2)
-    _, g1, outs = step(np.zeros(6), np.zeros(3), np.ones(3))
+    step = period_integrator(plant, design, 1.0, 0.01, 2)
+    _, g1, outs = step(np.zeros(6), np.zeros(3), np.ones(3), None)
     assert outs.shape == (2, 3)
     np.testing.assert_allclose(g1, 1 - np.exp(-0.01))
 
@@ -79,3 +84,23 @@ def test_linear_plant_uses_exact_flow(design):
 def test_params_validated():
     with pytest.raises(InvalidParameterError, match="robot.mass: must be a positive"):
         OmniRobotParams(mass=0.0)
+
+
+def test_output_maps_from_the_model():
+    """Position, velocity and acceleration of (x, y) from (A, B, C): no state indices."""
+    maps = OmniRobotPlant().maps
+    x = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    np.testing.assert_array_equal(maps.position @ x, [1.0, 3.0])
+    np.testing.assert_array_equal(maps.velocity @ x, [2.0, 4.0])
+    np.testing.assert_array_equal(maps.acceleration_state, np.zeros((2, 6)))
+    np.testing.assert_array_equal(maps.acceleration_input, [[1, 0, 0], [0, 1, 0]])
+
+
+def test_input_limit_saturates_the_plant():
+    plant = OmniRobotPlant(input_limit=0.5)
+    state = np.zeros(6)
+    np.testing.assert_allclose(
+        plant.derivative(state, np.array([3.0, -3.0, 0.1]))[[1, 3, 5]], [0.5, -0.5, 0.1], atol=1e-12
+    )
+    with pytest.raises(InvalidParameterError, match="robot.input_limit: must be > 0"):
+        OmniRobotPlant(input_limit=0.0)

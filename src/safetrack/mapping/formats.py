@@ -3,10 +3,8 @@ BARN Gazebo worlds (``.world`` SDF of cylinders), and shapes in YAML."""
 
 from __future__ import annotations
 
-import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import yaml
@@ -14,12 +12,7 @@ import yaml
 from safetrack.errors import MapFormatError
 from safetrack.world import RasterWorld, World
 
-#: BARN challenge protocol (its run.py): start, heading, goal, success radius, time limit.
-BARN_START = (-2.25, 3.0)
-BARN_HEADING = math.pi / 2
-BARN_GOAL = (-2.25, 13.0)
-BARN_SUCCESS_RADIUS = 1.0
-BARN_TIME_LIMIT = 100.0
+#: BARN Gazebo worlds: the default cylinder radius and the region the worlds occupy.
 BARN_CYLINDER_RADIUS = 0.075
 BARN_BOUNDS = (-5.0, 0.0, 0.5, 14.5)
 
@@ -144,41 +137,6 @@ def load_barn_world(path: str | Path) -> World:
         np.array([radii[n] for n in names]),
         bounds=BARN_BOUNDS,
     )
-
-
-def barn_reference_path(world_path: str | Path) -> np.ndarray | None:
-    """The challenge's reference path for world N (``path_files/path_N.npy`` beside it), in
-    world coordinates; None when there is no such file."""
-    p = Path(world_path)
-    stem = p.stem
-    if not stem.startswith("world_"):
-        return None
-    npy = p.parent / "path_files" / f"path_{stem.removeprefix('world_')}.npy"
-    if not npy.exists():
-        return None
-    cells = np.load(npy)
-    return np.column_stack([0.15 * cells[:, 0] - 4.575, 0.15 * cells[:, 1] + 5.075])
-
-
-def barn_score(success: bool, time_s: float | None, path_xy: np.ndarray | None) -> dict[str, Any]:
-    """The BARN navigation score: success · T*/clip(t, 2T*, 8T*), T* = L/(2 m/s), L the length
-    of start → reference path → goal (the straight start-goal distance without a path)."""
-    pts = [np.array(BARN_START)]
-    if path_xy is not None and len(path_xy):
-        pts.extend(path_xy)
-    pts.append(np.array(BARN_GOAL))
-    pts = np.vstack(pts)
-    length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
-    t_star = length / 2.0
-    score = 0.0
-    if success and time_s is not None:
-        score = t_star / float(np.clip(time_s, 2 * t_star, 8 * t_star))
-    return {
-        "path_length": length,
-        "optimal_time": t_star,
-        "score": score,
-        "reference_path": "challenge" if path_xy is not None else "straight-line",
-    }
 
 
 def load_world_file(path: str | Path, resolution: float | None = None) -> World | RasterWorld:

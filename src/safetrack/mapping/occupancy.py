@@ -16,7 +16,7 @@ import numpy as np
 from scipy import ndimage
 
 from safetrack.errors import InvalidParameterError
-from safetrack.sensor.lidar import Scan
+from safetrack.sensor.scan import LaserScan
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 1
 
@@ -101,7 +101,7 @@ class OccupancyGrid:
             & (cells[:, 1] < self.shape[1])
         )
 
-    def integrate(self, scan: Scan) -> np.ndarray:
+    def integrate(self, scan: LaserScan) -> np.ndarray:
         """Mark the scan's hit cells occupied (and clear beams if asked); returns the newly
         occupied cells (k, 2)."""
         if self.params.clear_free:

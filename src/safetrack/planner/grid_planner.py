@@ -18,7 +18,7 @@ from safetrack.planner.astar import (
     merge_collinear,
     shortcut_path,
 )
-from safetrack.sensor.lidar import Scan
+from safetrack.sensor.scan import LaserScan
 
 log = logging.getLogger(__name__)
 
@@ -129,9 +129,9 @@ class GridPlannerRun:
         c = self._path_cells
         return bool(np.any(self.grid.lethal[c[:, 0], c[:, 1]]))
 
-    def update(self, t: float, g: np.ndarray, observation: Any) -> np.ndarray:
+    def update(self, t: float, g: np.ndarray, observation: LaserScan | None) -> np.ndarray:
         new_cells = np.zeros((0, 2), dtype=np.int64)
-        if isinstance(observation, Scan):
+        if isinstance(observation, LaserScan):
             new_cells = self.grid.integrate(observation)
         due = t - self._last_plan >= self.config.params.replan_period - 1e-9
         if self.path is None or due or self._path_hit(new_cells):

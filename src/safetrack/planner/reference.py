@@ -8,6 +8,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from safetrack.errors import InvalidParameterError
+from safetrack.sensor.scan import LaserScan
 
 
 class ReferenceRun(Protocol):
@@ -19,7 +20,15 @@ class ReferenceRun(Protocol):
     goal: np.ndarray
     status: str
 
-    def update(self, t: float, g: np.ndarray, observation: Any) -> np.ndarray: ...
+    def update(self, t: float, g: np.ndarray, observation: LaserScan | None) -> np.ndarray: ...
+
+    def report(self) -> dict[str, Any]:
+        """Counters for the run summary (e.g. replans)."""
+        ...
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Arrays for the run record (e.g. the final map and every plan)."""
+        ...
 
 
 class ReferenceSource(Protocol):
@@ -68,5 +77,11 @@ class FixedReference:
     def begin(self) -> FixedReference:
         return self
 
-    def update(self, t: float, g: np.ndarray, observation: Any) -> np.ndarray:
+    def update(self, t: float, g: np.ndarray, observation: LaserScan | None) -> np.ndarray:
         return self.path
+
+    def report(self) -> dict[str, Any]:
+        return {}
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {}

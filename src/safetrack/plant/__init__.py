@@ -1,6 +1,6 @@
 """Plants: the physical systems the output regulator drives (Fig. 1, "system")."""
 
-from safetrack.plant.base import LinearPlant, Plant
+from safetrack.plant.base import LinearPlant, OutputMaps, Plant, output_maps
 from safetrack.plant.omni import (
     PAPER_GAIN,
     PAPER_LYAPUNOV,
@@ -15,6 +15,8 @@ __all__ = [
     "LinearPlant",
     "OmniRobotParams",
     "OmniRobotPlant",
+    "OutputMaps",
     "Plant",
     "omni_lti_system",
+    "output_maps",
 ]

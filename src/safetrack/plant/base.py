@@ -1,119 +1,128 @@
-"""The plant interface, the period integrators, and the plain LTI plant of eq. (1)."""
+"""The plant interface (dynamics, input limits, output maps) and the plain LTI plant of eq. (1).
+
+A plant is only its dynamics: the regulator (:mod:`safetrack.regulator`) and the period
+integrators (:mod:`safetrack.integrators`) are separate blocks that the simulator wires.
+"""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
-import scipy.linalg as sla
 
-from safetrack.design import RegulatorDesign
-from safetrack.governor import governor_flow
-from safetrack.regulator import output_regulator_input
+from safetrack.errors import InvalidParameterError
 from safetrack.system import LTISystem
 
-#: (x, g, ḡ[, u_held]) -> (x and g after one period, outputs (substeps, m) at sub-step ends).
-#: With ``u_held`` the input is that constant over the period instead of the law (5).
-PeriodIntegrator = Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]
+#: A compiled plant: its RK4 period function (see :func:`safetrack.plant.omni.omni_period`)
+#: and its parameter vector.
+CompiledDynamics = tuple[Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]], np.ndarray]
+
+
+@dataclass(frozen=True, eq=False)
+class OutputMaps:
+    """Linear maps from the state of the LTI model (1) to the constrained coordinates P₁y of
+    Remark 2: position p = Pₚx, velocity ṗ = Pᵥx, acceleration p̈ = Aₐx + Bₐu.
+
+    Safety layers use these instead of state indices; built by :func:`output_maps`.
+    """
+
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration_state: np.ndarray
+    acceleration_input: np.ndarray
+
+    @property
+    def n_constrained(self) -> int:
+        return int(self.position.shape[0])
+
+
+def output_maps(model: LTISystem, n_constrained: int) -> OutputMaps:
+    """The maps of :class:`OutputMaps` from (A, B, C): Pₚ = P₁C, Pᵥ = P₁CA (needs P₁CB = 0, i.e.
+    relative degree >= 2, so that the velocity is a function of the state), Aₐ = P₁CA², Bₐ = P₁CAB.
+    """
+    m = model.n_outputs
+    if not (isinstance(n_constrained, int) and 1 <= n_constrained <= m):
+        raise InvalidParameterError(
+            "robot.n_constrained",
+            f"must be a whole number in [1, {m}] (the outputs the obstacles constrain)",
+            n_constrained,
+            "order the outputs so that the first ones are the position",
+        )
+    C1 = model.C[:n_constrained]
+    if not np.allclose(C1 @ model.B, 0.0):
+        raise InvalidParameterError(
+            "robot.C",
+            "the constrained outputs must have relative degree >= 2 (P₁CB = 0)",
+            None,
+            "choose position outputs of a second-order model",
+        )
+    maps = OutputMaps(C1.copy(), C1 @ model.A, C1 @ model.A @ model.A, C1 @ model.A @ model.B)
+    for arr in (maps.position, maps.velocity, maps.acceleration_state, maps.acceleration_input):
+        arr.setflags(write=False)
+    return maps
 
 
 class Plant(Protocol):
-    """A plant driven by the virtual input u of the LTI model (1) it presents to the regulator.
+    """A physical system driven by the virtual input u of the LTI model (1) it presents.
 
-    ``derivative(state, u)`` is the true state derivative when the regulator asks for u (for a
-    feedback-linearised plant, u passes through its linearising input first).
-    ``period_integrator`` returns a function advancing the closed loop (16) one control period
-    with ḡ held; :func:`rk4_period_integrator` serves any plant.
+    ``derivative(state, u)`` is the true state derivative when the regulator asks for u: the
+    plant saturates u at ±``input_limit`` (each component) and, for a feedback-linearised plant,
+    passes it through its linearising input. ``maps`` gives the constrained coordinates'
+    position, velocity and acceleration. ``compiled_dynamics`` is the same derivative as a
+    numba function (or None) for compiled integration.
     """
 
     model: LTISystem
+    input_limit: float
+
+    @property
+    def maps(self) -> OutputMaps: ...
 
     def derivative(self, state: np.ndarray, u: np.ndarray) -> np.ndarray: ...
 
-    def period_integrator(
-        self, design: RegulatorDesign, k_g: float, dt: float, substeps: int
-    ) -> PeriodIntegrator: ...
+    def compiled_dynamics(self) -> CompiledDynamics | None: ...
 
 
-def rk4_period_integrator(
-    plant: Plant, design: RegulatorDesign, k_g: float, dt: float, substeps: int
-) -> PeriodIntegrator:
-    """Classical RK4 on x with ``substeps`` steps per period; g follows (12) in closed form."""
-    h = dt / substeps
-    C = design.system.C
-
-    def step(
-        x: np.ndarray, g: np.ndarray, g_bar: np.ndarray, u_held: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        def f(state: np.ndarray, tau: float) -> np.ndarray:
-            if u_held is not None:
-                return plant.derivative(state, u_held)
-            g_tau = governor_flow(g, g_bar, k_g, tau)
-            return plant.derivative(state, output_regulator_input(state, g_tau, design))
-
-        outputs = np.empty((substeps, C.shape[0]))
-        for i in range(substeps):
-            tau = i * h
-            k1 = f(x, tau)
-            k2 = f(x + 0.5 * h * k1, tau + 0.5 * h)
-            k3 = f(x + 0.5 * h * k2, tau + 0.5 * h)
-            k4 = f(x + h * k3, tau + h)
-            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-            outputs[i] = C @ x
-        return x, governor_flow(g, g_bar, k_g, dt), outputs
-
-    return step
-
-
-def exact_linear_period_integrator(
-    design: RegulatorDesign, k_g: float, dt: float, substeps: int
-) -> PeriodIntegrator:
-    """Exact flow of (16) for an LTI plant: (x, g, ḡ) evolve linearly, so one matrix
-    exponential per sub-step length, computed once, advances them without error."""
-    sys = design.system
-    n, m = sys.n_states, sys.n_outputs
-    M = np.zeros((n + 2 * m, n + 2 * m))
-    M[:n, :n] = design.closed_loop
-    M[:n, n : n + m] = sys.B @ design.feedforward
-    M[n : n + m, n : n + m] = -k_g * np.eye(m)
-    M[n : n + m, n + m :] = k_g * np.eye(m)
-    phi = sla.expm(M * (dt / substeps))[: n + m]
-    C = sys.C
-
-    def step(
-        x: np.ndarray, g: np.ndarray, g_bar: np.ndarray, u_held: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if u_held is not None:
-            raise ValueError("the exact LTI integrator has no input hold; use RK4")
-        z = np.concatenate([x, g, g_bar])
-        outputs = np.empty((substeps, m))
-        for i in range(substeps):
-            z = np.concatenate([phi @ z, g_bar])
-            outputs[i] = C @ z[:n]
-        return z[:n], z[n : n + m], outputs
-
-    return step
+def check_input_limit(value: float) -> None:
+    """The input limit is a positive number (inf: no limit)."""
+    if not (isinstance(value, (int, float)) and value > 0 and not math.isnan(value)):
+        raise InvalidParameterError(
+            "robot.input_limit", "must be > 0 (or left out for no limit)", value, "e.g. 4.0"
+        )
 
 
 @dataclass(frozen=True, eq=False)
 class LinearPlant:
-    """The LTI system (1) itself: ẋ = Ax + Bu, integrated exactly — or by RK4 when the input
-    saturates at ±``max_input`` or is held (control delay), which break linearity."""
+    """The LTI system (1) itself: ẋ = Ax + Bu with each uⱼ saturated at ±``input_limit``.
+
+    ``exact``: integrate it exactly (matrix exponential) when nothing breaks linearity (no
+    input limit, no held input); otherwise RK4.
+    """
 
     model: LTISystem
-    max_input: float = math.inf
+    input_limit: float = math.inf
+    n_constrained: int = 2
     exact: bool = True
 
+    def __post_init__(self) -> None:
+        check_input_limit(self.input_limit)
+
+    @cached_property
+    def maps(self) -> OutputMaps:
+        return output_maps(self.model, self.n_constrained)
+
+    @cached_property
+    def linear_exact(self) -> bool:
+        """Whether the exact matrix-exponential flow applies (no saturation to model)."""
+        return self.exact and math.isinf(self.input_limit)
+
     def derivative(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
-        u = np.clip(u, -self.max_input, self.max_input)
+        u = np.clip(u, -self.input_limit, self.input_limit)
         return self.model.A @ state + self.model.B @ u
 
-    def period_integrator(
-        self, design: RegulatorDesign, k_g: float, dt: float, substeps: int
-    ) -> PeriodIntegrator:
-        if self.exact and math.isinf(self.max_input):
-            return exact_linear_period_integrator(design, k_g, dt, substeps)
-        return rk4_period_integrator(self, design, k_g, dt, substeps)
+    def compiled_dynamics(self) -> CompiledDynamics | None:
+        return None

@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numba
 import numpy as np
 
-from safetrack.design import RegulatorDesign
 from safetrack.errors import InvalidParameterError
-from safetrack.plant.base import PeriodIntegrator
+from safetrack.plant.base import CompiledDynamics, OutputMaps, check_input_limit, output_maps
+from safetrack.regulator import regulator_law_jit
 from safetrack.system import LTISystem
 
 #: K = -I ⊗ [2.553, 1.9478] of §6 (u = K x̄).
@@ -94,38 +95,40 @@ class OmniRobotPlant:
     """The nonlinear robot (20) driven through the linearising input (23).
 
     ``model_params`` are what the controller believes (used in (23)); ``params`` are the true
-    ones (used in (20)). They differ only to study model mismatch. ``max_acceleration`` clips
-    the regulator's u (input saturation).
+    ones (used in (20)). They differ only to study model mismatch. ``input_limit`` saturates
+    each component of u (the commanded acceleration) at ±this.
     """
 
     params: OmniRobotParams = field(default_factory=OmniRobotParams)
     model_params: OmniRobotParams | None = None
     model: LTISystem = field(default_factory=omni_lti_system)
-    #: Actuator limit: each component of u (the commanded acceleration) is clipped to ±this.
-    max_acceleration: float = math.inf
+    input_limit: float = math.inf
+
+    def __post_init__(self) -> None:
+        check_input_limit(self.input_limit)
+
+    @cached_property
+    def maps(self) -> OutputMaps:
+        """The planar position (x, y) is constrained; θ is free (Remark 2, eq. 21)."""
+        return output_maps(self.model, 2)
 
     def derivative(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
         believed = self.params if self.model_params is None else self.model_params
-        u = np.clip(u, -self.max_acceleration, self.max_acceleration)
+        u = np.clip(u, -self.input_limit, self.input_limit)
         forces = linearizing_input(state, u, believed)
         acc = omni_accelerations(state, forces, self.params)
         return np.array([state[1], acc[0], state[3], acc[1], state[5], acc[2]])
 
-    def period_integrator(
-        self, design: RegulatorDesign, k_g: float, dt: float, substeps: int
-    ) -> PeriodIntegrator:
-        """RK4 on the nonlinear model (20) under (23) and (5), compiled with numba.
+    def compiled_dynamics(self) -> CompiledDynamics:
+        """(20) under (23) compiled: :func:`omni_period` (the generic compiled RK4 period of
+        :mod:`safetrack.integrators` bound to :func:`omni_dynamics`) and its parameters
+        [W (3×3, row-major), input limit].
 
-        The step takes an optional ``u_held``: then u is that constant over the period (a
-        zero-order hold, used to model a control delay) instead of the continuous law (5).
+        μ = -r_b J₁⁻ᵀ (M_b ⊙ Rᵀu) and q̈ = R(-J₁ᵀμ / r_t) / M_t collapse, for the wheel part,
+        to q̈ = R (W ⊙ (Rᵀu)) with W = J₁ᵀJ₁⁻ᵀ·diag(M_b)·(r_b/r_t) / M_t row-wise.
         """
         believed = self.params if self.model_params is None else self.model_params
         true = self.params
-        K = np.ascontiguousarray(design.K)
-        F = np.ascontiguousarray(design.feedforward)
-        C = np.ascontiguousarray(design.system.C)
-        # μ = -r_b J₁⁻ᵀ (M_b ⊙ Rᵀu) and q̈ = R(-J₁ᵀμ / r_t) / M_t collapse, for the wheel part,
-        # to q̈ = R (W ⊙ (Rᵀu)) with W = J₁ᵀJ₁⁻ᵀ·diag(M_b)·(r_b/r_t) / M_t row-wise.
         J1_true = wheel_jacobian(true.wheel_distance)
         J1_model = wheel_jacobian(believed.wheel_distance)
         M_model = np.array([believed.mass, believed.mass, believed.inertia])
@@ -133,35 +136,16 @@ class OmniRobotPlant:
         W = (J1_true.T @ np.linalg.inv(J1_model.T)) * M_model[None, :]
         W *= believed.wheel_radius / true.wheel_radius
         W /= M_true[:, None]
-        W = np.ascontiguousarray(W)
-        h = dt / substeps
-        decay = np.exp(-k_g * h * 0.5 * np.arange(2 * substeps + 1))
-
-        sat = float(self.max_acceleration)
-        no_hold = np.zeros(K.shape[0])
-
-        def step(
-            x: np.ndarray, g: np.ndarray, g_bar: np.ndarray, u_held: np.ndarray | None = None
-        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            held = u_held is not None
-            u = no_hold if u_held is None else u_held
-            return _omni_period(x, g, g_bar, K, F, C, W, h, substeps, decay, sat, held, u)
-
-        return step
+        params = np.concatenate([np.ascontiguousarray(W).ravel(), [float(self.input_limit)]])
+        return omni_period, params
 
 
 @numba.njit(cache=True)
-def _omni_closed_loop(
-    x: np.ndarray,
-    g: np.ndarray,
-    K: np.ndarray,
-    F: np.ndarray,
-    W: np.ndarray,
-    sat: float,
-    held: bool,
-    u_held: np.ndarray,
-) -> np.ndarray:
-    u = u_held.copy() if held else K @ x + F @ g
+def omni_dynamics(x: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """ẋ of the robot (20) when the regulator asks for u (saturated, then through (23))."""
+    W = params[:9].reshape(3, 3)
+    sat = params[9]
+    u = u.copy()
     for i in range(u.shape[0]):
         u[i] = min(max(u[i], -sat), sat)
     c, s = np.cos(x[4]), np.sin(x[4])
@@ -178,31 +162,53 @@ def _omni_closed_loop(
 
 
 @numba.njit(cache=True)
-def _omni_period(
+def _regulated_dynamics(
+    params: np.ndarray,
+    x: np.ndarray,
+    g: np.ndarray,
+    K: np.ndarray,
+    F: np.ndarray,
+    held: bool,
+    u_held: np.ndarray,
+) -> np.ndarray:
+    u = u_held.copy() if held else regulator_law_jit(K, F, x, g)
+    return omni_dynamics(x, u, params)
+
+
+@numba.njit(cache=True)
+def omni_period(
+    params: np.ndarray,
     x: np.ndarray,
     g: np.ndarray,
     g_bar: np.ndarray,
     K: np.ndarray,
     F: np.ndarray,
     C: np.ndarray,
-    W: np.ndarray,
     h: float,
     substeps: int,
     decay: np.ndarray,
-    sat: float,
     held: bool,
     u_held: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One compiled RK4 control period of the robot, the contract of
+    :func:`safetrack.integrators.compiled_rk4_period_integrator`: the regulator's law is
+    :func:`~safetrack.regulator.regulator_law` (compiled) on the set point (12) at the RK4 nodes
+    (``decay`` = e^{-k_g τ}); the dynamics are :func:`omni_dynamics`.
+
+    The RK4 steps live here, beside the dynamics they call, because numba can neither cache a
+    kernel that takes the dynamics as a function argument (3.5 s to compile in every process)
+    nor call such an argument cheaply (20 µs per period, measured).
+    """
     offset = g - g_bar
     outputs = np.empty((substeps, C.shape[0]))
     for i in range(substeps):
         g0 = g_bar + offset * decay[2 * i]
         gm = g_bar + offset * decay[2 * i + 1]
         g1 = g_bar + offset * decay[2 * i + 2]
-        k1 = _omni_closed_loop(x, g0, K, F, W, sat, held, u_held)
-        k2 = _omni_closed_loop(x + 0.5 * h * k1, gm, K, F, W, sat, held, u_held)
-        k3 = _omni_closed_loop(x + 0.5 * h * k2, gm, K, F, W, sat, held, u_held)
-        k4 = _omni_closed_loop(x + h * k3, g1, K, F, W, sat, held, u_held)
+        k1 = _regulated_dynamics(params, x, g0, K, F, held, u_held)
+        k2 = _regulated_dynamics(params, x + 0.5 * h * k1, gm, K, F, held, u_held)
+        k3 = _regulated_dynamics(params, x + 0.5 * h * k2, gm, K, F, held, u_held)
+        k4 = _regulated_dynamics(params, x + h * k3, g1, K, F, held, u_held)
         x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         outputs[i] = C @ x
     return x, g_bar + offset * decay[2 * substeps], outputs

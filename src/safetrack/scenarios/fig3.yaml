@@ -2,10 +2,11 @@ name: fig3
 description: "Fig. 3 of the paper: omnidirectional robot, known circular obstacles, a given reference path"
 robot:
   model: omni
-governor:
+safety:                # the paper's governor and its §6 constants
+  method: pbf
   l: 1.001
   k_g: 1.0
-  beta: 25.0
+sensing: {type: exact, sensing_range: 25.0}
 world:
   circles:
     - {center: [5.0, 1.5], radius: 1.5}

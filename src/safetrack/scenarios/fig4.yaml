@@ -2,9 +2,10 @@ name: fig4
 description: "Fig. 4 of the paper: unknown world of non-convex obstacles, lidar, occupancy grid, A* replanning"
 robot:
   model: omni
-governor: {l: 1.001, k_g: 1.0, beta: 25.0}
+safety: {method: pbf, l: 1.001, k_g: 1.0}
 sensing:
   type: lidar
+  sensing_range: 25.0
   n_beams: 360
   fov_deg: 360
   gap_margin: true      # covers what can hide between beams (README: sensing an unknown world)

@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
 from safetrack.barrier import truncated_signed_distance
+from safetrack.sensor.scan import LaserScan
 from safetrack.world import Obstacles
 
 
 class DistanceSensor(Protocol):
-    """Senses from the robot position, then estimates d_s at the governor position.
+    """Senses from the robot position (a :class:`LaserScan`, or None for a known world), then
+    estimates d_s at the governor position from what it sensed.
 
     ``distance(observation, g)`` must be 1-Lipschitz in g and never exceed the true truncated
     distance minus the footprint radius: the safety argument rests on both.
@@ -23,9 +25,11 @@ class DistanceSensor(Protocol):
     #: (footprint and margins); the planner keeps that much clear of every hit.
     nominal_margin: float
 
-    def sense(self, position: np.ndarray, step: int = 0) -> Any: ...
+    def sense(
+        self, position: np.ndarray, step: int = 0, seed: int | None = None, stamp: float = 0.0
+    ) -> LaserScan | None: ...
 
-    def distance(self, observation: Any, point: np.ndarray) -> float: ...
+    def distance(self, observation: LaserScan | None, point: np.ndarray) -> float: ...
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,10 +45,12 @@ class ExactDistanceSensor:
         """The distance subtracted from the true one: the footprint radius."""
         return self.footprint_radius
 
-    def sense(self, position: np.ndarray, step: int = 0) -> None:
+    def sense(
+        self, position: np.ndarray, step: int = 0, seed: int | None = None, stamp: float = 0.0
+    ) -> None:
         return None
 
-    def distance(self, observation: Any, point: np.ndarray) -> float:
+    def distance(self, observation: LaserScan | None, point: np.ndarray) -> float:
         d = float(self.world.signed_distance(np.asarray(point)[:2])) - self.footprint_radius
         if self.world.is_empty:
             d = np.inf

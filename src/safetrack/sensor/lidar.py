@@ -13,6 +13,7 @@ import numba
 import numpy as np
 
 from safetrack.errors import InvalidParameterError
+from safetrack.sensor.scan import LaserScan, simulated_scan
 
 
 class RayCastable(Protocol):
@@ -82,65 +83,46 @@ class LidarParams:
         return angles
 
 
-@dataclass(frozen=True, eq=False)
-class Scan:
-    """One lidar scan from ``origin``: per beam the range (inf: no return within range) and
-    whether the return is valid (False: dropped out)."""
+def scan(
+    world: RayCastable,
+    position: np.ndarray,
+    params: LidarParams,
+    step: int = 0,
+    seed: int | None = None,
+    stamp: float = 0.0,
+) -> LaserScan:
+    """Cast the beams from ``position``; add the seeded noise and dropouts of ``params``.
 
-    origin: np.ndarray
-    angles: np.ndarray
-    ranges: np.ndarray
-    valid: np.ndarray
-    max_range: float
-    full_circle: bool
-    directions: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        if self.directions is None:
-            dirs = np.column_stack([np.cos(self.angles), np.sin(self.angles)])
-            object.__setattr__(self, "directions", dirs)
-
-    @property
-    def hit_mask(self) -> np.ndarray:
-        return self.valid & np.isfinite(self.ranges)
-
-    @property
-    def hits(self) -> np.ndarray:
-        """Hit points P(t) on the obstacle surfaces, (k, 2)."""
-        m = self.hit_mask
-        r = self.ranges[m]
-        return self.origin + r[:, None] * np.column_stack(
-            [np.cos(self.angles[m]), np.sin(self.angles[m])]
-        )
-
-
-def scan(world: RayCastable, position: np.ndarray, params: LidarParams, step: int = 0) -> Scan:
-    """Cast the beams from ``position``; add the seeded noise and dropouts of ``params``."""
+    The scan is world-aligned (pose yaw 0; the beams' angles are world angles). Noise and
+    dropouts draw from a generator seeded by (``seed`` or ``params.seed``, ``step``); a dropped
+    beam reads NaN (REP 117: invalid).
+    """
     origin = np.asarray(position, dtype=float)[:2].copy()
     ranges = world.raycast(
         origin, params.angle_min, params.angle_step, params.n_beams, params.max_range
     )
-    valid = params.all_valid
     if params.noise_std > 0 or params.dropout > 0:
-        rng = np.random.default_rng((params.seed, step))
+        rng = np.random.default_rng((params.seed if seed is None else seed, step))
         if params.noise_std > 0:
             hit = np.isfinite(ranges)
             noisy = ranges + rng.normal(0.0, params.noise_std, params.n_beams)
             ranges = np.where(hit, np.clip(noisy, 0.0, params.max_range), ranges)
         if params.dropout > 0:
-            valid = rng.random(params.n_beams) >= params.dropout
-    return Scan(
-        origin,
-        params.angles,
+            ranges = np.where(rng.random(params.n_beams) >= params.dropout, ranges, np.nan)
+    return simulated_scan(
         ranges,
-        valid,
+        params.angle_min,
+        params.angle_step,
         params.max_range,
-        params.full_circle,
+        np.array([origin[0], origin[1], 0.0]),
+        stamp,
+        params.angles,
         params.directions,
+        params.all_valid if params.dropout == 0 else None,
     )
 
 
-def nearest_hit_distance(scan: Scan, point: np.ndarray) -> float:
+def nearest_hit_distance(scan: LaserScan, point: np.ndarray) -> float:
     """Eq. (22) as printed: min over the scan's hit points of ‖P₁g - p‖ (inf without hits).
 
     Not safe on its own: it ignores what the scan does not see (see :func:`visible_distance`).
@@ -151,7 +133,7 @@ def nearest_hit_distance(scan: Scan, point: np.ndarray) -> float:
     return float(np.min(np.linalg.norm(hits - np.asarray(point, dtype=float)[:2], axis=1)))
 
 
-def visible_distance(scan: Scan, point: np.ndarray) -> float:
+def visible_distance(scan: LaserScan, point: np.ndarray) -> float:
     """Radius of the largest disc around ``point`` that the scan shows to be free.
 
     The scan shows free space as its visibility polygon V: from the origin, along each valid
@@ -165,7 +147,7 @@ def visible_distance(scan: Scan, point: np.ndarray) -> float:
     return _visible_and_gap(scan, point)[0]
 
 
-def _visible_and_gap(scan: Scan, point: np.ndarray) -> tuple[float, float]:
+def _visible_and_gap(scan: LaserScan, point: np.ndarray) -> tuple[float, float]:
     """(visible distance at point, widest angle between consecutive valid beams)."""
     return _visible_distance_kernel(
         scan.origin,
@@ -250,7 +232,7 @@ def _visible_distance_kernel(
     return (best if inside else 0.0), gap
 
 
-def max_beam_gap(scan: Scan) -> float:
+def max_beam_gap(scan: LaserScan) -> float:
     """The widest angle between two consecutive valid beams (dropouts widen it)."""
     a = scan.angles[scan.valid]
     if len(a) < 2:
@@ -285,7 +267,7 @@ class LidarDistanceSensor:
     ``gap_margin``, :func:`beam_gap_margin` for the widest gap of the scan; truncated at β.
     """
 
-    world: RayCastable
+    world: RayCastable | None
     lidar: LidarParams = LidarParams()
     footprint_radius: float = 0.0
     margin: float = 0.0
@@ -305,26 +287,84 @@ class LidarDistanceSensor:
     def sensing_range(self) -> float:
         return self.lidar.max_range
 
-    def sense(self, position: np.ndarray, step: int = 0) -> Scan:
-        return scan(self.world, position, self.lidar, step)
+    def sense(
+        self, position: np.ndarray, step: int = 0, seed: int | None = None, stamp: float = 0.0
+    ) -> LaserScan:
+        if self.world is None:
+            raise InvalidParameterError(
+                "sensing.world",
+                "this sensor has no world to scan",
+                None,
+                "feed real LaserScan messages to distance(), or give a world",
+            )
+        return scan(self.world, position, self.lidar, step, seed, stamp)
 
     def subtracted(self, gap: float) -> float:
         """Everything taken off the visible distance when the widest beam gap is ``gap``."""
-        margin = self.footprint_radius + self.margin + self.noise_k * self.lidar.noise_std
-        if self.gap_margin:
-            margin += beam_gap_margin(gap, self.trusted_range or self.lidar.max_range)
-        return margin
+        fixed, _, trusted = self.estimator_constants[:3]
+        return float(fixed + beam_gap_margin(gap, trusted)) if self.gap_margin else float(fixed)
 
     @property
     def nominal_margin(self) -> float:
         """:meth:`subtracted` for the nominal beam spacing (no dropouts)."""
         return self.subtracted(self.lidar.angle_step)
 
-    def distance(self, observation: Scan, point: np.ndarray) -> float:
-        d, gap = _visible_and_gap(observation, point)
-        if self.trusted_range is not None or self.gap_margin:
-            trusted = self.trusted_range or self.lidar.max_range
-            dx = point[0] - observation.origin[0]
-            dy = point[1] - observation.origin[1]
-            d = min(d, trusted - math.sqrt(dx * dx + dy * dy))
-        return min(d - self.subtracted(gap), self.lidar.max_range)
+    @cached_property
+    def estimator_constants(self) -> np.ndarray:
+        """[fixed margin, gap margin on (1/0), trusted range R, clip at R (1/0), β] for
+        :func:`scan_distance_kernel`."""
+        trusted = self.trusted_range or self.lidar.max_range
+        clip = self.trusted_range is not None or self.gap_margin
+        fixed = self.footprint_radius + self.margin + self.noise_k * self.lidar.noise_std
+        return np.array([fixed, float(self.gap_margin), trusted, float(clip), self.lidar.max_range])
+
+    def distance(self, observation: LaserScan, point: np.ndarray) -> float:
+        return scan_distance_kernel(
+            observation.origin,
+            observation.angles,
+            observation.directions,
+            observation.ranges,
+            observation.valid,
+            observation.max_range,
+            observation.full_circle,
+            np.asarray(point, dtype=float)[:2],
+            self.estimator_constants,
+        )
+
+
+_gap_margin_jit = numba.njit(cache=True)(beam_gap_margin)
+
+
+@numba.njit(cache=True)
+def scan_distance_kernel(
+    origin: np.ndarray,
+    angles: np.ndarray,
+    dirs: np.ndarray,
+    ranges: np.ndarray,
+    valid: np.ndarray,
+    max_range: float,
+    full_circle: bool,
+    point: np.ndarray,
+    constants: np.ndarray,
+) -> float:
+    """:meth:`LidarDistanceSensor.distance` compiled: the visible distance at ``point``, capped at
+    the trusted range, minus the margins, truncated at β (``constants`` from
+    :attr:`LidarDistanceSensor.estimator_constants`)."""
+    d, gap = _visible_distance_kernel(
+        origin, angles, dirs, ranges, valid, max_range, full_circle, point
+    )
+    fixed, gap_on, trusted, clip, beta = (
+        constants[0],
+        constants[1],
+        constants[2],
+        constants[3],
+        constants[4],
+    )
+    if clip != 0.0:
+        dx = point[0] - origin[0]
+        dy = point[1] - origin[1]
+        d = min(d, trusted - math.sqrt(dx * dx + dy * dy))
+    margin = fixed
+    if gap_on != 0.0:
+        margin += _gap_margin_jit(gap, trusted)
+    return min(d - margin, beta)

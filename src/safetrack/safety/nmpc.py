@@ -1,5 +1,7 @@
-"""NMPC baseline with CasADi + IPOPT (optional extra ``mpc``): a short-horizon optimal control
-problem on the double-integrator position model p̈ = u, obstacles from the current lidar hits.
+"""NMPC baseline (``nmpc``) with CasADi + IPOPT (optional extra ``mpc``): a short-horizon optimal
+control problem on the double-integrator position model p̈ = a (the constrained position and
+velocity from the plant's output maps; a = Bₐu, so u = Bₐ⁺a), obstacles from the current lidar
+hits. Inputs that do not move the position (the omni robot's θ) follow the regulator (5).
 
 Each solve (every ``period`` seconds, the input held in between) minimises
 Σ‖p_k - carrot‖²·w_p + ‖u_k‖²·w_u + terminal ‖v_N‖²·w_v over N steps of length period, subject to
@@ -8,7 +10,7 @@ the dynamics, |uⱼ| <= u_max, and ‖p_k - hᵢ‖² >= r² for the ``n_obstacl
 the previous solution. Parameters: N = 10, period 0.1 s (a 1 s horizon, about the regulator's
 time constant), r = footprint + 0.3 m (so that the discs of neighbouring hits overlap into a
 wall: 1° beams are 0.17 m apart at 10 m; smaller discs let the optimiser slip between hits),
-the 24 nearest hits, u_max 3 m/s² unless the robot sets one.
+the 24 nearest hits, |a| <= 3 m/s² and the plant's input limit.
 """
 
 from __future__ import annotations
@@ -16,14 +18,19 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from safetrack.baselines.base import MethodCommand, carrot_point
-from safetrack.sensor.lidar import Scan
+from safetrack.errors import InvalidParameterError
+from safetrack.regulator import output_regulator_input
+from safetrack.safety.base import LayerContext, Observation, SafetyCommand
+from safetrack.safety.registry import register_layer
+from safetrack.safety.unguarded import carrot_point, check_lookahead
+from safetrack.sensor.scan import LaserScan
 
 
+@register_layer
 @dataclass(frozen=True)
 class NmpcController:
     horizon: int = 10
@@ -34,14 +41,32 @@ class NmpcController:
     max_input: float = 3.0
     position_weight: float = 1.0
     input_weight: float = 0.05
-    name: str = "nmpc"
+    name: ClassVar[str] = "nmpc"
 
-    def begin(self, loop: Any) -> NmpcRun:
-        return NmpcRun(self, loop)
+    def __post_init__(self) -> None:
+        for key in ("horizon", "n_obstacles"):
+            if getattr(self, key) < 1:
+                raise InvalidParameterError(key, "must be >= 1", getattr(self, key), "")
+        for key in ("period", "max_input", "position_weight"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0):
+                raise InvalidParameterError(key, "must be > 0", value, "")
+        if not (math.isfinite(self.input_weight) and self.input_weight >= 0):
+            raise InvalidParameterError("input_weight", "must be >= 0", self.input_weight, "")
+        if not (math.isfinite(self.extra_radius) and self.extra_radius >= 0):
+            raise InvalidParameterError("extra_radius", "must be >= 0", self.extra_radius, "")
+        check_lookahead(self.lookahead)
+
+    @property
+    def governor_gain(self) -> float:
+        return 1.0
+
+    def begin(self, context: LayerContext) -> NmpcRun:
+        return NmpcRun(self, context)
 
 
 class NmpcRun:
-    def __init__(self, cfg: NmpcController, loop: Any) -> None:
+    def __init__(self, cfg: NmpcController, context: LayerContext) -> None:
         try:
             import casadi as ca
         except ImportError as exc:
@@ -49,15 +74,21 @@ class NmpcRun:
                 "the NMPC baseline needs CasADi: pip install 'safetrack[mpc]'"
             ) from exc
         self.cfg = cfg
-        self.C = loop.design.system.C
-        self.m1 = loop.config.n_constrained
-        self.dt = loop.config.dt
+        self.design = context.design
+        self.maps = context.maps
+        self.m1 = context.maps.n_constrained
+        if self.m1 != 2:
+            raise InvalidParameterError(
+                "safety.method", "nmpc needs a planar position (2 constrained outputs)", None, ""
+            )
+        self.dt = context.dt
         self.hold_steps = max(1, round(cfg.period / self.dt))
-        limit = float(getattr(loop.plant, "max_acceleration", math.inf))
-        self.u_max = min(cfg.max_input, limit)
-        self.radius = loop.config.footprint_radius + cfg.extra_radius
+        self.u_max = min(cfg.max_input, float(context.input_limit))
+        self._input_of_accel = np.linalg.pinv(self.maps.acceleration_input)
+        self._free_inputs = ~np.any(self.maps.acceleration_input != 0.0, axis=0)
+        self.radius = context.footprint_radius + cfg.extra_radius
         self.counter = 0
-        self.u_last = np.zeros(self.C.shape[0])
+        self.u_last = np.zeros(self.design.system.n_inputs)
         self.failures = 0
         self.solve_times: list[float] = []
         N, h = cfg.horizon, cfg.period
@@ -88,18 +119,18 @@ class NmpcRun:
         self.ca, self.opti = ca, opti
         self.X, self.U, self.x0, self.goal, self.obstacles = X, U, x0, goal, obstacles
 
-    def step(self, t: float, x: np.ndarray, path: np.ndarray, observation: Any) -> MethodCommand:
-        y = self.C @ x
-        g_ref = carrot_point(path, y, self.cfg.lookahead, self.m1)
-        if self.counter % self.hold_steps == 0 and isinstance(observation, Scan):
+    def step(self, observation: Observation) -> SafetyCommand:
+        x = observation.x
+        g_ref = carrot_point(observation.path, observation.y, self.cfg.lookahead, self.m1)
+        if self.counter % self.hold_steps == 0 and observation.scan is not None:
             started = time.perf_counter()
-            self.u_last = self._solve(y, x, g_ref, observation)
+            self.u_last = self._solve(x, g_ref, observation.scan)
             self.solve_times.append(time.perf_counter() - started)
         self.counter += 1
-        return MethodCommand(g_ref, self.u_last.copy())
+        return SafetyCommand(g_ref, setpoint=g_ref, u_held=self.u_last.copy())
 
-    def _solve(self, y: np.ndarray, x: np.ndarray, g_ref: np.ndarray, scan: Scan) -> np.ndarray:
-        p, v = y[:2], x[[1, 3]]
+    def _solve(self, x: np.ndarray, g_ref: np.ndarray, scan: LaserScan) -> np.ndarray:
+        p, v = self.maps.position @ x, self.maps.velocity @ x
         hits = scan.hits
         far = p + 1e3
         if len(hits):
@@ -112,7 +143,6 @@ class NmpcRun:
         self.opti.set_value(self.x0, np.concatenate([p, v]))
         self.opti.set_value(self.goal, g_ref[:2])
         self.opti.set_value(self.obstacles, obs)
-        u = np.zeros(self.C.shape[0])
         try:
             sol = self.opti.solve()
             u2 = np.asarray(sol.value(self.U[:, 0])).reshape(-1)
@@ -122,9 +152,9 @@ class NmpcRun:
             # IPOPT failed (infeasible start or iteration limit): brake.
             self.failures += 1
             u2 = np.clip(-2.0 * v, -self.u_max, self.u_max)
-        u[:2] = u2
-        # θ is unconstrained: regulate it to the reference directly.
-        u[2] = -2.553 * (y[2] - g_ref[2]) - 1.9478 * x[5] if u.shape[0] > 2 else 0.0
+        u = self._input_of_accel @ u2
+        # Inputs that do not move the position (θ) follow the regulator to the carrot.
+        u[self._free_inputs] = output_regulator_input(x, g_ref, self.design)[self._free_inputs]
         return u
 
     def report(self) -> dict[str, Any]:

@@ -1,0 +1,306 @@
+"""From a validated :class:`~safetrack.config.schema.Scenario` to the library's frozen objects
+and a :class:`~safetrack.simulator.ClosedLoop`. Value ranges are checked here once, by the
+library classes themselves; their errors are reported under the scenario field."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from safetrack.config.schema import (
+    AstarPlannerConfig,
+    ControllerConfig,
+    LidarSensingConfig,
+    LtiRobotConfig,
+    OmniRobotConfig,
+    Scenario,
+    WorldConfig,
+)
+from safetrack.config.start_checks import (
+    check_free,
+    check_initial_margin,
+    check_initial_state,
+    check_path_start,
+)
+from safetrack.design import RegulatorDesign, design_output_regulator
+from safetrack.errors import InvalidParameterError, ScenarioError
+from safetrack.mapping.formats import load_world_file
+from safetrack.mapping.occupancy import GridParams
+from safetrack.planner.grid_planner import GridPlanner, GridPlannerParams
+from safetrack.planner.reference import FixedReference, validate_path
+from safetrack.plant import (
+    PAPER_GAIN,
+    PAPER_LYAPUNOV,
+    LinearPlant,
+    OmniRobotParams,
+    OmniRobotPlant,
+)
+from safetrack.plant.base import Plant
+from safetrack.safety.registry import make_layer
+from safetrack.sensor.distance import DistanceSensor, ExactDistanceSensor
+from safetrack.sensor.lidar import LidarDistanceSensor, LidarParams
+from safetrack.simulator import ClosedLoop, SimulationConfig
+from safetrack.system import LTISystem, as_matrix
+from safetrack.world import Obstacles, World
+
+
+@contextmanager
+def fields_of(section: str, renames: dict[str, str] | None = None) -> Iterator[None]:
+    """Report a library error under the scenario field: a plain field name gets the section
+    prefix, ``renames`` maps library names to scenario names. Specific error classes (map
+    format, assumption, design) keep their class."""
+    try:
+        yield
+    except InvalidParameterError as exc:
+        field = exc.field
+        for old, new in (renames or {}).items():
+            if field == old or (old.endswith(".") and field.startswith(old)):
+                field = new + field[len(old) :] if old.endswith(".") else new
+                break
+        if "." not in field and ":" not in field and " " not in field:
+            field = f"{section}.{field}"
+        cls = ScenarioError if type(exc) is InvalidParameterError else type(exc)
+        raise cls(field, exc.problem, exc.value, exc.fix) from None
+
+
+def _limit(value: float | None) -> float:
+    return math.inf if value is None else value
+
+
+def build_plant(robot: OmniRobotConfig | LtiRobotConfig) -> Plant:
+    """The plant: the omni robot (20) under (23), or the LTI system (1)."""
+    if isinstance(robot, OmniRobotConfig):
+        with fields_of("robot"):
+            nominal = OmniRobotParams(
+                robot.mass, robot.inertia, robot.wheel_distance, robot.wheel_radius
+            )
+            true = OmniRobotParams(
+                robot.mass * (1 + robot.mismatch.mass),
+                robot.inertia * (1 + robot.mismatch.inertia),
+                robot.wheel_distance,
+                robot.wheel_radius,
+            )
+            return OmniRobotPlant(true, nominal, input_limit=_limit(robot.input_limit))
+    with fields_of("robot"):
+        system = LTISystem(
+            as_matrix(robot.A, "robot.A"),
+            as_matrix(robot.B, "robot.B"),
+            as_matrix(robot.C, "robot.C"),
+        )
+        return LinearPlant(system, _limit(robot.input_limit), robot.n_constrained)
+
+
+def build_design(system: LTISystem, controller: ControllerConfig, model: str) -> RegulatorDesign:
+    """K, P, X, U, L from the controller section (see :class:`ControllerConfig`)."""
+    kwargs: dict[str, Any] = {}
+    default = "paper" if model == "omni" else None
+    K, P = controller.K or default, controller.P or default
+    if (K == "paper" or P == "paper") and model != "omni":
+        raise ScenarioError(
+            "controller.K" if K == "paper" else "controller.P",
+            "'paper' values exist only for the omni robot",
+            None,
+            "give a matrix, or 'lqr' / 'lyapunov' to design it",
+        )
+    with fields_of("controller"):
+        if K == "paper":
+            kwargs["K"] = PAPER_GAIN
+        elif isinstance(K, list):
+            kwargs["K"] = np.array(as_matrix(K, "controller.K"))
+        elif controller.lqr is not None:
+            kwargs["lqr_state_weight"] = as_matrix(controller.lqr.state_weight, "controller.lqr")
+            kwargs["lqr_input_weight"] = as_matrix(controller.lqr.input_weight, "controller.lqr")
+        if P == "paper":
+            kwargs["P"] = PAPER_LYAPUNOV
+        elif isinstance(P, list):
+            kwargs["P"] = np.array(as_matrix(P, "controller.P"))
+        elif controller.Q is not None:
+            kwargs["Q"] = np.array(as_matrix(controller.Q, "controller.Q"))
+    with fields_of("controller", {"system": "robot (A, B, C)"}):
+        return design_output_regulator(system, **kwargs)
+
+
+def build_world(world: WorldConfig, base_dir: str | None = None) -> Obstacles:
+    """The true obstacles: shapes, or the map file (shapes given too are an error)."""
+    if world.file is not None:
+        if world.circles or world.polygons:
+            raise ScenarioError(
+                "world.file", "cannot be combined with circles/polygons", None, "use one"
+            )
+        path = Path(world.file)
+        if not path.is_absolute() and base_dir is not None:
+            path = Path(base_dir) / path
+        with fields_of("world"):
+            return load_world_file(path, world.resolution)
+    with fields_of("world"):
+        return World.from_shapes(
+            circles=[(c.center, c.radius) for c in world.circles],
+            polygons=world.polygons,
+            bounds=world.bounds,
+        )
+
+
+def build_sensor(scenario: Scenario, world: Obstacles) -> DistanceSensor:
+    """Exact d_s on a known world, or the lidar and its safe distance estimate."""
+    sensing = scenario.sensing
+    footprint = scenario.robot.footprint_radius
+    if not (math.isfinite(sensing.sensing_range) and sensing.sensing_range > 0):
+        raise ScenarioError(
+            "sensing.sensing_range", "must be > 0", sensing.sensing_range, "use e.g. 25"
+        )
+    if not isinstance(sensing, LidarSensingConfig):
+        return ExactDistanceSensor(world, sensing.sensing_range, footprint)
+    with fields_of("sensing", {"lidar.max_range": "sensing.sensing_range", "lidar.": "sensing."}):
+        lidar = LidarParams(
+            n_beams=sensing.n_beams,
+            fov=math.radians(sensing.fov_deg),
+            angle_min=math.radians(sensing.angle_min_deg),
+            max_range=sensing.sensing_range,
+            noise_std=sensing.noise_std,
+            dropout=sensing.dropout,
+            seed=sensing.seed,
+        )
+        return LidarDistanceSensor(
+            world,
+            lidar,
+            footprint,
+            sensing.margin,
+            sensing.gap_margin,
+            sensing.trusted_range,
+            sensing.noise_k,
+        )
+
+
+def build_reference(
+    scenario: Scenario, start: np.ndarray, m: int, m1: int, world: Obstacles, margin: float
+) -> FixedReference | GridPlanner:
+    """The fixed path, or the planner; ``margin`` is what the sensor subtracts from distances."""
+    planner = scenario.planner
+    if not isinstance(planner, AstarPlannerConfig):
+        if scenario.path is None:
+            raise ScenarioError(
+                "path",
+                "is required with planner type 'fixed'",
+                None,
+                "give the reference path, or set planner.type: astar and a goal",
+            )
+        with fields_of("path"):
+            path = validate_path(scenario.path, m)
+        check_path_start(path, start)
+        if scenario.goal is not None and np.linalg.norm(path[-1] - scenario.goal) > 1e-9:
+            raise ScenarioError("goal", "must be the last waypoint of path", scenario.goal, "")
+        return FixedReference(path)
+    if scenario.goal is None:
+        if scenario.path is None:
+            raise ScenarioError("goal", "is required with planner type 'astar'", None, "add it")
+        goal = np.array(scenario.path[-1], dtype=float)
+    else:
+        goal = np.array(scenario.goal, dtype=float)
+    if goal.shape != (m,) or not np.all(np.isfinite(goal)):
+        raise ScenarioError("goal", f"must have {m} finite coordinates", scenario.goal, "")
+    mapping = scenario.mapping
+    bounds = mapping.bounds or _padded_bounds(world.bounds, start, goal)
+    with fields_of("planner"):
+        # Cell centres within the sensor's margin (footprint included) of a hit are impassable
+        # (a hit lies anywhere in its cell: add half a cell diagonal); the paper's inflation is
+        # the soft zone beyond that.
+        lethal = margin + mapping.resolution * math.sqrt(0.5)
+        grid = GridParams(
+            mapping.resolution, lethal + mapping.inflation, lethal, mapping.clear_free
+        )
+        params = GridPlannerParams(
+            planner.replan_period, planner.backend, planner.inflation_cost, planner.smooth
+        )
+    return GridPlanner(goal, bounds, grid, params, m1)
+
+
+def _padded_bounds(
+    bounds: tuple[float, float, float, float], start: np.ndarray, goal: np.ndarray
+) -> tuple[float, float, float, float]:
+    xmin = min(bounds[0], start[0], goal[0]) - 2.0
+    ymin = min(bounds[1], start[1], goal[1]) - 2.0
+    xmax = max(bounds[2], start[0], goal[0]) + 2.0
+    ymax = max(bounds[3], start[1], goal[1]) + 2.0
+    return (xmin, ymin, xmax, ymax)
+
+
+def build_simulation_config(scenario: Scenario) -> SimulationConfig:
+    sim = scenario.simulation
+    with fields_of("simulation"):
+        return SimulationConfig(
+            dt=sim.dt,
+            t_max=sim.t_max,
+            substeps=sim.substeps,
+            goal_tolerance=sim.goal_tolerance,
+            footprint_radius=scenario.robot.footprint_radius,
+            stop_on_collision=sim.stop_on_collision,
+            control_delay_steps=sim.control_delay_steps,
+            scan_record_period=sim.scan_record_period,
+        )
+
+
+def build(
+    scenario: Scenario, world: Obstacles | None = None, method: str | None = None
+) -> tuple[ClosedLoop, np.ndarray]:
+    """The closed loop and initial state of a scenario; see :func:`build_loop`. Errors name
+    the scenario's source (e.g. its file) before the field."""
+    try:
+        return build_loop(scenario, world, method)
+    except InvalidParameterError as exc:
+        source = scenario.source
+        if not source or exc.field.startswith(("--", f"{source}:")):
+            raise
+        raise type(exc)(f"{source}: {exc.field}", exc.problem, exc.value, exc.fix) from None
+
+
+def build_loop(
+    scenario: Scenario, world: Obstacles | None = None, method: str | None = None
+) -> tuple[ClosedLoop, np.ndarray]:
+    """The closed loop and initial state x0 = X·start (at rest at the start output).
+
+    ``world`` replaces the scenario's own world section (e.g. a generated one); ``method``
+    replaces the scenario's safety layer by a registered one with its default parameters.
+    Checks the start conditions of eq. (17) (:mod:`safetrack.config.start_checks`).
+    """
+    plant = build_plant(scenario.robot)
+    system = plant.model
+    design = build_design(system, scenario.controller, scenario.robot.model)
+    m, m1 = system.n_outputs, plant.maps.n_constrained
+    if m1 != 2:
+        raise ScenarioError(
+            "robot.n_constrained",
+            "obstacle worlds are planar: must be 2",
+            m1,
+            "order the outputs so that the first two are the position",
+        )
+    start = np.array(scenario.start, dtype=float)
+    if start.shape != (m,) or not np.all(np.isfinite(start)):
+        raise ScenarioError("start", f"must have {m} finite coordinates", scenario.start, "")
+    if world is None:
+        world = build_world(scenario.world, scenario.base_dir)
+    if method is None or method == scenario.safety.method:
+        safety = make_layer(scenario.safety.method, scenario.safety.params)
+    else:
+        safety = make_layer(method, {}, field="--method")
+    sensor = build_sensor(scenario, world)
+    reference = build_reference(scenario, start, m, m1, world, sensor.nominal_margin)
+    footprint = scenario.robot.footprint_radius
+    check_free(world, start, footprint, m1, "start")
+    check_free(world, reference.goal, footprint, m1, "goal")
+    config = build_simulation_config(scenario)
+    x0 = design.X @ start
+    if scenario.initial_state is not None:
+        x0 = np.array(scenario.initial_state, dtype=float)
+        check_initial_state(x0, start, design)
+    check_initial_margin(sensor, design, x0, start, m1)
+    loop = ClosedLoop(plant, design, safety, sensor, reference, config, world)
+    validate = getattr(safety, "validate", None)
+    if validate is not None:
+        with fields_of("safety"):
+            validate(loop.layer_context())
+    return loop, x0

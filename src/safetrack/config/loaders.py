@@ -1,0 +1,107 @@
+"""Reading scenarios: YAML files, the built-in scenarios, and pydantic's errors turned into one
+line naming the field, the value and the fix."""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import ValidationError
+
+from safetrack.config.schema import MOVED_KEYS, Scenario
+from safetrack.errors import ScenarioError
+
+#: Sections whose discriminated union puts the variant's tag into error locations.
+_UNION_SECTIONS = {
+    "robot": {"omni", "lti"},
+    "sensing": {"exact", "lidar"},
+    "planner": {"fixed", "astar"},
+}
+
+
+def _location(loc: tuple[Any, ...]) -> str:
+    parts = [str(p) for p in loc]
+    if len(parts) >= 2 and parts[1] in _UNION_SECTIONS.get(parts[0], ()):
+        del parts[1]
+    return ".".join(parts) or "scenario"
+
+
+def format_validation_error(exc: ValidationError, source: str) -> ScenarioError:
+    """The first error of a pydantic validation as a one-line :class:`ScenarioError`."""
+    err = exc.errors()[0]
+    loc = _location(err["loc"])
+    msg = err["msg"].removeprefix("Value error, ")
+    if err["type"] == "extra_forbidden":
+        hint = MOVED_KEYS.get(loc, "remove it or check its spelling")
+        return ScenarioError(f"{source}: {loc}", "unknown key", None, hint)
+    if err["type"] == "missing":
+        return ScenarioError(f"{source}: {loc}", "is required", None, "add it")
+    if err["type"] == "union_tag_invalid":
+        key = "model" if loc == "robot" else "type"
+        expected = err.get("ctx", {}).get("expected_tags", "")
+        return ScenarioError(
+            f"{source}: {loc}.{key}",
+            f"unknown {key} {err['ctx']['tag']!r}",
+            None,
+            f"choose one of {expected}",
+        )
+    return ScenarioError(f"{source}: {loc}", msg, err.get("input"), "")
+
+
+def parse_scenario(data: Any, source: str = "scenario") -> Scenario:
+    """Validate a mapping (e.g. loaded YAML) as a :class:`Scenario`."""
+    if not isinstance(data, dict):
+        raise ScenarioError(source, "must be a mapping of keys to values", type(data).__name__, "")
+    if "source" not in data:
+        data = {**data, "source": source}
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise format_validation_error(exc, source) from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise ScenarioError(str(p), "file not found", None, "check the path") from None
+    except OSError as exc:
+        raise ScenarioError(str(p), f"cannot be read ({exc.strerror})", None, "") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or "malformed YAML"
+        raise ScenarioError(str(p), f"malformed YAML{where}: {problem}", None, "") from None
+    if isinstance(data, dict) and "base_dir" not in data:
+        data = {**data, "base_dir": str(p.resolve().parent)}
+    return parse_scenario(data, p.name)
+
+
+def builtin_scenarios() -> dict[str, str]:
+    """Names and one-line descriptions of the scenarios shipped with safetrack."""
+    out = {}
+    for entry in sorted(resources.files("safetrack.scenarios").iterdir(), key=lambda e: e.name):
+        if entry.name.endswith(".yaml"):
+            data = yaml.safe_load(entry.read_text())
+            out[entry.name.removesuffix(".yaml")] = str(data.get("description", ""))
+    return out
+
+
+def load_builtin(name: str) -> Scenario:
+    """A built-in scenario by name (see :func:`builtin_scenarios`)."""
+    names = builtin_scenarios()
+    if name not in names:
+        raise ScenarioError(
+            "--scenario",
+            f"no built-in scenario named {name!r}",
+            None,
+            f"choose one of: {', '.join(names)}",
+        )
+    text = resources.files("safetrack.scenarios").joinpath(f"{name}.yaml").read_text()
+    return parse_scenario(yaml.safe_load(text), name)

@@ -1,0 +1,224 @@
+"""The scenario schema (pydantic, at the configuration edge): one section per block of Fig. 1,
+discriminated unions per robot model, sensor and planner, one name per quantity.
+
+The schema checks structure and types (unknown keys, wrong types, a missing ``start``); value
+ranges are checked once, by the library's frozen parameter classes that
+:mod:`safetrack.config.build` makes from it. The safety layer's parameters are checked by the
+layer registry (:func:`safetrack.safety.make_layer`), so a registered plug-in is configurable
+here with no change to this file.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
+
+Matrix = list[list[float]]
+
+
+def _tagged(key: str, default: str) -> Discriminator:
+    """A discriminator on ``key`` that takes ``default`` when the key is left out."""
+
+    def tag(value: Any) -> str:
+        if isinstance(value, dict):
+            return str(value.get(key, default))
+        return str(getattr(value, key, default))
+
+    return Discriminator(tag)
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class MismatchConfig(_Strict):
+    """Relative error of the controller's model: the true mass is (1 + mass)·mass, etc."""
+
+    mass: float = Field(0.0, gt=-1)
+    inertia: float = Field(0.0, gt=-1)
+
+
+class OmniRobotConfig(_Strict):
+    """The paper's omnidirectional robot (§6). ``input_limit`` saturates each component of the
+    commanded acceleration u [m/s², rad/s²]; left out, none."""
+
+    model: Literal["omni"] = "omni"
+    mass: float = 10.0
+    inertia: float = 0.2
+    wheel_distance: float = 0.2
+    wheel_radius: float = 0.05
+    footprint_radius: float = 0.0
+    input_limit: float | None = None
+    mismatch: MismatchConfig = MismatchConfig()
+
+
+class LtiRobotConfig(_Strict):
+    """Any LTI system (1) given by A, B, C; the first ``n_constrained`` outputs are the
+    position the obstacles constrain (Remark 2)."""
+
+    model: Literal["lti"]
+    A: Matrix
+    B: Matrix
+    C: Matrix
+    n_constrained: int = 2
+    footprint_radius: float = 0.0
+    input_limit: float | None = None
+
+
+RobotConfig = Annotated[
+    Annotated[OmniRobotConfig, Tag("omni")] | Annotated[LtiRobotConfig, Tag("lti")],
+    _tagged("model", "omni"),
+]
+
+
+class LqrConfig(_Strict):
+    state_weight: Matrix
+    input_weight: Matrix
+
+
+class ControllerConfig(_Strict):
+    """K and P: "paper" (§6, omni only), explicit matrices, or designed (LQR / Lyapunov from Q).
+
+    Left out, they are "paper" for the omni robot and designed for an LTI model.
+    """
+
+    K: Literal["paper", "lqr"] | Matrix | None = None
+    P: Literal["paper", "lyapunov"] | Matrix | None = None
+    Q: Matrix | None = None
+    lqr: LqrConfig | None = None
+
+
+class SafetyConfig(BaseModel):
+    """The safety layer: ``method`` names a registered layer (``pbf``, the paper's governor, by
+    default); the other keys are that layer's parameters (for ``pbf``: l, k_g,
+    sampled_data_guard, carry_distance, saturation_aware)."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    method: str = "pbf"
+
+    @property
+    def params(self) -> dict[str, Any]:
+        return dict(self.model_extra or {})
+
+
+class CircleConfig(_Strict):
+    center: tuple[float, float]
+    radius: float = Field(gt=0)
+
+
+class WorldConfig(_Strict):
+    """Obstacles as shapes, or a map ``file`` (ROS map YAML, MovingAI .map, BARN .world, shapes
+    YAML), relative to the scenario file. ``resolution`` is for MovingAI grids [m/cell]."""
+
+    circles: list[CircleConfig] = []
+    polygons: list[list[tuple[float, float]]] = []
+    bounds: tuple[float, float, float, float] | None = None
+    file: str | None = None
+    resolution: float | None = Field(None, gt=0)
+
+
+class ExactSensingConfig(_Strict):
+    """The true distance d_s of eq. (2) (a known world), truncated at ``sensing_range`` β."""
+
+    type: Literal["exact"] = "exact"
+    sensing_range: float = 25.0
+
+
+class LidarSensingConfig(_Strict):
+    """A simulated 2-D lidar at y with range β = ``sensing_range`` (an unknown world)."""
+
+    type: Literal["lidar"]
+    sensing_range: float = 25.0
+    n_beams: int = 360
+    fov_deg: float = 360.0
+    angle_min_deg: float = 0.0
+    noise_std: float = 0.0
+    dropout: float = 0.0
+    seed: int = 0
+    margin: float = 0.0
+    gap_margin: bool = False
+    trusted_range: float | None = None
+    noise_k: float = 0.0
+
+
+SensingConfig = Annotated[
+    Annotated[ExactSensingConfig, Tag("exact")] | Annotated[LidarSensingConfig, Tag("lidar")],
+    _tagged("type", "exact"),
+]
+
+
+class MappingConfig(_Strict):
+    resolution: float = 0.5
+    inflation: float = 0.5
+    clear_free: bool = False
+    bounds: tuple[float, float, float, float] | None = None
+
+
+class FixedPlannerConfig(_Strict):
+    """Follow the scenario's ``path``."""
+
+    type: Literal["fixed"] = "fixed"
+
+
+class AstarPlannerConfig(_Strict):
+    """Replan on the occupancy grid to ``goal`` by A*."""
+
+    type: Literal["astar"]
+    replan_period: float = 1.0
+    backend: Literal["numba", "pyastar2d"] = "numba"
+    inflation_cost: float = 10.0
+    smooth: bool = True
+
+
+PlannerConfig = Annotated[
+    Annotated[FixedPlannerConfig, Tag("fixed")] | Annotated[AstarPlannerConfig, Tag("astar")],
+    _tagged("type", "fixed"),
+]
+
+
+class SimulationSettings(_Strict):
+    """Timing of a run (checked by :class:`~safetrack.simulator.SimulationConfig`); the figure's
+    snapshot time."""
+
+    dt: float = 0.01
+    t_max: float = 120.0
+    substeps: int = 4
+    goal_tolerance: float = 0.1
+    snapshot_time: float | None = None
+    stop_on_collision: bool = False
+    control_delay_steps: int = 0
+    scan_record_period: float = 0.1
+
+
+class Scenario(_Strict):
+    """A whole experiment: robot, controller, safety layer, sensing, map, planner, world,
+    start, reference and timing."""
+
+    name: str = "scenario"
+    description: str = ""
+    robot: RobotConfig = OmniRobotConfig()
+    controller: ControllerConfig = ControllerConfig()
+    safety: SafetyConfig = SafetyConfig()
+    world: WorldConfig = WorldConfig()
+    sensing: SensingConfig = ExactSensingConfig()
+    mapping: MappingConfig = MappingConfig()
+    planner: PlannerConfig = FixedPlannerConfig()
+    start: list[float]
+    initial_state: list[float] | None = None
+    path: list[list[float]] | None = None
+    goal: list[float] | None = None
+    simulation: SimulationSettings = SimulationSettings()
+    #: Folder that relative file names in the scenario are resolved against.
+    base_dir: str | None = Field(None, exclude=True)
+    #: Where the scenario came from (a file name), to prefix error messages.
+    source: str | None = Field(None, exclude=True)
+
+
+#: Keys of earlier scenario files and where their quantity lives now.
+MOVED_KEYS = {
+    "governor": "the governor's parameters are under safety: {method: pbf, l, k_g, …}",
+    "robot.max_acceleration": "use robot.input_limit",
+    "governor.beta": "the sensing range β is sensing.sensing_range",
+}

@@ -1,0 +1,72 @@
+"""The start conditions of Theorem 2, eq. (17), checked before a run: the start and the goal
+are collision-free, the path starts at the start (r(0) = y(t0)), and ΔE(x0, g0) > 0."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from safetrack.barrier import constrained_coordinates, lyapunov_value, parameterized_barrier
+from safetrack.design import RegulatorDesign
+from safetrack.errors import ScenarioError
+from safetrack.sensor.distance import DistanceSensor
+from safetrack.world import Obstacles
+
+
+def check_free(world: Obstacles, point: np.ndarray, footprint: float, m1: int, field: str) -> None:
+    """``point`` (start or goal) is in free space with the footprint."""
+    if world.is_empty:
+        return
+    clearance = float(world.clearance(constrained_coordinates(point, m1), footprint))
+    if clearance <= 0:
+        where = "is in collision" if field == "start" else "is inside an obstacle"
+        raise ScenarioError(
+            field,
+            f"{where} (clearance {clearance:.3g} m)",
+            np.asarray(point).tolist(),
+            f"move the {field} into free space",
+        )
+
+
+def check_path_start(path: np.ndarray, start: np.ndarray) -> None:
+    """Problem 1: r(0) = y(t0)."""
+    if np.linalg.norm(path[0] - start) > 1e-9:
+        raise ScenarioError(
+            "path",
+            f"must start at the start {start.tolist()} (Problem 1: r(0) = y(t0))",
+            path[0].tolist(),
+            "make the first waypoint equal to start",
+        )
+
+
+def check_initial_state(x0: np.ndarray, start: np.ndarray, design: RegulatorDesign) -> None:
+    """x0 has the right size and output C·x0 = start (eq. 17: g0 = y(t0))."""
+    system = design.system
+    if x0.shape != (system.n_states,):
+        raise ScenarioError(
+            "initial_state", f"must have {system.n_states} entries", x0.tolist(), ""
+        )
+    if np.linalg.norm(system.C @ x0 - start) > 1e-9:
+        raise ScenarioError(
+            "initial_state",
+            f"has output Cx0 = {(system.C @ x0).tolist()}, not the start",
+            None,
+            "make C·initial_state equal start (eq. 17: g0 = y(t0))",
+        )
+
+
+def check_initial_margin(
+    sensor: DistanceSensor, design: RegulatorDesign, x0: np.ndarray, start: np.ndarray, m1: int
+) -> float:
+    """ΔE(x0, g0) > 0 with g0 = start, measured as the run will measure it; returns ΔE."""
+    position = constrained_coordinates(start, m1)
+    d0 = sensor.distance(sensor.sense(position, 0), position)
+    V0 = lyapunov_value(x0, start, design.X, design.P)
+    de0 = float(parameterized_barrier(d0, V0, design.lipschitz))
+    if not de0 > 0:
+        raise ScenarioError(
+            "initial_state",
+            f"ΔE(x0, g0) = {de0:.3g} must be > 0 (eq. 17)",
+            None,
+            "start slower or further from obstacles",
+        )
+    return de0

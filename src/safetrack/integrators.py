@@ -1,0 +1,141 @@
+"""Period integrators: advance plant + regulator (5) + set-point flow (12) over one control
+period with ḡ held, as the simulator's sampled closed loop (16) needs.
+
+Within a period the regulator acts as continuous state feedback on the set point
+g(τ) = ḡ + (g - ḡ)e^{-k_g τ} (eq. 12 in closed form, :func:`~safetrack.governor.governor_flow`),
+or a held input replaces it (a sampled controller or a control delay). Three integrators, the
+choice made by :func:`period_integrator`: the exact matrix exponential for an unsaturated LTI
+plant, compiled RK4 for a plant with :meth:`~safetrack.plant.base.Plant.compiled_dynamics`, and
+plain RK4 for any other plant.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import scipy.linalg as sla
+
+from safetrack.design import RegulatorDesign
+from safetrack.governor import governor_flow
+from safetrack.plant.base import LinearPlant, Plant
+from safetrack.regulator import output_regulator_input
+
+#: (x, g, ḡ, u_held or None) -> (x and g after one period, outputs (substeps, m) at sub-step
+#: ends). With ``u_held`` the input is that constant over the period instead of the law (5).
+PeriodIntegrator = Callable[
+    [np.ndarray, np.ndarray, np.ndarray, np.ndarray | None],
+    tuple[np.ndarray, np.ndarray, np.ndarray],
+]
+
+
+def period_integrator(
+    plant: Plant, design: RegulatorDesign, k_g: float, dt: float, substeps: int
+) -> PeriodIntegrator:
+    """The best integrator for ``plant``: exact, compiled RK4, or RK4."""
+    if isinstance(plant, LinearPlant) and plant.linear_exact:
+        return exact_linear_period_integrator(design, k_g, dt, substeps)
+    compiled = plant.compiled_dynamics()
+    if compiled is not None:
+        return compiled_rk4_period_integrator(compiled, design, k_g, dt, substeps)
+    return rk4_period_integrator(plant, design, k_g, dt, substeps)
+
+
+def rk4_period_integrator(
+    plant: Plant, design: RegulatorDesign, k_g: float, dt: float, substeps: int
+) -> PeriodIntegrator:
+    """Classical RK4 on x with ``substeps`` steps per period; g follows (12) in closed form."""
+    h = dt / substeps
+    C = design.system.C
+
+    def step(
+        x: np.ndarray, g: np.ndarray, g_bar: np.ndarray, u_held: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        def f(state: np.ndarray, tau: float) -> np.ndarray:
+            if u_held is not None:
+                return plant.derivative(state, u_held)
+            g_tau = governor_flow(g, g_bar, k_g, tau)
+            return plant.derivative(state, output_regulator_input(state, g_tau, design))
+
+        outputs = np.empty((substeps, C.shape[0]))
+        for i in range(substeps):
+            tau = i * h
+            k1 = f(x, tau)
+            k2 = f(x + 0.5 * h * k1, tau + 0.5 * h)
+            k3 = f(x + 0.5 * h * k2, tau + 0.5 * h)
+            k4 = f(x + h * k3, tau + h)
+            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            outputs[i] = C @ x
+        return x, governor_flow(g, g_bar, k_g, dt), outputs
+
+    return step
+
+
+def compiled_rk4_period_integrator(
+    compiled: tuple[Callable[..., np.ndarray], np.ndarray],
+    design: RegulatorDesign,
+    k_g: float,
+    dt: float,
+    substeps: int,
+) -> PeriodIntegrator:
+    """RK4 as :func:`rk4_period_integrator`, in one compiled call per period.
+
+    ``compiled`` is the plant's compiled period function (e.g.
+    :func:`safetrack.plant.omni.omni_period`) and parameters. The set point at the RK4 nodes
+    τ = 0, h/2, h, … is (12) in closed form, its factors e^{-k_g τ} tabulated once.
+    """
+    period, params = compiled
+    K = np.ascontiguousarray(design.K)
+    F = np.ascontiguousarray(design.feedforward)
+    C = np.ascontiguousarray(design.system.C)
+    h = dt / substeps
+    decay = np.exp(-k_g * h * 0.5 * np.arange(2 * substeps + 1))
+    no_hold = np.zeros(K.shape[0])
+
+    def step(
+        x: np.ndarray, g: np.ndarray, g_bar: np.ndarray, u_held: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        held = u_held is not None
+        u = no_hold if u_held is None else np.asarray(u_held, dtype=float)
+        return period(params, x, g, g_bar, K, F, C, h, substeps, decay, held, u)
+
+    return step
+
+
+def exact_linear_period_integrator(
+    design: RegulatorDesign, k_g: float, dt: float, substeps: int
+) -> PeriodIntegrator:
+    """Exact flow of (16) for an LTI plant: (x, g, ḡ) evolve linearly, so one matrix
+    exponential per sub-step length, computed once, advances them without error."""
+    sys = design.system
+    n, m = sys.n_states, sys.n_outputs
+    M = np.zeros((n + 2 * m, n + 2 * m))
+    M[:n, :n] = design.closed_loop
+    M[:n, n : n + m] = sys.B @ design.feedforward
+    M[n : n + m, n : n + m] = -k_g * np.eye(m)
+    M[n : n + m, n + m :] = k_g * np.eye(m)
+    phi = sla.expm(M * (dt / substeps))[: n + m]
+    C = sys.C
+
+    def step(
+        x: np.ndarray, g: np.ndarray, g_bar: np.ndarray, u_held: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if u_held is not None:
+            raise ValueError("the exact LTI integrator has no input hold; use RK4")
+        z = np.concatenate([x, g, g_bar])
+        outputs = np.empty((substeps, m))
+        for i in range(substeps):
+            z = np.concatenate([phi @ z, g_bar])
+            outputs[i] = C @ z[:n]
+        return z[:n], z[n : n + m], outputs
+
+    return step
+
+
+__all__ = [
+    "PeriodIntegrator",
+    "compiled_rk4_period_integrator",
+    "exact_linear_period_integrator",
+    "period_integrator",
+    "rk4_period_integrator",
+]

@@ -1,0 +1,38 @@
+"""Safety layers: the block between the reference and the output regulator (Fig. 1's governor).
+
+All layers follow one protocol (:mod:`safetrack.safety.base`) and one registry
+(:mod:`safetrack.safety.registry`): ``pbf`` (the paper's governor), ``unguarded`` (carrot
+tracking, no guarantee), ``cbf-qp`` (a CBF-QP filter on the lidar hits) and ``nmpc`` (CasADi +
+IPOPT, optional extra ``mpc``).
+"""
+
+# pbf first: the registry lists layers in registration order, the paper's governor leading.
+from safetrack.safety.pbf import PbfGovernor  # isort: skip
+from safetrack.safety.base import (
+    LayerContext,
+    Observation,
+    SafetyCommand,
+    SafetyLayer,
+    SafetyRun,
+)
+from safetrack.safety.cbf_qp import CbfQpFilter
+from safetrack.safety.nmpc import NmpcController
+from safetrack.safety.registry import layer_class, layer_names, make_layer, register_layer
+from safetrack.safety.unguarded import UnguardedTracking, carrot_point
+
+__all__ = [
+    "CbfQpFilter",
+    "LayerContext",
+    "NmpcController",
+    "Observation",
+    "PbfGovernor",
+    "SafetyCommand",
+    "SafetyLayer",
+    "SafetyRun",
+    "UnguardedTracking",
+    "carrot_point",
+    "layer_class",
+    "layer_names",
+    "make_layer",
+    "register_layer",
+]

@@ -1,0 +1,89 @@
+"""The safety-layer protocol: what a layer sees each control period and what it answers.
+
+A layer is a frozen description (its parameters) whose :meth:`SafetyLayer.begin` makes the
+per-run object holding its memory (Drake's System / Context split). Each period the simulator
+(or a ROS node, or a Gymnasium environment) hands the run an :class:`Observation` and applies
+the :class:`SafetyCommand` it returns.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Protocol
+
+import numpy as np
+
+from safetrack.design import RegulatorDesign
+from safetrack.governor import Status
+from safetrack.plant.base import OutputMaps
+from safetrack.sensor.distance import DistanceSensor
+from safetrack.sensor.scan import LaserScan
+
+
+@dataclass(frozen=True, eq=False)
+class Observation:
+    """What a layer sees at sample ``step`` (time ``t``): the state x of the LTI model, its
+    output y = Cx, the regulator's set point g (the governor state), the reference path r in
+    force (N, m) and its goal, and the scan (None for a known world)."""
+
+    t: float
+    step: int
+    x: np.ndarray
+    y: np.ndarray
+    g: np.ndarray
+    path: np.ndarray
+    goal: np.ndarray
+    scan: LaserScan | None
+
+
+@dataclass(frozen=True, eq=False)
+class SafetyCommand:
+    """A layer's answer for one control period.
+
+    ``g_bar``: the governor input ḡ, held over the period; the set point follows eq. (12).
+    ``setpoint``: if given, the set point jumps to it now (layers that choose the set point
+    directly pass it as ``g_bar`` too, so it stays put). ``u_held``: an input held over the
+    period instead of the regulator (5) (a sampled controller). ``record``: values for the run
+    record (the PBF terms ``sigma, delta_e, distance, lyapunov, radius`` or layer-specific keys).
+    """
+
+    g_bar: np.ndarray
+    setpoint: np.ndarray | None = None
+    u_held: np.ndarray | None = None
+    status: Status = Status.TRACKING
+    record: Mapping[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class LayerContext:
+    """What a layer may know of the loop it runs in, given once at :meth:`SafetyLayer.begin`:
+    the regulator design (K, X, U, P, L), the plant's output maps and input limit, the distance
+    estimator, the control period and the robot's footprint radius."""
+
+    design: RegulatorDesign
+    maps: OutputMaps
+    input_limit: float
+    sensor: DistanceSensor
+    dt: float
+    footprint_radius: float = 0.0
+
+
+class SafetyRun(Protocol):
+    """One run of a layer: its state between periods."""
+
+    def step(self, observation: Observation) -> SafetyCommand: ...
+
+    def report(self) -> dict[str, Any]: ...
+
+
+class SafetyLayer(Protocol):
+    """A safety layer: frozen parameters, a registered ``name``, and the rate k_g at which the
+    set point follows ḡ (eq. 12; irrelevant for layers that set it directly)."""
+
+    name: ClassVar[str]
+
+    @property
+    def governor_gain(self) -> float: ...
+
+    def begin(self, context: LayerContext) -> SafetyRun: ...

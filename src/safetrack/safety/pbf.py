@@ -1,0 +1,239 @@
+"""The paper's reference governor as a safety layer (``pbf``): the PBF (10), the local safe zone
+(14), the local projected goal (15) and the governor (12), with the sampled-data guard and the
+carried distance certificate that make the sampled loop keep ΔE >= 0.
+
+Its state is the distance certificate carried from sample to sample. With a lidar, one step —
+distance from the scan, V (8), PBF, local projected goal, guard — is one compiled call.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numba
+import numpy as np
+
+from safetrack.barrier import _lyapunov_single, constrained_coordinates, lyapunov_value
+from safetrack.design import saturation_distance_cap
+from safetrack.errors import InvalidParameterError
+from safetrack.governor import (
+    GovernorParams,
+    Status,
+    _decision_kernel,
+    carried_distance,
+    governor_decision,
+    path_arc_lengths,
+)
+from safetrack.safety.base import LayerContext, Observation, SafetyCommand
+from safetrack.safety.registry import register_layer
+from safetrack.sensor.lidar import LidarDistanceSensor, scan_distance_kernel
+
+_STATUS = (Status.TRACKING, Status.HOLDING)
+
+
+@register_layer
+@dataclass(frozen=True)
+class PbfGovernor(GovernorParams):
+    """The paper's governor (§5): l, k_g of (14), (12); the sampled-data guard; the carried
+    distance certificate; ``saturation_aware`` caps the distance at L√V_max so the regulator
+    never reaches the plant's input limit (:func:`~safetrack.design.saturation_distance_cap`).
+    """
+
+    saturation_aware: bool = False
+    name: ClassVar[str] = "pbf"
+
+    @property
+    def governor_gain(self) -> float:
+        return self.k_g
+
+    def validate(self, context: LayerContext) -> None:
+        """Refuse a loop this governor cannot certify (checked when a scenario is built)."""
+        self.distance_cap_in(context)
+
+    def distance_cap_in(self, context: LayerContext) -> float:
+        """The distance cap in force: ``distance_cap``, and L√V_max when saturation-aware."""
+        cap = self.distance_cap
+        if self.saturation_aware:
+            if math.isinf(context.input_limit):
+                raise InvalidParameterError(
+                    "safety.saturation_aware",
+                    "needs an input limit on the robot",
+                    None,
+                    "set robot.input_limit",
+                )
+            cap = min(cap, saturation_distance_cap(context.design, context.input_limit))
+        return cap
+
+    def begin(self, context: LayerContext) -> PbfRun:
+        return PbfRun(self, context)
+
+
+class PbfRun:
+    """One run of the governor: its carried certificate and the path's arc lengths."""
+
+    def __init__(self, params: PbfGovernor, context: LayerContext) -> None:
+        cap = params.distance_cap_in(context)
+        self.params = params
+        self.context = context
+        self.design = context.design
+        self.m1 = context.maps.n_constrained
+        self.cap = cap
+        d = self.design
+        self._constants = np.array(
+            [
+                d.lipschitz,
+                d.x_gain,
+                params.l,
+                params.k_g,
+                context.dt,
+                float(params.sampled_data_guard),
+                float(params.carry_distance),
+                cap,
+            ]
+        )
+        # [has previous, previous distance, previous governor position…]: updated in place.
+        self._memory = np.zeros(2 + self.m1)
+        self._path: np.ndarray | None = None
+        self._arc = np.zeros(0)
+        sensor = context.sensor
+        self._compiled = isinstance(sensor, LidarDistanceSensor) and self.m1 == 2
+        self._sensor_constants = sensor.estimator_constants if self._compiled else None
+
+    def _arc_lengths(self, path: np.ndarray) -> np.ndarray:
+        if path is not self._path:
+            self._path, self._arc = path, path_arc_lengths(path)
+        return self._arc
+
+    def step(self, observation: Observation) -> SafetyCommand:
+        path = observation.path
+        arc = self._arc_lengths(path)
+        g = observation.g
+        scan = observation.scan
+        if self._compiled and scan is not None:
+            d = self.design
+            g_bar, sigma, delta_e, radius, code, distance, V = _pbf_scan_step(
+                scan.origin,
+                scan.angles,
+                scan.directions,
+                scan.ranges,
+                scan.valid,
+                scan.max_range,
+                scan.full_circle,
+                self._sensor_constants,
+                observation.x,
+                g,
+                d.X,
+                d.P,
+                path,
+                arc,
+                self._constants,
+                self._memory,
+            )
+        else:
+            g_bar, sigma, delta_e, radius, code, distance, V = self._python_step(observation, arc)
+        return SafetyCommand(
+            g_bar,
+            status=_STATUS[code],
+            record={
+                "sigma": sigma,
+                "delta_e": delta_e,
+                "distance": distance,
+                "lyapunov": V,
+                "radius": radius,
+            },
+        )
+
+    def _python_step(
+        self, observation: Observation, arc: np.ndarray
+    ) -> tuple[np.ndarray, float, float, float, int, float, float]:
+        """The same step for any distance sensor (e.g. the exact distance of a known world)."""
+        g = observation.g
+        position = constrained_coordinates(g, self.m1)
+        distance = self.context.sensor.distance(observation.scan, position)
+        memory = self._memory
+        if self.params.carry_distance and memory[0]:
+            step = position - memory[2:]
+            distance = carried_distance(distance, memory[1], math.sqrt(float(step @ step)))
+        distance = min(distance, self.cap)
+        memory[0], memory[1], memory[2:] = 1.0, distance, position
+        V = float(lyapunov_value(observation.x, g, self.design.X, self.design.P))
+        decision = governor_decision(
+            observation.path,
+            g,
+            distance,
+            V,
+            self.design.lipschitz,
+            self.design.x_gain,
+            self.params,
+            self.context.dt,
+            arc,
+        )
+        code = 0 if decision.status == Status.TRACKING else 1
+        return (
+            decision.g_bar,
+            decision.sigma,
+            decision.delta_e,
+            decision.radius,
+            code,
+            distance,
+            V,
+        )
+
+    def report(self) -> dict[str, Any]:
+        return {}
+
+
+_carried_jit = numba.njit(cache=True)(carried_distance)
+
+
+@numba.njit(cache=True)
+def _pbf_scan_step(
+    origin: np.ndarray,
+    angles: np.ndarray,
+    dirs: np.ndarray,
+    ranges: np.ndarray,
+    valid: np.ndarray,
+    max_range: float,
+    full_circle: bool,
+    sensor_constants: np.ndarray,
+    x: np.ndarray,
+    g: np.ndarray,
+    X: np.ndarray,
+    P: np.ndarray,
+    path: np.ndarray,
+    arc: np.ndarray,
+    constants: np.ndarray,
+    memory: np.ndarray,
+) -> tuple[np.ndarray, float, float, float, int, float, float]:
+    """Distance from the scan, carried certificate, cap, V (8), then the governor decision
+    (PBF (10), zone (14), goal (15), guard) — the compiled functions of each module, composed."""
+    position = g[:2]
+    distance = scan_distance_kernel(
+        origin, angles, dirs, ranges, valid, max_range, full_circle, position, sensor_constants
+    )
+    if constants[6] != 0.0 and memory[0] != 0.0:
+        # np.dot as in the Python step (BLAS), so both give the same bits.
+        step = position - memory[2:4]
+        distance = _carried_jit(distance, memory[1], math.sqrt(np.dot(step, step)))
+    distance = min(distance, constants[7])
+    memory[0] = 1.0
+    memory[1] = distance
+    memory[2] = position[0]
+    memory[3] = position[1]
+    V = _lyapunov_single(x, g, X, P)
+    g_bar, sigma, delta_e, radius, code = _decision_kernel(
+        path,
+        arc,
+        g,
+        distance,
+        V,
+        constants[0],
+        constants[1],
+        constants[2],
+        constants[3],
+        constants[4],
+        constants[5] != 0.0,
+    )
+    return g_bar, sigma, delta_e, radius, code, distance, V

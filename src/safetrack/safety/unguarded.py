@@ -1,0 +1,76 @@
+"""Unguarded tracking (``unguarded``): the same output regulator chasing a carrot a fixed
+look-ahead along the path — what the governor prevents. Also the carrot the CBF-QP and NMPC
+baselines aim at."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from safetrack.errors import InvalidParameterError
+from safetrack.governor import path_arc_lengths
+from safetrack.safety.base import LayerContext, Observation, SafetyCommand
+from safetrack.safety.registry import register_layer
+
+
+def carrot_point(path: np.ndarray, position: np.ndarray, lookahead: float, m1: int) -> np.ndarray:
+    """The path point ``lookahead`` metres of arc beyond the path point nearest ``position``
+    (nearest measured in the first m1 coordinates). A one-point path (the planner is blocked)
+    gives that point."""
+    if len(path) < 2:
+        return path[0].copy()
+    a, b = path[:-1], path[1:]
+    d = b - a
+    rel = position[:m1] - a[:, :m1]
+    len2 = np.einsum("ij,ij->i", d[:, :m1], d[:, :m1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.clip(np.where(len2 > 0, np.einsum("ij,ij->i", rel, d[:, :m1]) / len2, 0.0), 0, 1)
+    foot = a[:, :m1] + t[:, None] * d[:, :m1]
+    i = int(np.argmin(np.linalg.norm(foot - position[:m1], axis=1)))
+    arc = path_arc_lengths(path)
+    target = arc[i] + t[i] * (arc[i + 1] - arc[i]) + lookahead
+    if target >= arc[-1]:
+        return path[-1].copy()
+    j = int(np.searchsorted(arc, target, side="right")) - 1
+    u = (target - arc[j]) / (arc[j + 1] - arc[j])
+    return path[j] + u * (path[j + 1] - path[j])
+
+
+def check_lookahead(value: float) -> None:
+    if not (isinstance(value, (int, float)) and value >= 0 and value < float("inf")):
+        raise InvalidParameterError("lookahead", "must be a finite number >= 0", value, "e.g. 1.0")
+
+
+@register_layer
+@dataclass(frozen=True)
+class UnguardedTracking:
+    """Carrot look-ahead [m] along the path (default 1 m, about the regulator's settling
+    distance at walking speed: the paper's gains settle in ~3 s)."""
+
+    lookahead: float = 1.0
+    name: ClassVar[str] = "unguarded"
+
+    def __post_init__(self) -> None:
+        check_lookahead(self.lookahead)
+
+    @property
+    def governor_gain(self) -> float:
+        return 1.0
+
+    def begin(self, context: LayerContext) -> _CarrotRun:
+        return _CarrotRun(self.lookahead, context.maps.n_constrained)
+
+
+class _CarrotRun:
+    def __init__(self, lookahead: float, m1: int) -> None:
+        self.lookahead = lookahead
+        self.m1 = m1
+
+    def step(self, observation: Observation) -> SafetyCommand:
+        target = carrot_point(observation.path, observation.y, self.lookahead, self.m1)
+        return SafetyCommand(target, setpoint=target)
+
+    def report(self) -> dict[str, Any]:
+        return {}

@@ -1,0 +1,140 @@
+"""The scan type every block consumes: shaped like ROS ``sensor_msgs/LaserScan``.
+
+A real robot's scan is fed in unchanged: copy ``ranges``, ``angle_min``, ``angle_increment``,
+``range_min`` and ``range_max`` from the message and give the pose of the sensor frame in the
+world (x, y, yaw) from your localisation. Range conventions follow REP 117: +inf is "no return
+within range_max", NaN is an invalid reading (a dropout); readings below ``range_min`` are
+invalid too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from safetrack.errors import InvalidParameterError
+
+
+@dataclass(frozen=True, eq=False)
+class LaserScan:
+    """One planar scan: beam i points at ``angle_min + i·angle_increment`` in the sensor frame,
+    whose pose in the world is ``pose`` = (x, y, yaw); ``stamp`` is the sample time [s]."""
+
+    ranges: np.ndarray
+    angle_min: float
+    angle_increment: float
+    range_min: float
+    range_max: float
+    pose: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    stamp: float = 0.0
+
+    def __post_init__(self) -> None:
+        ranges = np.asarray(self.ranges, dtype=float)
+        if ranges.ndim != 1 or ranges.shape[0] < 1:
+            raise InvalidParameterError(
+                "scan.ranges", "must be a 1-D array of beam ranges", ranges.shape, ""
+            )
+        pose = np.asarray(self.pose, dtype=float)
+        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+            raise InvalidParameterError(
+                "scan.pose", "must be a finite (x, y, yaw)", self.pose, "give the sensor pose"
+            )
+        if not (math.isfinite(self.range_max) and self.range_max > 0):
+            raise InvalidParameterError("scan.range_max", "must be > 0", self.range_max, "")
+        if not (math.isfinite(self.range_min) and 0 <= self.range_min < self.range_max):
+            raise InvalidParameterError(
+                "scan.range_min", "must be in [0, range_max)", self.range_min, ""
+            )
+        if not (math.isfinite(self.angle_increment) and self.angle_increment > 0):
+            raise InvalidParameterError(
+                "scan.angle_increment",
+                "must be > 0 (beams in counter-clockwise order)",
+                self.angle_increment,
+                "reverse a clockwise scan's ranges and negate its angles",
+            )
+        object.__setattr__(self, "ranges", ranges)
+        object.__setattr__(self, "pose", pose)
+
+    @property
+    def n_beams(self) -> int:
+        return int(self.ranges.shape[0])
+
+    @property
+    def origin(self) -> np.ndarray:
+        """The sensor position in the world (the scan's rays start here)."""
+        return self.pose[:2]
+
+    @property
+    def max_range(self) -> float:
+        return self.range_max
+
+    @cached_property
+    def full_circle(self) -> bool:
+        """The beams cover the whole circle at even spacing."""
+        return self.n_beams * self.angle_increment >= 2.0 * math.pi - 1e-9
+
+    @cached_property
+    def angles(self) -> np.ndarray:
+        """World-frame beam angles (yaw + angle_min + i·angle_increment)."""
+        start = self.pose[2] + self.angle_min
+        return start + self.angle_increment * np.arange(self.n_beams)
+
+    @cached_property
+    def directions(self) -> np.ndarray:
+        """World-frame unit vectors of the beams, (n, 2)."""
+        return np.ascontiguousarray(np.column_stack([np.cos(self.angles), np.sin(self.angles)]))
+
+    @cached_property
+    def valid(self) -> np.ndarray:
+        """Readings that count: not NaN and not below range_min."""
+        r = self.ranges
+        with np.errstate(invalid="ignore"):
+            return ~np.isnan(r) & (r >= self.range_min)
+
+    @cached_property
+    def hit_mask(self) -> np.ndarray:
+        """Valid finite returns within range_max."""
+        with np.errstate(invalid="ignore"):
+            return self.valid & (self.ranges <= self.range_max)
+
+    @property
+    def hits(self) -> np.ndarray:
+        """Hit points P(t) on the obstacle surfaces in the world, (k, 2)."""
+        m = self.hit_mask
+        return self.origin + self.ranges[m][:, None] * self.directions[m]
+
+
+def simulated_scan(
+    ranges: np.ndarray,
+    angle_min: float,
+    angle_increment: float,
+    range_max: float,
+    pose: np.ndarray,
+    stamp: float,
+    angles: np.ndarray,
+    directions: np.ndarray,
+    valid: np.ndarray | None,
+) -> LaserScan:
+    """A scan from the simulated sensor, which guarantees the checks of
+    :meth:`LaserScan.__post_init__` and passes the world angles, directions and (when nothing
+    is dropped) the valid mask it already has — equal to what the scan would compute — so a run
+    pays for them once, not once per scan."""
+    scan = object.__new__(LaserScan)
+    for key, value in (
+        ("ranges", ranges),
+        ("angle_min", angle_min),
+        ("angle_increment", angle_increment),
+        ("range_min", 0.0),
+        ("range_max", range_max),
+        ("pose", pose),
+        ("stamp", stamp),
+    ):
+        object.__setattr__(scan, key, value)
+    scan.__dict__["angles"] = angles
+    scan.__dict__["directions"] = directions
+    if valid is not None:
+        scan.__dict__["valid"] = valid
+    return scan
