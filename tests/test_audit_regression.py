@@ -11,7 +11,7 @@ STORED = Path(__file__).parent / "data" / "audit_pbf_seed0_24.csv"
 
 
 def test_pbf_audit_rows_unchanged(tmp_path):
-    rows, _ = run_audit(AuditSettings(runs=24, seed=0), tmp_path, jobs=2)
+    run_audit(AuditSettings(runs=24, seed=0), tmp_path, jobs=2)
     with STORED.open(newline="") as fh:
         stored = list(csv.DictReader(fh))
     with (tmp_path / "runs.csv").open(newline="") as fh:

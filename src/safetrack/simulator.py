@@ -422,7 +422,7 @@ class LoopRun:
             )
         point[: target.shape[0]] = target
         path = np.ascontiguousarray(np.vstack([obs.g, point]))
-        return Observation(obs.t, obs.step, obs.x, obs.y, obs.g, path, point, obs.scan)
+        return Observation(obs.t, obs.step, obs.x, obs.y, obs.g, path, obs.goal, obs.scan)
 
     def _finish(self, command: SafetyCommand, status: Status, clearance: float) -> StepResult:
         self.done = True

@@ -49,7 +49,7 @@ def layer_class(name: str, field: str = "safety.method") -> type:
 def make_layer(name: str, params: Mapping[str, Any] | None = None, field: str = "safety") -> Any:
     """Build layer ``name`` from a mapping of its parameters: unknown keys and wrong types are
     errors naming ``field.key``; value ranges are checked by the layer class itself."""
-    cls = layer_class(name, f"{field}.method")
+    cls = layer_class(name, field if field.startswith("--") else f"{field}.method")
     hints = typing.get_type_hints(cls)
     known = {f.name for f in dataclasses.fields(cls) if f.init}
     values: dict[str, Any] = {}

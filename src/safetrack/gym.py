@@ -1,0 +1,139 @@
+"""A Gymnasium environment in which the paper's governor shields a learning agent.
+
+``import safetrack.gym`` registers ``safetrack/Navigation-v0``. The agent proposes a target
+point in the plane (the action in [-1, 1]², an offset of up to ``action_range`` metres from
+the robot's position); the ``pbf`` governor
+makes it safe — the agent's point replaces the reference path's end as the goal of the local
+projected goal (15), so the governor moves towards it only as far as the local safe zone (14)
+allows. Safety therefore does not depend on the policy: a random agent never collides.
+
+Each episode is a world generated from the episode's seed (``kind``: circles, polygons or
+maze, as the audit's), sensed by the lidar; ``action_repeat`` control periods (0.1 s by
+default) pass per agent step. Observation: the scan ranges (no return or invalid: β), the
+robot's state x and the goal relative to the robot. Reward: progress towards the goal [m].
+``info``: ``collision`` (true clearance < 0 in that step), ``delta_e`` (least ΔE in that step),
+``decision`` (the shield's: tracking / holding), ``g_bar`` and ``true_clearance``.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any, ClassVar
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from safetrack.audit import AUDIT_TEMPLATE
+from safetrack.config import build, parse_scenario
+from safetrack.generate import GOAL, KINDS, START, generate
+from safetrack.governor import Status
+from safetrack.simulator import LoopRun, Observation
+
+ENV_ID = "safetrack/Navigation-v0"
+
+
+class NavigationEnv(gymnasium.Env):
+    """Shielded navigation to a goal through a generated unknown world (see module doc)."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+
+    def __init__(
+        self,
+        kind: str = "circles",
+        action_range: float = 5.0,
+        action_repeat: int = 10,
+        t_max: float = 60.0,
+        n_beams: int = 90,
+    ) -> None:
+        if kind not in KINDS:
+            raise ValueError(f"kind: must be one of {', '.join(KINDS)} (got {kind!r})")
+        if not action_range > 0 or action_repeat < 1 or not t_max > 0 or n_beams < 4:
+            raise ValueError("action_range, t_max > 0, action_repeat >= 1, n_beams >= 4")
+        self.kind = kind
+        self.action_repeat = int(action_repeat)
+        template = copy.deepcopy(AUDIT_TEMPLATE)
+        template["planner"] = {"type": "fixed"}
+        template.pop("mapping")
+        template["path"] = [[START[0], START[1], 0.0], [GOAL[0], GOAL[1], 0.0]]
+        template["goal"] = [GOAL[0], GOAL[1], 0.0]
+        template["sensing"] = {**template["sensing"], "n_beams": int(n_beams)}
+        template["simulation"] = {**template["simulation"], "t_max": float(t_max)}
+        self._scenario = parse_scenario(template, "NavigationEnv")
+        self._beta = float(self._scenario.sensing.sensing_range)
+        n_states = 6
+        self.action_range = float(action_range)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.observation_space = spaces.Dict(
+            {
+                "scan": spaces.Box(0.0, self._beta, (int(n_beams),), dtype=np.float32),
+                "state": spaces.Box(-np.inf, np.inf, (n_states,), dtype=np.float32),
+                "goal": spaces.Box(-np.inf, np.inf, (2,), dtype=np.float32),
+            }
+        )
+        self._run: LoopRun | None = None
+        self._observation: Observation | None = None
+
+    def _obs(self, observation: Observation) -> dict[str, np.ndarray]:
+        ranges = observation.scan.ranges if observation.scan is not None else np.zeros(0)
+        scan = np.where(np.isfinite(ranges), np.clip(ranges, 0.0, self._beta), self._beta)
+        return {
+            "scan": scan.astype(np.float32),
+            "state": observation.x.astype(np.float32),
+            "goal": (observation.goal[:2] - observation.y[:2]).astype(np.float32),
+        }
+
+    def _distance_to_goal(self, observation: Observation) -> float:
+        return float(np.linalg.norm(observation.goal[:2] - observation.y[:2]))
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        super().reset(seed=seed)
+        world = generate(self.kind, self.np_random).world
+        loop, x0 = build(self._scenario, world)
+        self._run = loop.begin(x0)
+        self._observation = self._run.reset(seed=int(self.np_random.integers(2**31)))
+        return self._obs(self._observation), {"world": self.kind}
+
+    def step(
+        self, action: np.ndarray
+    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        if self._run is None or self._observation is None:
+            raise RuntimeError("call reset() before step()")
+        before = self._distance_to_goal(self._observation)
+        offset = np.clip(
+            np.asarray(action, dtype=float), self.action_space.low, self.action_space.high
+        )
+        target = self._observation.y[:2] + offset
+        collision, delta_e, clearance = False, np.inf, np.inf
+        status, g_bar = Status.HOLDING, self._observation.g
+        last = self._observation
+        for _ in range(self.action_repeat):
+            out = self._run.step(target)
+            status, g_bar = out.status, out.command.g_bar
+            delta_e = min(delta_e, float(out.command.record.get("delta_e", np.inf)))
+            clearance = min(clearance, out.true_clearance)
+            collision |= out.true_clearance < 0
+            if out.done:
+                break
+            last = out.observation
+        self._observation = last
+        result_done = self._run.done
+        reached = result_done and self._run.stop.value == "reached"
+        terminated = bool(reached or collision)
+        truncated = bool(result_done and not terminated)
+        reward = before - self._distance_to_goal(last)
+        info = {
+            "collision": bool(collision),
+            "delta_e": delta_e,
+            "decision": Status(int(status)).name.lower(),
+            "g_bar": np.asarray(g_bar, dtype=float).copy(),
+            "true_clearance": clearance,
+            "reached": bool(reached),
+        }
+        return self._obs(last), float(reward), terminated, truncated, info
+
+
+if ENV_ID not in gymnasium.registry:
+    gymnasium.register(id=ENV_ID, entry_point="safetrack.gym:NavigationEnv")

@@ -1,0 +1,46 @@
+"""The Gymnasium shield: API conformance, seeding, and no collision under random actions."""
+
+import numpy as np
+import pytest
+
+gymnasium = pytest.importorskip("gymnasium", reason="the gym extra (gymnasium) is not installed")
+
+from gymnasium.utils.env_checker import check_env  # noqa: E402
+
+from safetrack.gym import ENV_ID, NavigationEnv  # noqa: E402
+
+
+def test_env_passes_the_gymnasium_checker():
+    check_env(NavigationEnv(t_max=5.0), skip_render_check=True)
+
+
+def test_registered_and_seeded():
+    env = gymnasium.make(ENV_ID, t_max=3.0)
+    a, _ = env.reset(seed=3)
+    b, _ = env.reset(seed=3)
+    c, _ = env.reset(seed=4)
+    np.testing.assert_array_equal(a["scan"], b["scan"])
+    assert not np.array_equal(a["scan"], c["scan"])  # another seed, another world
+    env.close()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_random_actions_never_collide(seed):
+    env = NavigationEnv(kind="polygons", t_max=20.0)
+    env.action_space.seed(seed)
+    env.reset(seed=seed)
+    decisions, steps = set(), 0
+    done = False
+    while not done:
+        _, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert not info["collision"]
+        assert info["true_clearance"] >= 0
+        assert info["delta_e"] >= 0
+        assert np.isfinite(reward)
+        decisions.add(info["decision"])
+        steps += 1
+        done = terminated or truncated
+    # 2000 control periods in 200 agent steps, then the final sample at t_max: truncated, never
+    # terminated early.
+    assert steps == 201
+    assert "tracking" in decisions  # the shield let the robot move, it did not only hold
