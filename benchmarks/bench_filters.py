@@ -16,20 +16,36 @@ import time
 import numpy as np
 
 from safetrack.config import build, load_builtin
+from safetrack.regulator import output_regulator_input
 from safetrack.safety import CbfQpFilter, Observation, PbfGovernor
 from safetrack.sensor.lidar import LidarDistanceSensor, LidarParams
 from safetrack.simulator import simulate
 
 
-def layer_steps(layer, loop, observations) -> list[float]:
-    """Seconds per ``step`` of a fresh run of ``layer``, one per observation."""
-    run = layer.begin(loop.layer_context())
+def layer_steps(run, observations) -> list[float]:
+    """Seconds per ``step`` of a layer's run, one per observation."""
     out = []
     for obs in observations:
         t0 = time.perf_counter()
         run.step(obs)
         out.append(time.perf_counter() - t0)
     return out
+
+
+def qp_filter_steps(run, observations, design) -> list[float]:
+    """Seconds per QP alone (rows + warm-started solve), the nominal input driving to the
+    recorded governor point g — what the earlier benchmark timed."""
+    out = []
+    for obs in observations:
+        u_nom = output_regulator_input(obs.x, obs.g, design)
+        t0 = time.perf_counter()
+        run.filter(u_nom, obs.x, obs.scan)
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def median_us(times) -> float:
+    return statistics.median(times) * 1e6
 
 
 def main() -> None:
@@ -40,7 +56,9 @@ def main() -> None:
     path = result.arrays["plan_points"][: result.arrays["plan_starts"][1]]
     goal = path[-1]
     print(f"{len(samples)} recorded scans along fig4; median µs per step over 5 repetitions")
-    print(f"{'beams':>6} {'pbf':>10} {'cbf-qp':>10} {'ratio':>7}")
+    print("pbf: the governor's layer step; qp: the CBF-QP filter alone (as before);")
+    print("cbf-qp: the CBF-QP layer step (carrot, rows, warm-started OSQP)")
+    print(f"{'beams':>6} {'pbf':>8} {'qp':>9} {'cbf-qp':>9} {'qp/pbf':>8} {'cbf-qp/pbf':>11}")
     for n in (36, 90, 360, 1080):
         sensor = LidarDistanceSensor(
             base.world,
@@ -62,11 +80,19 @@ def main() -> None:
             )
             for k in samples
         ]
-        pbf, qp = PbfGovernor(), CbfQpFilter()
-        layer_steps(pbf, loop, observations), layer_steps(qp, loop, observations)  # warm up
-        gov = statistics.median(t for _ in range(5) for t in layer_steps(pbf, loop, observations))
-        cbf = statistics.median(t for _ in range(5) for t in layer_steps(qp, loop, observations))
-        print(f"{n:>6} {gov * 1e6:>10.1f} {cbf * 1e6:>10.1f} {cbf / gov:>6.0f}x")
+        context = loop.layer_context()
+        pbf = PbfGovernor().begin(context)
+        qp_alone = CbfQpFilter().begin(context)
+        qp_layer = CbfQpFilter().begin(context)
+        # Warm up: compile, set up the QPs.
+        layer_steps(pbf, observations), layer_steps(qp_layer, observations)
+        qp_filter_steps(qp_alone, observations, loop.design)
+        gov = median_us([t for _ in range(5) for t in layer_steps(pbf, observations)])
+        qp = median_us(
+            [t for _ in range(5) for t in qp_filter_steps(qp_alone, observations, loop.design)]
+        )
+        cbf = median_us([t for _ in range(5) for t in layer_steps(qp_layer, observations)])
+        print(f"{n:>6} {gov:>8.1f} {qp:>9.1f} {cbf:>9.1f} {qp / gov:>7.0f}x {cbf / gov:>10.0f}x")
 
 
 if __name__ == "__main__":

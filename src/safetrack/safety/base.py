@@ -9,8 +9,9 @@ the :class:`SafetyCommand` it returns.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any, ClassVar, NamedTuple, Protocol
 
 import numpy as np
 
@@ -37,8 +38,7 @@ class Observation:
     scan: LaserScan | None
 
 
-@dataclass(frozen=True, eq=False)
-class SafetyCommand:
+class SafetyCommand(NamedTuple):
     """A layer's answer for one control period.
 
     ``g_bar``: the governor input ḡ, held over the period; the set point follows eq. (12).
@@ -46,13 +46,15 @@ class SafetyCommand:
     directly pass it as ``g_bar`` too, so it stays put). ``u_held``: an input held over the
     period instead of the regulator (5) (a sampled controller). ``record``: values for the run
     record (the PBF terms ``sigma, delta_e, distance, lyapunov, radius`` or layer-specific keys).
+
+    A named tuple: one is made every control period, and it is the cheapest immutable record.
     """
 
     g_bar: np.ndarray
     setpoint: np.ndarray | None = None
     u_held: np.ndarray | None = None
     status: Status = Status.TRACKING
-    record: Mapping[str, float] = field(default_factory=dict)
+    record: Mapping[str, float] = MappingProxyType({})
 
 
 @dataclass(frozen=True, eq=False)

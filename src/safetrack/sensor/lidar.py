@@ -208,28 +208,36 @@ def _visible_distance_kernel(
         k += 1
     if k < 2:
         return 0.0, gap
-    best = cap
+    # The least squared distance, one square root at the end: sqrt is monotone and correctly
+    # rounded, so this is exactly the least of the distances, at a fraction of the cost.
+    best2 = math.inf
     inside = False
     for i in range(k):
         ax, ay = xs[i], ys[i]
-        bx, by = xs[(i + 1) % k], ys[(i + 1) % k]
+        j = i + 1 if i + 1 < k else 0
+        bx, by = xs[j], ys[j]
         ex, ey = bx - ax, by - ay
-        len2 = ex * ex + ey * ey
-        if len2 > 0.0:
-            u = ((qx - ax) * ex + (qy - ay) * ey) / len2
-            u = min(max(u, 0.0), 1.0)
-        else:
-            u = 0.0
-        dx, dy = qx - (ax + u * ex), qy - (ay + u * ey)
-        d = math.sqrt(dx * dx + dy * dy)
-        if d < best:
-            best = d
+        # The edge's bounding box bounds its distance from below: skip edges that cannot be
+        # nearer than the nearest so far (the result is unchanged, bit for bit).
+        gx = max(min(ax, bx) - qx, qx - max(ax, bx), 0.0)
+        gy = max(min(ay, by) - qy, qy - max(ay, by), 0.0)
+        if gx * gx + gy * gy < best2:
+            len2 = ex * ex + ey * ey
+            if len2 > 0.0:
+                u = ((qx - ax) * ex + (qy - ay) * ey) / len2
+                u = min(max(u, 0.0), 1.0)
+            else:
+                u = 0.0
+            dx, dy = qx - (ax + u * ex), qy - (ay + u * ey)
+            d2 = dx * dx + dy * dy
+            if d2 < best2:
+                best2 = d2
         # Even-odd rule for the polygon containment test.
         if (ay > qy) != (by > qy):
             x_cross = ax + (qy - ay) * ex / ey
             if qx < x_cross:
                 inside = not inside
-    return (best if inside else 0.0), gap
+    return (min(cap, math.sqrt(best2)) if inside else 0.0), gap
 
 
 def max_beam_gap(scan: LaserScan) -> float:
