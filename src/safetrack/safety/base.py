@@ -8,6 +8,7 @@ the :class:`SafetyCommand` it returns.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -16,6 +17,7 @@ from typing import Any, ClassVar, NamedTuple, Protocol
 import numpy as np
 
 from safetrack.design import RegulatorDesign
+from safetrack.errors import InvalidParameterError
 from safetrack.governor import Status
 from safetrack.plant.base import OutputMaps
 from safetrack.sensor.distance import DistanceSensor
@@ -89,3 +91,23 @@ class SafetyLayer(Protocol):
     def governor_gain(self) -> float: ...
 
     def begin(self, context: LayerContext) -> SafetyRun: ...
+
+
+class SetsSetpoint:
+    """Mixin for layers that choose the regulator's set point directly (they pass it as both
+    ``setpoint`` and ``g_bar``), so the set-point flow's rate does not matter."""
+
+    @property
+    def governor_gain(self) -> float:
+        return 1.0
+
+
+def check_finite(layer: object, keys: tuple[str, ...], strictly_positive: bool) -> None:
+    """Each parameter in ``keys`` is a finite number > 0 (or >= 0)."""
+    for key in keys:
+        value = getattr(layer, key)
+        ok = isinstance(value, (int, float)) and math.isfinite(value)
+        ok = ok and (value > 0 if strictly_positive else value >= 0)
+        if not ok:
+            bound = "> 0" if strictly_positive else ">= 0"
+            raise InvalidParameterError(key, f"must be a finite number {bound}", value, "")

@@ -24,17 +24,22 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.sparse as sp
 
-from safetrack.errors import InvalidParameterError
 from safetrack.regulator import output_regulator_input
-from safetrack.safety.base import LayerContext, Observation, SafetyCommand
+from safetrack.safety.base import (
+    LayerContext,
+    Observation,
+    SafetyCommand,
+    SetsSetpoint,
+    check_finite,
+)
 from safetrack.safety.registry import register_layer
-from safetrack.safety.unguarded import carrot_point, check_lookahead
+from safetrack.safety.unguarded import carrot_point
 from safetrack.sensor.scan import LaserScan
 
 
 @register_layer
 @dataclass(frozen=True)
-class CbfQpFilter:
+class CbfQpFilter(SetsSetpoint):
     """Parameters: α₁ = α₂ = 2 s⁻¹ (faster than the regulator's poles at |s| ≈ 1.6 s⁻¹, so the
     filter does not slow free motion; smaller is more cautious), safety radius r = footprint +
     ``extra_radius``, carrot look-ahead 1 m; the input bound is the plant's input limit."""
@@ -46,17 +51,8 @@ class CbfQpFilter:
     name: ClassVar[str] = "cbf-qp"
 
     def __post_init__(self) -> None:
-        for key in ("alpha1", "alpha2"):
-            value = getattr(self, key)
-            if not (math.isfinite(value) and value > 0):
-                raise InvalidParameterError(key, "must be > 0", value, "e.g. 2.0")
-        if not (math.isfinite(self.extra_radius) and self.extra_radius >= 0):
-            raise InvalidParameterError("extra_radius", "must be >= 0", self.extra_radius, "")
-        check_lookahead(self.lookahead)
-
-    @property
-    def governor_gain(self) -> float:
-        return 1.0
+        check_finite(self, ("alpha1", "alpha2"), strictly_positive=True)
+        check_finite(self, ("extra_radius", "lookahead"), strictly_positive=False)
 
     def begin(self, context: LayerContext) -> CbfQpRun:
         return CbfQpRun(self, context)

@@ -15,7 +15,6 @@ the 24 nearest hits, |a| <= 3 m/s² and the plant's input limit.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -24,15 +23,21 @@ import numpy as np
 
 from safetrack.errors import InvalidParameterError
 from safetrack.regulator import output_regulator_input
-from safetrack.safety.base import LayerContext, Observation, SafetyCommand
+from safetrack.safety.base import (
+    LayerContext,
+    Observation,
+    SafetyCommand,
+    SetsSetpoint,
+    check_finite,
+)
 from safetrack.safety.registry import register_layer
-from safetrack.safety.unguarded import carrot_point, check_lookahead
+from safetrack.safety.unguarded import carrot_point
 from safetrack.sensor.scan import LaserScan
 
 
 @register_layer
 @dataclass(frozen=True)
-class NmpcController:
+class NmpcController(SetsSetpoint):
     horizon: int = 10
     period: float = 0.1
     n_obstacles: int = 24
@@ -47,19 +52,8 @@ class NmpcController:
         for key in ("horizon", "n_obstacles"):
             if getattr(self, key) < 1:
                 raise InvalidParameterError(key, "must be >= 1", getattr(self, key), "")
-        for key in ("period", "max_input", "position_weight"):
-            value = getattr(self, key)
-            if not (math.isfinite(value) and value > 0):
-                raise InvalidParameterError(key, "must be > 0", value, "")
-        if not (math.isfinite(self.input_weight) and self.input_weight >= 0):
-            raise InvalidParameterError("input_weight", "must be >= 0", self.input_weight, "")
-        if not (math.isfinite(self.extra_radius) and self.extra_radius >= 0):
-            raise InvalidParameterError("extra_radius", "must be >= 0", self.extra_radius, "")
-        check_lookahead(self.lookahead)
-
-    @property
-    def governor_gain(self) -> float:
-        return 1.0
+        check_finite(self, ("period", "max_input", "position_weight"), strictly_positive=True)
+        check_finite(self, ("input_weight", "extra_radius", "lookahead"), strictly_positive=False)
 
     def begin(self, context: LayerContext) -> NmpcRun:
         return NmpcRun(self, context)

@@ -9,9 +9,14 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from safetrack.errors import InvalidParameterError
 from safetrack.governor import path_arc_lengths
-from safetrack.safety.base import LayerContext, Observation, SafetyCommand
+from safetrack.safety.base import (
+    LayerContext,
+    Observation,
+    SafetyCommand,
+    SetsSetpoint,
+    check_finite,
+)
 from safetrack.safety.registry import register_layer
 
 
@@ -38,14 +43,9 @@ def carrot_point(path: np.ndarray, position: np.ndarray, lookahead: float, m1: i
     return path[j] + u * (path[j + 1] - path[j])
 
 
-def check_lookahead(value: float) -> None:
-    if not (isinstance(value, (int, float)) and value >= 0 and value < float("inf")):
-        raise InvalidParameterError("lookahead", "must be a finite number >= 0", value, "e.g. 1.0")
-
-
 @register_layer
 @dataclass(frozen=True)
-class UnguardedTracking:
+class UnguardedTracking(SetsSetpoint):
     """Carrot look-ahead [m] along the path (default 1 m, about the regulator's settling
     distance at walking speed: the paper's gains settle in ~3 s)."""
 
@@ -53,11 +53,7 @@ class UnguardedTracking:
     name: ClassVar[str] = "unguarded"
 
     def __post_init__(self) -> None:
-        check_lookahead(self.lookahead)
-
-    @property
-    def governor_gain(self) -> float:
-        return 1.0
+        check_finite(self, ("lookahead",), strictly_positive=False)
 
     def begin(self, context: LayerContext) -> _CarrotRun:
         return _CarrotRun(self.lookahead, context.maps.n_constrained)
