@@ -103,3 +103,16 @@ def test_run_method_option_swaps_the_layer():
     assert loop.safety.name == "cbf-qp"
     with pytest.raises(ScenarioError, match="--method: unknown safety layer"):
         build(load_builtin("fig3"), method="nope")
+
+
+def test_audit_row_for_a_barn_world_that_fails_to_build(tmp_path):
+    """A BARN world that cannot be read gives an invalid-start row naming the file (this used
+    to raise UnboundLocalError)."""
+    from safetrack.audit import AuditSettings, audit_run
+
+    broken = tmp_path / "world_9.world"
+    broken.write_text("<sdf><model name='unit_cylinder_0'><pose>1 2")
+    row = audit_run(0, AuditSettings(runs=1, kinds=("barn",), barn_worlds=(str(broken),)))
+    assert row["outcome"] == "invalid-start"
+    assert row["world"] == "world_9.world"
+    assert "corrupt SDF/XML" in row["error"]
