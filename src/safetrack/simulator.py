@@ -70,9 +70,6 @@ class Outcome(StrEnum):
     INTERRUPTED = "interrupted"
     INVALID_START = "invalid-start"
 
-    def __str__(self) -> str:
-        return self.value
-
 
 @dataclass(frozen=True)
 class SimulationConfig:
@@ -309,38 +306,34 @@ class LoopRun:
             max(1, round(cfg.scan_record_period / cfg.dt)) if cfg.scan_record_period > 0 else 0
         )
         self.observation: Observation | None = None
-        self.done = True
-        self.seed: int | None = None
-        self.k = 0
-        self.recorder = _Recorder()
-        self.stop = Outcome.TIMEOUT
-        self.time_to_goal: float | None = None
-        self.incomplete_reason: str | None = None
-        self.step_times: list[float] = []
         self.reference: Any = None
         self.layer: Any = None
-        self._started = time.perf_counter()
-        self._wall = 0.0
+        self._clear(None)
+        self.done = True
 
     # -- state ---------------------------------------------------------------------------
-    def reset(self, seed: int | None = None) -> Observation:
-        """Start the run over from x0 (``seed`` replaces the sensor's noise seed)."""
-        loop = self.loop
+    def _clear(self, seed: int | None) -> None:
+        """An empty record at sample 0, the state at x0 and g0."""
         self.seed = seed
         self.k = 0
         self.x = self.x0.copy()
-        self.g = loop.design.system.C @ self.x if self.g0 is None else self.g0.copy()
-        self.reference = loop.reference.begin()
-        self.layer = loop.safety.begin(loop.layer_context())
+        self.g = self.loop.design.system.C @ self.x if self.g0 is None else self.g0.copy()
         self.recorder = _Recorder()
         self.stop = Outcome.TIMEOUT
         self.time_to_goal: float | None = None
         self.incomplete_reason: str | None = None
         self.step_times: list[float] = []
         self._u_prev: np.ndarray | None = None
-        self._sub_positions = np.empty((loop.config.substeps + 1, loop.n_constrained))
         self._started = time.perf_counter()
         self._wall = 0.0
+
+    def reset(self, seed: int | None = None) -> Observation:
+        """Start the run over from x0 (``seed`` replaces the sensor's noise seed)."""
+        loop = self.loop
+        self._clear(seed)
+        self.reference = loop.reference.begin()
+        self.layer = loop.safety.begin(loop.layer_context())
+        self._sub_positions = np.empty((loop.config.substeps + 1, loop.n_constrained))
         self.done = False
         self.observation = self._observe()
         return self.observation
@@ -383,23 +376,26 @@ class LoopRun:
         if status == Status.HOLDING and self.reference.status == "blocked":
             status = Status.BLOCKED
         position = constrained_coordinates(y, loop.n_constrained)
-        if at_goal or k == cfg.n_steps:
+        last = at_goal or k == cfg.n_steps
+        if last:
+            # The final sample: nothing is integrated, only the output there is checked.
             clearance = _clearance(loop, position[None, :])
-            self.recorder.add((t, x, y, g, command.g_bar, clearance, int(status)), command.record)
+        else:
+            u = command.u_held
+            if cfg.control_delay_steps:
+                # One-step delay: hold over this period the input computed at the last sample.
+                u_now = output_regulator_input(x, g, loop.design) if u is None else u
+                u, self._u_prev = (u_now if self._u_prev is None else self._u_prev), u_now
+            x_next, g_next, outputs = self._advance(x, g, command.g_bar, u)
+            subs = self._sub_positions
+            subs[0] = position
+            subs[1:] = outputs[:, : loop.n_constrained]
+            clearance = _clearance(loop, subs)
+        self.recorder.add((t, x, y, g, command.g_bar, clearance, int(status)), command.record)
+        if last:
             if at_goal:
                 self.stop, self.time_to_goal = Outcome.REACHED, t
             return self._finish(command, status, clearance)
-        u = command.u_held
-        if cfg.control_delay_steps:
-            # One-step delay: hold over this period the input computed at the last sample.
-            u_now = output_regulator_input(x, g, loop.design) if u is None else u
-            u, self._u_prev = (u_now if self._u_prev is None else self._u_prev), u_now
-        x_next, g_next, outputs = self._advance(x, g, command.g_bar, u)
-        subs = self._sub_positions
-        subs[0] = position
-        subs[1:] = outputs[:, : loop.n_constrained]
-        clearance = _clearance(loop, subs)
-        self.recorder.add((t, x, y, g, command.g_bar, clearance, int(status)), command.record)
         self.x, self.g = x_next, g_next
         self.k += 1
         if cfg.stop_on_collision and clearance < 0:
@@ -430,13 +426,16 @@ class LoopRun:
         return StepResult(command, status, clearance, True, None)
 
     # -- whole runs ----------------------------------------------------------------------
-    def run(self, on_step: Callable[[int, float], None] | None = None) -> SimulationResult:
-        """Reset if needed, then step to the end. An exception or Ctrl-C does not lose the
-        record: the result comes back marked incomplete (outcome error or interrupted)."""
+    def run(
+        self, on_step: Callable[[int, float], None] | None = None, seed: int | None = None
+    ) -> SimulationResult:
+        """Reset (with ``seed``) if not yet started, then step to the end. An exception or
+        Ctrl-C does not lose the record: the result comes back marked incomplete (outcome error
+        or interrupted)."""
         k = 0
         try:
             if self.observation is None:
-                self.reset()
+                self.reset(seed)
             while not self.done:
                 k = self.k
                 out = self.step()
@@ -489,16 +488,7 @@ def simulate(
     seed: int | None = None,
 ) -> SimulationResult:
     """Run the closed loop (16) from x0 with g0 = y(t0) (eq. 17) until the goal or t_max."""
-    run = loop.begin(x0, g0)
-    try:
-        run.reset(seed)
-    except KeyboardInterrupt:
-        run._abort(Outcome.INTERRUPTED, "interrupted by the user at step 0")
-        return run.result()
-    except Exception as exc:
-        run._abort(Outcome.ERROR, f"{type(exc).__name__} at step 0: {exc}")
-        return run.result()
-    return run.run(on_step)
+    return loop.begin(x0, g0).run(on_step, seed)
 
 
 def _nanmin(values: np.ndarray) -> float | None:

@@ -111,7 +111,7 @@ class OccupancyGrid:
                 scan.angles,
                 scan.ranges,
                 scan.valid,
-                scan.max_range,
+                scan.range_max,
                 self.origin,
                 self.resolution,
             )

@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 import numba
 import numpy as np
 
-from safetrack.barrier import _lyapunov_single, constrained_coordinates, lyapunov_value
+from safetrack.barrier import _lyapunov_single, constrained_coordinates
 from safetrack.design import saturation_distance_cap
 from safetrack.errors import InvalidParameterError
 from safetrack.governor import (
@@ -23,12 +23,11 @@ from safetrack.governor import (
     Status,
     _decision_kernel,
     carried_distance,
-    governor_decision,
     path_arc_lengths,
 )
 from safetrack.safety.base import LayerContext, Observation, SafetyCommand
 from safetrack.safety.registry import register_layer
-from safetrack.sensor.lidar import LidarDistanceSensor, scan_distance_kernel
+from safetrack.sensor.lidar import LidarDistanceSensor, scan_distance_kernel, scan_kernel_args
 
 _STATUS = (Status.TRACKING, Status.HOLDING)
 
@@ -74,13 +73,10 @@ class PbfRun:
     """One run of the governor: its carried certificate and the path's arc lengths."""
 
     def __init__(self, params: PbfGovernor, context: LayerContext) -> None:
-        cap = params.distance_cap_in(context)
         self.params = params
         self.context = context
-        self.design = context.design
+        self.design = d = context.design
         self.m1 = context.maps.n_constrained
-        self.cap = cap
-        d = self.design
         self._constants = np.array(
             [
                 d.lipschitz,
@@ -90,7 +86,7 @@ class PbfRun:
                 context.dt,
                 float(params.sampled_data_guard),
                 float(params.carry_distance),
-                cap,
+                params.distance_cap_in(context),
             ]
         )
         # [has previous, previous distance, previous governor position…]: updated in place.
@@ -102,6 +98,7 @@ class PbfRun:
         self._sensor_constants = sensor.estimator_constants if self._compiled else None
 
     def _arc_lengths(self, path: np.ndarray) -> np.ndarray:
+        """Arc lengths of the path in force, computed once per path."""
         if path is not self._path:
             self._path, self._arc = path, path_arc_lengths(path)
         return self._arc
@@ -111,16 +108,10 @@ class PbfRun:
         arc = self._arc_lengths(path)
         g = observation.g
         scan = observation.scan
+        d = self.design
         if self._compiled and scan is not None:
-            d = self.design
-            g_bar, sigma, delta_e, radius, code, distance, V = _pbf_scan_step(
-                scan.origin,
-                scan.angles,
-                scan.directions,
-                scan.ranges,
-                scan.valid,
-                scan.max_range,
-                scan.full_circle,
+            out = _pbf_scan_step(
+                *scan_kernel_args(scan),
                 self._sensor_constants,
                 observation.x,
                 g,
@@ -132,7 +123,20 @@ class PbfRun:
                 self._memory,
             )
         else:
-            g_bar, sigma, delta_e, radius, code, distance, V = self._python_step(observation, arc)
+            # Any other distance sensor (e.g. the exact distance of a known world).
+            measured = self.context.sensor.distance(scan, constrained_coordinates(g, self.m1))
+            out = _pbf_step(
+                float(measured),
+                observation.x,
+                g,
+                d.X,
+                d.P,
+                path,
+                arc,
+                self._constants,
+                self._memory,
+            )
+        g_bar, sigma, delta_e, radius, code, distance, V = out
         return SafetyCommand(
             g_bar,
             status=_STATUS[code],
@@ -145,42 +149,6 @@ class PbfRun:
             },
         )
 
-    def _python_step(
-        self, observation: Observation, arc: np.ndarray
-    ) -> tuple[np.ndarray, float, float, float, int, float, float]:
-        """The same step for any distance sensor (e.g. the exact distance of a known world)."""
-        g = observation.g
-        position = constrained_coordinates(g, self.m1)
-        distance = self.context.sensor.distance(observation.scan, position)
-        memory = self._memory
-        if self.params.carry_distance and memory[0]:
-            step = position - memory[2:]
-            distance = carried_distance(distance, memory[1], math.sqrt(float(step @ step)))
-        distance = min(distance, self.cap)
-        memory[0], memory[1], memory[2:] = 1.0, distance, position
-        V = float(lyapunov_value(observation.x, g, self.design.X, self.design.P))
-        decision = governor_decision(
-            observation.path,
-            g,
-            distance,
-            V,
-            self.design.lipschitz,
-            self.design.x_gain,
-            self.params,
-            self.context.dt,
-            arc,
-        )
-        code = 0 if decision.status == Status.TRACKING else 1
-        return (
-            decision.g_bar,
-            decision.sigma,
-            decision.delta_e,
-            decision.radius,
-            code,
-            distance,
-            V,
-        )
-
     def report(self) -> dict[str, Any]:
         return {}
 
@@ -189,15 +157,8 @@ _carried_jit = numba.njit(cache=True)(carried_distance)
 
 
 @numba.njit(cache=True)
-def _pbf_scan_step(
-    origin: np.ndarray,
-    angles: np.ndarray,
-    dirs: np.ndarray,
-    ranges: np.ndarray,
-    valid: np.ndarray,
-    max_range: float,
-    full_circle: bool,
-    sensor_constants: np.ndarray,
+def _pbf_step(
+    measured: float,
     x: np.ndarray,
     g: np.ndarray,
     X: np.ndarray,
@@ -207,21 +168,20 @@ def _pbf_scan_step(
     constants: np.ndarray,
     memory: np.ndarray,
 ) -> tuple[np.ndarray, float, float, float, int, float, float]:
-    """Distance from the scan, carried certificate, cap, V (8), then the governor decision
-    (PBF (10), zone (14), goal (15), guard) — the compiled functions of each module, composed."""
-    position = g[:2]
-    distance = scan_distance_kernel(
-        origin, angles, dirs, ranges, valid, max_range, full_circle, position, sensor_constants
-    )
+    """From a measured distance: the carried certificate, the cap, V (8), then the governor
+    decision (PBF (10), zone (14), goal (15), guard) — the compiled functions of each module,
+    composed. ``memory`` = [has previous, previous distance, previous position…], updated."""
+    m1 = memory.shape[0] - 2
+    position = g[:m1]
+    distance = measured
     if constants[6] != 0.0 and memory[0] != 0.0:
-        # np.dot as in the Python step (BLAS), so both give the same bits.
-        step = position - memory[2:4]
+        # np.dot as numpy's ``@`` (the same BLAS), so earlier runs are reproduced bit for bit.
+        step = position - memory[2:]
         distance = _carried_jit(distance, memory[1], math.sqrt(np.dot(step, step)))
     distance = min(distance, constants[7])
     memory[0] = 1.0
     memory[1] = distance
-    memory[2] = position[0]
-    memory[3] = position[1]
+    memory[2:] = position
     V = _lyapunov_single(x, g, X, P)
     g_bar, sigma, delta_e, radius, code = _decision_kernel(
         path,
@@ -237,3 +197,29 @@ def _pbf_scan_step(
         constants[5] != 0.0,
     )
     return g_bar, sigma, delta_e, radius, code, distance, V
+
+
+@numba.njit(cache=True)
+def _pbf_scan_step(
+    origin: np.ndarray,
+    angles: np.ndarray,
+    dirs: np.ndarray,
+    ranges: np.ndarray,
+    valid: np.ndarray,
+    range_max: float,
+    full_circle: bool,
+    sensor_constants: np.ndarray,
+    x: np.ndarray,
+    g: np.ndarray,
+    X: np.ndarray,
+    P: np.ndarray,
+    path: np.ndarray,
+    arc: np.ndarray,
+    constants: np.ndarray,
+    memory: np.ndarray,
+) -> tuple[np.ndarray, float, float, float, int, float, float]:
+    """:func:`_pbf_step` with the distance measured from the scan in the same compiled call."""
+    measured = scan_distance_kernel(
+        origin, angles, dirs, ranges, valid, range_max, full_circle, g[:2], sensor_constants
+    )
+    return _pbf_step(measured, x, g, X, P, path, arc, constants, memory)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Protocol
+from typing import Any, Protocol
 
 import numba
 import numpy as np
@@ -147,18 +147,23 @@ def visible_distance(scan: LaserScan, point: np.ndarray) -> float:
     return _visible_and_gap(scan, point)[0]
 
 
-def _visible_and_gap(scan: LaserScan, point: np.ndarray) -> tuple[float, float]:
-    """(visible distance at point, widest angle between consecutive valid beams)."""
-    return _visible_distance_kernel(
+def scan_kernel_args(scan: LaserScan) -> tuple[Any, ...]:
+    """A scan as the compiled kernels take it: origin, world angles, directions, ranges, valid
+    mask, range_max, full circle."""
+    return (
         scan.origin,
         scan.angles,
         scan.directions,
         scan.ranges,
         scan.valid,
-        scan.max_range,
+        scan.range_max,
         scan.full_circle,
-        np.asarray(point, dtype=float)[:2],
     )
+
+
+def _visible_and_gap(scan: LaserScan, point: np.ndarray) -> tuple[float, float]:
+    """(visible distance at point, widest angle between consecutive valid beams)."""
+    return _visible_distance_kernel(*scan_kernel_args(scan), np.asarray(point, dtype=float)[:2])
 
 
 @numba.njit(cache=True)
@@ -328,13 +333,7 @@ class LidarDistanceSensor:
 
     def distance(self, observation: LaserScan, point: np.ndarray) -> float:
         return scan_distance_kernel(
-            observation.origin,
-            observation.angles,
-            observation.directions,
-            observation.ranges,
-            observation.valid,
-            observation.max_range,
-            observation.full_circle,
+            *scan_kernel_args(observation),
             np.asarray(point, dtype=float)[:2],
             self.estimator_constants,
         )

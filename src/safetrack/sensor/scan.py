@@ -67,10 +67,6 @@ class LaserScan:
         """The sensor position in the world (the scan's rays start here)."""
         return self.pose[:2]
 
-    @property
-    def max_range(self) -> float:
-        return self.range_max
-
     @cached_property
     def full_circle(self) -> bool:
         """The beams cover the whole circle at even spacing."""
