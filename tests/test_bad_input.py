@@ -257,3 +257,15 @@ def test_cli_usage_errors_are_one_line(capsys):
     assert "--kinds: unknown kind(s) ['lava']" in capsys.readouterr().err
     assert main(["run", "--scenario", "fig3", "--world", "x.world"]) == 2
     assert "give one of" in capsys.readouterr().err
+
+
+def test_unknown_method_is_refused_before_anything_runs(tmp_path, capsys):
+    for argv in (
+        ["run", "--scenario", "fig3", "--method", "nope", "--out", str(tmp_path / "r")],
+        ["audit", "--runs", "1", "--method", "nope", "--out", str(tmp_path / "a")],
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("safetrack: error: --method: unknown safety layer 'nope'")
+        assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "r").exists() and not (tmp_path / "a").exists()

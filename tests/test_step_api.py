@@ -8,7 +8,13 @@ import pytest
 
 from safetrack.config import build, load_builtin, parse_scenario
 from safetrack.errors import ScenarioError
-from safetrack.safety import SafetyCommand, layer_names, make_layer, register_layer
+from safetrack.safety import (
+    SafetyCommand,
+    SetsSetpoint,
+    layer_names,
+    make_layer,
+    register_layer,
+)
 from safetrack.simulator import Outcome, recorded_scan, simulate
 
 SMALL = {
@@ -65,14 +71,10 @@ def test_a_target_replaces_the_reference():
 
 @register_layer
 @dataclass(frozen=True)
-class HoldStill:
+class HoldStill(SetsSetpoint):
     """A test layer: never moves the set point."""
 
     name: ClassVar[str] = "test-hold"
-
-    @property
-    def governor_gain(self) -> float:
-        return 1.0
 
     def begin(self, context):
         return self

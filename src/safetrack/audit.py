@@ -26,6 +26,7 @@ import yaml
 from safetrack.errors import SafetrackError, ScenarioError
 from safetrack.generate import GOAL, KINDS, START, generate
 from safetrack.governor import Status
+from safetrack.safety.registry import layer_class
 from safetrack.simulator import Outcome
 
 log = logging.getLogger(__name__)
@@ -148,14 +149,12 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
             world_file = settings.barn_worlds[
                 (index // len(settings.kinds)) % len(settings.barn_worlds)
             ]
-            description = Path(world_file).name
-            base["world"] = description
+            base["world"] = Path(world_file).name
             template = barn_scenario(world_file).model_dump(exclude={"base_dir"})
             scenario = parse_scenario(apply_overrides(template, settings.overrides), "--set")
         else:
             generated = generate(kind, rng)
-            description, world = generated.description, generated.world
-            base["world"] = description
+            base["world"], world = generated.description, generated.world
             scenario = audit_scenario(settings)
         loop, x0 = build(scenario, world, method=settings.method)
     except SafetrackError as exc:
@@ -318,7 +317,9 @@ def run_audit(
     Rows are appended to runs.partial.csv as they finish; an interrupt keeps them, and the same
     command resumes. Raises :class:`ScenarioError` if ``out`` holds a different audit.
     """
-    audit_scenario(settings)  # fail fast on bad overrides, before any process starts
+    # Fail fast on bad overrides or an unknown layer, before any process starts.
+    audit_scenario(settings)
+    layer_class(settings.method, "--method")
     out.mkdir(parents=True, exist_ok=True)
     meta_path = out / "audit.json"
     identity = settings.identity()

@@ -132,8 +132,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     from safetrack.simulator import Outcome, simulate
 
     scenario = _resolve_scenario(args)
-    if args.method is not None:
-        _check_methods([args.method], "--method")
     loop, x0 = build(scenario, method=args.method)
     out = Path(args.out)
     steps = int(loop.config.t_max / loop.config.dt)
@@ -250,10 +248,8 @@ def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = 
     unknown = [k for k in kinds if k not in KINDS]
     if unknown or not kinds:
         raise SafetrackError(f"--kinds: unknown kind(s) {unknown}; choose from {', '.join(KINDS)}")
-    method = getattr(args, "method", "pbf")
-    _check_methods([method], "--method")
     return AuditSettings(
-        method=method,
+        method=getattr(args, "method", "pbf"),
         runs=args.runs,
         seed=args.seed,
         kinds=kinds + (("barn",) if barn_worlds else ()),

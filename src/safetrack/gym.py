@@ -25,10 +25,10 @@ import numpy as np
 from gymnasium import spaces
 
 from safetrack.audit import AUDIT_TEMPLATE
-from safetrack.config import build, parse_scenario
+from safetrack.config import build, build_plant, parse_scenario
 from safetrack.generate import GOAL, KINDS, START, generate
 from safetrack.governor import Status
-from safetrack.simulator import LoopRun, Observation
+from safetrack.simulator import LoopRun, Observation, Outcome
 
 ENV_ID = "safetrack/Navigation-v0"
 
@@ -61,7 +61,7 @@ class NavigationEnv(gymnasium.Env):
         template["simulation"] = {**template["simulation"], "t_max": float(t_max)}
         self._scenario = parse_scenario(template, "NavigationEnv")
         self._beta = float(self._scenario.sensing.sensing_range)
-        n_states = 6
+        n_states = build_plant(self._scenario.robot).model.n_states
         self.action_range = float(action_range)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.observation_space = spaces.Dict(
@@ -120,7 +120,7 @@ class NavigationEnv(gymnasium.Env):
             last = out.observation
         self._observation = last
         result_done = self._run.done
-        reached = result_done and self._run.stop.value == "reached"
+        reached = result_done and self._run.stop == Outcome.REACHED
         terminated = bool(reached or collision)
         truncated = bool(result_done and not terminated)
         reward = before - self._distance_to_goal(last)

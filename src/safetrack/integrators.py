@@ -5,7 +5,7 @@ Within a period the regulator acts as continuous state feedback on the set point
 g(τ) = ḡ + (g - ḡ)e^{-k_g τ} (eq. 12 in closed form, :func:`~safetrack.governor.governor_flow`),
 or a held input replaces it (a sampled controller or a control delay). Three integrators, the
 choice made by :func:`period_integrator`: the exact matrix exponential for an unsaturated LTI
-plant, compiled RK4 for a plant with :meth:`~safetrack.plant.base.Plant.compiled_dynamics`, and
+plant, compiled RK4 for a plant with :meth:`~safetrack.plant.base.Plant.compiled_period`, and
 plain RK4 for any other plant.
 """
 
@@ -35,7 +35,7 @@ def period_integrator(
     """The best integrator for ``plant``: exact, compiled RK4, or RK4."""
     if isinstance(plant, LinearPlant) and plant.linear_exact:
         return exact_linear_period_integrator(design, k_g, dt, substeps)
-    compiled = plant.compiled_dynamics()
+    compiled = plant.compiled_period()
     if compiled is not None:
         return compiled_rk4_period_integrator(compiled, design, k_g, dt, substeps)
     return rk4_period_integrator(plant, design, k_g, dt, substeps)

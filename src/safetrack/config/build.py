@@ -149,12 +149,9 @@ def build_sensor(scenario: Scenario, world: Obstacles) -> DistanceSensor:
     """Exact d_s on a known world, or the lidar and its safe distance estimate."""
     sensing = scenario.sensing
     footprint = scenario.robot.footprint_radius
-    if not (math.isfinite(sensing.sensing_range) and sensing.sensing_range > 0):
-        raise ScenarioError(
-            "sensing.sensing_range", "must be > 0", sensing.sensing_range, "use e.g. 25"
-        )
     if not isinstance(sensing, LidarSensingConfig):
-        return ExactDistanceSensor(world, sensing.sensing_range, footprint)
+        with fields_of("sensing"):
+            return ExactDistanceSensor(world, sensing.sensing_range, footprint)
     with fields_of("sensing", {"lidar.max_range": "sensing.sensing_range", "lidar.": "sensing."}):
         lidar = LidarParams(
             n_beams=sensing.n_beams,
@@ -299,8 +296,6 @@ def build_loop(
         check_initial_state(x0, start, design)
     check_initial_margin(sensor, design, x0, start, m1)
     loop = ClosedLoop(plant, design, safety, sensor, reference, config, world)
-    validate = getattr(safety, "validate", None)
-    if validate is not None:
-        with fields_of("safety"):
-            validate(loop.layer_context())
+    with fields_of("safety"):
+        safety.validate(loop.layer_context())
     return loop, x0

@@ -220,5 +220,4 @@ class Scenario(_Strict):
 MOVED_KEYS = {
     "governor": "the governor's parameters are under safety: {method: pbf, l, k_g, …}",
     "robot.max_acceleration": "use robot.input_limit",
-    "governor.beta": "the sensing range β is sensing.sensing_range",
 }

@@ -19,7 +19,7 @@ from safetrack.system import LTISystem
 
 #: A compiled plant: its RK4 period function (see :func:`safetrack.plant.omni.omni_period`)
 #: and its parameter vector.
-CompiledDynamics = tuple[Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]], np.ndarray]
+CompiledPeriod = tuple[Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]], np.ndarray]
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,8 +72,8 @@ class Plant(Protocol):
     ``derivative(state, u)`` is the true state derivative when the regulator asks for u: the
     plant saturates u at ±``input_limit`` (each component) and, for a feedback-linearised plant,
     passes it through its linearising input. ``maps`` gives the constrained coordinates'
-    position, velocity and acceleration. ``compiled_dynamics`` is the same derivative as a
-    numba function (or None) for compiled integration.
+    position, velocity and acceleration. ``compiled_period`` is the plant's compiled RK4
+    control period and its parameters (or None: integrate ``derivative`` in Python).
     """
 
     model: LTISystem
@@ -84,7 +84,7 @@ class Plant(Protocol):
 
     def derivative(self, state: np.ndarray, u: np.ndarray) -> np.ndarray: ...
 
-    def compiled_dynamics(self) -> CompiledDynamics | None: ...
+    def compiled_period(self) -> CompiledPeriod | None: ...
 
 
 def check_input_limit(value: float) -> None:
@@ -124,5 +124,5 @@ class LinearPlant:
         u = np.clip(u, -self.input_limit, self.input_limit)
         return self.model.A @ state + self.model.B @ u
 
-    def compiled_dynamics(self) -> CompiledDynamics | None:
+    def compiled_period(self) -> CompiledPeriod | None:
         return None

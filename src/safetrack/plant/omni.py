@@ -13,7 +13,7 @@ import numba
 import numpy as np
 
 from safetrack.errors import InvalidParameterError
-from safetrack.plant.base import CompiledDynamics, OutputMaps, check_input_limit, output_maps
+from safetrack.plant.base import CompiledPeriod, OutputMaps, check_input_limit, output_maps
 from safetrack.regulator import regulator_law_jit
 from safetrack.system import LTISystem
 
@@ -119,7 +119,7 @@ class OmniRobotPlant:
         acc = omni_accelerations(state, forces, self.params)
         return np.array([state[1], acc[0], state[3], acc[1], state[5], acc[2]])
 
-    def compiled_dynamics(self) -> CompiledDynamics:
+    def compiled_period(self) -> CompiledPeriod:
         """(20) under (23) compiled: :func:`omni_period` (the generic compiled RK4 period of
         :mod:`safetrack.integrators` bound to :func:`omni_dynamics`) and its parameters
         [W (3×3, row-major), input limit].

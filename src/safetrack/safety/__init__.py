@@ -14,6 +14,7 @@ from safetrack.safety.base import (
     SafetyCommand,
     SafetyLayer,
     SafetyRun,
+    SetsSetpoint,
 )
 from safetrack.safety.cbf_qp import CbfQpFilter
 from safetrack.safety.nmpc import NmpcController
@@ -29,6 +30,7 @@ __all__ = [
     "SafetyCommand",
     "SafetyLayer",
     "SafetyRun",
+    "SetsSetpoint",
     "UnguardedTracking",
     "carrot_point",
     "layer_class",

@@ -90,6 +90,11 @@ class SafetyLayer(Protocol):
     @property
     def governor_gain(self) -> float: ...
 
+    def validate(self, context: LayerContext) -> None:
+        """Raise :class:`~safetrack.errors.InvalidParameterError` if the layer cannot run in
+        this loop (called when a scenario is built, before any run)."""
+        ...
+
     def begin(self, context: LayerContext) -> SafetyRun: ...
 
 
@@ -100,6 +105,9 @@ class SetsSetpoint:
     @property
     def governor_gain(self) -> float:
         return 1.0
+
+    def validate(self, context: LayerContext) -> None:
+        """These layers run in any loop the builder accepts."""
 
 
 def check_finite(layer: object, keys: tuple[str, ...], strictly_positive: bool) -> None:

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
 from safetrack.barrier import truncated_signed_distance
+from safetrack.errors import InvalidParameterError
 from safetrack.sensor.scan import LaserScan
 from safetrack.world import Obstacles
 
@@ -39,6 +41,12 @@ class ExactDistanceSensor:
     world: Obstacles
     sensing_range: float = 25.0
     footprint_radius: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.sensing_range) and self.sensing_range > 0):
+            raise InvalidParameterError(
+                "sensing.sensing_range", "must be > 0", self.sensing_range, "use e.g. 25"
+            )
 
     @property
     def nominal_margin(self) -> float:
