@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -208,8 +208,7 @@ def run_outcome(stop: Outcome, status: np.ndarray, clearance: np.ndarray, dt: fl
     return Outcome.TIMEOUT
 
 
-@dataclass(frozen=True, eq=False)
-class StepResult:
+class StepResult(NamedTuple):
     """What :meth:`LoopRun.step` did: the command applied at the sample, the least true
     clearance over the period, whether the run is over, and the next observation."""
 

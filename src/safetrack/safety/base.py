@@ -24,11 +24,11 @@ from safetrack.sensor.distance import DistanceSensor
 from safetrack.sensor.scan import LaserScan
 
 
-@dataclass(frozen=True, eq=False)
-class Observation:
+class Observation(NamedTuple):
     """What a layer sees at sample ``step`` (time ``t``): the state x of the LTI model, its
     output y = Cx, the regulator's set point g (the governor state), the reference path r in
-    force (N, m) and its goal, and the scan (None for a known world)."""
+    force (N, m) and its goal, and the scan (None for a known world). A named tuple: one is
+    made every control period."""
 
     t: float
     step: int

@@ -70,7 +70,7 @@ class LaserScan:
     @cached_property
     def full_circle(self) -> bool:
         """The beams cover the whole circle at even spacing."""
-        return self.n_beams * self.angle_increment >= 2.0 * math.pi - 1e-9
+        return covers_full_circle(self.n_beams, self.angle_increment)
 
     @cached_property
     def angles(self) -> np.ndarray:
@@ -103,6 +103,11 @@ class LaserScan:
         return self.origin + self.ranges[m][:, None] * self.directions[m]
 
 
+def covers_full_circle(n_beams: int, angle_increment: float) -> bool:
+    """Whether n beams ``angle_increment`` apart go all the way round."""
+    return n_beams * angle_increment >= 2.0 * math.pi - 1e-9
+
+
 def simulated_scan(
     ranges: np.ndarray,
     angle_min: float,
@@ -117,7 +122,7 @@ def simulated_scan(
     """A scan from the simulated sensor, which guarantees the checks of
     :meth:`LaserScan.__post_init__` and passes the world angles, directions and (when nothing
     is dropped) the valid mask it already has — equal to what the scan would compute — so a run
-    pays for them once, not once per scan."""
+    pays for them once, not once per scan (and fills in ``full_circle`` at once)."""
     scan = object.__new__(LaserScan)
     for key, value in (
         ("ranges", ranges),
@@ -131,6 +136,7 @@ def simulated_scan(
         object.__setattr__(scan, key, value)
     scan.__dict__["angles"] = angles
     scan.__dict__["directions"] = directions
+    scan.__dict__["full_circle"] = covers_full_circle(len(ranges), angle_increment)
     if valid is not None:
         scan.__dict__["valid"] = valid
     return scan
