@@ -252,14 +252,17 @@ class _Recorder:
         """The kept scans as LaserScan fields (one row per scan; ``scan_step`` its sample)."""
         if not self.scans:
             return {}
-        first = self.scans[0][1]
-        if any(s.n_beams != first.n_beams for _, s in self.scans):
-            return {}
+        # Scans of different lengths (fed in from outside) are padded with NaN (invalid).
+        width = max(s.n_beams for _, s in self.scans)
+        ranges = np.full((len(self.scans), width), np.nan)
+        for i, (_, s) in enumerate(self.scans):
+            ranges[i, : s.n_beams] = s.ranges
         return {
             "scan_step": np.array([k for k, _ in self.scans], dtype=np.int64),
             "scan_stamp": np.array([s.stamp for _, s in self.scans]),
             "scan_pose": np.array([s.pose for _, s in self.scans]),
-            "scan_ranges": np.array([s.ranges for _, s in self.scans]),
+            "scan_ranges": ranges,
+            "scan_n_beams": np.array([s.n_beams for _, s in self.scans], dtype=np.int64),
             "scan_angle_min": np.array([s.angle_min for _, s in self.scans]),
             "scan_angle_increment": np.array([s.angle_increment for _, s in self.scans]),
             "scan_range_min": np.array([s.range_min for _, s in self.scans]),
@@ -274,7 +277,7 @@ def recorded_scan(arrays: dict[str, np.ndarray], step: int) -> LaserScan | None:
         return None
     i = int(np.argmin(np.abs(steps - step)))
     return LaserScan(
-        arrays["scan_ranges"][i],
+        arrays["scan_ranges"][i, : int(arrays["scan_n_beams"][i])],
         float(arrays["scan_angle_min"][i]),
         float(arrays["scan_angle_increment"][i]),
         float(arrays["scan_range_min"][i]),
