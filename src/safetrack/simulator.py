@@ -141,6 +141,8 @@ class ClosedLoop:
             self.sensor,
             self.config.dt,
             self.config.footprint_radius,
+            self.plant.speed_limit,
+            self.plant.acceleration_limit,
         )
 
     def begin(self, x0: np.ndarray, g0: np.ndarray | None = None) -> LoopRun:

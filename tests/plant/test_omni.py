@@ -104,3 +104,49 @@ def test_input_limit_saturates_the_plant():
     )
     with pytest.raises(InvalidParameterError, match="robot.input_limit: must be > 0"):
         OmniRobotPlant(input_limit=0.0)
+
+
+def test_planar_limits_scale_the_acceleration_and_stop_speeding_up():
+    from safetrack.plant.omni import planar_limits
+
+    # ‖(3, 4)‖ = 5 > 4: scaled to (2.4, 3.2).
+    np.testing.assert_allclose(
+        planar_limits(np.zeros(2), np.array([3.0, 4.0]), 2.0, 4.0), [2.4, 3.2]
+    )
+    # At the top speed along +x: the +x part goes, the sideways part stays.
+    np.testing.assert_allclose(
+        planar_limits(np.array([2.0, 0.0]), np.array([1.0, 1.0]), 2.0, 4.0), [0.0, 1.0]
+    )
+    # Braking at the top speed is allowed.
+    np.testing.assert_allclose(
+        planar_limits(np.array([2.0, 0.0]), np.array([-1.0, 0.0]), 2.0, 4.0), [-1.0, 0.0]
+    )
+
+
+def test_the_robot_never_exceeds_its_speed_and_acceleration_limits(design):
+    """Asked for far more (a set point 50 m away), the robot accelerates at 4 m/s² to 2 m/s."""
+    plant = OmniRobotPlant(speed_limit=2.0, acceleration_limit=4.0)
+    step = period_integrator(plant, design, 1.0, 0.01, 4)
+    x = np.zeros(6)
+    g = np.array([50.0, 20.0, 0.0])
+    speeds = []
+    for _ in range(300):
+        x_prev = x
+        x, _, _ = step(x, g, g, None)
+        speeds.append(np.hypot(x[1], x[3]))
+        acc = np.hypot(x[1] - x_prev[1], x[3] - x_prev[3]) / 0.01
+        assert acc <= 4.0 + 1e-9
+    # The switch at the top speed is seen at RK4 nodes: overshoot < a_max·h (h = 0.0025 s).
+    assert max(speeds) <= 2.0 + 4.0 * 0.0025
+    # It does reach the top speed: the limit binds, it is not a robot that never moves.
+    assert max(speeds) > 1.99
+    unlimited = period_integrator(OmniRobotPlant(), design, 1.0, 0.01, 4)
+    x_free, _, _ = unlimited(np.zeros(6), g, g, None)
+    assert np.hypot(x_free[1], x_free[3]) / 0.01 > 4.0
+
+
+def test_motion_limits_must_be_positive():
+    with pytest.raises(InvalidParameterError, match="robot.max_speed"):
+        OmniRobotPlant(speed_limit=0.0)
+    with pytest.raises(InvalidParameterError, match="robot.max_acceleration"):
+        OmniRobotPlant(acceleration_limit=float("nan"))

@@ -85,7 +85,13 @@ def build_plant(robot: OmniRobotConfig | LtiRobotConfig) -> Plant:
                 robot.wheel_distance,
                 robot.wheel_radius,
             )
-            return OmniRobotPlant(true, nominal, input_limit=_limit(robot.input_limit))
+            return OmniRobotPlant(
+                true,
+                nominal,
+                input_limit=_limit(robot.input_limit),
+                speed_limit=_limit(robot.max_speed),
+                acceleration_limit=_limit(robot.max_acceleration),
+            )
     with fields_of("robot"):
         system = LTISystem(
             as_matrix(robot.A, "robot.A"),

@@ -41,7 +41,8 @@ class MismatchConfig(_Strict):
 
 class OmniRobotConfig(_Strict):
     """The paper's omnidirectional robot (§6). ``input_limit`` saturates each component of the
-    commanded acceleration u [m/s², rad/s²]; left out, none."""
+    commanded acceleration u [m/s², rad/s²]; ``max_speed`` [m/s] and ``max_acceleration``
+    [m/s²] limit the planar velocity and acceleration (norms). Left out, none."""
 
     model: Literal["omni"] = "omni"
     mass: float = 10.0
@@ -50,6 +51,8 @@ class OmniRobotConfig(_Strict):
     wheel_radius: float = 0.05
     footprint_radius: float = 0.0
     input_limit: float | None = None
+    max_speed: float | None = None
+    max_acceleration: float | None = None
     mismatch: MismatchConfig = MismatchConfig()
 
 
@@ -219,5 +222,4 @@ class Scenario(_Strict):
 #: Keys of earlier scenario files and where their quantity lives now.
 MOVED_KEYS = {
     "governor": "the governor's parameters are under safety: {method: pbf, l, k_g, …}",
-    "robot.max_acceleration": "use robot.input_limit",
 }

@@ -10,7 +10,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 import numpy as np
 
@@ -78,6 +78,9 @@ class Plant(Protocol):
 
     model: LTISystem
     input_limit: float
+    #: Limits on ‖ṗ‖ [m/s] and ‖p̈‖ [m/s²] of the constrained position (inf: none).
+    speed_limit: float
+    acceleration_limit: float
 
     @property
     def maps(self) -> OutputMaps: ...
@@ -95,6 +98,18 @@ def check_input_limit(value: float) -> None:
         )
 
 
+def check_motion_limits(speed_limit: float, acceleration_limit: float) -> None:
+    """The speed and acceleration limits are positive numbers (inf: no limit)."""
+    for key, value, example in (
+        ("robot.max_speed", speed_limit, "2.0"),
+        ("robot.max_acceleration", acceleration_limit, "4.0"),
+    ):
+        if not (isinstance(value, (int, float)) and value > 0 and not math.isnan(value)):
+            raise InvalidParameterError(
+                key, "must be > 0 (or left out for no limit)", value, f"e.g. {example}"
+            )
+
+
 @dataclass(frozen=True, eq=False)
 class LinearPlant:
     """The LTI system (1) itself: ẋ = Ax + Bu with each uⱼ saturated at ±``input_limit``.
@@ -107,6 +122,9 @@ class LinearPlant:
     input_limit: float = math.inf
     n_constrained: int = 2
     exact: bool = True
+    #: A general LTI model has no planar speed or traction limit (only ``input_limit``).
+    speed_limit: ClassVar[float] = math.inf
+    acceleration_limit: ClassVar[float] = math.inf
 
     def __post_init__(self) -> None:
         check_input_limit(self.input_limit)

@@ -13,7 +13,13 @@ import numba
 import numpy as np
 
 from safetrack.errors import InvalidParameterError
-from safetrack.plant.base import CompiledPeriod, OutputMaps, check_input_limit, output_maps
+from safetrack.plant.base import (
+    CompiledPeriod,
+    OutputMaps,
+    check_input_limit,
+    check_motion_limits,
+    output_maps,
+)
 from safetrack.regulator import regulator_law_jit
 from safetrack.system import LTISystem
 
@@ -96,16 +102,20 @@ class OmniRobotPlant:
 
     ``model_params`` are what the controller believes (used in (23)); ``params`` are the true
     ones (used in (20)). They differ only to study model mismatch. ``input_limit`` saturates
-    each component of u (the commanded acceleration) at ±this.
+    each component of u (the commanded acceleration) at ±this; ``acceleration_limit`` and
+    ``speed_limit`` are the robot's planar limits (:func:`planar_limits`).
     """
 
     params: OmniRobotParams = field(default_factory=OmniRobotParams)
     model_params: OmniRobotParams | None = None
     model: LTISystem = field(default_factory=omni_lti_system)
     input_limit: float = math.inf
+    speed_limit: float = math.inf
+    acceleration_limit: float = math.inf
 
     def __post_init__(self) -> None:
         check_input_limit(self.input_limit)
+        check_motion_limits(self.speed_limit, self.acceleration_limit)
 
     @cached_property
     def maps(self) -> OutputMaps:
@@ -115,6 +125,14 @@ class OmniRobotPlant:
     def derivative(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
         believed = self.params if self.model_params is None else self.model_params
         u = np.clip(u, -self.input_limit, self.input_limit)
+        u = np.concatenate(
+            [
+                planar_limits(
+                    state[[1, 3]], u[:2].copy(), self.speed_limit, self.acceleration_limit
+                ),
+                u[2:],
+            ]
+        )
         forces = linearizing_input(state, u, believed)
         acc = omni_accelerations(state, forces, self.params)
         return np.array([state[1], acc[0], state[3], acc[1], state[5], acc[2]])
@@ -136,18 +154,48 @@ class OmniRobotPlant:
         W = (J1_true.T @ np.linalg.inv(J1_model.T)) * M_model[None, :]
         W *= believed.wheel_radius / true.wheel_radius
         W /= M_true[:, None]
-        params = np.concatenate([np.ascontiguousarray(W).ravel(), [float(self.input_limit)]])
+        limits = [float(self.input_limit), float(self.speed_limit), float(self.acceleration_limit)]
+        params = np.concatenate([np.ascontiguousarray(W).ravel(), limits])
         return omni_period, params
+
+
+def planar_limits(
+    velocity: np.ndarray, acceleration: np.ndarray, speed_limit: float, acceleration_limit: float
+) -> np.ndarray:
+    """The robot's planar limits on a commanded acceleration a (modified in place, returned):
+    ‖a‖ is scaled down to ``acceleration_limit`` (traction), and at ‖v‖ >= ``speed_limit`` the
+    component of a along v is removed when it would speed the robot up (motor top speed), so
+    ‖v‖ does not grow past the limit (integrated by RK4, the switch is seen at its nodes: the
+    speed can overshoot by less than ``acceleration_limit`` × the sub-step)."""
+    norm2 = acceleration[0] * acceleration[0] + acceleration[1] * acceleration[1]
+    if norm2 > acceleration_limit * acceleration_limit:
+        scale = acceleration_limit / math.sqrt(norm2)
+        acceleration[0] *= scale
+        acceleration[1] *= scale
+    speed2 = velocity[0] * velocity[0] + velocity[1] * velocity[1]
+    if speed2 >= speed_limit * speed_limit:
+        along = (acceleration[0] * velocity[0] + acceleration[1] * velocity[1]) / speed2
+        if along > 0.0:
+            acceleration[0] -= along * velocity[0]
+            acceleration[1] -= along * velocity[1]
+    return acceleration
+
+
+_planar_limits_jit = numba.njit(cache=True)(planar_limits)
 
 
 @numba.njit(cache=True)
 def omni_dynamics(x: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.ndarray:
-    """ẋ of the robot (20) when the regulator asks for u (saturated, then through (23))."""
+    """ẋ of the robot (20) when the regulator asks for u (saturated, limited by
+    :func:`planar_limits`, then through (23))."""
     W = params[:9].reshape(3, 3)
     sat = params[9]
     u = u.copy()
     for i in range(u.shape[0]):
         u[i] = min(max(u[i], -sat), sat)
+    if params[10] < math.inf or params[11] < math.inf:
+        planar = _planar_limits_jit(np.array([x[1], x[3]]), u[:2].copy(), params[10], params[11])
+        u[0], u[1] = planar[0], planar[1]
     c, s = np.cos(x[4]), np.sin(x[4])
     body = np.array([c * u[0] + s * u[1], -s * u[0] + c * u[1], u[2]])
     wb = W @ body

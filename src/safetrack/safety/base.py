@@ -63,7 +63,8 @@ class SafetyCommand(NamedTuple):
 class LayerContext:
     """What a layer may know of the loop it runs in, given once at :meth:`SafetyLayer.begin`:
     the regulator design (K, X, U, P, L), the plant's output maps and input limit, the distance
-    estimator, the control period and the robot's footprint radius."""
+    estimator, the control period, the robot's footprint radius and its limits on the speed and
+    acceleration of the constrained position (norms; inf: none)."""
 
     design: RegulatorDesign
     maps: OutputMaps
@@ -71,6 +72,8 @@ class LayerContext:
     sensor: DistanceSensor
     dt: float
     footprint_radius: float = 0.0
+    speed_limit: float = math.inf
+    acceleration_limit: float = math.inf
 
 
 class SafetyRun(Protocol):
