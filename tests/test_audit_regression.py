@@ -1,21 +1,33 @@
 """The paper's governor behind the safety-layer protocol gives the same audit rows, bit for
 bit, as the hard-wired governor it replaced (rows stored from commit 84719e1, before the
-step API)."""
+step API), in the audit's settings of that time (the paper's governor, no speed or
+acceleration limit).
+
+Row 14 was stored again when the planner learnt to plan a governor out of a lethal start cell
+(issue 10's deadlock): it was map-blocked (50 blocked plans), it now times out with none; the
+governor's decisions are unchanged, the path it is given differs.
+"""
 
 import csv
 from pathlib import Path
 
 from safetrack.audit import AuditSettings, run_audit
 
+#: The audit of 84719e1: the paper's governor on a robot without speed or acceleration limits.
+PAPER_SETTINGS = (("robot.max_speed", None), ("robot.max_acceleration", None))
+
 STORED = Path(__file__).parent / "data" / "audit_pbf_seed0_24.csv"
 
 
 def test_pbf_audit_rows_unchanged(tmp_path):
-    run_audit(AuditSettings(runs=24, seed=0), tmp_path, jobs=2)
+    run_audit(
+        AuditSettings(runs=24, seed=0, method="pbf", overrides=PAPER_SETTINGS), tmp_path, jobs=2
+    )
     with STORED.open(newline="") as fh:
         stored = list(csv.DictReader(fh))
     with (tmp_path / "runs.csv").open(newline="") as fh:
         now = list(csv.DictReader(fh))
     assert len(now) == len(stored) == 24
     for new, old in zip(now, stored, strict=True):
-        assert new == old, f"row {old['index']} changed"
+        # Columns added since (the layer's invariants) are not in the stored rows.
+        assert {k: new[k] for k in old} == old, f"row {old['index']} changed"

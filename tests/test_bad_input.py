@@ -129,7 +129,8 @@ CASES = [
         OMNI,
         {"safety": {"method": "magic"}},
         ScenarioError,
-        "safety.method: unknown safety layer 'magic'; choose from pbf, unguarded, cbf-qp, nmpc",
+        "safety.method: unknown safety layer 'magic'; choose from pbf, moving-governor, "
+        "unguarded, cbf-qp, nmpc",
     ),
     (
         "unknown-layer-parameter",

@@ -31,11 +31,17 @@ from safetrack.simulator import Outcome
 
 log = logging.getLogger(__name__)
 
-#: The scenario every audit run starts from; ``--set key=value`` changes any of it.
+#: The scenario every audit run starts from; ``--set key=value`` changes any of it. The robot
+#: has the BARN protocol's limits (2 m/s, the Jackal's top speed; 4 m/s², about 0.4 g).
 AUDIT_TEMPLATE: dict[str, Any] = {
     "name": "audit",
-    "robot": {"model": "omni", "footprint_radius": 0.2},
-    "safety": {"method": "pbf", "l": 1.001, "k_g": 1.0},
+    "robot": {
+        "model": "omni",
+        "footprint_radius": 0.2,
+        "max_speed": 2.0,
+        "max_acceleration": 4.0,
+    },
+    "safety": {"method": "moving-governor"},
     "sensing": {
         "type": "lidar",
         "sensing_range": 25.0,
@@ -59,6 +65,8 @@ CSV_FIELDS = [
     "time_to_goal",
     "min_true_clearance",
     "min_delta_e",
+    "min_invariant",
+    "invariant_violations",
     "collisions",
     "steps",
     "replans",
@@ -82,7 +90,7 @@ class AuditSettings:
     overrides: tuple[tuple[str, Any], ...] = ()
     template: dict[str, Any] = field(default_factory=lambda: copy.deepcopy(AUDIT_TEMPLATE))
     #: The safety layer by its registered name (:func:`safetrack.safety.layer_names`).
-    method: str = "pbf"
+    method: str = "moving-governor"
     #: BARN world files, used by the kind "barn" in turn.
     barn_worlds: tuple[str, ...] = ()
 
@@ -93,8 +101,7 @@ class AuditSettings:
             "kinds": list(self.kinds),
             "overrides": [list(o) for o in self.overrides],
         }
-        if self.method != "pbf":
-            ident["method"] = self.method
+        ident["method"] = self.method
         if self.barn_worlds:
             ident["barn_worlds"] = [Path(w).name for w in self.barn_worlds]
         return ident
@@ -178,6 +185,8 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
         "time_to_goal": result.time_to_goal,
         "min_true_clearance": summary["min_true_clearance"],
         "min_delta_e": summary["min_delta_e"],
+        "min_invariant": summary.get("min_invariant"),
+        "invariant_violations": summary.get("invariant_violations", 0),
         "collisions": summary["collisions"],
         "steps": summary["steps"],
         "replans": summary.get("replans", 0),
@@ -258,6 +267,7 @@ def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     times = [t for r in rows if (t := num(r, "time_to_goal")) is not None]
     clear = [c for r in rows if (c := num(r, "min_true_clearance")) is not None]
     dmin = [d for r in rows if (d := num(r, "min_delta_e")) is not None]
+    imin = [d for r in rows if (d := num(r, "min_invariant")) is not None]
     by_kind: dict[str, dict[str, int]] = {}
     for r in rows:
         k = by_kind.setdefault(r["kind"], {"runs": 0, "reached": 0})
@@ -276,6 +286,8 @@ def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "invalid_start": outcomes.get("invalid-start", 0),
         "min_true_clearance": min(clear) if clear else None,
         "min_delta_e": min(dmin) if dmin else None,
+        "min_invariant": min(imin) if imin else None,
+        "invariant_violations": int(sum(num(r, "invariant_violations") or 0 for r in rows)),
         "median_time_to_goal": statistics.median(times) if times else None,
         "by_kind": by_kind,
     }
@@ -292,6 +304,8 @@ def format_table(table: dict[str, Any]) -> str:
         ("invalid start (eq. 17)", table["invalid_start"]),
         ("min true clearance [m]", _fmt(table["min_true_clearance"])),
         ("min ΔE", _fmt(table["min_delta_e"])),
+        ("min invariant (layer's)", _fmt(table["min_invariant"])),
+        ("invariant violations (samples)", table["invariant_violations"]),
         ("median time to goal [s]", _fmt(table["median_time_to_goal"])),
     ]
     for kind, k in table["by_kind"].items():

@@ -222,3 +222,121 @@ def saturation_distance_cap(design: RegulatorDesign, max_input: float) -> float:
     gains = np.einsum("ij,jk,ik->i", design.K, Pinv, design.K)
     v_max = float(np.min(max_input**2 / gains))
     return design.lipschitz * math.sqrt(v_max)
+
+
+@dataclass(frozen=True, eq=False)
+class MovingEquilibrium:
+    """The moving equilibrium of a governor with its own velocity (beyond the paper).
+
+    For outputs that are double integrators (C B = 0, C A B of full row rank, U = 0), the state
+    x_r = X g + X_v ġ with input F_a g̈ satisfies ẋ_r = A x_r + B F_a g̈ and y = C x_r = g: so
+    u = K(x - X g - X_v ġ) + F_a g̈ gives ė = (A + BK)e for e = x - x_r, whatever g does, and a
+    robot moving with the governor has e = 0 (steady motion costs nothing in V).
+    """
+
+    X_velocity: np.ndarray
+    F_acceleration: np.ndarray
+
+
+def moving_equilibrium(design: RegulatorDesign) -> MovingEquilibrium:
+    """X_v with A X_v = X and C X_v = 0, and F_a with B F_a = X_v; raises
+    :class:`DesignError` when the outputs are not double integrators (no such X_v, F_a)."""
+    sys = design.system
+    A, B, C = sys.A, sys.B, sys.C
+    m = sys.n_outputs
+    if not np.allclose(design.U, 0.0):
+        raise DesignError(
+            "safety.method",
+            "the moving governor needs U = 0 (equilibria that need no input)",
+            None,
+            "use it with position outputs of a mechanical system",
+        )
+    stacked = np.vstack([A, C])
+    rhs = np.vstack([design.X, np.zeros((m, m))])
+    Xv, *_ = np.linalg.lstsq(stacked, rhs, rcond=None)
+    Fa, *_ = np.linalg.lstsq(B, Xv, rcond=None)
+    scale = max(1.0, float(np.abs(design.X).max()))
+    if not (
+        np.allclose(stacked @ Xv, rhs, atol=1e-9 * scale) and np.allclose(B @ Fa, Xv, atol=1e-9)
+    ):
+        raise DesignError(
+            "safety.method",
+            "the moving governor needs outputs that are double integrators (A X_v = X, C X_v = 0, "
+            "B F_a = X_v solvable)",
+            None,
+            "use pbf for this system",
+        )
+    Xv[np.abs(Xv) < 1e-14] = 0.0
+    Fa[np.abs(Fa) < 1e-14] = 0.0
+    for arr in (Xv, Fa):
+        arr.setflags(write=False)
+    return MovingEquilibrium(Xv, Fa)
+
+
+@dataclass(frozen=True, eq=False)
+class SampledErrorBounds:
+    """Bounds for the regulator (5) sampled with a zero-order hold of period dt.
+
+    The error e = x - x_r obeys e(t_k + τ) = M(τ) e_k with M(τ) = e^{Aτ} + ∫₀^τ e^{As}ds·B·K (the
+    governor's g̈ is fed forward, so it cancels). ``P`` solves Mᵀ P M - P = -Q·dt (M = M(dt)),
+    so V_k = e_kᵀ P e_k never increases. For τ in [0, dt] and every later period:
+    ‖P₁C e‖ <= ``position``·√V_k, ‖P₁CA e‖ <= ``velocity``·√V_k, and the held input's error
+    part ‖(K e_k)_j‖ <= ``input``[j]·√V_k; ``planar_input`` bounds the norm of its first m₁ rows.
+    """
+
+    P: np.ndarray
+    position: float
+    velocity: float
+    input: np.ndarray
+    planar_input: float
+    contraction: float
+
+
+def sampled_error_bounds(
+    design: RegulatorDesign, position_map: np.ndarray, velocity_map: np.ndarray, dt: float
+) -> SampledErrorBounds:
+    """:class:`SampledErrorBounds` for the design under a zero-order hold of period ``dt``.
+
+    The suprema over τ are taken on a grid of 200 points and widened by 1 % (M(τ) is smooth and
+    changes by far less than 1 % between grid points for dt well below the closed-loop time
+    constants; the check is that M(dt) contracts in the P-norm)."""
+    sys = design.system
+    n, p = sys.n_states, sys.n_inputs
+    K = design.K
+
+    def hold_map(tau: float) -> np.ndarray:
+        aug = np.zeros((n + p, n + p))
+        aug[:n, :n] = sys.A
+        aug[:n, n:] = sys.B
+        E = sla.expm(aug * tau)
+        return E[:n, :n] + E[:n, n:] @ K
+
+    M = hold_map(dt)
+    P = sla.solve_discrete_lyapunov(M.T, design.Q * dt)
+    P = 0.5 * (P + P.T)
+    chol = np.linalg.cholesky(P)
+    inv_sqrt = np.linalg.inv(chol).T  # ‖Z e‖ <= ‖Z inv_sqrt‖·√(eᵀPe)
+    contraction = float(np.linalg.norm(chol.T @ M @ inv_sqrt, 2))
+    if contraction > 1.0 + 1e-12:
+        raise DesignError(
+            "simulation.dt",
+            f"the sampled regulator does not contract (factor {contraction:.4g})",
+            dt,
+            "lower dt",
+        )
+    pos = vel = 0.0
+    for tau in np.linspace(0.0, dt, 200):
+        Mt = hold_map(float(tau)) @ inv_sqrt
+        pos = max(pos, float(np.linalg.norm(position_map @ Mt, 2)))
+        vel = max(vel, float(np.linalg.norm(velocity_map @ Mt, 2)))
+    KM = K @ inv_sqrt
+    m1 = position_map.shape[0]
+    P.setflags(write=False)
+    return SampledErrorBounds(
+        P=P,
+        position=1.01 * pos,
+        velocity=1.01 * vel,
+        input=np.linalg.norm(KM, axis=1),
+        planar_input=float(np.linalg.norm(KM[:m1], 2)),
+        contraction=contraction,
+    )

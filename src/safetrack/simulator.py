@@ -328,6 +328,7 @@ class LoopRun:
         self.incomplete_reason: str | None = None
         self.step_times: list[float] = []
         self._u_prev: np.ndarray | None = None
+        self.invariant_violations = 0
         self._started = time.perf_counter()
         self._wall = 0.0
 
@@ -374,6 +375,7 @@ class LoopRun:
         tick = time.perf_counter()
         command = self.layer.step(obs)
         self.step_times.append(time.perf_counter() - tick)
+        self._check_invariants(command, t)
         if command.setpoint is not None:
             g = np.asarray(command.setpoint, dtype=float)
         status = Status.GOAL_REACHED if at_goal else command.status
@@ -409,6 +411,17 @@ class LoopRun:
             raise FloatingPointError(f"the plant state diverged at t = {t:.3f} s")
         self.observation = self._observe()
         return StepResult(command, status, clearance, False, self.observation)
+
+    def _check_invariants(self, command: SafetyCommand, t: float) -> None:
+        """Every invariant the layer's guarantee rests on is >= 0 at this sample (NaN: not
+        applicable here); violations are counted and the first is logged."""
+        record = command.record
+        for key in self.loop.safety.invariants:
+            value = record.get(key, math.nan)
+            if value < 0:
+                if self.invariant_violations == 0:
+                    log.warning("invariant %s = %.3g < 0 at t = %.3f s", key, value, t)
+                self.invariant_violations += 1
 
     def _with_target(self, obs: Observation, target: np.ndarray) -> Observation:
         target = np.asarray(target, dtype=float).reshape(-1)
@@ -476,6 +489,8 @@ class LoopRun:
             result.arrays.update(self.reference.arrays())
         if self.layer is not None:
             result.extras.update(self.layer.report())
+            result.extras.update(invariant_summary(tr, self.loop.safety.invariants))
+            result.extras["invariant_violations"] = self.invariant_violations
         if self.step_times:
             times = np.array(self.step_times) * 1e6
             result.extras["step_time_median_us"] = float(np.median(times))
@@ -493,6 +508,16 @@ def simulate(
 ) -> SimulationResult:
     """Run the closed loop (16) from x0 with g0 = y(t0) (eq. 17) until the goal or t_max."""
     return loop.begin(x0, g0).run(on_step, seed)
+
+
+def invariant_summary(trajectory: dict[str, np.ndarray], keys: tuple[str, ...]) -> dict[str, Any]:
+    """The least value of each invariant over the record (``min_invariant``: of all)."""
+    mins: dict[str, float | None] = {}
+    for key in keys:
+        column = key if key in LAYER_FIELDS else f"layer_{key}"
+        mins[key] = _nanmin(trajectory[column]) if column in trajectory else None
+    present = [v for v in mins.values() if v is not None]
+    return {"min_invariant": min(present) if present else None, "invariants": mins}
 
 
 def _nanmin(values: np.ndarray) -> float | None:

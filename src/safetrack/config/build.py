@@ -217,7 +217,12 @@ def build_reference(
             mapping.resolution, lethal + mapping.inflation, lethal, mapping.clear_free
         )
         params = GridPlannerParams(
-            planner.replan_period, planner.backend, planner.inflation_cost, planner.smooth
+            planner.replan_period,
+            planner.backend,
+            planner.inflation_cost,
+            planner.smooth,
+            planner.clearance_cost,
+            planner.clearance_distance,
         )
     return GridPlanner(goal, bounds, grid, params, m1)
 

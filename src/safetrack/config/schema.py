@@ -166,13 +166,16 @@ class FixedPlannerConfig(_Strict):
 
 
 class AstarPlannerConfig(_Strict):
-    """Replan on the occupancy grid to ``goal`` by A*."""
+    """Replan on the occupancy grid to ``goal`` by A* (costs: see
+    :class:`~safetrack.planner.grid_planner.GridPlannerParams`)."""
 
     type: Literal["astar"]
     replan_period: float = 1.0
     backend: Literal["numba", "pyastar2d"] = "numba"
     inflation_cost: float = 10.0
     smooth: bool = True
+    clearance_cost: float = 0.0
+    clearance_distance: float = 1.0
 
 
 PlannerConfig = Annotated[

@@ -9,9 +9,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy import ndimage
 
 from safetrack.errors import InvalidParameterError
-from safetrack.mapping.occupancy import GridParams, OccupancyGrid
+from safetrack.mapping.occupancy import OCCUPIED, GridParams, OccupancyGrid
 from safetrack.planner.astar import (
     astar_grid,
     astar_pyastar2d,
@@ -31,13 +32,18 @@ class GridPlannerParams:
     cost ``1 + inflation_cost`` per metre, so paths keep the inflation margin where the map
     allows and can still leave a start that lies inside it. ``smooth`` shortcuts the grid path
     by line of sight where that crosses no costlier cells (see
-    :func:`~safetrack.planner.astar.shortcut_path`).
+    :func:`~safetrack.planner.astar.shortcut_path`). ``clearance_cost`` adds, per metre, up to
+    this much in cells nearer than ``clearance_distance`` [m] to an occupied cell (from the
+    distance transform, falling linearly to 0 at that distance), so that paths run along the
+    middle of gaps (:func:`clearance_costs`).
     """
 
     replan_period: float = 1.0
     backend: str = "numba"
     inflation_cost: float = 10.0
     smooth: bool = True
+    clearance_cost: float = 0.0
+    clearance_distance: float = 1.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.replan_period) and self.replan_period > 0):
@@ -48,8 +54,44 @@ class GridPlannerParams:
             raise InvalidParameterError(
                 "planner.backend", "must be 'numba' or 'pyastar2d'", self.backend, ""
             )
-        if not self.inflation_cost >= 0:
-            raise InvalidParameterError("planner.inflation_cost", "must be >= 0", None, "")
+        for key in ("inflation_cost", "clearance_cost"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value >= 0):
+                raise InvalidParameterError(f"planner.{key}", "must be >= 0", value, "e.g. 10")
+        if not (math.isfinite(self.clearance_distance) and self.clearance_distance > 0):
+            raise InvalidParameterError(
+                "planner.clearance_distance", "must be > 0", self.clearance_distance, "e.g. 1.0"
+            )
+
+
+def clearance_costs(occupied: np.ndarray, resolution: float, distance: float) -> np.ndarray:
+    """max(0, 1 - d/``distance``) per cell, d [m] its distance to the nearest occupied cell
+    centre (scipy.ndimage's exact Euclidean distance transform); 0 everywhere on an empty map."""
+    if not occupied.any():
+        return np.zeros(occupied.shape)
+    d = ndimage.distance_transform_edt(~occupied) * resolution
+    return np.maximum(0.0, 1.0 - d / distance)
+
+
+def escape_start(
+    cost: np.ndarray, start: tuple[int, int], radius_cells: float, escape_cost: float
+) -> np.ndarray:
+    """``cost`` with the impassable cells within ``radius_cells`` of ``start`` made passable at
+    ``escape_cost`` per metre, when the start cell itself is impassable: a governor that rests
+    inside the lethal zone (it may: only its certificate decides where it goes) is planned out
+    of it by the cheapest way instead of the search failing next to its first cell. Used only
+    when the plain search fails, so plans that succeed are unchanged."""
+    i0, j0 = start
+    if not (0 <= i0 < cost.shape[0] and 0 <= j0 < cost.shape[1]) or np.isfinite(cost[i0, j0]):
+        return cost
+    r = int(math.ceil(radius_cells))
+    lo_i, hi_i = max(0, i0 - r), min(cost.shape[0], i0 + r + 1)
+    lo_j, hi_j = max(0, j0 - r), min(cost.shape[1], j0 + r + 1)
+    ii, jj = np.mgrid[lo_i:hi_i, lo_j:hi_j]
+    near = (ii - i0) ** 2 + (jj - j0) ** 2 <= radius_cells * radius_cells + 1e-9
+    window = cost[lo_i:hi_i, lo_j:hi_j]
+    window[near & ~np.isfinite(window)] = escape_cost
+    return cost
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,20 +124,37 @@ class GridPlannerRun:
         self.history: list[tuple[float, np.ndarray]] = []
 
     def _cost(self) -> np.ndarray:
+        params = self.config.params
         cost = np.ones(self.grid.shape)
-        cost[self.grid.inflated] += self.config.params.inflation_cost
+        cost[self.grid.inflated] += params.inflation_cost
+        if params.clearance_cost > 0:
+            occupied = self.grid.state == OCCUPIED
+            cost += params.clearance_cost * clearance_costs(
+                occupied, self.grid.resolution, params.clearance_distance
+            )
         cost[self.grid.lethal] = np.inf
         return cost
+
+    def _search(
+        self, cost: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...]
+    ) -> np.ndarray:
+        if self.config.params.backend == "numba":
+            return astar_grid(cost, start, goal)
+        return astar_pyastar2d(cost, start, goal)
 
     def plan(self, t: float, g: np.ndarray) -> np.ndarray:
         m1 = self.config.n_constrained
         start = tuple(int(v) for v in self.grid.cells_of(g[None, :m1])[0])
         goal = tuple(int(v) for v in self.grid.cells_of(self.goal[None, :m1])[0])
         cost = self._cost()
-        if self.config.params.backend == "numba":
-            cells = astar_grid(cost, start, goal)
-        else:
-            cells = astar_pyastar2d(cost, start, goal)
+        cells = self._search(cost, start, goal)
+        if len(cells) == 0:
+            grid = self.config.grid
+            radius = (grid.lethal_radius + grid.resolution) / grid.resolution
+            escape = 10.0 * float(np.max(cost[np.isfinite(cost)]))
+            opened = escape_start(cost.copy(), start, radius, escape)
+            if not np.array_equal(opened, cost):
+                cells = self._search(opened, start, goal)
         self._last_plan = t
         self.replans += 1
         if len(cells) == 0:

@@ -1,13 +1,15 @@
 """Safety layers: the block between the reference and the output regulator (Fig. 1's governor).
 
 All layers follow one protocol (:mod:`safetrack.safety.base`) and one registry
-(:mod:`safetrack.safety.registry`): ``pbf`` (the paper's governor), ``unguarded`` (carrot
+(:mod:`safetrack.safety.registry`): ``pbf`` (the paper's governor), ``moving-governor`` (a
+governor with its own velocity and a stopping certificate, beyond the paper), ``unguarded`` (carrot
 tracking, no guarantee), ``cbf-qp`` (a CBF-QP filter on the lidar hits) and ``nmpc`` (CasADi +
 IPOPT, optional extra ``mpc``).
 """
 
 # pbf first: the registry lists layers in registration order, the paper's governor leading.
 from safetrack.safety.pbf import PbfGovernor  # isort: skip
+from safetrack.safety.moving import MovingGovernor  # isort: skip
 from safetrack.safety.base import (
     LayerContext,
     Observation,
@@ -24,6 +26,7 @@ from safetrack.safety.unguarded import UnguardedTracking, carrot_point
 __all__ = [
     "CbfQpFilter",
     "LayerContext",
+    "MovingGovernor",
     "NmpcController",
     "Observation",
     "PbfGovernor",

@@ -85,10 +85,13 @@ class SafetyRun(Protocol):
 
 
 class SafetyLayer(Protocol):
-    """A safety layer: frozen parameters, a registered ``name``, and the rate k_g at which the
-    set point follows ḡ (eq. 12; irrelevant for layers that set it directly)."""
+    """A safety layer: frozen parameters, a registered ``name``, the rate k_g at which the
+    set point follows ḡ (eq. 12; irrelevant for layers that set it directly), and the record
+    keys of the ``invariants`` its guarantee rests on (each must be >= 0 at every sample; the
+    simulator checks them and the audit counts violations)."""
 
     name: ClassVar[str]
+    invariants: ClassVar[tuple[str, ...]]
 
     @property
     def governor_gain(self) -> float: ...
@@ -103,7 +106,10 @@ class SafetyLayer(Protocol):
 
 class SetsSetpoint:
     """Mixin for layers that choose the regulator's set point directly (they pass it as both
-    ``setpoint`` and ``g_bar``), so the set-point flow's rate does not matter."""
+    ``setpoint`` and ``g_bar``), so the set-point flow's rate does not matter. They certify
+    nothing by default (no invariants)."""
+
+    invariants: ClassVar[tuple[str, ...]] = ()
 
     @property
     def governor_gain(self) -> float:

@@ -42,6 +42,8 @@ class PbfGovernor(GovernorParams):
 
     saturation_aware: bool = False
     name: ClassVar[str] = "pbf"
+    #: ΔE = b(x; g) >= 0 (eq. 10) at every sample.
+    invariants: ClassVar[tuple[str, ...]] = ("delta_e",)
 
     @property
     def governor_gain(self) -> float:

@@ -28,7 +28,9 @@ def register_layer(cls: T) -> T:
         raise TypeError(f"{cls.__name__} needs a class variable 'name'")
     if not dataclasses.is_dataclass(cls):
         raise TypeError(f"{cls.__name__} must be a (frozen) dataclass of its parameters")
-    missing = [a for a in ("governor_gain", "validate", "begin") if not hasattr(cls, a)]
+    missing = [
+        a for a in ("governor_gain", "validate", "begin", "invariants") if not hasattr(cls, a)
+    ]
     if missing:
         raise TypeError(
             f"{cls.__name__} lacks {', '.join(missing)} of the SafetyLayer protocol "

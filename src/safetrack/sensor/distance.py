@@ -33,6 +33,10 @@ class DistanceSensor(Protocol):
 
     def distance(self, observation: LaserScan | None, point: np.ndarray) -> float: ...
 
+    def distances(self, observation: LaserScan | None, points: np.ndarray) -> np.ndarray:
+        """:meth:`distance` at each row of ``points`` (n, >= 2)."""
+        ...
+
 
 @dataclass(frozen=True, eq=False)
 class ExactDistanceSensor:
@@ -59,7 +63,14 @@ class ExactDistanceSensor:
         return None
 
     def distance(self, observation: LaserScan | None, point: np.ndarray) -> float:
-        d = float(self.world.signed_distance(np.asarray(point)[:2])) - self.footprint_radius
+        return float(self.distances(observation, np.asarray(point, dtype=float)[None, :])[0])
+
+    def distances(self, observation: LaserScan | None, points: np.ndarray) -> np.ndarray:
+        """:meth:`distance` at each row of ``points`` (n, >= 2), vectorised."""
+        points = np.asarray(points, dtype=float)
         if self.world.is_empty:
-            d = np.inf
-        return float(truncated_signed_distance(d, self.sensing_range))
+            return np.full(points.shape[0], self.sensing_range)
+        d = np.asarray(self.world.signed_distance(points[:, :2]), dtype=float)
+        return np.asarray(
+            truncated_signed_distance(d - self.footprint_radius, self.sensing_range), dtype=float
+        )

@@ -338,6 +338,14 @@ class LidarDistanceSensor:
             self.estimator_constants,
         )
 
+    def distances(self, observation: LaserScan, points: np.ndarray) -> np.ndarray:
+        """:meth:`distance` at each row of ``points`` (n, >= 2), in one compiled call."""
+        return scan_distances_kernel(
+            *scan_kernel_args(observation),
+            np.ascontiguousarray(points, dtype=float),
+            self.estimator_constants,
+        )
+
 
 _gap_margin_jit = numba.njit(cache=True)(beam_gap_margin)
 
@@ -375,3 +383,24 @@ def scan_distance_kernel(
     if gap_on != 0.0:
         margin += _gap_margin_jit(gap, trusted)
     return min(d - margin, beta)
+
+
+@numba.njit(cache=True)
+def scan_distances_kernel(
+    origin: np.ndarray,
+    angles: np.ndarray,
+    dirs: np.ndarray,
+    ranges: np.ndarray,
+    valid: np.ndarray,
+    max_range: float,
+    full_circle: bool,
+    points: np.ndarray,
+    constants: np.ndarray,
+) -> np.ndarray:
+    """:func:`scan_distance_kernel` at each row of ``points``."""
+    out = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        out[i] = scan_distance_kernel(
+            origin, angles, dirs, ranges, valid, max_range, full_circle, points[i, :2], constants
+        )
+    return out

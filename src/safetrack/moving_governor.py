@@ -1,0 +1,157 @@
+"""The moving governor (beyond the paper): a governor with its own velocity, certified by a
+stopping argument. Pure functions on arrays; the safety layer is :mod:`safetrack.safety.moving`
+and the argument is written out in docs/moving_governor.md.
+
+The governor (g, w) is a double integrator driven by a held acceleration a over each control
+period. Each sample it commits to a *stopping trajectory*: the period under a, then braking
+straight along w at ``deceleration`` (the last period at whatever stops it exactly) until rest.
+The trajectory is sampled into a chain of points q₀…qₙ with piece lengths Sᵢ that bound the
+distance travelled between neighbours. With d̂ a lower bound on the clearance (minus the
+footprint) valid at every point, and r a bound on the robot's distance from the governor, the
+whole trajectory keeps the robot clear when every piece has
+
+    (d̂ᵢ - r) + (d̂ᵢ₊₁ - r) >= Sᵢ,
+
+because each point of the piece lies within Sᵢ of both ends and so within d̂ - r of one of them
+(:func:`chain_slack`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True)
+def advance(
+    g: np.ndarray, w: np.ndarray, a: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The governor after one period of held acceleration a: g + w·dt + a·dt²/2, w + a·dt."""
+    return g + dt * w + (0.5 * dt * dt) * a, w + dt * a
+
+
+@numba.njit(cache=True)
+def braking_acceleration(w: np.ndarray, deceleration: float, dt: float) -> np.ndarray:
+    """The held acceleration of one braking period: against w at ``deceleration``, or at
+    ‖w‖/dt when that stops the governor within the period (it then rests exactly)."""
+    speed = math.sqrt(np.dot(w, w))
+    if speed == 0.0:
+        return np.zeros_like(w)
+    return w * (-min(deceleration, speed / dt) / speed)
+
+
+@numba.njit(cache=True)
+def braking_distance(speed: float, deceleration: float, dt: float) -> float:
+    """How far :func:`braking_acceleration`, period after period, takes a governor moving at
+    ``speed`` before it rests (a straight line along its velocity)."""
+    distance = 0.0
+    while speed > 0.0:
+        dv = min(deceleration * dt, speed)
+        distance += (speed - 0.5 * dv) * dt
+        speed -= dv
+    return distance
+
+
+@numba.njit(cache=True)
+def stopping_trajectory(
+    g: np.ndarray,
+    w: np.ndarray,
+    a: np.ndarray,
+    dt: float,
+    deceleration: float,
+    period_samples: int,
+    spacing: float,
+    stopping: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The chain (points (n, m₁), piece bounds (n-1,)) of the governor's committed trajectory
+    from (g, w): one period under a (``period_samples`` pieces, each bounded by the top speed
+    over the period times its duration), then, when ``stopping``, the straight braking line in
+    pieces of at most ``spacing``. Without ``stopping`` only the period is covered (the
+    ablation that shows why the braking is needed)."""
+    m1 = g.shape[0]
+    w_end = w + dt * a
+    top = max(math.sqrt(np.dot(w, w)), math.sqrt(np.dot(w_end, w_end)))
+    speed_end = math.sqrt(np.dot(w_end, w_end))
+    stop = braking_distance(speed_end, deceleration, dt) if stopping else 0.0
+    n_brake = int(math.ceil(stop / spacing)) if stop > 0.0 else 0
+    n = period_samples + 1 + n_brake
+    points = np.empty((n, m1))
+    lengths = np.empty(n - 1)
+    h = dt / period_samples
+    for i in range(period_samples):
+        tau = i * h
+        points[i] = g + tau * w + (0.5 * tau * tau) * a
+        lengths[i] = top * h
+    g_end, _ = advance(g, w, a, dt)
+    points[period_samples] = g_end
+    if n_brake > 0:
+        direction = w_end / speed_end
+        piece = stop / n_brake
+        for j in range(1, n_brake + 1):
+            points[period_samples + j] = g_end + (j * piece) * direction
+            lengths[period_samples + j - 1] = piece
+    return points, lengths
+
+
+@numba.njit(cache=True)
+def chain_slack(dhat: np.ndarray, lengths: np.ndarray, r: float, start: int) -> float:
+    """min over the pieces from ``start`` of ((d̂ᵢ - r) + (d̂ᵢ₊₁ - r) - Sᵢ)/2, or d̂ - r of the
+    last point when no piece is left: >= 0 certifies the chain (module docstring)."""
+    if start >= lengths.shape[0]:
+        return dhat[dhat.shape[0] - 1] - r
+    slack = math.inf
+    for i in range(start, lengths.shape[0]):
+        slack = min(slack, 0.5 * (dhat[i] + dhat[i + 1] - lengths[i]) - r)
+    return slack
+
+
+@numba.njit(cache=True)
+def tracking_acceleration(
+    w: np.ndarray, velocity: np.ndarray, dt: float, budget: float
+) -> np.ndarray:
+    """The held acceleration that brings w to ``velocity`` in one period, scaled to norm
+    <= ``budget``."""
+    a = (velocity - w) / dt
+    norm = math.sqrt(np.dot(a, a))
+    if norm > budget:
+        a = a * (budget / norm)
+    return a
+
+
+@numba.njit(cache=True)
+def path_carrot(
+    path: np.ndarray, arc: np.ndarray, point: np.ndarray, lookahead: float, m1: int
+) -> tuple[np.ndarray, float]:
+    """The path point ``lookahead`` of arc beyond the path point nearest ``point`` (nearest in
+    the first m₁ coordinates), and the arc left from that nearest point to the path's end. A
+    one-point path gives that point and 0."""
+    n = path.shape[0]
+    if n < 2:
+        return path[0].copy(), 0.0
+    best, best_i, best_t = math.inf, 0, 0.0
+    for i in range(n - 1):
+        len2 = 0.0
+        dot = 0.0
+        for c in range(m1):
+            d = path[i + 1, c] - path[i, c]
+            len2 += d * d
+            dot += (point[c] - path[i, c]) * d
+        t = min(max(dot / len2, 0.0), 1.0) if len2 > 0.0 else 0.0
+        dist2 = 0.0
+        for c in range(m1):
+            e = point[c] - (path[i, c] + t * (path[i + 1, c] - path[i, c]))
+            dist2 += e * e
+        if dist2 < best:
+            best, best_i, best_t = dist2, i, t
+    here = arc[best_i] + best_t * (arc[best_i + 1] - arc[best_i])
+    remaining = arc[n - 1] - here
+    target = here + lookahead
+    if target >= arc[n - 1]:
+        return path[n - 1].copy(), remaining
+    j = best_i
+    while arc[j + 1] <= target:
+        j += 1
+    u = (target - arc[j]) / (arc[j + 1] - arc[j])
+    return path[j] + u * (path[j + 1] - path[j]), remaining

@@ -1,0 +1,372 @@
+"""The moving governor as a safety layer (``moving-governor``; beyond the paper).
+
+The governor has its own velocity: (g, ġ) is a double integrator whose acceleration the layer
+chooses each period; the regulator is fed its moving equilibrium
+(:func:`~safetrack.design.moving_equilibrium`), so a robot that moves with the governor has no
+error and V stays 0 at any speed. Safety comes from a stopping argument
+(:mod:`safetrack.moving_governor`, docs/moving_governor.md): every sample the layer commits to a
+trajectory that ends at rest and that the current measurement certifies free; when no new
+motion can be certified it follows the last committed one, which an earlier measurement
+certified. The input is held over each period (a sampled controller) and stays inside the
+robot's limits, so the plant's saturation never acts.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from safetrack.design import moving_equilibrium, sampled_error_bounds
+from safetrack.errors import InvalidParameterError
+from safetrack.governor import Status, path_arc_lengths
+from safetrack.moving_governor import (
+    advance,
+    braking_acceleration,
+    chain_slack,
+    path_carrot,
+    stopping_trajectory,
+    tracking_acceleration,
+)
+from safetrack.safety.base import (
+    LayerContext,
+    Observation,
+    SafetyCommand,
+    SetsSetpoint,
+    check_finite,
+)
+from safetrack.safety.registry import register_layer
+
+#: Fractions of the wanted speed tried in turn; 0 brakes as hard as the budget allows.
+SPEED_FACTORS = (1.0, 0.7, 0.5, 0.35, 0.25, 0.15, 0.08, 0.0)
+#: The governor keeps this fraction below its speed and acceleration limits, so that rounding
+#: never meets them.
+_SPEED_MARGIN = 1e-9
+#: How far [m] (rounding) a braking governor may sit off its committed straight line.
+_ON_LINE = 1e-9
+
+
+@register_layer
+@dataclass(frozen=True)
+class MovingGovernor(SetsSetpoint):
+    """Parameters: braking ``deceleration`` [m/s²] (default ¾ of robot.max_acceleration; the
+    rest is the regulator's headroom), the governor's ``max_speed`` (default robot.max_speed),
+    the carrot ``lookahead`` [m] plus ``lookahead_time`` × speed, the chain's ``spacing`` [m]
+    and ``period_samples``, the rate ``free_gain`` [1/s] at which outputs that obstacles do not
+    constrain (the heading) follow the path, and ``stopping`` (False drops the braking from the
+    certificate: an ablation that is not safe).
+
+    Liveness, not safety: closer than ``comfort_distance`` [m] of certified clearance the wanted
+    velocity is pushed up the clearance's gradient at ``repulsion_gain`` [1/s] per metre, and a
+    new motion must keep a chain slack of ``keep_margin`` [m] (or half the current clearance,
+    if less), so that the governor does not creep into a corner it cannot leave (at zero
+    clearance no chain can start)."""
+
+    deceleration: float | None = None
+    max_speed: float | None = None
+    lookahead: float = 0.6
+    lookahead_time: float = 0.4
+    spacing: float = 0.05
+    period_samples: int = 2
+    free_gain: float = 2.0
+    comfort_distance: float = 0.15
+    repulsion_gain: float = 4.0
+    keep_margin: float = 0.02
+    stopping: bool = True
+    name: ClassVar[str] = "moving-governor"
+    #: The committed stopping trajectory is certified (chain slack, ``delta_e``), the held input
+    #: and the robot's speed are inside the limits, and V has not grown (docs/moving_governor.md).
+    invariants: ClassVar[tuple[str, ...]] = (
+        "delta_e",
+        "input_margin",
+        "speed_margin",
+        "lyapunov_decrease",
+    )
+
+    def __post_init__(self) -> None:
+        check_finite(
+            self,
+            ("lookahead", "lookahead_time", "comfort_distance", "repulsion_gain", "keep_margin"),
+            strictly_positive=False,
+        )
+        check_finite(self, ("spacing", "free_gain"), strictly_positive=True)
+        for key in ("deceleration", "max_speed"):
+            if getattr(self, key) is not None:
+                check_finite(self, (key,), strictly_positive=True)
+        if not (isinstance(self.period_samples, int) and self.period_samples >= 1):
+            raise InvalidParameterError(
+                "period_samples", "must be a whole number >= 1", self.period_samples, "e.g. 2"
+            )
+
+    def limits_in(self, context: LayerContext) -> tuple[float, float, float]:
+        """(speed limit of the governor, braking deceleration, the robot's acceleration limit)."""
+        speed = self.max_speed if self.max_speed is not None else context.speed_limit
+        if not math.isfinite(speed):
+            raise InvalidParameterError(
+                "safety.max_speed",
+                "the moving governor needs a finite top speed",
+                speed,
+                "set robot.max_speed (e.g. 2.0) or safety.max_speed",
+            )
+        speed = min(speed, context.speed_limit)
+        accel = min(context.acceleration_limit, context.input_limit)
+        if self.deceleration is None:
+            if not math.isfinite(accel):
+                raise InvalidParameterError(
+                    "safety.deceleration",
+                    "the moving governor needs a braking deceleration",
+                    None,
+                    "set robot.max_acceleration (e.g. 4.0) or safety.deceleration",
+                )
+            decel = 0.75 * accel
+        else:
+            decel = self.deceleration
+        if not decel < accel:
+            raise InvalidParameterError(
+                "safety.deceleration",
+                f"must be below the robot's acceleration limit {accel:g} m/s² (the regulator "
+                "needs headroom)",
+                decel,
+                f"e.g. {0.75 * accel:g}",
+            )
+        return speed, decel, accel
+
+    def validate(self, context: LayerContext) -> None:
+        """Refuse a loop this layer cannot certify (checked when a scenario is built)."""
+        self.limits_in(context)
+        if np.any(context.maps.acceleration_state != 0.0):
+            raise InvalidParameterError(
+                "safety.method",
+                "the moving governor needs the position's acceleration to depend on u only",
+                None,
+                "use pbf for this system",
+            )
+        moving_equilibrium(context.design)
+        maps = context.maps
+        sampled_error_bounds(context.design, maps.position, maps.velocity, context.dt)
+
+    def begin(self, context: LayerContext) -> MovingGovernorRun:
+        return MovingGovernorRun(self, context)
+
+
+class MovingGovernorRun:
+    """One run: the governor (g, ġ), the committed stopping trajectory and its certificate."""
+
+    def __init__(self, params: MovingGovernor, context: LayerContext) -> None:
+        self.params = params
+        self.context = context
+        design, maps = context.design, context.maps
+        self.m1 = maps.n_constrained
+        self.speed, self.decel, self.accel = params.limits_in(context)
+        self.bounds = sampled_error_bounds(design, maps.position, maps.velocity, context.dt)
+        eq = moving_equilibrium(design)
+        self.K, self.X = design.K, design.X
+        self.Xv, self.Fa = eq.X_velocity, eq.F_acceleration
+        self.CA = design.system.C @ design.system.A
+        self.g: np.ndarray | None = None
+        self.w = np.zeros(0)
+        # The committed trajectory's chain: points, piece bounds, certified distances.
+        self.cert: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._path: np.ndarray | None = None
+        self._arc = np.zeros(0)
+        self.fallbacks = 0
+        self.steps = 0
+        self._previous_v = math.nan
+
+    def _arc_lengths(self, path: np.ndarray) -> np.ndarray:
+        """Planar arc lengths of the path in force, computed once per path."""
+        if path is not self._path:
+            self._path = path
+            self._arc = path_arc_lengths(np.ascontiguousarray(path[:, : self.m1]))
+        return self._arc
+
+    def step(self, observation: Observation) -> SafetyCommand:
+        p, ctx, m1 = self.params, self.context, self.m1
+        dt = ctx.dt
+        x = observation.x
+        if self.g is None:
+            # Start on the robot: e = 0 when the state is its position and velocity.
+            self.g = np.array(observation.y, dtype=float)
+            self.w = self.CA @ x
+        g, w = self.g, self.w
+        e = x - self.X @ g - self.Xv @ w
+        V = float(e @ self.bounds.P @ e)
+        root_v = math.sqrt(max(V, 0.0))
+        r = self.bounds.position * root_v
+        Ke = self.K @ e
+        gp, wp = np.ascontiguousarray(g[:m1]), np.ascontiguousarray(w[:m1])
+        speed_now = math.sqrt(float(wp @ wp))
+        path = np.ascontiguousarray(observation.path, dtype=float)
+        carrot, remaining = path_carrot(
+            path, self._arc_lengths(path), g, p.lookahead + p.lookahead_time * speed_now, m1
+        )
+        a_free = self._free_acceleration(carrot, g, w, Ke)
+        budget = self.accel - math.sqrt(float(Ke[:m1] @ Ke[:m1]))
+        if math.isfinite(ctx.input_limit):
+            budget = min(budget, ctx.input_limit - float(np.max(np.abs(Ke[:m1]))))
+        budget *= 1.0 - _SPEED_MARGIN  # so that rounding never meets the limit either
+        # Braking later must fit the budget of every later period (V never grows).
+        brake_ok = self.bounds.planar_input * root_v + self.decel <= self.accel
+        speed_cap = (self.speed - self.bounds.velocity * root_v) * (1.0 - _SPEED_MARGIN)
+        accepted = None
+        if brake_ok and budget > 0.0 and speed_cap > 0.0:
+            accepted = self._search(
+                observation, x, gp, wp, carrot, remaining, r, Ke, budget, speed_cap
+            )
+        if accepted is not None:
+            a, slack, dhat0 = accepted
+            status = Status.TRACKING
+        else:
+            a, slack, dhat0 = self._fallback(observation, gp, wp, r)
+            status = Status.HOLDING
+            self.fallbacks += 1
+        self.steps += 1
+        a_full = np.concatenate([a, a_free])
+        u = Ke + self.Fa @ a_full
+        setpoint = g.copy()
+        self.g, self.w = advance(g, w, a_full, dt)
+        u_planar = math.sqrt(float(u[:m1] @ u[:m1]))
+        input_margin = min(self.accel - u_planar, ctx.input_limit - float(np.max(np.abs(u))))
+        v_robot = ctx.maps.velocity @ x
+        speed_margin = ctx.speed_limit - math.sqrt(float(v_robot @ v_robot))
+        # V_k <= V_{k-1} up to rounding (relative 1e-9, absolute 1e-15); NaN at the first sample.
+        decrease = self._previous_v * (1.0 + 1e-9) + 1e-15 - V
+        self._previous_v = V
+        return SafetyCommand(
+            setpoint,
+            setpoint=setpoint,
+            u_held=u,
+            status=status,
+            record={
+                "sigma": math.nan,
+                "delta_e": slack,
+                "distance": dhat0,
+                "lyapunov": V,
+                "radius": r,
+                "speed": speed_now,
+                "input_margin": input_margin,
+                "speed_margin": speed_margin,
+                "lyapunov_decrease": decrease,
+            },
+        )
+
+    def _free_acceleration(
+        self, carrot: np.ndarray, g: np.ndarray, w: np.ndarray, Ke: np.ndarray
+    ) -> np.ndarray:
+        """Outputs the obstacles do not constrain (the heading) follow the carrot, critically
+        damped at ``free_gain``, inside the input limit."""
+        k = self.params.free_gain
+        m1 = self.m1
+        a = k * k * (carrot[m1:] - g[m1:]) - 2.0 * k * w[m1:]
+        limit = self.context.input_limit
+        if math.isfinite(limit):
+            room = np.maximum(limit - np.abs(Ke[m1:]), 0.0)
+            a = np.clip(a, -room, room)
+        return a
+
+    def _distances(self, observation: Observation, points: np.ndarray) -> np.ndarray:
+        return self.context.sensor.distances(observation.scan, points)
+
+    def _gradient(self, observation: Observation, gp: np.ndarray) -> np.ndarray:
+        """The certified clearance's gradient at gp (central differences, 1 cm), unit length
+        (zero where it is flat)."""
+        m1, step = self.m1, 0.01
+        probes = np.repeat(gp[None, :], 2 * m1, axis=0)
+        for i in range(m1):
+            probes[2 * i, i] += step
+            probes[2 * i + 1, i] -= step
+        d = self._distances(observation, probes)
+        grad = (d[0::2] - d[1::2]) / (2.0 * step)
+        norm = math.sqrt(float(grad @ grad))
+        return grad / norm if norm > 1e-9 else np.zeros(m1)
+
+    def _search(
+        self,
+        observation: Observation,
+        x: np.ndarray,
+        gp: np.ndarray,
+        wp: np.ndarray,
+        carrot: np.ndarray,
+        remaining: float,
+        r: float,
+        Ke: np.ndarray,
+        budget: float,
+        speed_cap: float,
+    ) -> tuple[np.ndarray, float, float] | None:
+        """The first candidate acceleration whose stopping trajectory the scan certifies and
+        that keeps the input and the robot's speed inside the limits; stores its certificate."""
+        p, ctx, m1 = self.params, self.context, self.m1
+        dt = ctx.dt
+        heading = carrot[:m1] - gp
+        distance = math.sqrt(float(heading @ heading))
+        wanted = min(speed_cap, math.sqrt(2.0 * self.decel * max(remaining, 0.0)))
+        unit = heading / distance if distance > 1e-12 else np.zeros(m1)
+        v_robot = ctx.maps.velocity @ x
+        here = self._distances(observation, gp[None, :])[0] - r
+        push = np.zeros(m1)
+        if here < p.comfort_distance and p.repulsion_gain > 0:
+            push = p.repulsion_gain * (p.comfort_distance - here) * self._gradient(observation, gp)
+        keep = min(p.keep_margin, 0.5 * here)
+        for factor in SPEED_FACTORS:
+            velocity = (factor * wanted) * unit + (push if factor > 0 else 0.0 * push)
+            a = tracking_acceleration(wp, velocity, dt, budget)
+            w_end = wp + dt * a
+            if float(w_end @ w_end) > speed_cap * speed_cap:
+                continue
+            # Under a held input the robot's velocity is affine in time: check the period's end.
+            v_end = v_robot + dt * (Ke[:m1] + a)
+            if float(v_end @ v_end) > ctx.speed_limit * ctx.speed_limit:
+                continue
+            points, lengths = stopping_trajectory(
+                gp, wp, a, dt, self.decel, p.period_samples, p.spacing, p.stopping
+            )
+            dhat = self._distances(observation, points)
+            slack = chain_slack(dhat, lengths, r, 0)
+            if slack >= (keep if factor > 0 else 0.0):
+                self.cert = (points, lengths, dhat)
+                return a, slack, float(dhat[0])
+        return None
+
+    def _fallback(
+        self, observation: Observation, gp: np.ndarray, wp: np.ndarray, r: float
+    ) -> tuple[np.ndarray, float, float]:
+        """Brake along the committed trajectory. The invariant is re-checked: the rest of the
+        committed chain against its stored certificate with the current error bound r. Off
+        the committed trajectory (only the first sample, or the ablation without the braking
+        in the certificate) the braking trajectory is certified afresh, and a negative slack
+        reports that the invariant failed."""
+        p, dt = self.params, self.context.dt
+        a = braking_acceleration(wp, self.decel, dt)
+        if self.cert is not None:
+            points, lengths, dhat = self.cert
+            piece = _piece_index(points, lengths, p.period_samples, gp)
+            if piece >= 0:
+                return a, chain_slack(dhat, lengths, r, piece), math.nan
+        points, lengths = stopping_trajectory(
+            gp, wp, a, dt, self.decel, p.period_samples, p.spacing, True
+        )
+        dhat = self._distances(observation, points)
+        self.cert = (points, lengths, dhat)
+        return a, chain_slack(dhat, lengths, r, 0), float(dhat[0])
+
+    def report(self) -> dict[str, Any]:
+        return {"fallback_fraction": self.fallbacks / self.steps if self.steps else 0.0}
+
+
+def _piece_index(points: np.ndarray, lengths: np.ndarray, start: int, position: np.ndarray) -> int:
+    """The piece of the chain's braking part (from ``points[start]``, a straight line) that
+    holds ``position``, or -1 when the position is not on it."""
+    n = points.shape[0]
+    rel = position - points[start]
+    if n - 1 <= start:
+        return start if float(rel @ rel) <= _ON_LINE**2 else -1
+    direction = points[n - 1] - points[start]
+    total = math.sqrt(float(direction @ direction))
+    unit = direction / total
+    along = float(rel @ unit)
+    off = rel - along * unit
+    if float(off @ off) > _ON_LINE**2 or not -_ON_LINE <= along <= total + _ON_LINE:
+        return -1
+    return start + min(max(int(along / float(lengths[start])), 0), n - 2 - start)
