@@ -312,15 +312,19 @@ def sampled_error_bounds(
         return E[:n, :n] + E[:n, n:] @ K
 
     M = hold_map(dt)
-    P = sla.solve_discrete_lyapunov(M.T, design.Q * dt)
-    P = 0.5 * (P + P.T)
-    chol = np.linalg.cholesky(P)
-    inv_sqrt = np.linalg.inv(chol).T  # ‖Z e‖ <= ‖Z inv_sqrt‖·√(eᵀPe)
-    contraction = float(np.linalg.norm(chol.T @ M @ inv_sqrt, 2))
-    if contraction > 1.0 + 1e-12:
+    radius = float(np.max(np.abs(np.linalg.eigvals(M))))
+    contraction = math.inf
+    if radius < 1.0:
+        P = sla.solve_discrete_lyapunov(M.T, design.Q * dt)
+        P = 0.5 * (P + P.T)
+        chol = np.linalg.cholesky(P)
+        inv_sqrt = np.linalg.inv(chol).T  # ‖Z e‖ <= ‖Z inv_sqrt‖·√(eᵀPe)
+        contraction = float(np.linalg.norm(chol.T @ M @ inv_sqrt, 2))
+    if not contraction <= 1.0 + 1e-12:
         raise DesignError(
             "simulation.dt",
-            f"the sampled regulator does not contract (factor {contraction:.4g})",
+            f"the regulator sampled with a hold of {dt:g} s is not stable (spectral radius "
+            f"{radius:.4g})",
             dt,
             "lower dt",
         )

@@ -1,0 +1,203 @@
+"""The moving governor: its stopping-trajectory math (hand-computed cases, the covering
+property) and the safety layer (limits, invariants, the stopping argument's ablation)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from safetrack.config import build, parse_scenario
+from safetrack.design import design_output_regulator, moving_equilibrium, sampled_error_bounds
+from safetrack.errors import DesignError, InvalidParameterError
+from safetrack.moving_governor import (
+    advance,
+    braking_acceleration,
+    braking_distance,
+    chain_slack,
+    path_carrot,
+    stopping_trajectory,
+)
+from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV
+from safetrack.plant.base import output_maps
+from safetrack.plant.omni import omni_lti_system
+from safetrack.simulator import Outcome, simulate
+from safetrack.system import LTISystem
+from safetrack.world import World
+
+LIMITS = {"max_speed": 2.0, "max_acceleration": 4.0}
+
+
+def test_braking_distance_hand_computed():
+    # 1 m/s at 2 m/s² in 0.1 s periods: 0.09 + 0.07 + 0.05 + 0.03 + 0.01 = 0.25 m (= v²/2a).
+    assert braking_distance(1.0, 2.0, 0.1) == pytest.approx(0.25, abs=1e-12)
+    # 0.5 m/s: 0.04 + 0.02, then the last 0.1 m/s is shed in one period: + 0.005.
+    assert braking_distance(0.5, 2.0, 0.1) == pytest.approx(0.065, abs=1e-12)
+    assert braking_distance(0.0, 2.0, 0.1) == 0.0
+
+
+def test_braking_comes_to_rest_on_its_line_after_its_distance():
+    g = np.array([1.0, -2.0])
+    w = np.array([0.6, 0.8])  # 1 m/s
+    start = g.copy()
+    for _ in range(100):
+        g, w = advance(g, w, braking_acceleration(w, 2.0, 0.1), 0.1)
+    assert np.array_equal(w, np.zeros(2))
+    np.testing.assert_allclose(g, start + 0.25 * np.array([0.6, 0.8]), atol=1e-12)
+
+
+def test_chain_slack_hand_computed():
+    dhat = np.array([0.3, 0.1])
+    lengths = np.array([0.2])
+    assert chain_slack(dhat, lengths, 0.0, 0) == pytest.approx(0.1)  # (0.3 + 0.1 - 0.2)/2
+    assert chain_slack(dhat, lengths, 0.05, 0) == pytest.approx(0.05)
+    # No piece left: the last point's own clearance.
+    assert chain_slack(dhat, lengths, 0.05, 1) == pytest.approx(0.05)
+
+
+def test_stopping_trajectory_ends_where_braking_ends():
+    g, w, a = np.array([0.0, 0.0]), np.array([1.0, 0.0]), np.array([0.0, 2.0])
+    points, lengths = stopping_trajectory(g, w, a, 0.1, 3.0, 2, 0.05, True)
+    g1, w1 = advance(g, w, a, 0.1)
+    # The chain passes through the governor's next state bit for bit.
+    assert np.array_equal(points[2], g1)
+    stop = braking_distance(float(np.linalg.norm(w1)), 3.0, 0.1)
+    np.testing.assert_allclose(points[-1], g1 + stop * w1 / np.linalg.norm(w1), atol=1e-12)
+    assert np.all(lengths[2:] <= 0.05 + 1e-12)
+    # Without the stopping argument only the period is covered.
+    short, _ = stopping_trajectory(g, w, a, 0.1, 3.0, 2, 0.05, False)
+    assert short.shape[0] == 3
+
+
+def test_a_certified_chain_keeps_the_whole_trajectory_clear():
+    """The covering argument: slack >= 0 with the exact clearance means every point of the
+    period and of the braking keeps at least r of clearance (checked densely)."""
+    world = World.from_shapes(circles=[((2.0, 0.5), 0.6)])
+    rng = np.random.default_rng(3)
+    certified = 0
+    for _ in range(300):
+        g = rng.uniform(-1.0, 1.0, 2)
+        w = rng.normal(0.0, 1.0, 2)
+        a = rng.normal(0.0, 2.0, 2)
+        r = float(rng.uniform(0.0, 0.1))
+        points, lengths = stopping_trajectory(g, w, a, 0.1, 3.0, 2, 0.05, True)
+        slack = chain_slack(world.signed_distance(points), lengths, r, 0)
+        if slack < 0:
+            continue
+        certified += 1
+        dense = [g + w * t + 0.5 * a * t * t for t in np.linspace(0, 0.1, 50)]
+        g1, w1 = advance(g, w, a, 0.1)
+        for _ in range(200):
+            g1, w1 = advance(g1, w1, braking_acceleration(w1, 3.0, 0.1), 0.1)
+            dense.append(g1)
+        assert world.signed_distance(np.array(dense)).min() >= r - 1e-9
+    assert certified > 50
+
+
+def test_path_carrot_hand_computed():
+    path = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
+    arc = np.array([0.0, 2.0, 4.0])
+    carrot, remaining = path_carrot(path, arc, np.array([1.0, 0.3]), 1.5, 2)
+    np.testing.assert_allclose(carrot, [2.0, 0.5])
+    assert remaining == pytest.approx(3.0)
+    carrot, remaining = path_carrot(path, arc, np.array([1.9, 1.9]), 1.0, 2)
+    np.testing.assert_allclose(carrot, [2.0, 2.0])
+    assert remaining == pytest.approx(0.1)
+
+
+def test_moving_equilibrium_of_the_omni_robot_and_its_refusals():
+    design = design_output_regulator(omni_lti_system(), K=PAPER_GAIN, P=PAPER_LYAPUNOV)
+    eq = moving_equilibrium(design)
+    A, B = design.system.A, design.system.B
+    np.testing.assert_allclose(A @ eq.X_velocity, design.X)
+    np.testing.assert_allclose(B @ eq.F_acceleration, eq.X_velocity)
+    first_order = LTISystem(np.array([[-1.0]]), np.array([[1.0]]), np.array([[1.0]]))
+    with pytest.raises(DesignError, match="U = 0"):
+        moving_equilibrium(design_output_regulator(first_order))
+
+
+def test_sampled_error_bounds_contract():
+    design = design_output_regulator(omni_lti_system(), K=PAPER_GAIN, P=PAPER_LYAPUNOV)
+    maps = output_maps(design.system, 2)
+    bounds = sampled_error_bounds(design, maps.position, maps.velocity, 0.01)
+    assert 0 < bounds.contraction < 1
+    # ‖e_p‖ <= position·√V at the sample: the bound is at least the exact one there.
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        e = rng.normal(size=6)
+        V = float(e @ bounds.P @ e)
+        assert np.linalg.norm(maps.position @ e) <= bounds.position * math.sqrt(V) + 1e-12
+        assert np.linalg.norm(design.K[:2] @ e) <= bounds.planar_input * math.sqrt(V) + 1e-12
+    with pytest.raises(DesignError, match="simulation.dt"):
+        sampled_error_bounds(design, maps.position, maps.velocity, 2.0)
+
+
+def _corridor(method: dict, **robot) -> dict:
+    return {
+        "robot": {"footprint_radius": 0.2, **robot},
+        "safety": method,
+        "sensing": {"type": "lidar", "n_beams": 360, "gap_margin": True, "trusted_range": 5.0},
+        "world": {
+            "polygons": [
+                [[-1.0, 1.0], [12.0, 1.0], [12.0, 1.5], [-1.0, 1.5]],
+                [[-1.0, -1.0], [12.0, -1.0], [12.0, -1.5], [-1.0, -1.5]],
+            ]
+        },
+        "start": [0.0, 0.0, 0.0],
+        "path": [[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]],
+        "simulation": {"t_max": 30.0},
+    }
+
+
+def test_the_moving_governor_runs_at_the_limits_and_keeps_every_invariant():
+    loop, x0 = build(parse_scenario(_corridor({"method": "moving-governor"}, **LIMITS)))
+    result = simulate(loop, x0)
+    tr = result.trajectory
+    summary = result.summary()
+    assert result.outcome == Outcome.REACHED
+    assert summary["invariant_violations"] == 0 and summary["min_invariant"] >= 0
+    assert summary["collisions"] == 0
+    speed = np.linalg.norm(tr["x"][:, [1, 3]], axis=1)
+    acc = np.linalg.norm(np.diff(tr["x"][:, [1, 3]], axis=0), axis=1) / loop.config.dt
+    assert speed.max() <= 2.0 and acc.max() <= 4.0 + 1e-9
+    assert speed.max() > 1.9  # it uses the speed it is allowed
+    # The robot moves with the governor: V stays 0, so motion costs nothing in the certificate.
+    assert np.nanmax(tr["lyapunov"]) < 1e-20
+    pbf, x0 = build(parse_scenario(_corridor({"method": "pbf"}, **LIMITS)))
+    slow = simulate(pbf, x0)
+    assert result.time_to_goal < 0.5 * slow.time_to_goal
+
+
+def _wall_ahead(stopping: bool) -> dict:
+    """A path straight into a wall: only the certificate keeps the robot off it."""
+    return {
+        "robot": {"footprint_radius": 0.2, **LIMITS},
+        "safety": {"method": "moving-governor", "stopping": stopping},
+        "sensing": {"type": "lidar", "n_beams": 360, "gap_margin": True, "trusted_range": 8.0},
+        "world": {"polygons": [[[6.0, -3.0], [6.5, -3.0], [6.5, 3.0], [6.0, 3.0]]]},
+        "start": [0.0, 0.0, 0.0],
+        "path": [[0.0, 0.0, 0.0], [12.0, 0.0, 0.0]],
+        "simulation": {"t_max": 8.0},
+    }
+
+
+def test_without_the_stopping_argument_the_invariant_fails():
+    """With braking in the certificate the governor stops in front of the wall (every
+    invariant >= 0); certifying only the next period, it cannot stop in time."""
+    loop, x0 = build(parse_scenario(_wall_ahead(True)))
+    safe = simulate(loop, x0)
+    assert safe.summary()["invariant_violations"] == 0
+    assert safe.summary()["collisions"] == 0
+    y_end = safe.trajectory["y"][-1, 0]
+    assert 5.0 < y_end < 6.0 - 0.2  # it went close, and stopped
+    loop, x0 = build(parse_scenario(_wall_ahead(False)))
+    unsafe = simulate(loop, x0)
+    assert unsafe.summary()["invariants"]["delta_e"] < 0
+    assert unsafe.summary()["invariant_violations"] > 0
+
+
+def test_it_needs_limits_it_can_certify():
+    with pytest.raises(InvalidParameterError, match="safety.max_speed"):
+        build(parse_scenario(_corridor({"method": "moving-governor"})))
+    bad = _corridor({"method": "moving-governor", "deceleration": 4.0}, **LIMITS)
+    with pytest.raises(InvalidParameterError, match="safety.deceleration"):
+        build(parse_scenario(bad))
