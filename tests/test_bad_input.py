@@ -123,6 +123,27 @@ CASES = [
         "controller.P: must be positive definite",
     ),
     ("l-le-1", OMNI, {"safety": {"l": 1.0}}, ScenarioError, "safety.l: must be > 1"),
+    (
+        "sdp-half",
+        OMNI,
+        {"controller": {"K": "sdp", "P": "paper"}},
+        ScenarioError,
+        "controller.P: 'sdp' designs K and P together",
+    ),
+    (
+        "moving-no-limits",
+        OMNI,
+        {"safety": {"method": "moving-governor"}},
+        ScenarioError,
+        "safety.max_speed: the moving governor needs a finite top speed",
+    ),
+    (
+        "robot-speed-limit",
+        OMNI,
+        {"robot": {"max_speed": -1.0}},
+        ScenarioError,
+        "robot.max_speed: must be > 0",
+    ),
     ("kg-le-0", OMNI, {"safety": {"k_g": -2.0}}, ScenarioError, "safety.k_g: must be > 0"),
     (
         "unknown-layer",

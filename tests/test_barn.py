@@ -34,3 +34,58 @@ def test_barn_score_formula():
     assert straight["reference_path"] == "straight-line"
     assert straight["path_length"] == pytest.approx(BARN_GOAL[1] - BARN_START[1])
     assert straight["score"] == pytest.approx(5.0 / 40.0)
+
+
+def test_barn_aggregates_as_the_challenge_reports_them():
+    from safetrack.barn import barn_aggregates, format_barn_aggregates
+
+    rows = [
+        {"outcome": "reached", "run_time": 10.0, "barn_score": 0.5},
+        {"outcome": "collision", "run_time": 4.0, "barn_score": 0.0},
+        {"outcome": "timeout", "run_time": 100.0, "barn_score": 0.0},
+        {"outcome": "invalid-start", "run_time": 0.0, "barn_score": ""},
+    ]
+    agg = barn_aggregates(rows)
+    assert agg["avg_time"] == pytest.approx(28.5)
+    assert agg["avg_metric"] == pytest.approx(0.125)
+    assert agg["avg_success"] == 0.25 and agg["avg_collision"] == 0.25
+    assert agg["avg_timeout"] == 0.5  # everything that neither succeeded nor collided
+    line = format_barn_aggregates("m", agg)
+    assert line == (
+        "m: Avg Time: 28.5000, Avg Metric: 0.1250, Avg Success: 0.2500, "
+        "Avg Collision: 0.2500, Avg Timeout: 0.5000 (4 worlds)"
+    )
+
+
+@requires_shared
+def test_barn_campaign_command(tmp_path, capsys):
+    import csv
+    import shutil
+
+    from safetrack.cli import main
+
+    worlds = tmp_path / "worlds"
+    (worlds / "path_files").mkdir(parents=True)
+    for n in (0, 3):
+        shutil.copy(SHARED / f"data/barn/world_{n}.world", worlds)
+        shutil.copy(SHARED / f"data/barn/path_files/path_{n}.npy", worlds / "path_files")
+    out = tmp_path / "out"
+    code = main(["barn", str(worlds), "--methods", "moving-governor", "--out", str(out)])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith("moving-governor: Avg Time: ")
+    assert "Avg Collision: 0.0000" in printed and "(2 worlds)" in printed
+    with (out / "runs.csv").open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["world"] for r in rows] == ["world_0.world", "world_3.world"]
+    for r in rows:
+        assert r["outcome"] == "reached" and float(r["barn_score"]) > 0.125
+        assert int(r["invariant_violations"]) == 0 and float(r["min_invariant"]) >= 0
+
+
+def test_barn_command_refuses_a_folder_without_worlds(tmp_path, capsys):
+    from safetrack.cli import main
+
+    assert main(["barn", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds no world_N.world file" in err[0]

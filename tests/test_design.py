@@ -100,3 +100,30 @@ def test_from_python_control_statespace():
     np.testing.assert_array_equal(sys.A, [[0, 1], [0, 0]])
     with pytest.raises(InvalidParameterError, match="sys.D: must be zero"):
         LTISystem.from_statespace(control.ss([[0]], [[1]], [[1]], [[1]]))
+
+
+def test_speed_cost_sdp_makes_motion_cheaper_within_the_input_limit():
+    pytest.importorskip("cvxpy", reason="the speed-cost SDP needs the 'sdp' extra (cvxpy)")
+    from safetrack.design import speed_cost_design
+    from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV
+    from safetrack.plant.omni import omni_lti_system
+
+    system = omni_lti_system()
+    K, P = speed_cost_design(system, 2, decay_rate=0.5, input_limit=4.0, distance=1.0)
+    design = design_output_regulator(system, K=K, P=P)  # checks the Lyapunov inequality
+    paper = design_output_regulator(system, K=PAPER_GAIN, P=PAPER_LYAPUNOV)
+    v = np.zeros(6)
+    v[1] = 1.0  # moving at 1 m/s along x, no position error
+
+    def cost(d):
+        return d.lipschitz**2 * float(v @ d.P @ v)
+
+    assert cost(paper) == pytest.approx(0.861, abs=1e-3)  # L√V ≈ 0.93 v (issue 9)
+    assert cost(design) < 0.5 * cost(paper)
+    assert design.lipschitz <= 1.0 + 1e-6
+    # |uⱼ| <= 4 wherever V <= 1: the worst case on that ellipsoid is √(KⱼP⁻¹Kⱼᵀ).
+    worst = np.sqrt(np.einsum("ij,jk,ik->i", K, np.linalg.inv(P), K))
+    assert np.all(worst <= 4.0 * (1 + 1e-5))
+    # V decays at 0.5 /s at least: (A+BK)ᵀP + P(A+BK) + 2·0.5·P ≼ 0.
+    A_cl = design.closed_loop
+    assert np.max(np.linalg.eigvalsh(A_cl.T @ P + P @ A_cl + P)) <= 1e-6

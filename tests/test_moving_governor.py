@@ -201,3 +201,10 @@ def test_it_needs_limits_it_can_certify():
     bad = _corridor({"method": "moving-governor", "deceleration": 4.0}, **LIMITS)
     with pytest.raises(InvalidParameterError, match="safety.deceleration"):
         build(parse_scenario(bad))
+
+
+def test_a_control_delay_is_refused():
+    scenario = _corridor({"method": "moving-governor"}, **LIMITS)
+    scenario["simulation"]["control_delay_steps"] = 1
+    with pytest.raises(InvalidParameterError, match="simulation.control_delay_steps"):
+        build(parse_scenario(scenario))

@@ -74,6 +74,8 @@ CSV_FIELDS = [
     "blocked_fraction",
     "path_length",
     "method",
+    "run_time",
+    "barn_score",
     "error",
 ]
 #: Measured compute times: not reproducible, so kept out of runs.csv (timings.csv instead).
@@ -91,8 +93,9 @@ class AuditSettings:
     template: dict[str, Any] = field(default_factory=lambda: copy.deepcopy(AUDIT_TEMPLATE))
     #: The safety layer by its registered name (:func:`safetrack.safety.layer_names`).
     method: str = "moving-governor"
-    #: BARN world files, used by the kind "barn" in turn.
+    #: BARN world files, used by the kind "barn" in turn, and the robot radius there [m].
     barn_worlds: tuple[str, ...] = ()
+    barn_footprint: float = 0.2
 
     def identity(self) -> dict[str, Any]:
         """Everything that decides the rows (not how many of them)."""
@@ -104,6 +107,7 @@ class AuditSettings:
         ident["method"] = self.method
         if self.barn_worlds:
             ident["barn_worlds"] = [Path(w).name for w in self.barn_worlds]
+            ident["barn_footprint"] = self.barn_footprint
         return ident
 
 
@@ -143,7 +147,7 @@ def audit_scenario(settings: AuditSettings) -> Any:
 
 def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
     """One run: generate world ``index`` from (seed, index), simulate, check, explain."""
-    from safetrack.barn import barn_scenario
+    from safetrack.barn import barn_scenario, barn_verdict
     from safetrack.config import build, parse_scenario
     from safetrack.simulator import simulate
 
@@ -157,7 +161,9 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
                 (index // len(settings.kinds)) % len(settings.barn_worlds)
             ]
             base["world"] = Path(world_file).name
-            template = barn_scenario(world_file).model_dump(exclude={"base_dir"})
+            template = barn_scenario(world_file, settings.barn_footprint).model_dump(
+                exclude={"base_dir"}
+            )
             scenario = parse_scenario(apply_overrides(template, settings.overrides), "--set")
         else:
             generated = generate(kind, rng)
@@ -178,6 +184,9 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
     summary = result.summary()
     status = result.trajectory["status"]
     blocked_fraction = float(np.mean(status == Status.BLOCKED)) if len(status) else 0.0
+    if kind == "barn":
+        base["barn_score"] = barn_verdict(world_file, summary)["score"]
+    times = result.trajectory["t"]
     return {
         **base,
         "outcome": result.outcome.value,
@@ -193,6 +202,7 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
         "blocked_plans": summary.get("blocked_plans", 0),
         "blocked_fraction": round(blocked_fraction, 6),
         "path_length": summary["path_length"],
+        "run_time": float(times[-1]) if len(times) else 0.0,
         "error": result.incomplete_reason,
         "step_time_median_us": summary.get("step_time_median_us"),
         "step_time_p99_us": summary.get("step_time_p99_us"),

@@ -24,21 +24,37 @@ BARN_SUCCESS_RADIUS = 1.0
 BARN_TIME_LIMIT = 100.0
 #: T* = L / BARN_SPEED: the challenge's optimal time assumes the Jackal's 2 m/s.
 BARN_SPEED = 2.0
+#: The robot's acceleration limit under the protocol [m/s²]: about 0.4 g, what traction allows
+#: a small wheeled robot (the challenge states none; the Jackal's motors give about this).
+BARN_ACCELERATION = 4.0
+#: The layer a BARN run uses unless told otherwise.
+BARN_METHOD = "moving-governor"
+
+
+def check_footprint(footprint_radius: float) -> None:
+    """The robot radius of a BARN run is a finite number >= 0."""
+    if not (math.isfinite(footprint_radius) and footprint_radius >= 0):
+        raise ScenarioError("--footprint", "must be a finite number >= 0", footprint_radius, "")
 
 
 def barn_scenario(world_file: str | Path, footprint_radius: float = 0.2) -> Scenario:
     """The BARN challenge protocol on one world: start (-2.25, 3) heading +y, goal 10 m ahead,
-    success within 1 m, 100 s limit, a collision ends the run; lidar and an unknown map."""
-    if not (math.isfinite(footprint_radius) and footprint_radius >= 0):
-        raise ScenarioError("--footprint", "must be a finite number >= 0", footprint_radius, "")
+    success within 1 m, 100 s limit, a collision ends the run; lidar and an unknown map; the
+    robot limited to 2 m/s and 4 m/s²; the moving governor."""
+    check_footprint(footprint_radius)
     path = Path(world_file)
     start = [BARN_START[0], BARN_START[1], BARN_HEADING]
     return parse_scenario(
         {
             "name": f"barn-{path.stem}",
             "description": f"BARN challenge run on {path.name}",
-            "robot": {"model": "omni", "footprint_radius": footprint_radius},
-            "safety": {"method": "pbf"},
+            "robot": {
+                "model": "omni",
+                "footprint_radius": footprint_radius,
+                "max_speed": BARN_SPEED,
+                "max_acceleration": BARN_ACCELERATION,
+            },
+            "safety": {"method": BARN_METHOD},
             "sensing": {
                 "type": "lidar",
                 "sensing_range": 25.0,
@@ -103,3 +119,93 @@ def barn_verdict(world_file: str | Path, summary: dict[str, Any]) -> dict[str, A
     ref = barn_reference_path(world_file)
     score = barn_score(outcome == "reached", summary["time_to_goal"], ref)
     return {"outcome": outcome, **score}
+
+
+def barn_worlds(folder: str | Path) -> tuple[str, ...]:
+    """The ``world_N.world`` files of a folder, by N; raises if there are none."""
+    root = Path(folder)
+    if not root.is_dir():
+        raise ScenarioError(
+            "DIR", "is not a folder", str(folder), "give the folder of world_N.world"
+        )
+    found = []
+    for p in root.glob("world_*.world"):
+        suffix = p.stem.removeprefix("world_")
+        if suffix.isdigit():
+            found.append((int(suffix), str(p)))
+    if not found:
+        raise ScenarioError("DIR", "holds no world_N.world file", str(folder), "")
+    return tuple(p for _, p in sorted(found))
+
+
+def barn_aggregates(rows: list[dict[str, Any]]) -> dict[str, float | int]:
+    """The challenge's report (its report_test.py): means over all runs of the run time, the
+    metric (score), success, collision and timeout (anything else that is not a success)."""
+
+    def value(r: dict[str, Any], key: str) -> float:
+        v = r.get(key)
+        return 0.0 if v in (None, "") else float(v)
+
+    n = len(rows)
+    if n == 0:
+        return {"runs": 0}
+    success = [r["outcome"] == "reached" for r in rows]
+    collision = [r["outcome"] == "collision" for r in rows]
+    return {
+        "runs": n,
+        "avg_time": sum(value(r, "run_time") for r in rows) / n,
+        "avg_metric": sum(value(r, "barn_score") for r in rows) / n,
+        "avg_success": sum(success) / n,
+        "avg_collision": sum(collision) / n,
+        "avg_timeout": sum(not s and not c for s, c in zip(success, collision, strict=True)) / n,
+    }
+
+
+def format_barn_aggregates(method: str, agg: dict[str, float | int]) -> str:
+    """One line per method, as the challenge prints it."""
+    return (
+        f"{method}: Avg Time: {agg['avg_time']:.4f}, Avg Metric: {agg['avg_metric']:.4f}, "
+        f"Avg Success: {agg['avg_success']:.4f}, Avg Collision: {agg['avg_collision']:.4f}, "
+        f"Avg Timeout: {agg['avg_timeout']:.4f} ({agg['runs']} worlds)"
+    )
+
+
+def run_barn(
+    worlds: tuple[str, ...],
+    methods: list[str],
+    out: Path,
+    jobs: int = 1,
+    footprint: float = 0.2,
+    overrides: tuple[tuple[str, Any], ...] = (),
+    on_row: Any = None,
+) -> dict[str, dict[str, float | int]]:
+    """Every world under the challenge's rules, for each method, into out/<method>/ (an audit
+    of kind "barn": resumable, nothing lost on an interrupt); out/runs.csv holds every run and
+    out/summary.json the aggregates per method."""
+    import csv
+    import json
+
+    from safetrack.audit import CSV_FIELDS, AuditSettings, run_audit
+
+    check_footprint(footprint)
+    table: dict[str, dict[str, float | int]] = {}
+    every: list[dict[str, Any]] = []
+    for method in methods:
+        settings = AuditSettings(
+            runs=len(worlds),
+            kinds=("barn",),
+            method=method,
+            barn_worlds=worlds,
+            barn_footprint=footprint,
+            overrides=overrides,
+        )
+        rows, _ = run_audit(settings, out / method, jobs, on_row)
+        table[method] = barn_aggregates(rows)
+        every.extend(rows)
+    with (out / "runs.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS, extrasaction="ignore")
+        writer.writeheader()
+        for r in every:
+            writer.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in CSV_FIELDS})
+    (out / "summary.json").write_text(json.dumps(table, indent=2) + "\n")
+    return table

@@ -57,7 +57,11 @@ def _build_parser() -> argparse.ArgumentParser:
         help="worker processes (default: all cores)",
     )
     audit.add_argument("--out", default="audit", help="folder for runs.csv and summary.json")
-    audit.add_argument("--method", default="pbf", help="safety layer to audit (default: pbf)")
+    audit.add_argument(
+        "--method",
+        default="moving-governor",
+        help="safety layer to audit (default: moving-governor)",
+    )
     audit.add_argument(
         "--kinds",
         default="circles,polygons,maze",
@@ -74,8 +78,8 @@ def _build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="compare safety layers: methods × worlds × seeds")
     bench.add_argument(
         "--methods",
-        default="pbf,unguarded,cbf-qp",
-        help="comma-separated registered layers (default: pbf,unguarded,cbf-qp)",
+        default="moving-governor,pbf,unguarded,cbf-qp",
+        help="comma-separated registered layers (default: moving-governor,pbf,unguarded,cbf-qp)",
     )
     bench.add_argument("--runs", type=int, default=30, help="runs per method (default 30)")
     bench.add_argument("--seed", type=int, default=0)
@@ -89,6 +93,17 @@ def _build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--worlds", help="folder of BARN .world files to include")
     bench.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     _executor_options(bench)
+    barn = sub.add_parser("barn", help="run every world_N.world of a folder under BARN's rules")
+    barn.add_argument("folder", metavar="DIR", help="folder of world_N.world files")
+    barn.add_argument(
+        "--methods",
+        default="moving-governor",
+        help="comma-separated registered layers (default: moving-governor)",
+    )
+    barn.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    barn.add_argument("--out", default="barn", help="output folder (default: ./barn)")
+    barn.add_argument("--footprint", type=float, default=0.2, help="robot radius [m] (default 0.2)")
+    barn.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     return parser
 
 
@@ -249,7 +264,7 @@ def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = 
     if unknown or not kinds:
         raise SafetrackError(f"--kinds: unknown kind(s) {unknown}; choose from {', '.join(KINDS)}")
     return AuditSettings(
-        method=getattr(args, "method", "pbf"),
+        method=getattr(args, "method", "moving-governor"),
         runs=args.runs,
         seed=args.seed,
         kinds=kinds + (("barn",) if barn_worlds else ()),
@@ -328,12 +343,37 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_barn(args: argparse.Namespace) -> int:
+    from safetrack.audit import parse_override
+    from safetrack.barn import barn_worlds, format_barn_aggregates, run_barn
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    _check_methods(methods, "--methods")
+    if args.jobs < 1:
+        raise SafetrackError(f"--jobs: must be >= 1 (got {args.jobs})")
+    worlds = barn_worlds(args.folder)
+    overrides = tuple(parse_override(o) for o in args.set)
+    out = Path(args.out)
+    done = _with_progress(
+        len(worlds) * len(methods),
+        f"barn campaign interrupted; finished rows are kept under {out}/",
+        lambda on_row: run_barn(worlds, methods, out, args.jobs, args.footprint, overrides, on_row),
+    )
+    if done is None:
+        return 130
+    for method, agg in done.items():
+        print(format_barn_aggregates(method, agg))
+    print(f"every run in {out}/runs.csv, aggregates in {out}/summary.json")
+    return 0
+
+
 COMMANDS = {
     "run": cmd_run,
     "scenarios": cmd_scenarios,
     "methods": cmd_methods,
     "audit": cmd_audit,
     "bench": cmd_bench,
+    "barn": cmd_barn,
 }
 
 

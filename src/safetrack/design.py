@@ -344,3 +344,67 @@ def sampled_error_bounds(
         planar_input=float(np.linalg.norm(KM[:m1], 2)),
         contraction=contraction,
     )
+
+
+def speed_cost_design(
+    system: LTISystem,
+    n_constrained: int,
+    decay_rate: float = 0.5,
+    input_limit: float = math.inf,
+    distance: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """K and P chosen by a small SDP (cvxpy + Clarabel) so that steady motion costs as little
+    as possible in the PBF (10): minimise the speed cost max_{‖v‖=1} L²·V(x̄ = X_v v) — how much
+    of the certified distance a robot moving at unit speed with no position error uses up.
+
+    With Q = P⁻¹ and Y = KQ (the usual change of variables): L <= 1 by C Q Cᵀ ≼ I (Lemma 1),
+    X_vᵀ Q⁻¹ X_v ≼ t·I by a Schur complement, a decay rate α of V by
+    AQ + QAᵀ + BY + YᵀBᵀ + 2αQ ≼ 0, and, with an input limit ū, |uⱼ| = |Kⱼx̄| <= ū on
+    {V <= ``distance``²} by [[ū²/distance², Yⱼ], [Yⱼᵀ, Q]] ⪰ 0 (that is {L√V <= distance} when,
+    as at the optimum, L = 1). Needs the ``sdp`` extra.
+    """
+    try:
+        import cvxpy as cp
+    except ImportError as exc:
+        raise DesignError(
+            "controller.K",
+            "'sdp' needs cvxpy",
+            None,
+            "pip install 'safetrack[sdp]'",
+        ) from exc
+    A, B, C = system.A, system.B, system.C
+    n, p = system.n_states, system.n_inputs
+    X, _ = solve_regulator_equations(system)
+    stacked = np.vstack([A, C])
+    rhs = np.vstack([X, np.zeros((system.n_outputs, system.n_outputs))])
+    Xv = np.linalg.lstsq(stacked, rhs, rcond=None)[0][:, :n_constrained]
+    Q = cp.Variable((n, n), symmetric=True)
+    Y = cp.Variable((p, n))
+    t = cp.Variable()
+    m = C.shape[0]
+    lyap = A @ Q + Q @ A.T + B @ Y + Y.T @ B.T + 2.0 * decay_rate * Q
+    cons = [
+        Q >> 1e-6 * np.eye(n),
+        C @ Q @ C.T << np.eye(m),
+        0.5 * (lyap + lyap.T) << 0,
+        cp.bmat([[t * np.eye(n_constrained), Xv.T], [Xv, Q]]) >> 0,
+    ]
+    if math.isfinite(input_limit):
+        bound = (input_limit / distance) ** 2
+        for j in range(p):
+            cons.append(
+                cp.bmat([[np.array([[bound]]), Y[j : j + 1, :]], [Y[j : j + 1, :].T, Q]]) >> 0
+            )
+    problem = cp.Problem(cp.Minimize(t), cons)
+    problem.solve(solver=cp.CLARABEL)
+    if problem.status not in ("optimal", "optimal_inaccurate") or Q.value is None:
+        raise DesignError(
+            "controller.K",
+            f"the speed-cost SDP has no solution ({problem.status})",
+            None,
+            "lower the decay rate or raise the input limit",
+        )
+    Qv = 0.5 * (Q.value + Q.value.T)
+    P = np.linalg.inv(Qv)
+    K = Y.value @ P
+    return K, 0.5 * (P + P.T)

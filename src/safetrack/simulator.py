@@ -143,6 +143,7 @@ class ClosedLoop:
             self.config.footprint_radius,
             self.plant.speed_limit,
             self.plant.acceleration_limit,
+            self.config.control_delay_steps,
         )
 
     def begin(self, x0: np.ndarray, g0: np.ndarray | None = None) -> LoopRun:

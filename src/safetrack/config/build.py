@@ -27,7 +27,7 @@ from safetrack.config.start_checks import (
     check_initial_state,
     check_path_start,
 )
-from safetrack.design import RegulatorDesign, design_output_regulator
+from safetrack.design import RegulatorDesign, design_output_regulator, speed_cost_design
 from safetrack.errors import InvalidParameterError, ScenarioError
 from safetrack.mapping.formats import load_world_file
 from safetrack.mapping.occupancy import GridParams
@@ -101,11 +101,30 @@ def build_plant(robot: OmniRobotConfig | LtiRobotConfig) -> Plant:
         return LinearPlant(system, _limit(robot.input_limit), robot.n_constrained)
 
 
-def build_design(system: LTISystem, controller: ControllerConfig, model: str) -> RegulatorDesign:
-    """K, P, X, U, L from the controller section (see :class:`ControllerConfig`)."""
+def build_design(
+    system: LTISystem, controller: ControllerConfig, model: str, plant: Plant | None = None
+) -> RegulatorDesign:
+    """K, P, X, U, L from the controller section (see :class:`ControllerConfig`); ``plant``
+    gives the input limit the speed-cost SDP respects."""
     kwargs: dict[str, Any] = {}
     default = "paper" if model == "omni" else None
     K, P = controller.K or default, controller.P or default
+    if K == "sdp" or P == "sdp":
+        if not (K == "sdp" and P == "sdp"):
+            raise ScenarioError(
+                "controller.P" if K == "sdp" else "controller.K",
+                "'sdp' designs K and P together",
+                P if K == "sdp" else K,
+                "set both K: sdp and P: sdp",
+            )
+        limit = math.inf
+        if plant is not None:
+            limit = min(plant.input_limit, plant.acceleration_limit)
+        sdp = controller.sdp
+        m1 = plant.maps.n_constrained if plant is not None else 2
+        with fields_of("controller.sdp", {"system": "robot (A, B, C)"}):
+            K_sdp, P_sdp = speed_cost_design(system, m1, sdp.decay_rate, limit, sdp.distance)
+            return design_output_regulator(system, K=K_sdp, P=P_sdp)
     if (K == "paper" or P == "paper") and model != "omni":
         raise ScenarioError(
             "controller.K" if K == "paper" else "controller.P",
@@ -277,7 +296,7 @@ def build_loop(
     """
     plant = build_plant(scenario.robot)
     system = plant.model
-    design = build_design(system, scenario.controller, scenario.robot.model)
+    design = build_design(system, scenario.controller, scenario.robot.model, plant)
     m, m1 = system.n_outputs, plant.maps.n_constrained
     if m1 != 2:
         raise ScenarioError(

@@ -80,16 +80,26 @@ class LqrConfig(_Strict):
     input_weight: Matrix
 
 
+class SdpConfig(_Strict):
+    """The speed-cost SDP (:func:`~safetrack.design.speed_cost_design`): V's decay rate [1/s]
+    and the distance [m] over which the input limit must hold."""
+
+    decay_rate: float = Field(0.5, gt=0)
+    distance: float = Field(1.0, gt=0)
+
+
 class ControllerConfig(_Strict):
-    """K and P: "paper" (§6, omni only), explicit matrices, or designed (LQR / Lyapunov from Q).
+    """K and P: "paper" (§6, omni only), explicit matrices, designed (LQR / Lyapunov from Q),
+    or both "sdp" (chosen together so that motion costs least in the PBF).
 
     Left out, they are "paper" for the omni robot and designed for an LTI model.
     """
 
-    K: Literal["paper", "lqr"] | Matrix | None = None
-    P: Literal["paper", "lyapunov"] | Matrix | None = None
+    K: Literal["paper", "lqr", "sdp"] | Matrix | None = None
+    P: Literal["paper", "lyapunov", "sdp"] | Matrix | None = None
     Q: Matrix | None = None
     lqr: LqrConfig | None = None
+    sdp: SdpConfig = SdpConfig()
 
 
 class SafetyConfig(BaseModel):

@@ -63,8 +63,9 @@ class SafetyCommand(NamedTuple):
 class LayerContext:
     """What a layer may know of the loop it runs in, given once at :meth:`SafetyLayer.begin`:
     the regulator design (K, X, U, P, L), the plant's output maps and input limit, the distance
-    estimator, the control period, the robot's footprint radius and its limits on the speed and
-    acceleration of the constrained position (norms; inf: none)."""
+    estimator, the control period, the robot's footprint radius, its limits on the speed and
+    acceleration of the constrained position (norms; inf: none) and the loop's control delay
+    [periods]."""
 
     design: RegulatorDesign
     maps: OutputMaps
@@ -74,6 +75,7 @@ class LayerContext:
     footprint_radius: float = 0.0
     speed_limit: float = math.inf
     acceleration_limit: float = math.inf
+    control_delay_steps: int = 0
 
 
 class SafetyRun(Protocol):

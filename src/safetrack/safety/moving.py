@@ -136,6 +136,14 @@ class MovingGovernor(SetsSetpoint):
     def validate(self, context: LayerContext) -> None:
         """Refuse a loop this layer cannot certify (checked when a scenario is built)."""
         self.limits_in(context)
+        if context.control_delay_steps:
+            raise InvalidParameterError(
+                "simulation.control_delay_steps",
+                "the moving governor's certificate assumes the input it computes is applied "
+                "at once",
+                context.control_delay_steps,
+                "set it to 0, or use pbf",
+            )
         if np.any(context.maps.acceleration_state != 0.0):
             raise InvalidParameterError(
                 "safety.method",

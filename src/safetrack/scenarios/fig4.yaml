@@ -1,8 +1,12 @@
 name: fig4
-description: "Fig. 4 of the paper: unknown world of non-convex obstacles, lidar, occupancy grid, A* replanning"
+description: "Fig. 4 of the paper: unknown world of non-convex obstacles, lidar, occupancy grid, A* replanning (moving governor; --method pbf for the paper's)"
 robot:
   model: omni
-safety: {method: pbf, l: 1.001, k_g: 1.0}
+  max_speed: 2.0          # m/s
+  max_acceleration: 4.0   # m/s², about 0.4 g
+# The moving governor (docs/moving_governor.md); `safetrack run --method pbf` runs the paper's
+# governor (l = 1.001, k_g = 1 are its defaults) on the same robot.
+safety: {method: moving-governor}
 sensing:
   type: lidar
   sensing_range: 25.0
