@@ -127,3 +127,27 @@ def test_speed_cost_sdp_makes_motion_cheaper_within_the_input_limit():
     # V decays at 0.5 /s at least: (A+BK)ᵀP + P(A+BK) + 2·0.5·P ≼ 0.
     A_cl = design.closed_loop
     assert np.max(np.linalg.eigvalsh(A_cl.T @ P + P @ A_cl + P)) <= 1e-6
+
+
+def test_saturation_cap_keeps_the_robot_inside_its_speed_and_acceleration_limits():
+    from safetrack.design import saturation_distance_cap
+    from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV
+    from safetrack.plant.base import output_maps
+
+    design = design_output_regulator(omni_lti_system(), K=PAPER_GAIN, P=PAPER_LYAPUNOV)
+    maps = output_maps(design.system, 2)
+    acc = maps.acceleration_state + maps.acceleration_input @ design.K
+    cap = saturation_distance_cap(design, np.inf, acc, 4.0, maps.velocity, 2.0)
+    # Every state with L²V <= cap² (ΔE >= 0 under the cap) is inside both limits, and the cap is
+    # tight: some state on the boundary reaches one of them.
+    rng = np.random.default_rng(0)
+    chol = np.linalg.cholesky(design.P)
+    worst = 0.0
+    for _ in range(2000):
+        z = rng.normal(size=6)
+        xbar = np.linalg.solve(chol.T, z / np.linalg.norm(z)) * cap / design.lipschitz
+        a = np.linalg.norm(acc @ xbar) / 4.0
+        v = np.linalg.norm(maps.velocity @ xbar) / 2.0
+        assert a <= 1 + 1e-9 and v <= 1 + 1e-9
+        worst = max(worst, a, v)
+    assert worst > 0.95

@@ -204,12 +204,22 @@ def design_output_regulator(
     )
 
 
-def saturation_distance_cap(design: RegulatorDesign, max_input: float) -> float:
-    """A distance cap that keeps the regulator inside its input limits: L·√V_max.
+def saturation_distance_cap(
+    design: RegulatorDesign,
+    max_input: float,
+    acceleration_map: np.ndarray | None = None,
+    acceleration_limit: float = math.inf,
+    velocity_map: np.ndarray | None = None,
+    speed_limit: float = math.inf,
+) -> float:
+    """A distance cap that keeps the regulator inside the robot's limits: L·√V_max.
 
-    On {V <= V_max} each |uᵢ| = |Kᵢx̄| <= √(V_max·KᵢP⁻¹Kᵢᵀ) (when U = 0, so u = Kx̄). With the
-    measured distance capped at L√V_max, ΔE >= 0 implies L²V <= d² <= L²V_max, so u never
-    saturates and the linear closed loop, hence the guarantee, stays valid.
+    On {V <= V_max} each |uᵢ| = |Kᵢx̄| <= √(V_max·KᵢP⁻¹Kᵢᵀ) (when U = 0, so u = Kx̄ and the
+    equilibrium Xg is at rest); likewise the position's acceleration M_a x̄ (``acceleration_map``
+    = Aₐ + BₐK of :class:`~safetrack.plant.base.OutputMaps`) and its velocity Pᵥx̄
+    (``velocity_map``) are at most √V_max times the largest singular value of MP^{-1/2}.
+    With the measured distance capped at L√V_max, ΔE >= 0 implies L²V <= d² <= L²V_max, so none
+    of the limits is reached and the linear closed loop, hence the guarantee, stays valid.
     """
     if not np.allclose(design.U, 0.0):
         raise DesignError(
@@ -219,8 +229,14 @@ def saturation_distance_cap(design: RegulatorDesign, max_input: float) -> float:
             "use it with plants whose regulator equations give U = 0",
         )
     Pinv = np.linalg.inv(design.P)
-    gains = np.einsum("ij,jk,ik->i", design.K, Pinv, design.K)
-    v_max = float(np.min(max_input**2 / gains))
+    v_max = math.inf
+    if math.isfinite(max_input):
+        gains = np.einsum("ij,jk,ik->i", design.K, Pinv, design.K)
+        v_max = float(np.min(max_input**2 / gains))
+    for M, limit in ((acceleration_map, acceleration_limit), (velocity_map, speed_limit)):
+        if M is not None and math.isfinite(limit):
+            worst = float(np.max(np.linalg.eigvalsh(M @ Pinv @ M.T)))
+            v_max = min(v_max, limit**2 / worst)
     return design.lipschitz * math.sqrt(v_max)
 
 

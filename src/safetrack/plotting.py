@@ -104,6 +104,25 @@ def draw_energy(ax: Axes, tr: dict[str, np.ndarray], lipschitz: float) -> None:
     ax.set_title("PBF and its safety and stability components", fontsize=10)
 
 
+def draw_stopping_certificate(ax: Axes, tr: dict[str, np.ndarray]) -> None:
+    """The moving governor's terms against time: the chain slack σ (its invariant), the
+    certified clearance d̂ at g, the robot's error bound r = c_p√V, and the governor's speed."""
+    t = tr["t"]
+    ax.plot(t, tr["delta_e"], color="tab:blue", label="chain slack σ [m] (invariant ≥ 0)")
+    ax.plot(t, tr["distance"], color="tab:green", lw=0.8, label="certified clearance d̂(g) [m]")
+    ax.plot(t, tr["radius"], color="tab:orange", label="error bound r = c_p√V [m]")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("m")
+    speed_ax = ax.twinx()
+    speed_ax.plot(t, tr["layer_speed"], color="tab:purple", lw=0.8, label="governor speed")
+    speed_ax.set_ylabel("governor speed [m/s]")
+    handles = ax.get_legend_handles_labels()
+    more = speed_ax.get_legend_handles_labels()
+    ax.legend(handles[0] + more[0], handles[1] + more[1], loc="upper right", fontsize=8)
+    ax.set_title("moving governor: stopping certificate and speed", fontsize=10)
+
+
 def figure_run(
     out: Path,
     tr: dict[str, np.ndarray],
@@ -150,7 +169,10 @@ def figure_run(
         ax2.plot(path[:, 0], path[:, 1], "-", color="tab:blue", lw=1)
         _frame(ax2, world, f"occupancy grid ({grid['resolution']} m/cell; gray: inflated)")
     ax3 = fig.add_subplot(gs[1, :])
-    draw_energy(ax3, tr, lipschitz)
+    if "layer_speed" in tr:
+        draw_stopping_certificate(ax3, tr)
+    else:
+        draw_energy(ax3, tr, lipschitz)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)

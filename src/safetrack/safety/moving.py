@@ -309,7 +309,8 @@ class MovingGovernorRun:
         dt = ctx.dt
         heading = carrot[:m1] - gp
         distance = math.sqrt(float(heading @ heading))
-        wanted = min(speed_cap, math.sqrt(2.0 * self.decel * max(remaining, 0.0)))
+        # Aim a little below the cap, so that rounding in w + a·dt never crosses it.
+        wanted = min(speed_cap * (1.0 - 1e-6), math.sqrt(2.0 * self.decel * max(remaining, 0.0)))
         unit = heading / distance if distance > 1e-12 else np.zeros(m1)
         v_robot = ctx.maps.velocity @ x
         here = self._distances(observation, gp[None, :])[0] - r

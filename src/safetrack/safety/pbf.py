@@ -37,7 +37,8 @@ _STATUS = (Status.TRACKING, Status.HOLDING)
 class PbfGovernor(GovernorParams):
     """The paper's governor (§5): l, k_g of (14), (12); the sampled-data guard; the carried
     distance certificate; ``saturation_aware`` caps the distance at L√V_max so the regulator
-    never reaches the plant's input limit (:func:`~safetrack.design.saturation_distance_cap`).
+    never reaches the robot's input, acceleration or speed limit
+    (:func:`~safetrack.design.saturation_distance_cap`).
     """
 
     saturation_aware: bool = False
@@ -57,14 +58,27 @@ class PbfGovernor(GovernorParams):
         """The distance cap in force: ``distance_cap``, and L√V_max when saturation-aware."""
         cap = self.distance_cap
         if self.saturation_aware:
-            if math.isinf(context.input_limit):
+            limits = (context.input_limit, context.acceleration_limit, context.speed_limit)
+            if all(math.isinf(v) for v in limits):
                 raise InvalidParameterError(
                     "safety.saturation_aware",
-                    "needs an input limit on the robot",
+                    "needs an input, acceleration or speed limit on the robot",
                     None,
-                    "set robot.input_limit",
+                    "set robot.input_limit, robot.max_acceleration or robot.max_speed",
                 )
-            cap = min(cap, saturation_distance_cap(context.design, context.input_limit))
+            maps = context.maps
+            acceleration = maps.acceleration_state + maps.acceleration_input @ context.design.K
+            cap = min(
+                cap,
+                saturation_distance_cap(
+                    context.design,
+                    context.input_limit,
+                    acceleration,
+                    context.acceleration_limit,
+                    maps.velocity,
+                    context.speed_limit,
+                ),
+            )
         return cap
 
     def begin(self, context: LayerContext) -> PbfRun:

@@ -41,4 +41,4 @@ simulation:
   dt: 0.01
   t_max: 300.0
   substeps: 4
-  snapshot_time: 40.0
+  snapshot_time: 12.0
