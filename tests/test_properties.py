@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import shapely
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from safetrack.errors import PathOutsideSafeZoneError
@@ -14,7 +14,12 @@ from safetrack.world import World
 
 coord = st.floats(-10, 10, allow_nan=False, allow_infinity=False)
 point = st.tuples(coord, coord)
-SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(
+    max_examples=150,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+    derandomize=True,  # the same examples in every run (CI included)
+)
 
 
 def _dense_samples(path: np.ndarray, n: int = 4001) -> tuple[np.ndarray, np.ndarray]:
@@ -93,6 +98,7 @@ def test_polygon_signed_distance_matches_shapely(polys, pts):
     point,
     st.floats(0, 2 * math.pi),
 )
+@example(circles=[((0.0, 0.0), 0.5), ((0.25, 1.0), 0.25)], origin=(0.0, 2.0), angle_min=0.0)
 def test_circle_distance_and_lidar_match_references(circles, origin, angle_min):
     world = World.from_shapes(circles=circles)
     o = np.array(origin)
@@ -110,15 +116,16 @@ def test_circle_distance_and_lidar_match_references(circles, origin, angle_min):
         d = np.array([math.cos(a), math.sin(a)])
         ray = shapely.LineString([o, o + 30.0 * d])
         hit = ray.intersection(discs)
+        # A beam that grazes a disc (tangent within the polygonised discs' error) may hit it in
+        # the exact world and miss its polygon, or the other way round.
+        grazes = (
+            min(abs(d[0] * (c[1] - o[1]) - d[1] * (c[0] - o[0])) - rad for c, rad in circles) < 1e-3
+        )
         if hit.is_empty:
-            # A miss must be a true miss or a graze within the polygonised discs' error.
-            assert (
-                np.isinf(r)
-                or min(abs(d[0] * (c[1] - o[1]) - d[1] * (c[0] - o[0])) - rad for c, rad in circles)
-                < 1e-3
-            )
+            assert np.isinf(r) or grazes
         else:
-            assert abs(r - shapely.Point(o).distance(hit)) < 2e-3
+            true_r = shapely.Point(o).distance(hit)
+            assert abs(r - true_r) < 2e-3 or (grazes and r < true_r)
     # With the beam-gap margin, over a range where no circle fits between two beams, the
     # governor's distance never exceeds the true distance.
     from safetrack.sensor.lidar import LidarDistanceSensor
