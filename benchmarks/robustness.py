@@ -16,6 +16,9 @@ from safetrack.design import design_output_regulator, saturation_distance_cap
 from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV, omni_lti_system
 
 NO_GAP = (("sensing.gap_margin", False),)
+#: The study is of the paper's governor on the robot it was written for (no speed or
+#: acceleration limit), as when docs/robustness_results.md was measured.
+PAPER = (("robot.max_speed", None), ("robot.max_acceleration", None))
 #: name -> (perturbation overrides, margin overrides that restore safety)
 STUDIES: dict[str, tuple[tuple[tuple[str, object], ...], tuple[tuple[str, object], ...]]] = {
     "nominal (360 beams)": ((), ()),
@@ -71,7 +74,9 @@ def main() -> None:
             )
         )
         for label, overrides in variants:
-            settings = AuditSettings(runs=args.runs, seed=args.seed, overrides=overrides)
+            settings = AuditSettings(
+                runs=args.runs, seed=args.seed, method="pbf", overrides=PAPER + overrides
+            )
             slug = f"{number:02d}-" + "".join(c if c.isalnum() else "-" for c in f"{name}-{label}")
             _, t = run_audit(settings, Path(args.out) / slug, args.jobs)
             lines.append(

@@ -224,8 +224,8 @@ class MovingGovernorRun:
                 observation, x, gp, wp, carrot, remaining, r, Ke, budget, speed_cap
             )
         if accepted is not None:
-            a, slack, dhat0 = accepted
-            status = Status.TRACKING
+            a, slack, dhat0, heading_on = accepted
+            status = Status.TRACKING if heading_on else Status.HOLDING
         else:
             a, slack, dhat0 = self._fallback(observation, gp, wp, r)
             status = Status.HOLDING
@@ -302,9 +302,10 @@ class MovingGovernorRun:
         Ke: np.ndarray,
         budget: float,
         speed_cap: float,
-    ) -> tuple[np.ndarray, float, float] | None:
+    ) -> tuple[np.ndarray, float, float, bool] | None:
         """The first candidate acceleration whose stopping trajectory the scan certifies and
-        that keeps the input and the robot's speed inside the limits; stores its certificate."""
+        that keeps the input and the robot's speed inside the limits; stores its certificate.
+        Returns (a, chain slack, d̂ at g, whether it heads on rather than brakes)."""
         p, ctx, m1 = self.params, self.context, self.m1
         dt = ctx.dt
         heading = carrot[:m1] - gp
@@ -317,9 +318,10 @@ class MovingGovernorRun:
         push = np.zeros(m1)
         if here < p.comfort_distance and p.repulsion_gain > 0:
             push = p.repulsion_gain * (p.comfort_distance - here) * self._gradient(observation, gp)
-        keep = min(p.keep_margin, 0.5 * here)
+        # Never below 0: the certificate itself needs slack >= 0 whatever the liveness rule says.
+        keep = max(0.0, min(p.keep_margin, 0.5 * here))
         for factor in SPEED_FACTORS:
-            velocity = (factor * wanted) * unit + (push if factor > 0 else 0.0 * push)
+            velocity = (factor * wanted) * unit + (push if factor > 0 else 0.0)
             a = tracking_acceleration(wp, velocity, dt, budget)
             w_end = wp + dt * a
             if float(w_end @ w_end) > speed_cap * speed_cap:
@@ -335,7 +337,7 @@ class MovingGovernorRun:
             slack = chain_slack(dhat, lengths, r, 0)
             if slack >= (keep if factor > 0 else 0.0):
                 self.cert = (points, lengths, dhat)
-                return a, slack, float(dhat[0])
+                return a, slack, float(dhat[0]), factor > 0
         return None
 
     def _fallback(
