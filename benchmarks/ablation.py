@@ -35,6 +35,7 @@ VARIANTS: list[tuple[str, str, tuple[tuple[str, Any], ...]]] = [
     ("moving governor", "moving-governor", ()),
     ("moving governor, clearance-cost A*", "moving-governor", (("planner.clearance_cost", 5.0),)),
     ("moving governor, 1440 beams", "moving-governor", (("sensing.n_beams", 1440),)),
+    ("moving governor, replanning every 2 s", "moving-governor", (("planner.replan_period", 2.0),)),
     (
         "moving governor, no liveness rules",
         "moving-governor",

@@ -55,3 +55,58 @@ def test_unreachable_goal_holds():
     path = run.update(0.0, g, obs)
     assert run.status == "blocked"
     np.testing.assert_array_equal(path, [g])
+
+
+def test_clearance_costs_fall_linearly_from_the_obstacles():
+    from safetrack.planner.grid_planner import clearance_costs
+
+    occupied = np.zeros((7, 7), dtype=bool)
+    occupied[3, 3] = True
+    costs = clearance_costs(occupied, 0.5, 2.0)
+    assert costs[3, 3] == 1.0
+    assert costs[3, 4] == 0.75  # 0.5 m away: 1 - 0.5/2
+    assert costs[3, 6] == 0.25
+    assert np.all(clearance_costs(np.zeros((3, 3), dtype=bool), 0.5, 2.0) == 0)
+
+
+def test_clearance_costs_move_the_path_to_the_middle_of_a_gap():
+    """A 3 m gap between two walls, the goal straight across but off-centre: with clearance
+    costs the path crosses the gap nearer its middle."""
+    walls = World.from_shapes(
+        polygons=[[(4, -6), (5, -6), (5, -1.5), (4, -1.5)], [(4, 1.5), (5, 1.5), (5, 6), (4, 6)]]
+    )
+    g = np.array([0.0, 1.0, 0.0])
+    crossing = {}
+    for cost in (0.0, 20.0):
+        run = GridPlanner(
+            goal=np.array([9.0, 1.0, 0.0]),
+            bounds=(-2, -6, 12, 6),
+            grid=GridParams(0.25, 0.25),
+            params=GridPlannerParams(clearance_cost=cost, clearance_distance=1.5),
+        ).begin()
+        path = run.update(0.0, g, scan(walls, g[:2], LidarParams(n_beams=720)))
+        line = shapely.LineString(path[:, :2])
+        gap = shapely.LineString([(4.5, -6), (4.5, 6)])
+        crossing[cost] = shapely.intersection(line, gap).y
+    assert abs(crossing[20.0]) < abs(crossing[0.0]) - 0.2
+
+
+def test_a_governor_resting_in_a_lethal_cell_is_planned_out():
+    """Start cell and its side neighbours impassable, the one free diagonal blocked by the
+    no-corner-cutting rule: the plain search fails; the planner leads out through the lethal
+    cells nearest the start instead of reporting the map blocked."""
+    from safetrack.planner.grid_planner import escape_start
+
+    run = _planner()
+    grid = run.grid
+    start = tuple(int(v) for v in grid.cells_of(np.array([[0.0, 0.0]]))[0])
+    i, j = start
+    grid.lethal[i - 1 : i + 2, j - 1 : j + 2] = True
+    grid.lethal[i + 1, j + 1] = False  # the diagonal: reachable only by cutting corners
+    cost = run._cost()
+    assert len(run._search(cost, start, (i + 10, j))) == 0  # the deadlock of issue 10
+    opened = escape_start(cost.copy(), start, 1.5, 100.0)
+    assert np.isfinite(opened[i, j]) and opened[i, j] == 100.0
+    assert np.isinf(opened[i + 3, j]) == np.isinf(cost[i + 3, j])  # only near the start
+    path = run.update(0.0, np.array([0.0, 0.0, 0.0]), None)
+    assert run.status == "tracking" and len(path) >= 2
