@@ -49,7 +49,9 @@ def median_us(times) -> float:
 
 
 def main() -> None:
-    base, x0 = build(load_builtin("fig4"))
+    # The observations come from the paper's governor driving fig4 (the default layer would
+    # record the moving governor's states, which the pbf step then starts from).
+    base, x0 = build(load_builtin("fig4"), method="pbf")
     result = simulate(base, x0)
     tr = result.trajectory
     samples = np.arange(0, result.steps - 1, 25)  # 1 scan every 0.25 s along the run

@@ -40,16 +40,19 @@ def main() -> None:
             f"{t_lib * 1e3:8.2f} ms (ratio {t_lib / t_ours:.2f}); Euclidean path length "
             f"{path_length(ours):.1f} vs {path_length(lib):.1f} cells"
         )
-    loop, x0 = build(load_builtin("fig4"))
-    simulate(loop, x0)
-    runs = [simulate(loop, x0) for _ in range(5)]
-    wall = statistics.median(r.wall_time_s for r in runs)
-    sim = float(runs[0].trajectory["t"][-1])
-    print(
-        f"default run 'fig4' (360-beam scan + map update every 0.01 s, A* every 1 s): "
-        f"{sim:.2f} s simulated, median wall {wall:.3f} s over 5 runs -> "
-        f"real-time factor {sim / wall:.0f}x, {wall / runs[0].steps * 1e6:.0f} µs/step"
-    )
+    for method in ("moving-governor", "pbf"):
+        loop, x0 = build(load_builtin("fig4"), method=method)
+        simulate(loop, x0)
+        runs = [simulate(loop, x0) for _ in range(5)]
+        wall = statistics.median(r.wall_time_s for r in runs)
+        sim = float(runs[0].trajectory["t"][-1])
+        layer = statistics.median(r.extras["step_time_median_us"] for r in runs)
+        print(
+            f"default run 'fig4' with {method} (360-beam scan + map update every 0.01 s, A* "
+            f"every 1 s): {sim:.2f} s simulated, median wall {wall:.3f} s over 5 runs -> "
+            f"real-time factor {sim / wall:.0f}x, {wall / runs[0].steps * 1e6:.0f} µs/step "
+            f"(safety layer {layer:.0f} µs)"
+        )
 
 
 if __name__ == "__main__":

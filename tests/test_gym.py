@@ -24,9 +24,11 @@ def test_registered_and_seeded():
     env.close()
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_random_actions_never_collide(seed):
-    env = NavigationEnv(kind="polygons", t_max=20.0)
+@pytest.mark.parametrize(
+    ("seed", "method"), [(0, "moving-governor"), (1, "moving-governor"), (0, "pbf")]
+)
+def test_random_actions_never_collide(seed, method):
+    env = NavigationEnv(kind="polygons", t_max=20.0, method=method)
     env.action_space.seed(seed)
     env.reset(seed=seed)
     decisions, steps = set(), 0

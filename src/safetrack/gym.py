@@ -1,17 +1,20 @@
-"""A Gymnasium environment in which the paper's governor shields a learning agent.
+"""A Gymnasium environment in which a certified safety layer shields a learning agent.
 
 ``import safetrack.gym`` registers ``safetrack/Navigation-v0``. The agent proposes a target
 point in the plane (the action in [-1, 1]², an offset of up to ``action_range`` metres from
-the robot's position); the ``pbf`` governor
-makes it safe — the agent's point replaces the reference path's end as the goal of the local
-projected goal (15), so the governor moves towards it only as far as the local safe zone (14)
-allows. Safety therefore does not depend on the policy: a random agent never collides.
+the robot's position); the shield (``method``: the moving governor by default, ``pbf`` the
+paper's governor) makes it safe — the agent's point becomes the end of the path the layer
+follows, and the layer moves towards it only as far as its certificate allows (the local safe
+zone (14) for ``pbf``, a certified stopping trajectory for the moving governor). Safety
+therefore does not depend on the policy: a random agent never collides. The robot has the
+audit's limits (2 m/s, 4 m/s²).
 
 Each episode is a world generated from the episode's seed (``kind``: circles, polygons or
 maze, as the audit's), sensed by the lidar; ``action_repeat`` control periods (0.1 s by
 default) pass per agent step. Observation: the scan ranges (no return or invalid: β), the
 robot's state x and the goal relative to the robot. Reward: progress towards the goal [m].
-``info``: ``collision`` (true clearance < 0 in that step), ``delta_e`` (least ΔE in that step),
+``info``: ``collision`` (true clearance < 0 in that step), ``delta_e`` (least ΔE — for the
+moving governor its chain slack — in that step),
 ``decision`` (the shield's: tracking / holding), ``g_bar`` and ``true_clearance``.
 """
 
@@ -45,6 +48,7 @@ class NavigationEnv(gymnasium.Env):
         action_repeat: int = 10,
         t_max: float = 60.0,
         n_beams: int = 90,
+        method: str = "moving-governor",
     ) -> None:
         if kind not in KINDS:
             raise ValueError(f"kind: must be one of {', '.join(KINDS)} (got {kind!r})")
@@ -59,6 +63,7 @@ class NavigationEnv(gymnasium.Env):
         template["goal"] = [GOAL[0], GOAL[1], 0.0]
         template["sensing"] = {**template["sensing"], "n_beams": int(n_beams)}
         template["simulation"] = {**template["simulation"], "t_max": float(t_max)}
+        template["safety"] = {"method": method}
         self._scenario = parse_scenario(template, "NavigationEnv")
         self._beta = float(self._scenario.sensing.sensing_range)
         n_states = build_plant(self._scenario.robot).model.n_states
