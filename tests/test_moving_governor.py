@@ -69,28 +69,35 @@ def test_stopping_trajectory_ends_where_braking_ends():
 
 
 def test_a_certified_chain_keeps_the_whole_trajectory_clear():
-    """The covering argument: slack >= 0 with the exact clearance means every point of the
-    period and of the braking keeps at least r of clearance (checked densely)."""
+    """The covering argument, made tight: r is set to the chain's slack at r = 0, so the chain
+    is certified with no room to spare, and every densely sampled point of the period and of
+    the braking must still keep at least r of clearance."""
     world = World.from_shapes(circles=[((2.0, 0.5), 0.6)])
     rng = np.random.default_rng(3)
-    certified = 0
+    tight = 0
     for _ in range(300):
         g = rng.uniform(-1.0, 1.0, 2)
         w = rng.normal(0.0, 1.0, 2)
-        a = rng.normal(0.0, 2.0, 2)
-        r = float(rng.uniform(0.0, 0.1))
+        a = rng.normal(0.0, 20.0, 2)
         points, lengths = stopping_trajectory(g, w, a, 0.1, 3.0, 2, 0.05, True)
-        slack = chain_slack(world.signed_distance(points), lengths, r, 0)
-        if slack < 0:
+        r = chain_slack(world.signed_distance(points), lengths, 0.0, 0)
+        if r < 0:
             continue
-        certified += 1
-        dense = [g + w * t + 0.5 * a * t * t for t in np.linspace(0, 0.1, 50)]
+        tight += 1
+        assert chain_slack(world.signed_distance(points), lengths, r, 0) == pytest.approx(0.0)
+        dense = [g + w * t + 0.5 * a * t * t for t in np.linspace(0, 0.1, 400)]
         g1, w1 = advance(g, w, a, 0.1)
         for _ in range(200):
             g1, w1 = advance(g1, w1, braking_acceleration(w1, 3.0, 0.1), 0.1)
             dense.append(g1)
         assert world.signed_distance(np.array(dense)).min() >= r - 1e-9
-    assert certified > 50
+    assert tight > 50
+
+
+def test_a_nan_distance_certifies_nothing():
+    lengths = np.array([0.1, 0.1])
+    assert math.isnan(chain_slack(np.array([1.0, math.nan, 1.0]), lengths, 0.0, 0))
+    assert math.isnan(chain_slack(np.array([math.nan, 1.0, 1.0]), lengths, 0.0, 0))
 
 
 def test_path_carrot_hand_computed():
@@ -193,6 +200,36 @@ def test_without_the_stopping_argument_the_invariant_fails():
     unsafe = simulate(loop, x0)
     assert unsafe.summary()["invariants"]["delta_e"] < 0
     assert unsafe.summary()["invariant_violations"] > 0
+
+
+def test_braking_along_the_committed_line_keeps_every_invariant():
+    """With half of the beams dropped the certificate often fails and the governor brakes
+    along its last certified trajectory (the fallback of the argument's step 4): the stored
+    chain is checked again at every such sample, and nothing is violated."""
+    scenario = _corridor({"method": "moving-governor"}, **LIMITS)
+    scenario["sensing"]["dropout"] = 0.5
+    loop, x0 = build(parse_scenario(scenario))
+    result = simulate(loop, x0)
+    summary = result.summary()
+    assert summary["fallback_fraction"] * summary["steps"] >= 10  # it did brake on the line
+    assert summary["invariant_violations"] == 0 and summary["collisions"] == 0
+
+
+def test_it_refuses_a_system_whose_input_is_not_the_acceleration():
+    scenario = {
+        "robot": {
+            "model": "lti",
+            "A": [[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, 0, 0]],
+            "B": [[0, 0], [0.5, 0], [0, 0], [0, 0.5]],
+            "C": [[1, 0, 0, 0], [0, 0, 1, 0]],
+            "input_limit": 1.0,
+        },
+        "safety": {"method": "moving-governor", "max_speed": 1.0, "deceleration": 0.5},
+        "start": [0.0, 0.0],
+        "path": [[0.0, 0.0], [5.0, 0.0]],
+    }
+    with pytest.raises(InvalidParameterError, match="the outputs' acceleration"):
+        build(parse_scenario(scenario))
 
 
 def test_it_needs_limits_it_can_certify():

@@ -98,12 +98,16 @@ def stopping_trajectory(
 @numba.njit(cache=True)
 def chain_slack(dhat: np.ndarray, lengths: np.ndarray, r: float, start: int) -> float:
     """min over the pieces from ``start`` of ((d̂ᵢ - r) + (d̂ᵢ₊₁ - r) - Sᵢ)/2, or d̂ - r of the
-    last point when no piece is left: >= 0 certifies the chain (module docstring)."""
+    last point when no piece is left: >= 0 certifies the chain (module docstring). NaN when
+    any term is NaN (which certifies nothing: NaN >= 0 is false)."""
     if start >= lengths.shape[0]:
         return dhat[dhat.shape[0] - 1] - r
     slack = math.inf
     for i in range(start, lengths.shape[0]):
-        slack = min(slack, 0.5 * (dhat[i] + dhat[i + 1] - lengths[i]) - r)
+        term = 0.5 * (dhat[i] + dhat[i + 1] - lengths[i]) - r
+        if math.isnan(term):
+            return math.nan
+        slack = min(slack, term)
     return slack
 
 

@@ -414,12 +414,12 @@ class LoopRun:
         return StepResult(command, status, clearance, False, self.observation)
 
     def _check_invariants(self, command: SafetyCommand, t: float) -> None:
-        """Every invariant the layer's guarantee rests on is >= 0 at this sample (NaN: not
-        applicable here); violations are counted and the first is logged."""
+        """Every invariant the layer's guarantee rests on is >= 0 at this sample (a missing or
+        NaN value counts as a violation); violations are counted and the first is logged."""
         record = command.record
         for key in self.loop.safety.invariants:
             value = record.get(key, math.nan)
-            if value < 0:
+            if not value >= 0:
                 if self.invariant_violations == 0:
                     log.warning("invariant %s = %.3g < 0 at t = %.3f s", key, value, t)
                 self.invariant_violations += 1

@@ -135,7 +135,6 @@ class MovingGovernor(SetsSetpoint):
 
     def validate(self, context: LayerContext) -> None:
         """Refuse a loop this layer cannot certify (checked when a scenario is built)."""
-        self.limits_in(context)
         if context.control_delay_steps:
             raise InvalidParameterError(
                 "simulation.control_delay_steps",
@@ -151,9 +150,30 @@ class MovingGovernor(SetsSetpoint):
                 None,
                 "use pbf for this system",
             )
-        moving_equilibrium(context.design)
+        eq = moving_equilibrium(context.design)
         maps = context.maps
+        m1 = maps.n_constrained
+        n_out = context.design.system.n_outputs
+        if not (
+            eq.F_acceleration.shape == (n_out, n_out)
+            and np.allclose(eq.F_acceleration, np.eye(n_out))
+            and np.allclose(maps.acceleration_input, np.eye(m1, n_out))
+        ):
+            raise InvalidParameterError(
+                "safety.method",
+                "the moving governor needs the input to be the outputs' acceleration (ÿ = u)",
+                None,
+                "use pbf for this system",
+            )
         sampled_error_bounds(context.design, maps.position, maps.velocity, context.dt)
+        speed, decel, _ = self.limits_in(context)
+        if speed / (decel * context.dt) > 1e5:
+            raise InvalidParameterError(
+                "safety.deceleration",
+                f"braking from {speed:g} m/s would take over 10⁵ control periods",
+                decel,
+                "raise it (e.g. ¾ of robot.max_acceleration)",
+            )
 
     def begin(self, context: LayerContext) -> MovingGovernorRun:
         return MovingGovernorRun(self, context)
@@ -217,6 +237,11 @@ class MovingGovernorRun:
         budget *= 1.0 - _SPEED_MARGIN  # so that rounding never meets the limit either
         # Braking later must fit the budget of every later period (V never grows).
         brake_ok = self.bounds.planar_input * root_v + self.decel <= self.accel
+        if math.isfinite(ctx.input_limit):
+            # Each row's error part, plus braking on the planar rows, inside the box limit.
+            rows = self.bounds.input * root_v
+            rows[:m1] += self.decel
+            brake_ok = brake_ok and bool(np.all(rows <= ctx.input_limit))
         speed_cap = (self.speed - self.bounds.velocity * root_v) * (1.0 - _SPEED_MARGIN)
         accepted = None
         if brake_ok and budget > 0.0 and speed_cap > 0.0:
@@ -239,8 +264,10 @@ class MovingGovernorRun:
         input_margin = min(self.accel - u_planar, ctx.input_limit - float(np.max(np.abs(u))))
         v_robot = ctx.maps.velocity @ x
         speed_margin = ctx.speed_limit - math.sqrt(float(v_robot @ v_robot))
-        # V_k <= V_{k-1} up to rounding (relative 1e-9, absolute 1e-15); NaN at the first sample.
-        decrease = self._previous_v * (1.0 + 1e-9) + 1e-15 - V
+        # V_k <= V_{k-1} up to rounding (relative 1e-9, absolute 1e-15); at the first sample V
+        # is compared with itself.
+        previous = V if math.isnan(self._previous_v) else self._previous_v
+        decrease = previous * (1.0 + 1e-9) + 1e-15 - V
         self._previous_v = V
         return SafetyCommand(
             setpoint,
@@ -352,7 +379,7 @@ class MovingGovernorRun:
         a = braking_acceleration(wp, self.decel, dt)
         if self.cert is not None:
             points, lengths, dhat = self.cert
-            piece = _piece_index(points, lengths, p.period_samples, gp)
+            piece = _piece_index(points, lengths, p.period_samples, gp, wp)
             if piece >= 0:
                 return a, chain_slack(dhat, lengths, r, piece), math.nan
         points, lengths = stopping_trajectory(
@@ -366,13 +393,17 @@ class MovingGovernorRun:
         return {"fallback_fraction": self.fallbacks / self.steps if self.steps else 0.0}
 
 
-def _piece_index(points: np.ndarray, lengths: np.ndarray, start: int, position: np.ndarray) -> int:
+def _piece_index(
+    points: np.ndarray, lengths: np.ndarray, start: int, position: np.ndarray, velocity: np.ndarray
+) -> int:
     """The piece of the chain's braking part (from ``points[start]``, a straight line) that
-    holds ``position``, or -1 when the position is not on it."""
+    holds ``position``, or -1 when the governor is not on it (a chain without a braking part
+    holds only a governor at rest on its last point)."""
     n = points.shape[0]
     rel = position - points[start]
     if n - 1 <= start:
-        return start if float(rel @ rel) <= _ON_LINE**2 else -1
+        at_rest = not np.any(velocity)
+        return start if at_rest and float(rel @ rel) <= _ON_LINE**2 else -1
     direction = points[n - 1] - points[start]
     total = math.sqrt(float(direction @ direction))
     unit = direction / total
