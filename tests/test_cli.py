@@ -100,3 +100,29 @@ def test_console_script_has_no_traceback(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.startswith("safetrack: error: s.yaml: safety.l: must be > 1")
     assert "Traceback" not in proc.stderr
+
+
+def test_audit_set_parameters_belong_to_the_chosen_method(tmp_path, capsys):
+    """--set safety.… reaches the layer named by --method (here pbf's k_g), and a parameter
+    that layer does not have is an error before any run, not silently ignored."""
+    from safetrack.audit import AuditSettings, audit_scenario
+
+    settings = AuditSettings(runs=1, method="pbf", overrides=(("safety.k_g", 5.0),))
+    assert audit_scenario(settings).safety.params == {"k_g": 5.0}
+    assert audit_scenario(settings).safety.method == "pbf"
+    code = main(
+        [
+            "audit",
+            "--runs",
+            "1",
+            "--method",
+            "unguarded",
+            "--set",
+            "safety.k_g=5",
+            "--out",
+            str(tmp_path / "a"),
+        ]
+    )
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "safety.k_g: unknown key for safety layer 'unguarded'" in err[0]

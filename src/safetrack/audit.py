@@ -26,7 +26,7 @@ import yaml
 from safetrack.errors import SafetrackError, ScenarioError
 from safetrack.generate import GOAL, KINDS, START, generate
 from safetrack.governor import Status
-from safetrack.safety.registry import layer_class
+from safetrack.safety.registry import layer_class, make_layer
 from safetrack.simulator import Outcome
 
 log = logging.getLogger(__name__)
@@ -97,6 +97,12 @@ class AuditSettings:
     barn_worlds: tuple[str, ...] = ()
     barn_footprint: float = 0.2
 
+    @property
+    def scenario_overrides(self) -> tuple[tuple[str, Any], ...]:
+        """The overrides applied to the template: the method first, so that ``--set safety.…``
+        parameters are the chosen layer's (an unknown one is an error, never ignored)."""
+        return (("safety.method", self.method), *self.overrides)
+
     def identity(self) -> dict[str, Any]:
         """Everything that decides the rows (not how many of them)."""
         ident: dict[str, Any] = {
@@ -142,7 +148,7 @@ def audit_scenario(settings: AuditSettings) -> Any:
     """The validated scenario of the audit's runs (raises on bad overrides)."""
     from safetrack.config import parse_scenario
 
-    return parse_scenario(apply_overrides(settings.template, settings.overrides), "--set")
+    return parse_scenario(apply_overrides(settings.template, settings.scenario_overrides), "--set")
 
 
 def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
@@ -164,12 +170,14 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
             template = barn_scenario(world_file, settings.barn_footprint).model_dump(
                 exclude={"base_dir"}
             )
-            scenario = parse_scenario(apply_overrides(template, settings.overrides), "--set")
+            scenario = parse_scenario(
+                apply_overrides(template, settings.scenario_overrides), "--set"
+            )
         else:
             generated = generate(kind, rng)
             base["world"], world = generated.description, generated.world
             scenario = audit_scenario(settings)
-        loop, x0 = build(scenario, world, method=settings.method)
+        loop, x0 = build(scenario, world)
     except SafetrackError as exc:
         # The world cannot be built or violates eq. (17) for these settings: say so in the row.
         return {
@@ -341,9 +349,11 @@ def run_audit(
     Rows are appended to runs.partial.csv as they finish; an interrupt keeps them, and the same
     command resumes. Raises :class:`ScenarioError` if ``out`` holds a different audit.
     """
-    # Fail fast on bad overrides or an unknown layer, before any process starts.
-    audit_scenario(settings)
+    # Fail fast on bad overrides, an unknown layer or bad layer parameters, before any process
+    # starts.
     layer_class(settings.method, "--method")
+    scenario = audit_scenario(settings)
+    make_layer(scenario.safety.method, scenario.safety.params)
     out.mkdir(parents=True, exist_ok=True)
     meta_path = out / "audit.json"
     identity = settings.identity()
