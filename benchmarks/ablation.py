@@ -84,7 +84,7 @@ def main() -> None:
         print(
             f"| {name} | {table['avg_metric']:.3f} | {table['avg_success']:.0%} "
             f"| {table['avg_collision']:.0%} | {table['avg_time']:.1f} "
-            f"| {min(invariants) if invariants else float('nan'):.2g} "
+            f"| {format(min(invariants), '.2g') if invariants else '—'} "
             f"| {statistics.median(times) if times else float('nan'):.1f} "
             f"| {summary['runs_with_collision']}/{summary['runs']} |",
             flush=True,
