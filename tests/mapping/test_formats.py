@@ -28,7 +28,7 @@ def _ros_map(tmp_path, negate=0, suffix="pgm"):
 
 @pytest.mark.parametrize(("negate", "suffix"), [(0, "pgm"), (1, "png")])
 def test_ros_map(tmp_path, negate, suffix):
-    w = load_ros_map(_ros_map(tmp_path, negate, suffix))
+    w = load_ros_map(_ros_map(tmp_path, negate, suffix), unknown_is_free=True, boundary_wall=False)
     assert isinstance(w, RasterWorld)
     assert w.occupied.shape == (6, 4)
     assert w.occupied.sum() == 2
@@ -42,7 +42,7 @@ def test_ros_map(tmp_path, negate, suffix):
 def test_movingai_map(tmp_path):
     p = tmp_path / "a.map"
     p.write_text("type octile\nheight 3\nwidth 4\nmap\n@...\n.T..\n...@\n")
-    w = load_movingai_map(p, resolution=2.0)
+    w = load_movingai_map(p, resolution=2.0, boundary_wall=False)
     assert w.occupied.shape == (4, 3)
     assert w.occupied[0, 2] and w.occupied[1, 1] and w.occupied[3, 0]
     assert w.occupied.sum() == 3
@@ -75,3 +75,54 @@ def test_map_file_errors(tmp_path):
     (tmp_path / "a.map").write_text("type octile\nheight 2\nwidth 2\nmap\n..\n")
     with pytest.raises(MapFormatError, match="expected 2 rows of 2 cells"):
         load_world_file(tmp_path / "a.map")
+
+
+def test_ros_map_unknown_pixels_are_obstacles_unless_told(tmp_path):
+    """map_server's trinary reading: occupied above occupied_thresh, free below free_thresh,
+    unknown between — and unknown is an obstacle of the true world by default."""
+    path = _ros_map(tmp_path)
+    strict = load_ros_map(path, boundary_wall=False)
+    assert strict.occupied.sum() == 3
+    assert strict.occupied[1, 2]  # the grey pixel: row 1, column 1 -> (ix, iy) = (1, 2)
+    lenient = load_ros_map(path, unknown_is_free=True, boundary_wall=False)
+    assert lenient.occupied.sum() == 2 and not lenient.occupied[1, 2]
+
+
+def test_raster_maps_are_walled_by_default(tmp_path):
+    """The outside of a map is a wall one cell thick (MovingAI's rule), so a robot cannot
+    cut a corner outside the grid."""
+    p = tmp_path / "a.map"
+    p.write_text("type octile\nheight 3\nwidth 4\nmap\n....\n....\n....\n")
+    w = load_movingai_map(p, resolution=1.0)
+    assert w.bounds == (-1.0, -1.0, 5.0, 4.0)
+    assert w.occupied.sum() == 6 * 5 - 4 * 3  # the ring only
+    # Inside the grid, 0.5 m from its left edge: the wall is 0.5 m away, not open space.
+    assert w.signed_distance(np.array([0.5, 1.5])) == pytest.approx(0.5)
+    assert w.signed_distance(np.array([-0.5, 1.5])) < 0
+    ros = load_ros_map(_ros_map(tmp_path), unknown_is_free=True)
+    assert ros.occupied.shape == (8, 6) and ros.bounds == (-1.5, 1.5, 2.5, 4.5)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        ("mode: raw\n", "mode: 'raw' is not supported"),
+        ("mode: scale\norigin: [0.0, 0.0, 0.5]\n", "origin: a rotated map (yaw ≠ 0)"),
+        ("free_thresh: 0.9\n", "free_thresh: needs 0 <= free_thresh <= occupied_thresh <= 1"),
+    ],
+)
+def test_ros_map_options_are_honoured_or_refused(tmp_path, extra, message):
+    Image.fromarray(np.full((4, 6), 254, dtype=np.uint8)).save(tmp_path / "m.pgm")
+    text = "image: m.pgm\nresolution: 0.5\n" + extra
+    if "origin" not in extra:
+        text += "origin: [0.0, 0.0, 0.0]\n"
+    (tmp_path / "m.yaml").write_text(text)
+    with pytest.raises(MapFormatError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        load_ros_map(tmp_path / "m.yaml")
+
+
+def test_ros_map_scale_mode_reads_like_trinary(tmp_path):
+    path = _ros_map(tmp_path)
+    text = path.read_text() + "mode: scale\n"
+    path.write_text(text)
+    assert load_ros_map(path, boundary_wall=False).occupied.sum() == 3

@@ -161,7 +161,9 @@ def build_world(world: WorldConfig, base_dir: str | None = None) -> Obstacles:
         if not path.is_absolute() and base_dir is not None:
             path = Path(base_dir) / path
         with fields_of("world"):
-            return load_world_file(path, world.resolution)
+            return load_world_file(
+                path, world.resolution, world.unknown_is_free, world.boundary_wall
+            )
     with fields_of("world"):
         return World.from_shapes(
             circles=[(c.center, c.radius) for c in world.circles],

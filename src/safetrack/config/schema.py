@@ -123,13 +123,17 @@ class CircleConfig(_Strict):
 
 class WorldConfig(_Strict):
     """Obstacles as shapes, or a map ``file`` (ROS map YAML, MovingAI .map, BARN .world, shapes
-    YAML), relative to the scenario file. ``resolution`` is for MovingAI grids [m/cell]."""
+    YAML), relative to the scenario file. ``resolution`` is for MovingAI grids [m/cell]. For
+    raster maps: ``boundary_wall`` makes the outside of the map a wall, ``unknown_is_free``
+    counts a ROS map's unknown pixels as free (default: obstacles)."""
 
     circles: list[CircleConfig] = []
     polygons: list[list[tuple[float, float]]] = []
     bounds: tuple[float, float, float, float] | None = None
     file: str | None = None
     resolution: float | None = Field(None, gt=0)
+    boundary_wall: bool = True
+    unknown_is_free: bool = False
 
 
 class ExactSensingConfig(_Strict):

@@ -26,10 +26,19 @@ def _read_text(path: Path) -> str:
         raise MapFormatError(str(path), f"map file cannot be read ({exc})", None, "") from None
 
 
-def load_ros_map(path: str | Path) -> RasterWorld:
+def load_ros_map(
+    path: str | Path, unknown_is_free: bool = False, boundary_wall: bool = True
+) -> RasterWorld:
     """A ROS map_server map: YAML with image, resolution, origin, negate, occupied_thresh,
-    free_thresh (trinary mode: a pixel is occupied when its occupancy probability
-    p = (255 - v)/255, or v/255 with negate, exceeds occupied_thresh)."""
+    free_thresh, mode, as map_server reads it: a pixel's occupancy probability is
+    p = (255 - v)/255 (v/255 with negate); it is occupied when p > occupied_thresh, free when
+    p < free_thresh, unknown between. Unknown is an obstacle of the true world unless
+    ``unknown_is_free``. ``mode`` trinary and scale give the same true world (scale only grades
+    the unknown band for costmaps); raw and a non-zero origin yaw are refused. With
+    ``boundary_wall`` the outside of the image is a wall (see :func:`walled`).
+
+    Axes: image row 0 is the top; cell (ix, iy) = (column, H - 1 - row) spans
+    [x0 + ix·res, x0 + (ix + 1)·res) × [y0 + iy·res, …) from the origin (x0, y0)."""
     p = Path(path)
     try:
         meta = yaml.safe_load(_read_text(p))
@@ -42,20 +51,57 @@ def load_ros_map(path: str | Path) -> RasterWorld:
             raise MapFormatError(f"{p.name}: {key}", "is required in a ROS map YAML", None, "")
     try:
         resolution = float(meta["resolution"])
-        origin = [float(v) for v in meta["origin"]][:2]
+        origin = [float(v) for v in meta["origin"]]
         negate = int(meta.get("negate", 0))
         occupied_thresh = float(meta.get("occupied_thresh", 0.65))
+        free_thresh = float(meta.get("free_thresh", 0.196))
     except (TypeError, ValueError) as exc:
         raise MapFormatError(str(p), f"bad value ({exc})", None, "") from None
-    if not resolution > 0:
-        raise MapFormatError(f"{p.name}: resolution", "must be > 0", resolution, "")
+    if not (np.isfinite(resolution) and resolution > 0):
+        raise MapFormatError(f"{p.name}: resolution", "must be a finite number > 0", resolution, "")
+    if len(origin) < 2 or not all(np.isfinite(origin)):
+        raise MapFormatError(f"{p.name}: origin", "must be [x, y, yaw], finite", origin, "")
+    if len(origin) > 2 and abs(origin[2]) > 1e-12:
+        raise MapFormatError(
+            f"{p.name}: origin",
+            "a rotated map (yaw ≠ 0) is not supported",
+            origin[2],
+            "rotate the image so that its rows run along x, and set yaw to 0",
+        )
+    if not (0.0 <= free_thresh <= occupied_thresh <= 1.0):
+        raise MapFormatError(
+            f"{p.name}: free_thresh",
+            "needs 0 <= free_thresh <= occupied_thresh <= 1",
+            (free_thresh, occupied_thresh),
+            "e.g. free_thresh 0.196, occupied_thresh 0.65",
+        )
+    mode = str(meta.get("mode", "trinary"))
+    if mode not in ("trinary", "scale"):
+        raise MapFormatError(
+            f"{p.name}: mode",
+            f"'{mode}' is not supported (only trinary and scale)",
+            mode,
+            "convert the map to trinary",
+        )
     image_path = (p.parent / str(meta["image"])).resolve()
     pixels = _read_image(image_path)
     prob = pixels / 255.0 if negate else (255.0 - pixels) / 255.0
-    occupied_rows = prob > occupied_thresh
+    blocked_rows = prob > occupied_thresh
+    if not unknown_is_free:
+        blocked_rows |= prob >= free_thresh
     # Image row 0 is the top (largest y); the raster is indexed [ix, iy] from the origin.
-    occupied = np.ascontiguousarray(occupied_rows[::-1].T)
-    return RasterWorld(occupied, (origin[0], origin[1]), resolution)
+    occupied = np.ascontiguousarray(blocked_rows[::-1].T)
+    world = RasterWorld(occupied, (origin[0], origin[1]), resolution)
+    return walled(world) if boundary_wall else world
+
+
+def walled(world: RasterWorld) -> RasterWorld:
+    """The raster with a wall one cell thick around it, outside its cells: a map's outside is
+    not open space (MovingAI's benchmark treats it as blocked; a ROS map's is unknown)."""
+    occ = np.pad(world.occupied, 1, constant_values=True)
+    x0, y0 = world.origin
+    res = world.resolution
+    return RasterWorld(occ, (x0 - res, y0 - res), res)
 
 
 def _read_image(path: Path) -> np.ndarray:
@@ -77,9 +123,16 @@ MOVINGAI_FREE = set(".GS")
 
 
 def load_movingai_map(
-    path: str | Path, resolution: float = 1.0, origin: tuple[float, float] = (0.0, 0.0)
+    path: str | Path,
+    resolution: float = 1.0,
+    origin: tuple[float, float] = (0.0, 0.0),
+    boundary_wall: bool = True,
 ) -> RasterWorld:
-    """A MovingAI benchmark ``.map`` grid ('@', 'O', 'T', 'W' blocked; '.', 'G', 'S' free)."""
+    """A MovingAI benchmark ``.map`` grid ('@', 'O', 'T', 'W' blocked; '.', 'G', 'S' free).
+
+    Axes: row 0 is the top; the cell of row r, column c is (ix, iy) = (c, H - 1 - r), with
+    centre x = (c + 0.5)·resolution, y = (H - r - 0.5)·resolution from ``origin``. With
+    ``boundary_wall`` the outside of the grid is a wall, as in the benchmark."""
     p = Path(path)
     lines = _read_text(p).splitlines()
     header: dict[str, str] = {}
@@ -103,7 +156,8 @@ def load_movingai_map(
     if unknown:
         raise MapFormatError(str(p), f"unknown cell characters {sorted(unknown)}", None, "")
     blocked = np.isin(chars, list(MOVINGAI_BLOCKED))
-    return RasterWorld(np.ascontiguousarray(blocked[::-1].T), origin, resolution)
+    world = RasterWorld(np.ascontiguousarray(blocked[::-1].T), origin, resolution)
+    return walled(world) if boundary_wall else world
 
 
 def load_barn_world(path: str | Path) -> World:
@@ -139,21 +193,26 @@ def load_barn_world(path: str | Path) -> World:
     )
 
 
-def load_world_file(path: str | Path, resolution: float | None = None) -> World | RasterWorld:
-    """Any supported map file, by its ending."""
+def load_world_file(
+    path: str | Path,
+    resolution: float | None = None,
+    unknown_is_free: bool = False,
+    boundary_wall: bool = True,
+) -> World | RasterWorld:
+    """Any supported map file, by its ending (the options: see the raster loaders)."""
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix == ".world":
         return load_barn_world(p)
     if suffix == ".map":
-        return load_movingai_map(p, resolution or 1.0)
+        return load_movingai_map(p, resolution or 1.0, boundary_wall=boundary_wall)
     if suffix in (".yaml", ".yml"):
         try:
             meta = yaml.safe_load(_read_text(p))
         except yaml.YAMLError as exc:
             raise MapFormatError(str(p), f"malformed YAML ({exc})", None, "") from None
         if isinstance(meta, dict) and "image" in meta:
-            return load_ros_map(p)
+            return load_ros_map(p, unknown_is_free, boundary_wall)
         if isinstance(meta, dict) and ("circles" in meta or "polygons" in meta):
             return World.from_shapes(
                 circles=[(c["center"], c["radius"]) for c in meta.get("circles", [])],
