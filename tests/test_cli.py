@@ -126,3 +126,36 @@ def test_audit_set_parameters_belong_to_the_chosen_method(tmp_path, capsys):
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "safety.k_g: unknown key for safety layer 'unguarded'" in err[0]
+
+
+def _strict_json(text):
+    import json
+
+    def refuse(name):
+        raise ValueError(f"not JSON: {name}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_every_json_written_is_valid_json(tmp_path):
+    """Non-finite numbers are written as null (JSON has no Infinity or NaN)."""
+    import numpy as np
+
+    from safetrack.audit import AuditSettings, run_audit
+    from safetrack.output import write_summary
+
+    write_summary(tmp_path / "s.json", {"a": float("inf"), "b": [np.nan, 1.0], "c": {"d": -np.inf}})
+    assert _strict_json((tmp_path / "s.json").read_text()) == {
+        "a": None,
+        "b": [None, 1.0],
+        "c": {"d": None},
+    }
+    # An obstacle-free world: the least true clearance of every run is +inf.
+    settings = AuditSettings(
+        runs=1,
+        kinds=("circles",),
+        overrides=(("simulation.t_max", 1.0),),
+    )
+    run_audit(settings, tmp_path / "a", jobs=1)
+    for name in ("summary.json", "audit.json"):
+        _strict_json((tmp_path / "a" / name).read_text())

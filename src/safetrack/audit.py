@@ -26,6 +26,7 @@ import yaml
 from safetrack.errors import SafetrackError, ScenarioError
 from safetrack.generate import GOAL, KINDS, START, generate
 from safetrack.governor import Status
+from safetrack.output import write_summary
 from safetrack.safety.registry import layer_class, make_layer
 from safetrack.simulator import Outcome
 
@@ -366,7 +367,7 @@ def run_audit(
                 None,
                 "use another --out folder or delete it",
             )
-    meta_path.write_text(json.dumps({"identity": identity, "runs": settings.runs}, indent=2))
+    write_summary(meta_path, {"identity": identity, "runs": settings.runs})
     partial = out / "runs.partial.csv"
     done = {i: r for i, r in _read_rows(partial).items() if i < settings.runs}
     if not done:
@@ -412,5 +413,5 @@ def run_audit(
     table = summarize(ordered)
     table["wall_time_s"] = time.perf_counter() - started
     table["settings"] = identity
-    (out / "summary.json").write_text(json.dumps(table, indent=2) + "\n")
+    write_summary(out / "summary.json", table)
     return ordered, table

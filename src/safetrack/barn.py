@@ -183,9 +183,9 @@ def run_barn(
     of kind "barn": resumable, nothing lost on an interrupt); out/runs.csv holds every run and
     out/summary.json the aggregates per method."""
     import csv
-    import json
 
     from safetrack.audit import CSV_FIELDS, AuditSettings, run_audit
+    from safetrack.output import write_summary
 
     check_footprint(footprint)
     table: dict[str, dict[str, float | int]] = {}
@@ -207,5 +207,5 @@ def run_barn(
         writer.writeheader()
         for r in every:
             writer.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in CSV_FIELDS})
-    (out / "summary.json").write_text(json.dumps(table, indent=2) + "\n")
+    write_summary(out / "summary.json", table)
     return table

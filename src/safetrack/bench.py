@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import math
 import statistics
 from collections.abc import Callable, Sequence
@@ -13,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from safetrack.audit import CSV_FIELDS, AuditSettings, run_audit
+from safetrack.output import write_summary
 
 
 def run_bench(
@@ -43,7 +43,7 @@ def run_bench(
         writer.writeheader()
         for r in all_rows:
             writer.writerow({k: r.get(k, "") for k in fields})
-    (out / "summary.json").write_text(json.dumps(table, indent=2) + "\n")
+    write_summary(out / "summary.json", table)
     return all_rows, table
 
 

@@ -257,6 +257,10 @@ def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = 
 
     if args.runs < 1:
         raise SafetrackError(f"--runs: must be >= 1 (got {args.runs})")
+    if args.seed < 0:
+        raise SafetrackError(
+            f"--seed: must be >= 0 (got {args.seed}); seeds are whole numbers >= 0"
+        )
     if args.jobs < 1:
         raise SafetrackError(f"--jobs: must be >= 1 (got {args.jobs})")
     kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())

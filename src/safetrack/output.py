@@ -44,8 +44,9 @@ def _atomic_write(path: Path, write: Any, suffix: str) -> None:
 
 
 def write_summary(path: Path, summary: dict[str, Any]) -> None:
-    """summary.json; non-finite numbers become null."""
-    text = json.dumps(_jsonable(summary), indent=2, sort_keys=False) + "\n"
+    """A JSON file (summary.json and every other JSON the tool writes), atomically; non-finite
+    numbers become null, so the file is valid JSON (no Infinity or NaN)."""
+    text = json.dumps(_jsonable(summary), indent=2, sort_keys=False, allow_nan=False) + "\n"
     _atomic_write(path, lambda tmp: Path(tmp).write_text(text), ".json")
 
 

@@ -10,11 +10,21 @@ here with no change to this file.
 
 from __future__ import annotations
 
+import typing
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    ValidationInfo,
+    field_validator,
+)
 
-Matrix = list[list[float]]
+#: Matrices take NaN and inf here so that the builder names the matrix (as_matrix).
+Matrix = list[list[Annotated[float, Field(allow_inf_nan=True)]]]
 
 
 def _tagged(key: str, default: str) -> Discriminator:
@@ -28,8 +38,28 @@ def _tagged(key: str, default: str) -> Discriminator:
     return Discriminator(tag)
 
 
+def _accepts_bool(annotation: Any) -> bool:
+    return annotation is bool or any(_accepts_bool(a) for a in typing.get_args(annotation))
+
+
+def _holds_bool(value: Any) -> bool:
+    if isinstance(value, bool):
+        return True
+    return isinstance(value, (list, tuple)) and any(_holds_bool(v) for v in value)
+
+
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # ±inf and NaN are refused wherever a number is meant (a missing limit is null, not inf).
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_booleans_for_numbers(cls, value: Any, info: ValidationInfo) -> Any:
+        """``n_beams: true`` is a mistake, not one beam: booleans only where a flag is meant."""
+        field = cls.model_fields.get(info.field_name or "")
+        if field is not None and _holds_bool(value) and not _accepts_bool(field.annotation):
+            raise ValueError("a boolean where a number is meant; write the number")
+        return value
 
 
 class MismatchConfig(_Strict):
@@ -153,7 +183,7 @@ class LidarSensingConfig(_Strict):
     angle_min_deg: float = 0.0
     noise_std: float = 0.0
     dropout: float = 0.0
-    seed: int = 0
+    seed: int = Field(0, ge=0)
     margin: float = 0.0
     gap_margin: bool = False
     trusted_range: float | None = None

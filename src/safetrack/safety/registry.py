@@ -54,6 +54,10 @@ def layer_class(name: str, field: str = "safety.method") -> type:
     return _LAYERS[name]
 
 
+def _accepts_bool(annotation: Any) -> bool:
+    return annotation is bool or any(_accepts_bool(a) for a in typing.get_args(annotation))
+
+
 def make_layer(name: str, params: Mapping[str, Any] | None = None, field: str = "safety") -> Any:
     """Build layer ``name`` from a mapping of its parameters: unknown keys and wrong types are
     errors naming ``field.key``; value ranges are checked by the layer class itself."""
@@ -69,8 +73,13 @@ def make_layer(name: str, params: Mapping[str, Any] | None = None, field: str = 
                 None,
                 f"its parameters are: {', '.join(sorted(known)) or 'none'}",
             )
+        hint = hints[key]
+        if isinstance(raw, bool) and not _accepts_bool(hint):
+            raise ScenarioError(
+                f"{field}.{key}", "a boolean where a number is meant", raw, "write the number"
+            )
         try:
-            values[key] = TypeAdapter(hints[key]).validate_python(raw)
+            values[key] = TypeAdapter(hint).validate_python(raw, strict=False)
         except ValidationError as exc:
             msg = exc.errors()[0]["msg"]
             raise ScenarioError(f"{field}.{key}", msg, raw, "") from None
