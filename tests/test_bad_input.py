@@ -257,7 +257,7 @@ CASES = [
         OMNI,
         {"world": {"file": "binary.world", "circles": []}},
         MapFormatError,
-        "map file cannot be read",
+        "map file is not UTF-8 text (byte 0xff at offset 0); save it as UTF-8 text",
     ),
     (
         "map-corrupt",
@@ -281,6 +281,36 @@ CASES = [
         "simulation.dt: control period must be > 0",
     ),
 ]
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b"start: [0, 0, 0]\nname: caf\xe9\n", "is not UTF-8 text (byte 0xe9 at offset 26)"),
+        (b"\x00\x01\xff binary", "is not UTF-8 text (byte 0xff"),
+        (
+            b"a: &a [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]\n"
+            + b"".join(
+                f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join([f'*{chr(97 + i)}'] * 10)}]\n".encode()
+                for i in range(8)
+            ),
+            "YAML expands to over 1,000,000 values (aliases)",
+        ),
+        (b"[" * 3000 + b"]" * 3000, "YAML nested more than 64 levels deep"),
+        (b"start: " + b"[" * 100 + b"0" + b"]" * 100, "YAML nested more than 64 levels deep"),
+        (b"a: &a [*a]\n", "YAML refers to itself"),
+    ],
+    ids=["latin-1", "binary", "alias-bomb", "deep-nesting", "nesting", "recursive-alias"],
+)
+def test_hostile_files_are_refused_in_one_line(tmp_path, capsys, content, message):
+    path = tmp_path / "s.yaml"
+    path.write_bytes(content)
+    with pytest.raises(ScenarioError, match=None) as info:
+        load_scenario(path)
+    assert message in str(info.value)
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
 
 
 def _scenario_file(tmp_path, base, patch):

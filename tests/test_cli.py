@@ -89,7 +89,7 @@ def test_malformed_yaml_and_missing_file(tmp_path, capsys):
     line = _one_line_error(capsys, ["run", _write(tmp_path, "start: [0, 0\npath: x")])
     assert "malformed YAML at line" in line
     line = _one_line_error(capsys, ["run", str(tmp_path / "nope.yaml")])
-    assert "nope.yaml: file not found" in line
+    assert "nope.yaml: scenario file not found" in line
 
 
 def test_console_script_has_no_traceback(tmp_path):

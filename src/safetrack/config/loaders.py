@@ -12,6 +12,7 @@ from pydantic import ValidationError
 
 from safetrack.config.schema import MOVED_KEYS, Scenario
 from safetrack.errors import ScenarioError
+from safetrack.safe_yaml import load_yaml, read_text
 
 #: Sections whose discriminated union puts the variant's tag into error locations.
 _UNION_SECTIONS = {
@@ -65,19 +66,8 @@ def parse_scenario(data: Any, source: str = "scenario") -> Scenario:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario YAML file."""
     p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise ScenarioError(str(p), "file not found", None, "check the path") from None
-    except OSError as exc:
-        raise ScenarioError(str(p), f"cannot be read ({exc.strerror})", None, "") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or "malformed YAML"
-        raise ScenarioError(str(p), f"malformed YAML{where}: {problem}", None, "") from None
+    text = read_text(p, ScenarioError, "scenario file")
+    data = load_yaml(text, str(p), ScenarioError)
     if isinstance(data, dict) and "base_dir" not in data:
         data = {**data, "base_dir": str(p.resolve().parent)}
     return parse_scenario(data, p.name)

@@ -7,9 +7,9 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from safetrack.errors import MapFormatError
+from safetrack.safe_yaml import load_yaml, read_text
 from safetrack.world import RasterWorld, World
 
 #: BARN Gazebo worlds: the default cylinder radius and the region the worlds occupy.
@@ -18,12 +18,11 @@ BARN_BOUNDS = (-5.0, 0.0, 0.5, 14.5)
 
 
 def _read_text(path: Path) -> str:
-    try:
-        return path.read_text()
-    except FileNotFoundError:
-        raise MapFormatError(str(path), "map file not found", None, "check the path") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MapFormatError(str(path), f"map file cannot be read ({exc})", None, "") from None
+    return read_text(path, MapFormatError, "map file")
+
+
+def _read_yaml(path: Path) -> object:
+    return load_yaml(_read_text(path), str(path), MapFormatError)
 
 
 def load_ros_map(
@@ -40,10 +39,7 @@ def load_ros_map(
     Axes: image row 0 is the top; cell (ix, iy) = (column, H - 1 - row) spans
     [x0 + ix·res, x0 + (ix + 1)·res) × [y0 + iy·res, …) from the origin (x0, y0)."""
     p = Path(path)
-    try:
-        meta = yaml.safe_load(_read_text(p))
-    except yaml.YAMLError as exc:
-        raise MapFormatError(str(p), f"malformed YAML ({exc})", None, "") from None
+    meta = _read_yaml(p)
     if not isinstance(meta, dict):
         raise MapFormatError(str(p), "must be a mapping", None, "")
     for key in ("image", "resolution", "origin"):
@@ -207,10 +203,7 @@ def load_world_file(
     if suffix == ".map":
         return load_movingai_map(p, resolution or 1.0, boundary_wall=boundary_wall)
     if suffix in (".yaml", ".yml"):
-        try:
-            meta = yaml.safe_load(_read_text(p))
-        except yaml.YAMLError as exc:
-            raise MapFormatError(str(p), f"malformed YAML ({exc})", None, "") from None
+        meta = _read_yaml(p)
         if isinstance(meta, dict) and "image" in meta:
             return load_ros_map(p, unknown_is_free, boundary_wall)
         if isinstance(meta, dict) and ("circles" in meta or "polygons" in meta):
