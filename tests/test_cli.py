@@ -159,3 +159,34 @@ def test_every_json_written_is_valid_json(tmp_path):
     run_audit(settings, tmp_path / "a", jobs=1)
     for name in ("summary.json", "audit.json"):
         _strict_json((tmp_path / "a" / name).read_text())
+
+
+@pytest.mark.parametrize("command", ["run", "audit", "bench", "barn"])
+def test_out_naming_an_existing_file_is_refused_before_any_run(tmp_path, capsys, command):
+    taken = tmp_path / "taken"
+    taken.write_text("keep me")
+    worlds = tmp_path / "worlds"
+    worlds.mkdir()
+    (worlds / "world_0.world").write_text(
+        "<sdf><world><model name='unit_cylinder_0'><pose>-3 6 0 0 0 0</pose></model></world></sdf>"
+    )
+    args = {
+        "run": ["run", "--out", str(taken)],
+        "audit": ["audit", "--runs", "1", "--out", str(taken)],
+        "bench": ["bench", "--runs", "1", "--out", str(taken)],
+        "barn": ["barn", str(worlds), "--out", str(taken)],
+    }[command]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is an existing file; give a folder" in err[0]
+    assert taken.read_text() == "keep me"
+
+
+def test_a_campaign_world_that_does_not_load_is_named_before_any_run(tmp_path, capsys):
+    worlds = tmp_path / "worlds"
+    worlds.mkdir()
+    (worlds / "world_0.world").write_text("<sdf><world><model name='unit_cylinder_0'>")
+    assert main(["barn", str(worlds), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "DIR: world_0.world does not load" in err[0]
+    assert not (tmp_path / "o").exists()

@@ -132,6 +132,14 @@ def _resolve_scenario(args: argparse.Namespace) -> Any:
     return load_builtin(args.scenario or DEFAULT_SCENARIO)
 
 
+def _out_folder(value: str) -> Path:
+    """The output folder, checked before anything is computed: it may exist, as a folder."""
+    out = Path(value)
+    if out.exists() and not out.is_dir():
+        raise SafetrackError(f"--out: {out} is an existing file; give a folder (it is created)")
+    return out
+
+
 def _progress(total_steps: int) -> Any:
     if not sys.stderr.isatty():
         return None, None
@@ -146,9 +154,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     from safetrack.output import write_summary, write_trajectory
     from safetrack.simulator import Outcome, simulate
 
+    out = _out_folder(args.out)
     scenario = _resolve_scenario(args)
     loop, x0 = build(scenario, method=args.method)
-    out = Path(args.out)
     steps = int(loop.config.t_max / loop.config.dt)
     bar, on_step = _progress(steps)
     try:
@@ -298,8 +306,8 @@ def _with_progress(total: int, interrupted: str, campaign: Any) -> Any:
 def cmd_audit(args: argparse.Namespace) -> int:
     from safetrack.audit import format_table, run_audit
 
+    out = _out_folder(args.out)
     settings = _campaign_settings(args)
-    out = Path(args.out)
     done = _with_progress(
         args.runs,
         f"audit interrupted; finished rows are kept in {out}/runs.partial.csv",
@@ -329,8 +337,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
         )
         if not barn:
             raise SafetrackError(f"--worlds: no .world files in {folder}")
+        _check_worlds_load(barn, "--worlds")
+    out = _out_folder(args.out)
     base = _campaign_settings(args, barn)
-    out = Path(args.out)
     done = _with_progress(
         args.runs * len(methods),
         f"bench interrupted; finished rows are kept under {out}/",
@@ -347,6 +356,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_worlds_load(worlds: Sequence[str], option: str) -> None:
+    """Every world of a campaign loads, before the first run (else: which one, and why)."""
+    from safetrack.mapping.formats import load_barn_world
+
+    for world in worlds:
+        try:
+            load_barn_world(world)
+        except SafetrackError as exc:
+            raise SafetrackError(f"{option}: {Path(world).name} does not load: {exc}") from None
+
+
 def cmd_barn(args: argparse.Namespace) -> int:
     from safetrack.audit import parse_override
     from safetrack.barn import barn_worlds, format_barn_aggregates, run_barn
@@ -356,8 +376,9 @@ def cmd_barn(args: argparse.Namespace) -> int:
     if args.jobs < 1:
         raise SafetrackError(f"--jobs: must be >= 1 (got {args.jobs})")
     worlds = barn_worlds(args.folder)
+    _check_worlds_load(worlds, "DIR")
     overrides = tuple(parse_override(o) for o in args.set)
-    out = Path(args.out)
+    out = _out_folder(args.out)
     done = _with_progress(
         len(worlds) * len(methods),
         f"barn campaign interrupted; finished rows are kept under {out}/",

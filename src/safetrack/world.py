@@ -93,11 +93,30 @@ class World(_ClearanceQueries):
         polygons: Sequence[Sequence[Sequence[float]]] = (),
         bounds: tuple[float, float, float, float] | None = None,
     ) -> World:
-        """Build from ``[((cx, cy), r), ...]`` and ``[[(x, y), ...], ...]``."""
+        """Build from ``[((cx, cy), r), ...]`` and ``[[(x, y), ...], ...]``; raises
+        :class:`InvalidParameterError` naming ``circles.i`` or ``polygons.i`` for a shape that is
+        not one (a radius <= 0, fewer than 3 vertices, non-finite coordinates)."""
         centers = np.array([c for c, _ in circles], dtype=float).reshape(-1, 2)
         radii = np.array([r for _, r in circles], dtype=float)
-        polys = tuple(shapely.Polygon(np.asarray(p, dtype=float)) for p in polygons)
-        return cls(centers, radii, polys, bounds)
+        for i, (c, r) in enumerate(zip(centers, radii, strict=True)):
+            if not (np.all(np.isfinite(c)) and math.isfinite(r) and r > 0):
+                raise InvalidParameterError(
+                    f"circles.{i}", "needs a finite centre and a radius > 0", (c.tolist(), r), ""
+                )
+        polys = []
+        for i, p in enumerate(polygons):
+            vertices = np.asarray(p, dtype=float)
+            if vertices.ndim != 2 or vertices.shape[1] != 2 or len(vertices) < 3:
+                raise InvalidParameterError(
+                    f"polygons.{i}",
+                    "needs at least 3 vertices (x, y)",
+                    np.shape(vertices),
+                    "a polygon of two points is a line; give its corners",
+                )
+            if not np.all(np.isfinite(vertices)):
+                raise InvalidParameterError(f"polygons.{i}", "has non-finite vertices", None, "")
+            polys.append(shapely.Polygon(vertices))
+        return cls(centers, radii, tuple(polys), bounds)
 
     def _default_bounds(self) -> tuple[float, float, float, float]:
         lo, hi = [np.inf, np.inf], [-np.inf, -np.inf]

@@ -126,3 +126,32 @@ def test_ros_map_scale_mode_reads_like_trinary(tmp_path):
     text = path.read_text() + "mode: scale\n"
     path.write_text(text)
     assert load_ros_map(path, boundary_wall=False).occupied.sum() == 3
+
+
+@pytest.mark.parametrize(
+    ("name", "content", "message"),
+    [
+        ("p.yaml", "polygons: [[[0, 0], [1, 1]]]\n", "polygons.0: needs at least 3 vertices"),
+        ("c.yaml", "circles: [{center: [1, 2]}]\n", "circles.0: must be a mapping with center"),
+        ("s.yaml", "circles: [3]\n", "circles.0: must be a mapping with center and radius"),
+        ("r.yaml", "circles: [{center: [1, 2], radius: -1}]\n", "circles.0: needs a finite"),
+        (
+            "b.world",
+            "<sdf><world><model name='unit_cylinder_0'><pose>1 2 0 0 0 0</pose><link>"
+            "<collision><geometry><cylinder><radius>abc</radius></cylinder></geometry>"
+            "</collision></link></model></world></sdf>",
+            "unit_cylinder_0: cylinder radius is not a number",
+        ),
+    ],
+)
+def test_malformed_world_files_are_refused(tmp_path, name, content, message):
+    (tmp_path / name).write_text(content)
+    with pytest.raises(MapFormatError, match=message):
+        load_world_file(tmp_path / name)
+
+
+def test_an_image_claiming_billions_of_pixels_is_refused(tmp_path):
+    (tmp_path / "big.pgm").write_bytes(b"P5\n100000 100000\n255\n" + b"\0" * 64)
+    (tmp_path / "m.yaml").write_text("image: big.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n")
+    with pytest.raises(MapFormatError, match="map image is too large to read safely"):
+        load_world_file(tmp_path / "m.yaml")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from safetrack.errors import MapFormatError
+from safetrack.errors import InvalidParameterError, MapFormatError
 from safetrack.safe_yaml import load_yaml, read_text
 from safetrack.world import RasterWorld, World
 
@@ -108,6 +108,13 @@ def _read_image(path: Path) -> np.ndarray:
             return np.asarray(img.convert("L"), dtype=float)
     except FileNotFoundError:
         raise MapFormatError(str(path), "map image not found", None, "check 'image:'") from None
+    except Image.DecompressionBombError as exc:
+        raise MapFormatError(
+            str(path),
+            f"map image is too large to read safely ({exc})",
+            None,
+            "crop or downsample it",
+        ) from None
     except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
         raise MapFormatError(
             str(path), f"map image is corrupt or unreadable ({exc})", None, ""
@@ -178,7 +185,15 @@ def load_barn_world(path: str | Path) -> World:
             raise MapFormatError(str(p), f"bad pose for {name}", pose.text, "") from None
         centers[name] = (x, y)
         r = model.find(".//cylinder/radius")
-        radii[name] = float(r.text) if r is not None and r.text else BARN_CYLINDER_RADIUS
+        try:
+            radius = float(r.text) if r is not None and r.text else BARN_CYLINDER_RADIUS
+        except ValueError:
+            raise MapFormatError(
+                f"{p.name}: {name}", "cylinder radius is not a number", r.text, ""
+            ) from None
+        if not (np.isfinite(radius) and radius > 0):
+            raise MapFormatError(f"{p.name}: {name}", "cylinder radius must be > 0", radius, "")
+        radii[name] = radius
     if not centers:
         raise MapFormatError(str(p), "no unit_cylinder models found", None, "is this a BARN world?")
     names = sorted(centers, key=lambda n: (len(n), n))
@@ -187,6 +202,34 @@ def load_barn_world(path: str | Path) -> World:
         np.array([radii[n] for n in names]),
         bounds=BARN_BOUNDS,
     )
+
+
+def _shapes_world(path: Path, meta: dict) -> World:
+    """A shapes YAML (circles: [{center, radius}], polygons: [[[x, y], …]], bounds), checked
+    entry by entry."""
+    circles = []
+    raw_circles = meta.get("circles") or []
+    if not isinstance(raw_circles, list):
+        raise MapFormatError(f"{path.name}: circles", "must be a list", raw_circles, "")
+    for i, c in enumerate(raw_circles):
+        if not (isinstance(c, dict) and "center" in c and "radius" in c):
+            raise MapFormatError(
+                f"{path.name}: circles.{i}",
+                "must be a mapping with center and radius",
+                c,
+                "e.g. {center: [1, 2], radius: 0.5}",
+            )
+        circles.append((c["center"], c["radius"]))
+    polygons = meta.get("polygons") or []
+    if not isinstance(polygons, list):
+        raise MapFormatError(f"{path.name}: polygons", "must be a list", polygons, "")
+    try:
+        bounds = tuple(float(v) for v in meta["bounds"]) if "bounds" in meta else None
+        return World.from_shapes(circles=circles, polygons=polygons, bounds=bounds)
+    except InvalidParameterError as exc:
+        raise MapFormatError(f"{path.name}: {exc.field}", exc.problem, exc.value, exc.fix) from None
+    except (TypeError, ValueError) as exc:
+        raise MapFormatError(str(path), f"bad shape ({exc})", None, "") from None
 
 
 def load_world_file(
@@ -207,11 +250,7 @@ def load_world_file(
         if isinstance(meta, dict) and "image" in meta:
             return load_ros_map(p, unknown_is_free, boundary_wall)
         if isinstance(meta, dict) and ("circles" in meta or "polygons" in meta):
-            return World.from_shapes(
-                circles=[(c["center"], c["radius"]) for c in meta.get("circles", [])],
-                polygons=meta.get("polygons", []),
-                bounds=tuple(meta["bounds"]) if "bounds" in meta else None,
-            )
+            return _shapes_world(p, meta)
         raise MapFormatError(
             str(p),
             "YAML is neither a ROS map (image: …) nor shapes (circles: / polygons:)",
