@@ -118,3 +118,28 @@ def test_audit_row_for_a_barn_world_that_fails_to_build(tmp_path):
     assert row["outcome"] == "invalid-start"
     assert row["world"] == "world_9.world"
     assert "corrupt SDF/XML" in row["error"]
+
+
+def test_an_interrupt_inside_a_compiled_kernel_is_an_interrupt():
+    """Ctrl-C while numba code runs surfaces as a SystemError around the KeyboardInterrupt: the
+    run ends interrupted (exit 130 from the CLI), with the record so far kept."""
+    loop, x0 = build(parse_scenario(SMALL))
+    run = loop.begin(x0)
+    run.reset()
+    advance = run._advance
+    calls = []
+
+    def interrupted_kernel(*args):
+        calls.append(1)
+        if len(calls) == 5:
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt as exc:
+                raise SystemError("returned a result with an exception set") from exc
+        return advance(*args)
+
+    run._advance = interrupted_kernel
+    result = run.run()
+    assert result.outcome == Outcome.INTERRUPTED
+    assert result.steps == 4
+    assert "interrupted by the user at step 4" in result.incomplete_reason

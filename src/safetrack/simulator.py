@@ -460,12 +460,20 @@ class LoopRun:
                 if on_step is not None and not out.done:
                     on_step(k, k * self.loop.config.dt)
         except KeyboardInterrupt:
-            self._abort(Outcome.INTERRUPTED, f"interrupted by the user at step {k}")
-            log.warning("run interrupted at step %d; keeping the record so far", k)
+            self._interrupted(k)
         except Exception as exc:
-            self._abort(Outcome.ERROR, f"{type(exc).__name__} at step {k}: {exc}")
-            log.error("run failed at step %d: %s", k, exc)
+            if _caused_by_interrupt(exc):
+                # Ctrl-C inside a compiled kernel surfaces as a SystemError ("returned a result
+                # with an exception set") around the KeyboardInterrupt.
+                self._interrupted(k)
+            else:
+                self._abort(Outcome.ERROR, f"{type(exc).__name__} at step {k}: {exc}")
+                log.error("run failed at step %d: %s", k, exc)
         return self.result()
+
+    def _interrupted(self, k: int) -> None:
+        self._abort(Outcome.INTERRUPTED, f"interrupted by the user at step {k}")
+        log.warning("run interrupted at step %d; keeping the record so far", k)
 
     def _abort(self, stop: Outcome, reason: str) -> None:
         self.stop, self.incomplete_reason = stop, reason
@@ -509,6 +517,18 @@ def simulate(
 ) -> SimulationResult:
     """Run the closed loop (16) from x0 with g0 = y(t0) (eq. 17) until the goal or t_max."""
     return loop.begin(x0, g0).run(on_step, seed)
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether a KeyboardInterrupt is in the exception's chain of causes."""
+    seen: set[int] = set()
+    current: BaseException | None = exc
+    while current is not None and id(current) not in seen:
+        if isinstance(current, KeyboardInterrupt):
+            return True
+        seen.add(id(current))
+        current = current.__cause__ or current.__context__
+    return False
 
 
 def invariant_summary(trajectory: dict[str, np.ndarray], keys: tuple[str, ...]) -> dict[str, Any]:
