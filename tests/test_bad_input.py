@@ -173,6 +173,20 @@ CASES = [
         "sensing.seed: Input should be greater than or equal to 0 (got -1)",
     ),
     (
+        "internal-key",
+        OMNI,
+        {"base_dir": "/etc"},
+        ScenarioError,
+        "base_dir: unknown key; it is set by safetrack; remove it",
+    ),
+    (
+        "path-ignored-by-astar",
+        OMNI,
+        {"planner": {"type": "astar"}, "goal": [6.0, 0.0, 0.0]},
+        ScenarioError,
+        "path: is ignored by planner type 'astar', which plans its own",
+    ),
+    (
         "sdp-half",
         OMNI,
         {"controller": {"K": "sdp", "P": "paper"}},

@@ -219,12 +219,16 @@ def build_reference(
         if scenario.goal is not None and np.linalg.norm(path[-1] - scenario.goal) > 1e-9:
             raise ScenarioError("goal", "must be the last waypoint of path", scenario.goal, "")
         return FixedReference(path)
+    if scenario.path is not None:
+        raise ScenarioError(
+            "path",
+            "is ignored by planner type 'astar', which plans its own",
+            None,
+            "give only the goal, or set planner.type: fixed to follow the path",
+        )
     if scenario.goal is None:
-        if scenario.path is None:
-            raise ScenarioError("goal", "is required with planner type 'astar'", None, "add it")
-        goal = np.array(scenario.path[-1], dtype=float)
-    else:
-        goal = np.array(scenario.goal, dtype=float)
+        raise ScenarioError("goal", "is required with planner type 'astar'", None, "add it")
+    goal = np.array(scenario.goal, dtype=float)
     if goal.shape != (m,) or not np.all(np.isfinite(goal)):
         raise ScenarioError("goal", f"must have {m} finite coordinates", scenario.goal, "")
     mapping = scenario.mapping

@@ -51,12 +51,21 @@ def format_validation_error(exc: ValidationError, source: str) -> ScenarioError:
     return ScenarioError(f"{source}: {loc}", msg, err.get("input"), "")
 
 
-def parse_scenario(data: Any, source: str = "scenario") -> Scenario:
-    """Validate a mapping (e.g. loaded YAML) as a :class:`Scenario`."""
+#: Scenario fields set by the loader, not by users (a file that sets them is refused).
+INTERNAL_KEYS = ("base_dir", "source")
+
+
+def parse_scenario(data: Any, source: str = "scenario", base_dir: str | None = None) -> Scenario:
+    """Validate a mapping (e.g. loaded YAML) as a :class:`Scenario`; ``base_dir`` is the folder
+    relative file names are resolved against."""
     if not isinstance(data, dict):
         raise ScenarioError(source, "must be a mapping of keys to values", type(data).__name__, "")
-    if "source" not in data:
-        data = {**data, "source": source}
+    for key in INTERNAL_KEYS:
+        if key in data:
+            raise ScenarioError(
+                f"{source}: {key}", "unknown key", None, "it is set by safetrack; remove it"
+            )
+    data = {**data, "source": source, "base_dir": base_dir}
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:
@@ -68,9 +77,7 @@ def load_scenario(path: str | Path) -> Scenario:
     p = Path(path)
     text = read_text(p, ScenarioError, "scenario file")
     data = load_yaml(text, str(p), ScenarioError)
-    if isinstance(data, dict) and "base_dir" not in data:
-        data = {**data, "base_dir": str(p.resolve().parent)}
-    return parse_scenario(data, p.name)
+    return parse_scenario(data, p.name, str(p.resolve().parent))
 
 
 def builtin_scenarios() -> dict[str, str]:
