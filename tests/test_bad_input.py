@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from safetrack.cli import main
-from safetrack.config import build, load_scenario
+from safetrack.config import build, load_scenario, parse_scenario
 from safetrack.errors import (
     AssumptionViolatedError,
     DesignError,
@@ -384,3 +384,32 @@ def test_unknown_method_is_refused_before_anything_runs(tmp_path, capsys):
         assert err.startswith("safetrack: error: --method: unknown safety layer 'nope'")
         assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "r").exists() and not (tmp_path / "a").exists()
+
+
+@pytest.mark.parametrize(
+    ("patch", "message"),
+    [
+        ({"sensing": {"type": "lidar", "n_beams": 10**9}}, "sensing.n_beams: is over the limit"),
+        ({"simulation": {"substeps": 10**7}}, "simulation.substeps: 1.2e+11 integrator steps"),
+        ({"simulation": {"dt": 1e-9}}, "simulation.dt: a run of 1.2e+11 control periods"),
+        ({"mapping": {"resolution": 1e-4}}, "mapping.resolution: mapping would need 2.3 TB"),
+        ({"goal": [1e6, 0.0, 0.0]}, "mapping.resolution: mapping would need"),
+        ({"mapping": {"inflation": 1e4}}, "mapping.inflation: an inflation disc of"),
+    ],
+    ids=["beams", "substeps", "dt", "resolution", "far-goal", "inflation"],
+)
+def test_sizes_that_cannot_fit_are_refused_from_an_estimate(patch, message):
+    """Refused before anything is allocated, with the estimate and the limit."""
+    data = _merge(
+        {
+            "start": [0.0, 0.0, 0.0],
+            "goal": [10.0, 0.0, 0.0],
+            "planner": {"type": "astar"},
+            "sensing": {"type": "lidar"},
+        },
+        patch,
+    )
+    with pytest.raises(ScenarioError) as info:
+        build(parse_scenario(data, "s.yaml"))
+    assert message in str(info.value)
+    assert "limit" in str(info.value)

@@ -190,3 +190,9 @@ def test_a_campaign_world_that_does_not_load_is_named_before_any_run(tmp_path, c
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "DIR: world_0.world does not load" in err[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_a_campaign_too_large_is_refused(tmp_path, capsys):
+    assert main(["audit", "--runs", str(10**9), "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--runs: 1,000,000,000 runs are over the limit" in err[0]

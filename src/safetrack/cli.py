@@ -17,6 +17,8 @@ log = logging.getLogger("safetrack")
 
 DEFAULT_SCENARIO = "fig4"
 EXIT_BAD_INPUT = 2
+#: Runs in one audit or bench campaign (its rows are kept in memory and one CSV).
+MAX_RUNS = 1_000_000
 
 
 class _Parser(argparse.ArgumentParser):
@@ -265,6 +267,11 @@ def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = 
 
     if args.runs < 1:
         raise SafetrackError(f"--runs: must be >= 1 (got {args.runs})")
+    if args.runs > MAX_RUNS:
+        raise SafetrackError(
+            f"--runs: {args.runs:,} runs are over the limit of {MAX_RUNS:,} per campaign "
+            "(days of computing); split the campaign by --seed"
+        )
     if args.seed < 0:
         raise SafetrackError(
             f"--seed: must be >= 0 (got {args.seed}); seeds are whole numbers >= 0"

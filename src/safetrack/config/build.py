@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from safetrack.config.budget import check_budget
 from safetrack.config.schema import (
     AstarPlannerConfig,
     ControllerConfig,
@@ -252,6 +253,18 @@ def build_reference(
     return GridPlanner(goal, bounds, grid, params, m1)
 
 
+def _map_bounds(
+    scenario: Scenario, world: Obstacles, start: np.ndarray
+) -> tuple[float, float, float, float] | None:
+    """The planner's grid bounds (None without a planner or a usable goal yet)."""
+    if not isinstance(scenario.planner, AstarPlannerConfig) or scenario.goal is None:
+        return None
+    goal = np.array(scenario.goal, dtype=float)
+    if goal.shape != start.shape or not np.all(np.isfinite(goal)):
+        return None
+    return scenario.mapping.bounds or _padded_bounds(world.bounds, start, goal)
+
+
 def _padded_bounds(
     bounds: tuple[float, float, float, float], start: np.ndarray, goal: np.ndarray
 ) -> tuple[float, float, float, float]:
@@ -316,6 +329,7 @@ def build_loop(
         raise ScenarioError("start", f"must have {m} finite coordinates", scenario.start, "")
     if world is None:
         world = build_world(scenario.world, scenario.base_dir)
+    check_budget(scenario, _map_bounds(scenario, world, start))
     if method is None or method == scenario.safety.method:
         safety = make_layer(scenario.safety.method, scenario.safety.params)
     else:

@@ -1,0 +1,92 @@
+"""Sizes that cannot fit, refused up front: an estimate of the memory and work a scenario
+implies, checked against limits before anything is allocated (a run that would need terabytes
+is refused with the estimate, not attempted)."""
+
+from __future__ import annotations
+
+import math
+
+from safetrack.config.schema import AstarPlannerConfig, LidarSensingConfig, Scenario
+from safetrack.errors import ScenarioError
+
+#: The limits: generous for a workstation, far below what would hang or crash one.
+MAX_STEPS = 50_000_000
+MAX_INTEGRATOR_STEPS = 1_000_000_000
+MAX_BEAMS = 1_000_000
+MAX_BEAM_CASTS = 200_000_000_000
+MAX_MAP_BYTES = 1e9
+MAX_INFLATION_CELLS = 10_000_000
+#: Bytes per occupancy cell: state, inflated and lethal masks, A* costs and bookkeeping.
+MAP_BYTES_PER_CELL = 40
+
+
+def _size(n_bytes: float) -> str:
+    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
+        if n_bytes >= scale:
+            return f"{n_bytes / scale:.1f} {unit}"
+    return f"{n_bytes:.0f} B"
+
+
+def check_budget(scenario: Scenario, map_bounds: tuple[float, float, float, float] | None) -> None:
+    """Raise :class:`ScenarioError` naming the key when the run would need more than the
+    limits above; ``map_bounds`` is the planner's grid (None without one)."""
+    sim = scenario.simulation
+    if not (sim.dt > 0 and sim.t_max > 0 and sim.substeps >= 1):
+        return  # out of range: SimulationConfig says so, naming the key
+    steps = sim.t_max / sim.dt
+    if steps > MAX_STEPS:
+        raise ScenarioError(
+            "simulation.dt",
+            f"a run of {steps:.3g} control periods (t_max / dt) is over the limit of "
+            f"{MAX_STEPS:.0e}",
+            sim.dt,
+            "raise dt or lower t_max",
+        )
+    if steps * sim.substeps > MAX_INTEGRATOR_STEPS:
+        raise ScenarioError(
+            "simulation.substeps",
+            f"{steps * sim.substeps:.3g} integrator steps are over the limit of "
+            f"{MAX_INTEGRATOR_STEPS:.0e}",
+            sim.substeps,
+            "lower substeps (4 is plenty at dt = 0.01 s)",
+        )
+    sensing = scenario.sensing
+    if isinstance(sensing, LidarSensingConfig):
+        if sensing.n_beams > MAX_BEAMS:
+            raise ScenarioError(
+                "sensing.n_beams",
+                f"is over the limit of {MAX_BEAMS:,} beams per scan",
+                sensing.n_beams,
+                "e.g. 360 or 1440",
+            )
+        if steps * sensing.n_beams > MAX_BEAM_CASTS:
+            raise ScenarioError(
+                "sensing.n_beams",
+                f"the run would cast {steps * sensing.n_beams:.3g} beams, over the limit of "
+                f"{MAX_BEAM_CASTS:.0e} (hours of ray casting)",
+                sensing.n_beams,
+                "lower n_beams or t_max, or raise dt",
+            )
+    if map_bounds is not None and isinstance(scenario.planner, AstarPlannerConfig):
+        res = scenario.mapping.resolution
+        xmin, ymin, xmax, ymax = map_bounds
+        cells = math.ceil((xmax - xmin) / res) * math.ceil((ymax - ymin) / res)
+        need = cells * MAP_BYTES_PER_CELL
+        if need > MAX_MAP_BYTES:
+            raise ScenarioError(
+                "mapping.resolution",
+                f"mapping would need {_size(need)} ({cells:.3g} cells of {res:g} m over "
+                f"{xmax - xmin:.4g} × {ymax - ymin:.4g} m), over the limit of "
+                f"{_size(MAX_MAP_BYTES)}",
+                res,
+                "lower the resolution (larger cells) or the bounds (mapping.bounds, goal)",
+            )
+        reach = (scenario.mapping.inflation + res) / res
+        if (2 * reach + 1) ** 2 > MAX_INFLATION_CELLS:
+            raise ScenarioError(
+                "mapping.inflation",
+                f"an inflation disc of {(2 * reach + 1) ** 2:.3g} cells is over the limit of "
+                f"{MAX_INFLATION_CELLS:.0e}",
+                scenario.mapping.inflation,
+                "lower the inflation or the resolution",
+            )
