@@ -134,3 +134,15 @@ def test_error_mid_run_keeps_record():
 def test_config_validation():
     with pytest.raises(InvalidParameterError, match="simulation.dt: control period must be > 0"):
         SimulationConfig(dt=0.0)
+
+
+def test_run_region_fits_the_run_not_the_whole_map():
+    from safetrack.plotting import run_region
+    from safetrack.world import RasterWorld
+
+    world = RasterWorld(np.zeros((1000, 1000), dtype=bool), (0.0, 0.0), 0.1)  # 100 m × 100 m
+    y = np.array([[2.0, 3.0], [6.0, 5.0]])
+    x0, y0, x1, y1 = run_region(world, y, np.array([[8.0, 4.0]]))
+    # The run spans 2..8 × 3..5 m; padded by max(15 % of 6 m, 1 m) = 1 m, clipped at the map.
+    assert (x0, y0, x1, y1) == pytest.approx((1.0, 2.0, 9.0, 6.0))
+    assert run_region(world) == world.bounds

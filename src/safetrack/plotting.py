@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -55,8 +56,33 @@ def snapshot_index(t: np.ndarray, snapshot_time: float | None) -> int:
     return int(np.argmin(np.abs(t - snapshot_time)))
 
 
-def _frame(ax: Axes, world: Obstacles, title: str) -> None:
-    xmin, ymin, xmax, ymax = world.bounds
+def run_region(
+    world: Obstacles, *point_sets: np.ndarray, margin: float = 0.15
+) -> tuple[float, float, float, float]:
+    """The part of the world a run used: the box around its points (robot, governor, paths,
+    goal) widened by ``margin`` of its size (at least 1 m), inside the world's bounds — so a run
+    in a corner of a large map is not drawn as a speck."""
+    pts = [np.asarray(p, dtype=float)[:, :2] for p in point_sets if p is not None and len(p)]
+    pts = [p[np.all(np.isfinite(p), axis=1)] for p in pts]
+    pts = [p for p in pts if len(p)]
+    wx0, wy0, wx1, wy1 = world.bounds
+    if not pts:
+        return world.bounds
+    allp = np.vstack(pts)
+    lo, hi = allp.min(axis=0), allp.max(axis=0)
+    pad = np.maximum(margin * (hi - lo).max(), 1.0)
+    return (
+        max(lo[0] - pad, wx0),
+        max(lo[1] - pad, wy0),
+        min(hi[0] + pad, wx1),
+        min(hi[1] + pad, wy1),
+    )
+
+
+def _frame(
+    ax: Axes, world: Obstacles, title: str, region: tuple[float, float, float, float] | None = None
+) -> None:
+    xmin, ymin, xmax, ymax = region or world.bounds
     ax.set_xlim(xmin, xmax)
     ax.set_ylim(ymin, ymax)
     ax.set_aspect("equal")
@@ -100,7 +126,9 @@ def draw_energy(ax: Axes, tr: dict[str, np.ndarray], lipschitz: float) -> None:
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set_xlabel("t [s]")
     ax.set_yscale("symlog", linthresh=1.0)
-    ax.legend(loc="upper right", fontsize=8)
+    # Plain numbers (0.1, 10, 100) rather than the symlog default's 3.3559×10⁻¹.
+    ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.legend(loc="best", fontsize=8)
     ax.set_title("PBF and its safety and stability components", fontsize=10)
 
 
@@ -146,13 +174,20 @@ def figure_run(
     ax0.plot(tr["y"][:, 0], tr["y"][:, 1], color="green", lw=1.5, label="system output y")
     ax0.plot(tr["g"][:, 0], tr["g"][:, 1], color="blue", lw=1, alpha=0.7, label="governor g")
     ax0.plot(*path[-1, :2], "*", color="green", ms=12, label="goal")
-    _frame(ax0, world, title or "paths")
-    ax0.legend(loc="lower left", fontsize=7)
+    region = run_region(world, tr["y"], tr["g"], path, snapshot_path)
+    _frame(ax0, world, title or "paths", region)
+    # "best": matplotlib places the legend where it covers the fewest drawn points.
+    ax0.legend(loc="best", fontsize=7)
     ax1 = fig.add_subplot(gs[0, 1])
     draw_world(ax1, world)
     draw_snapshot(ax1, tr, k, snapshot_path if snapshot_path is not None else path, hits)
-    _frame(ax1, world, f"snapshot at t = {tr['t'][k]:.1f} s" if len(tr["t"]) else "snapshot")
-    ax1.legend(loc="lower left", fontsize=7)
+    _frame(
+        ax1,
+        world,
+        f"snapshot at t = {tr['t'][k]:.1f} s" if len(tr["t"]) else "snapshot",
+        region,
+    )
+    ax1.legend(loc="best", fontsize=7)
     if grid is not None:
         ax2 = fig.add_subplot(gs[0, 2])
         occ = (grid["state"] == 1).astype(float) + 0.45 * grid["inflated"].astype(float)
@@ -167,7 +202,7 @@ def figure_run(
         )
         ax2.plot(tr["y"][:, 0], tr["y"][:, 1], color="green", lw=1)
         ax2.plot(path[:, 0], path[:, 1], "-", color="tab:blue", lw=1)
-        _frame(ax2, world, f"occupancy grid ({grid['resolution']} m/cell; gray: inflated)")
+        _frame(ax2, world, f"occupancy grid ({grid['resolution']} m/cell; gray: inflated)", region)
     ax3 = fig.add_subplot(gs[1, :])
     if "layer_speed" in tr:
         draw_stopping_certificate(ax3, tr)
