@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import functools
 import json
 import logging
 import math
@@ -97,6 +98,10 @@ class AuditSettings:
     #: BARN world files, used by the kind "barn" in turn, and the robot radius there [m].
     barn_worlds: tuple[str, ...] = ()
     barn_footprint: float = 0.2
+    #: A MovingAI ``.scen`` file: the kind "scen" runs its start/goal pairs in turn on their
+    #: maps (``scen_resolution`` metres per cell).
+    scen_file: str | None = None
+    scen_resolution: float = 1.0
 
     @property
     def scenario_overrides(self) -> tuple[tuple[str, Any], ...]:
@@ -115,6 +120,9 @@ class AuditSettings:
         if self.barn_worlds:
             ident["barn_worlds"] = [Path(w).name for w in self.barn_worlds]
             ident["barn_footprint"] = self.barn_footprint
+        if self.scen_file:
+            ident["scen_file"] = Path(self.scen_file).name
+            ident["scen_resolution"] = self.scen_resolution
         return ident
 
 
@@ -174,6 +182,18 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
             scenario = parse_scenario(
                 apply_overrides(template, settings.scenario_overrides), "--set"
             )
+        elif kind == "scen":
+            pairs = _scen_pairs(settings.scen_file or "", settings.scen_resolution)
+            map_file, start, goal = pairs[(index // len(settings.kinds)) % len(pairs)]
+            base["world"] = f"{map_file.name} {start} -> {goal}"
+            template = copy.deepcopy(settings.template)
+            template["world"] = {"file": str(map_file), "resolution": settings.scen_resolution}
+            template["start"] = [start[0], start[1], 0.0]
+            template["goal"] = [goal[0], goal[1], 0.0]
+            template.get("mapping", {}).pop("bounds", None)
+            scenario = parse_scenario(
+                apply_overrides(template, settings.scenario_overrides), "--set"
+            )
         else:
             generated = generate(kind, rng)
             base["world"], world = generated.description, generated.world
@@ -216,6 +236,14 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
         "step_time_median_us": summary.get("step_time_median_us"),
         "step_time_p99_us": summary.get("step_time_p99_us"),
     }
+
+
+@functools.lru_cache(maxsize=4)
+def _scen_pairs(path: str, resolution: float) -> list[Any]:
+    """The .scen file's pairs, read once per process."""
+    from safetrack.mapping.formats import load_movingai_scenarios
+
+    return load_movingai_scenarios(path, resolution)
 
 
 def _csv_value(value: Any) -> str:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import sys
 from collections.abc import Sequence
@@ -75,6 +76,16 @@ def _build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="KEY=VALUE",
         help="override the audit scenario, e.g. --set sensing.noise_std=0.05",
+    )
+    audit.add_argument(
+        "--scen",
+        help="a MovingAI .scen file: run its start/goal pairs on its maps (instead of --kinds)",
+    )
+    audit.add_argument(
+        "--scen-resolution",
+        type=float,
+        default=1.0,
+        help="metres per cell of the .scen's maps (default 1)",
     )
     _executor_options(audit)
     bench = sub.add_parser("bench", help="compare safety layers: methods × worlds × seeds")
@@ -282,6 +293,15 @@ def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = 
     unknown = [k for k in kinds if k not in KINDS]
     if unknown or not kinds:
         raise SafetrackError(f"--kinds: unknown kind(s) {unknown}; choose from {', '.join(KINDS)}")
+    scen = getattr(args, "scen", None)
+    if scen is not None:
+        from safetrack.mapping.formats import load_movingai_scenarios
+
+        resolution = args.scen_resolution
+        if not (math.isfinite(resolution) and resolution > 0):
+            raise SafetrackError(f"--scen-resolution: must be > 0 (got {resolution})")
+        load_movingai_scenarios(scen, resolution)  # a bad file fails before any run
+        kinds = ("scen",)
     return AuditSettings(
         method=getattr(args, "method", "moving-governor"),
         runs=args.runs,
@@ -289,6 +309,8 @@ def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = 
         kinds=kinds + (("barn",) if barn_worlds else ()),
         overrides=tuple(parse_override(o) for o in args.set),
         barn_worlds=barn_worlds,
+        scen_file=str(Path(scen).resolve()) if scen is not None else None,
+        scen_resolution=getattr(args, "scen_resolution", 1.0),
     )
 
 

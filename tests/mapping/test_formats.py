@@ -155,3 +155,52 @@ def test_an_image_claiming_billions_of_pixels_is_refused(tmp_path):
     (tmp_path / "m.yaml").write_text("image: big.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n")
     with pytest.raises(MapFormatError, match="map image is too large to read safely"):
         load_world_file(tmp_path / "m.yaml")
+
+
+def test_movingai_scen_pairs_in_world_coordinates(tmp_path):
+    (tmp_path / "a.map").write_text("type octile\nheight 3\nwidth 4\nmap\n....\n....\n....\n")
+    (tmp_path / "a.scen").write_text("version 1\n0\tmaps/a.map\t4\t3\t0\t0\t3\t2\t3.82842712\n")
+    from safetrack.mapping.formats import load_movingai_scenarios
+
+    [(map_file, start, goal)] = load_movingai_scenarios(tmp_path / "a.scen", resolution=2.0)
+    assert map_file == tmp_path / "a.map"  # found beside the .scen
+    # Cell (column 0, row 0) is the top-left: centre (1, 5) at 2 m/cell; (3, 2) bottom-right.
+    assert start == (1.0, 5.0) and goal == (7.0, 1.0)
+    (tmp_path / "b.scen").write_text("version 1\n0\ta.map\t4\t3\t0\n")
+    with pytest.raises(MapFormatError, match="needs 9 fields"):
+        load_movingai_scenarios(tmp_path / "b.scen")
+
+
+def test_audit_runs_a_movingai_scenario_file(tmp_path):
+    from safetrack.cli import main
+
+    rows = ["." * 24] * 12
+    rows[5] = "." * 4 + "@" * 16 + "." * 4  # a wall to go around
+    (tmp_path / "w.map").write_text("type octile\nheight 12\nwidth 24\nmap\n" + "\n".join(rows))
+    (tmp_path / "w.scen").write_text(
+        "version 1\n0\tw.map\t24\t12\t2\t9\t21\t2\t22.0\n0\tw.map\t24\t12\t21\t9\t2\t2\t22.0\n"
+    )
+    out = tmp_path / "audit"
+    code = main(
+        [
+            "audit",
+            "--scen",
+            str(tmp_path / "w.scen"),
+            "--runs",
+            "2",
+            "--jobs",
+            "1",
+            "--out",
+            str(out),
+            "--set",
+            "simulation.t_max=40",
+        ]
+    )
+    assert code == 0
+    import csv
+
+    with (out / "runs.csv").open(newline="") as fh:
+        result = list(csv.DictReader(fh))
+    assert [r["kind"] for r in result] == ["scen", "scen"]
+    assert result[0]["world"].startswith("w.map (2.5, 2.5) -> (21.5, 9.5)")
+    assert all(r["outcome"] == "reached" and r["collisions"] == "0" for r in result)

@@ -163,6 +163,43 @@ def load_movingai_map(
     return walled(world) if boundary_wall else world
 
 
+def load_movingai_scenarios(
+    path: str | Path, resolution: float = 1.0
+) -> list[tuple[Path, tuple[float, float], tuple[float, float]]]:
+    """The start/goal pairs of a MovingAI ``.scen`` file (``version 1``; per line: bucket, map,
+    width, height, start x, start y, goal x, goal y, optimal length) as (map file, start, goal)
+    in world coordinates: the centre of cell (column x, row y) is ((x + 0.5)·res,
+    (H - y - 0.5)·res), as :func:`load_movingai_map` places it. Map files are found beside the
+    ``.scen`` file."""
+    p = Path(path)
+    lines = [ln for ln in _read_text(p).splitlines() if ln.strip()]
+    if not lines or not lines[0].lower().startswith("version"):
+        raise MapFormatError(str(p), "a MovingAI .scen file starts with 'version 1'", None, "")
+    out = []
+    for number, line in enumerate(lines[1:], start=2):
+        parts = line.split("\t") if "\t" in line else line.split()
+        if len(parts) < 9:
+            raise MapFormatError(
+                f"{p.name}: line {number}",
+                "needs 9 fields (bucket map w h sx sy gx gy length)",
+                line,
+                "",
+            )
+        try:
+            height = int(parts[3])
+            sx, sy, gx, gy = (int(v) for v in parts[4:8])
+        except ValueError:
+            raise MapFormatError(
+                f"{p.name}: line {number}", "has a non-integer size or cell", line, ""
+            ) from None
+        start = ((sx + 0.5) * resolution, (height - sy - 0.5) * resolution)
+        goal = ((gx + 0.5) * resolution, (height - gy - 0.5) * resolution)
+        out.append((p.parent / Path(parts[1]).name, start, goal))
+    if not out:
+        raise MapFormatError(str(p), "holds no scenario lines", None, "")
+    return out
+
+
 def load_barn_world(path: str | Path) -> World:
     """Cylinders of a BARN Gazebo world: the first pose of each ``unit_cylinder`` model."""
     p = Path(path)
