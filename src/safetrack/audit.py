@@ -254,14 +254,14 @@ def _csv_value(value: Any) -> str:
     return str(value)
 
 
-def _read_rows(path: Path) -> dict[int, dict[str, str]]:
+def read_rows(path: Path) -> dict[int, dict[str, str]]:
     if not path.exists():
         return {}
     with path.open(newline="") as fh:
         return {int(r["index"]): r for r in csv.DictReader(fh)}
 
 
-def _write_rows(
+def write_rows(
     path: Path, rows: Sequence[dict[str, Any]], fields: Sequence[str] | None = None
 ) -> None:
     fields = list(fields or CSV_FIELDS)
@@ -397,9 +397,9 @@ def run_audit(
             )
     write_summary(meta_path, {"identity": identity, "runs": settings.runs})
     partial = out / "runs.partial.csv"
-    done = {i: r for i, r in _read_rows(partial).items() if i < settings.runs}
+    done = {i: r for i, r in read_rows(partial).items() if i < settings.runs}
     if not done:
-        done = {i: r for i, r in _read_rows(out / "runs.csv").items() if i < settings.runs}
+        done = {i: r for i, r in read_rows(out / "runs.csv").items() if i < settings.runs}
     pending = [i for i in range(settings.runs) if i not in done]
     rows: dict[int, dict[str, Any]] = dict(done)
     started = time.perf_counter()
@@ -433,10 +433,10 @@ def run_audit(
                     pool.shutdown(wait=False, cancel_futures=True)
                     raise
     ordered = [rows[i] for i in sorted(rows)]
-    _write_rows(out / "runs.csv", ordered)
+    write_rows(out / "runs.csv", ordered)
     timings = [r for r in ordered if "step_time_median_us" in r]
     if timings:
-        _write_rows(out / "timings.csv", timings, TIMING_FIELDS)
+        write_rows(out / "timings.csv", timings, TIMING_FIELDS)
     partial.unlink(missing_ok=True)
     table = summarize(ordered)
     table["wall_time_s"] = time.perf_counter() - started

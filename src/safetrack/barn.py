@@ -182,9 +182,7 @@ def run_barn(
     """Every world under the challenge's rules, for each method, into out/<method>/ (an audit
     of kind "barn": resumable, nothing lost on an interrupt); out/runs.csv holds every run and
     out/summary.json the aggregates per method."""
-    import csv
-
-    from safetrack.audit import CSV_FIELDS, AuditSettings, run_audit
+    from safetrack.audit import AuditSettings, run_audit, write_rows
     from safetrack.output import write_summary
 
     check_footprint(footprint)
@@ -202,10 +200,6 @@ def run_barn(
         rows, _ = run_audit(settings, out / method, jobs, on_row)
         table[method] = barn_aggregates(rows)
         every.extend(rows)
-    with (out / "runs.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS, extrasaction="ignore")
-        writer.writeheader()
-        for r in every:
-            writer.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in CSV_FIELDS})
+    write_rows(out / "runs.csv", every)
     write_summary(out / "summary.json", table)
     return table

@@ -3,7 +3,6 @@ and planner; only the safety layer differs)."""
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import math
 import statistics
@@ -11,7 +10,14 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from safetrack.audit import CSV_FIELDS, AuditSettings, run_audit
+from safetrack.audit import (
+    CSV_FIELDS,
+    TIMING_FIELDS,
+    AuditSettings,
+    read_rows,
+    run_audit,
+    write_rows,
+)
 from safetrack.output import write_summary
 
 
@@ -30,28 +36,16 @@ def run_bench(
     for method in methods:
         settings = dataclasses.replace(base, method=method)
         rows, _ = run_audit(settings, out / method, jobs, on_row, executor, address)
-        timings = _read_timings(out / method / "timings.csv")
+        timings = read_rows(out / method / "timings.csv")
         for r in rows:
             r = dict(r)
             r["method"] = method
             r.update(timings.get(int(r["index"]), {}))
             all_rows.append(r)
         table[method] = method_summary([r for r in all_rows if r["method"] == method])
-    fields = [*CSV_FIELDS, "step_time_median_us", "step_time_p99_us"]
-    with (out / "bench.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
-        writer.writeheader()
-        for r in all_rows:
-            writer.writerow({k: r.get(k, "") for k in fields})
+    write_rows(out / "bench.csv", all_rows, [*CSV_FIELDS, *TIMING_FIELDS[1:]])
     write_summary(out / "summary.json", table)
     return all_rows, table
-
-
-def _read_timings(path: Path) -> dict[int, dict[str, str]]:
-    if not path.exists():
-        return {}
-    with path.open(newline="") as fh:
-        return {int(r["index"]): r for r in csv.DictReader(fh)}
 
 
 def _num(value: Any) -> float | None:
