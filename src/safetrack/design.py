@@ -254,6 +254,16 @@ class MovingEquilibrium:
     F_acceleration: np.ndarray
 
 
+def velocity_equilibrium(system: LTISystem, X: np.ndarray) -> np.ndarray:
+    """X_v (least squares) with A X_v = X and C X_v = 0: the state of a robot moving at unit
+    output velocity with no error, for outputs that are double integrators (the callers check
+    the residual when they need it to vanish)."""
+    m = system.n_outputs
+    stacked = np.vstack([system.A, system.C])
+    rhs = np.vstack([X, np.zeros((m, m))])
+    return np.linalg.lstsq(stacked, rhs, rcond=None)[0]
+
+
 def moving_equilibrium(design: RegulatorDesign) -> MovingEquilibrium:
     """X_v with A X_v = X and C X_v = 0, and F_a with B F_a = X_v; raises
     :class:`DesignError` when the outputs are not double integrators (no such X_v, F_a)."""
@@ -267,13 +277,13 @@ def moving_equilibrium(design: RegulatorDesign) -> MovingEquilibrium:
             None,
             "use it with position outputs of a mechanical system",
         )
-    stacked = np.vstack([A, C])
-    rhs = np.vstack([design.X, np.zeros((m, m))])
-    Xv, *_ = np.linalg.lstsq(stacked, rhs, rcond=None)
+    Xv = velocity_equilibrium(sys, design.X)
     Fa, *_ = np.linalg.lstsq(B, Xv, rcond=None)
     scale = max(1.0, float(np.abs(design.X).max()))
     if not (
-        np.allclose(stacked @ Xv, rhs, atol=1e-9 * scale) and np.allclose(B @ Fa, Xv, atol=1e-9)
+        np.allclose(A @ Xv, design.X, atol=1e-9 * scale)
+        and np.allclose(C @ Xv, np.zeros((m, m)), atol=1e-9 * scale)
+        and np.allclose(B @ Fa, Xv, atol=1e-9)
     ):
         raise DesignError(
             "safety.method",
@@ -391,9 +401,7 @@ def speed_cost_design(
     A, B, C = system.A, system.B, system.C
     n, p = system.n_states, system.n_inputs
     X, _ = solve_regulator_equations(system)
-    stacked = np.vstack([A, C])
-    rhs = np.vstack([X, np.zeros((system.n_outputs, system.n_outputs))])
-    Xv = np.linalg.lstsq(stacked, rhs, rcond=None)[0][:, :n_constrained]
+    Xv = velocity_equilibrium(system, X)[:, :n_constrained]
     Q = cp.Variable((n, n), symmetric=True)
     Y = cp.Variable((p, n))
     t = cp.Variable()

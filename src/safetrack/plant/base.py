@@ -90,24 +90,23 @@ class Plant(Protocol):
     def compiled_period(self) -> CompiledPeriod | None: ...
 
 
-def check_input_limit(value: float) -> None:
-    """The input limit is a positive number (inf: no limit)."""
+def _check_limit(field: str, value: float, example: str) -> None:
+    """A limit is a positive number (inf: no limit)."""
     if not (isinstance(value, (int, float)) and value > 0 and not math.isnan(value)):
         raise InvalidParameterError(
-            "robot.input_limit", "must be > 0 (or left out for no limit)", value, "e.g. 4.0"
+            field, "must be > 0 (or left out for no limit)", value, f"e.g. {example}"
         )
+
+
+def check_input_limit(value: float) -> None:
+    """The input limit is a positive number (inf: no limit)."""
+    _check_limit("robot.input_limit", value, "4.0")
 
 
 def check_motion_limits(speed_limit: float, acceleration_limit: float) -> None:
     """The speed and acceleration limits are positive numbers (inf: no limit)."""
-    for key, value, example in (
-        ("robot.max_speed", speed_limit, "2.0"),
-        ("robot.max_acceleration", acceleration_limit, "4.0"),
-    ):
-        if not (isinstance(value, (int, float)) and value > 0 and not math.isnan(value)):
-            raise InvalidParameterError(
-                key, "must be > 0 (or left out for no limit)", value, f"e.g. {example}"
-            )
+    _check_limit("robot.max_speed", speed_limit, "2.0")
+    _check_limit("robot.max_acceleration", acceleration_limit, "4.0")
 
 
 @dataclass(frozen=True, eq=False)
