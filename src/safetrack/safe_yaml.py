@@ -3,7 +3,7 @@ alias expansion, every refusal one line naming the file and the fix.
 
 PyYAML's ``safe_load`` builds only plain data, but an alias bomb (a few lines whose aliases
 expand to billions of nodes) or deep nesting still hangs or crashes whatever walks the result;
-the document is composed first and measured before anything is built from it.
+the document is composed first and measured before anything is built from that node.
 """
 
 from __future__ import annotations
@@ -54,32 +54,41 @@ def read_text(path: Path, error: type[SafetrackError], what: str = "file") -> st
 def load_yaml(text: str, source: str, error: type[SafetrackError]) -> Any:
     """``yaml.safe_load`` of ``text`` after checking its nesting depth and the number of nodes
     its aliases expand to; ``error`` (field = ``source``) for malformed or oversized YAML."""
+    loader = yaml.SafeLoader(text)
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-    except RecursionError:
-        raise error(
-            source, f"YAML nested more than {MAX_DEPTH} levels deep", None, "flatten it"
-        ) from None
+        try:
+            node = loader.get_single_node()
+        except RecursionError:
+            raise error(
+                source, f"YAML nested more than {MAX_DEPTH} levels deep", None, "flatten it"
+            ) from None
+        if node is None:
+            return None
+        depth, nodes = _measure(node)
+        if depth < 0:
+            raise error(
+                source, "YAML refers to itself (a recursive alias)", None, "remove the alias"
+            )
+        if depth > MAX_DEPTH:
+            raise error(
+                source, f"YAML nested more than {MAX_DEPTH} levels deep", None, "flatten it"
+            )
+        if nodes > MAX_NODES:
+            raise error(
+                source,
+                f"YAML expands to over {MAX_NODES:,} values (aliases)",
+                None,
+                "write the values out, without aliases that multiply",
+            )
+        # Built from the node already composed and measured: the text is parsed once.
+        return loader.construct_document(node)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or "malformed YAML"
         raise error(source, f"malformed YAML{where}: {problem}", None, "") from None
-    if node is None:
-        return None
-    depth, nodes = _measure(node)
-    if depth < 0:
-        raise error(source, "YAML refers to itself (a recursive alias)", None, "remove the alias")
-    if depth > MAX_DEPTH:
-        raise error(source, f"YAML nested more than {MAX_DEPTH} levels deep", None, "flatten it")
-    if nodes > MAX_NODES:
-        raise error(
-            source,
-            f"YAML expands to over {MAX_NODES:,} values (aliases)",
-            None,
-            "write the values out, without aliases that multiply",
-        )
-    return yaml.safe_load(text)
+    finally:
+        loader.dispose()
 
 
 def _measure(root: yaml.Node) -> tuple[int, int]:
