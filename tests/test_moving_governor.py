@@ -58,7 +58,9 @@ def test_stopping_trajectory_ends_where_braking_ends():
     g, w, a = np.array([0.0, 0.0]), np.array([1.0, 0.0]), np.array([0.0, 2.0])
     points, lengths = stopping_trajectory(g, w, a, 0.1, 3.0, 2, 0.05, True)
     g1, w1 = advance(g, w, a, 0.1)
-    # The chain passes through the governor's next state bit for bit.
+    # The chain starts at the governor and passes through its next state, bit for bit (the
+    # layer reuses d̂ at g for every candidate's first point).
+    assert np.array_equal(points[0], g)
     assert np.array_equal(points[2], g1)
     stop = braking_distance(float(np.linalg.norm(w1)), 3.0, 0.1)
     np.testing.assert_allclose(points[-1], g1 + stop * w1 / np.linalg.norm(w1), atol=1e-12)

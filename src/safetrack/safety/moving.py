@@ -341,7 +341,9 @@ class MovingGovernorRun:
         wanted = min(speed_cap * (1.0 - 1e-6), math.sqrt(2.0 * self.decel * max(remaining, 0.0)))
         unit = heading / distance if distance > 1e-12 else np.zeros(m1)
         v_robot = ctx.maps.velocity @ x
-        here = self._distances(observation, gp[None, :])[0] - r
+        # d̂ at g once: every candidate's chain starts there (its first point is g exactly).
+        d_here = float(self._distances(observation, gp[None, :])[0])
+        here = d_here - r
         push = np.zeros(m1)
         if here < p.comfort_distance and p.repulsion_gain > 0:
             push = p.repulsion_gain * (p.comfort_distance - here) * self._gradient(observation, gp)
@@ -360,7 +362,9 @@ class MovingGovernorRun:
             points, lengths = stopping_trajectory(
                 gp, wp, a, dt, self.decel, p.period_samples, p.spacing, p.stopping
             )
-            dhat = self._distances(observation, points)
+            dhat = np.empty(points.shape[0])
+            dhat[0] = d_here
+            dhat[1:] = self._distances(observation, points[1:])
             slack = chain_slack(dhat, lengths, r, 0)
             if slack >= (keep if factor > 0 else 0.0):
                 self.cert = (points, lengths, dhat)
