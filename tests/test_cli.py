@@ -137,7 +137,7 @@ def _strict_json(text):
     return json.loads(text, parse_constant=refuse)
 
 
-def test_every_json_written_is_valid_json(tmp_path):
+def test_every_json_written_is_valid_json(tmp_path, monkeypatch):
     """Non-finite numbers are written as null (JSON has no Infinity or NaN)."""
     import numpy as np
 
@@ -150,13 +150,21 @@ def test_every_json_written_is_valid_json(tmp_path):
         "b": [None, 1.0],
         "c": {"d": None},
     }
-    # An obstacle-free world: the least true clearance of every run is +inf.
-    settings = AuditSettings(
-        runs=1,
-        kinds=("circles",),
-        overrides=(("simulation.t_max", 1.0),),
-    )
+    # The audit's own files: a table holding ±inf (as an audit whose runs saw no obstacle
+    # would) is written as valid JSON; json.dumps alone wrote "Infinity" there.
+    import safetrack.audit as audit
+
+    real = audit.summarize
+
+    def with_infinity(rows):
+        table = real(rows)
+        table["min_true_clearance"] = float("inf")
+        return table
+
+    monkeypatch.setattr(audit, "summarize", with_infinity)
+    settings = AuditSettings(runs=1, kinds=("circles",), overrides=(("simulation.t_max", 1.0),))
     run_audit(settings, tmp_path / "a", jobs=1)
+    assert _strict_json((tmp_path / "a" / "summary.json").read_text())["min_true_clearance"] is None
     for name in ("summary.json", "audit.json"):
         _strict_json((tmp_path / "a" / name).read_text())
 

@@ -28,6 +28,7 @@ from safetrack.errors import SafetrackError, ScenarioError
 from safetrack.generate import GOAL, KINDS, START, generate
 from safetrack.governor import Status
 from safetrack.output import write_summary
+from safetrack.safety import DEFAULT_LAYER
 from safetrack.safety.registry import layer_class, make_layer
 from safetrack.simulator import Outcome
 
@@ -43,7 +44,7 @@ AUDIT_TEMPLATE: dict[str, Any] = {
         "max_speed": 2.0,
         "max_acceleration": 4.0,
     },
-    "safety": {"method": "moving-governor"},
+    "safety": {"method": DEFAULT_LAYER},
     "sensing": {
         "type": "lidar",
         "sensing_range": 25.0,
@@ -94,7 +95,7 @@ class AuditSettings:
     overrides: tuple[tuple[str, Any], ...] = ()
     template: dict[str, Any] = field(default_factory=lambda: copy.deepcopy(AUDIT_TEMPLATE))
     #: The safety layer by its registered name (:func:`safetrack.safety.layer_names`).
-    method: str = "moving-governor"
+    method: str = DEFAULT_LAYER
     #: BARN world files, used by the kind "barn" in turn, and the robot radius there [m].
     barn_worlds: tuple[str, ...] = ()
     barn_footprint: float = 0.2

@@ -16,6 +16,7 @@ import numpy as np
 from safetrack.config.loaders import parse_scenario
 from safetrack.config.schema import Scenario
 from safetrack.errors import ScenarioError
+from safetrack.safety import DEFAULT_LAYER
 
 BARN_START = (-2.25, 3.0)
 BARN_HEADING = math.pi / 2
@@ -28,7 +29,7 @@ BARN_SPEED = 2.0
 #: a small wheeled robot (the challenge states none; the Jackal's motors give about this).
 BARN_ACCELERATION = 4.0
 #: The layer a BARN run uses unless told otherwise.
-BARN_METHOD = "moving-governor"
+BARN_METHOD = DEFAULT_LAYER
 
 
 def check_footprint(footprint_radius: float) -> None:

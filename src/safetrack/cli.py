@@ -303,7 +303,7 @@ def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = 
         load_movingai_scenarios(scen, resolution)  # a bad file fails before any run
         kinds = ("scen",)
     return AuditSettings(
-        method=getattr(args, "method", "moving-governor"),
+        method=getattr(args, "method", AuditSettings.method),
         runs=args.runs,
         seed=args.seed,
         kinds=kinds + (("barn",) if barn_worlds else ()),

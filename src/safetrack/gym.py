@@ -31,6 +31,7 @@ from safetrack.audit import AUDIT_TEMPLATE
 from safetrack.config import build, build_plant, parse_scenario
 from safetrack.generate import GOAL, KINDS, START, generate
 from safetrack.governor import Status
+from safetrack.safety import DEFAULT_LAYER
 from safetrack.simulator import LoopRun, Observation, Outcome
 
 ENV_ID = "safetrack/Navigation-v0"
@@ -48,7 +49,7 @@ class NavigationEnv(gymnasium.Env):
         action_repeat: int = 10,
         t_max: float = 60.0,
         n_beams: int = 90,
-        method: str = "moving-governor",
+        method: str = DEFAULT_LAYER,
     ) -> None:
         if kind not in KINDS:
             raise ValueError(f"kind: must be one of {', '.join(KINDS)} (got {kind!r})")

@@ -23,7 +23,11 @@ from safetrack.safety.nmpc import NmpcController
 from safetrack.safety.registry import layer_class, layer_names, make_layer, register_layer
 from safetrack.safety.unguarded import UnguardedTracking, carrot_point
 
+#: The layer campaigns, BARN runs, fig4 and the gym shield use unless told otherwise.
+DEFAULT_LAYER = MovingGovernor.name
+
 __all__ = [
+    "DEFAULT_LAYER",
     "CbfQpFilter",
     "LayerContext",
     "MovingGovernor",

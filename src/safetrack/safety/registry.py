@@ -79,7 +79,7 @@ def make_layer(name: str, params: Mapping[str, Any] | None = None, field: str = 
                 f"{field}.{key}", "a boolean where a number is meant", raw, "write the number"
             )
         try:
-            values[key] = TypeAdapter(hint).validate_python(raw, strict=False)
+            values[key] = TypeAdapter(hint).validate_python(raw)
         except ValidationError as exc:
             msg = exc.errors()[0]["msg"]
             raise ScenarioError(f"{field}.{key}", msg, raw, "") from None
