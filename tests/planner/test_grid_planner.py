@@ -105,8 +105,10 @@ def test_a_governor_resting_in_a_lethal_cell_is_planned_out():
     grid.lethal[i + 1, j + 1] = False  # the diagonal: reachable only by cutting corners
     cost = run._cost()
     assert len(run._search(cost, start, (i + 10, j))) == 0  # the deadlock of issue 10
-    opened = escape_start(cost.copy(), start, 1.5, 100.0)
+    opened = escape_start(cost, start, 1.5, 100.0)
+    assert np.isinf(cost[i, j])  # a copy: the map's costs are untouched
     assert np.isfinite(opened[i, j]) and opened[i, j] == 100.0
     assert np.isinf(opened[i + 3, j]) == np.isinf(cost[i + 3, j])  # only near the start
+    assert escape_start(cost, (i + 5, j + 5), 1.5, 100.0) is None  # a passable start
     path = run.update(0.0, np.array([0.0, 0.0, 0.0]), None)
     assert run.status == "tracking" and len(path) >= 2

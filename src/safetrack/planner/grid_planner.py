@@ -75,15 +75,17 @@ def clearance_costs(occupied: np.ndarray, resolution: float, distance: float) ->
 
 def escape_start(
     cost: np.ndarray, start: tuple[int, int], radius_cells: float, escape_cost: float
-) -> np.ndarray:
-    """``cost`` with the impassable cells within ``radius_cells`` of ``start`` made passable at
-    ``escape_cost`` per metre, when the start cell itself is impassable: a governor that rests
-    inside the lethal zone (it may: only its certificate decides where it goes) is planned out
-    of it by the cheapest way instead of the search failing next to its first cell. Used only
-    when the plain search fails, so plans that succeed are unchanged."""
+) -> np.ndarray | None:
+    """A copy of ``cost`` with the impassable cells within ``radius_cells`` of ``start`` made
+    passable at ``escape_cost`` per metre — or None when the start cell is not impassable (or
+    off the grid): a governor that rests inside the lethal zone (it may: only its certificate
+    decides where it goes) is planned out of it by the cheapest way instead of the search
+    failing next to its first cell. Used only when the plain search fails, so plans that
+    succeed are unchanged."""
     i0, j0 = start
     if not (0 <= i0 < cost.shape[0] and 0 <= j0 < cost.shape[1]) or np.isfinite(cost[i0, j0]):
-        return cost
+        return None
+    cost = cost.copy()
     r = int(math.ceil(radius_cells))
     lo_i, hi_i = max(0, i0 - r), min(cost.shape[0], i0 + r + 1)
     lo_j, hi_j = max(0, j0 - r), min(cost.shape[1], j0 + r + 1)
@@ -152,8 +154,8 @@ class GridPlannerRun:
             grid = self.config.grid
             radius = (grid.lethal_radius + grid.resolution) / grid.resolution
             escape = 10.0 * float(np.max(cost[np.isfinite(cost)]))
-            opened = escape_start(cost.copy(), start, radius, escape)
-            if not np.array_equal(opened, cost):
+            opened = escape_start(cost, start, radius, escape)
+            if opened is not None:
                 cells = self._search(opened, start, goal)
         self._last_plan = t
         self.replans += 1
