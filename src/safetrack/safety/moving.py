@@ -243,10 +243,11 @@ class MovingGovernorRun:
             rows[:m1] += self.decel
             brake_ok = brake_ok and bool(np.all(rows <= ctx.input_limit))
         speed_cap = (self.speed - self.bounds.velocity * root_v) * (1.0 - _SPEED_MARGIN)
+        v_robot = ctx.maps.velocity @ x
         accepted = None
         if brake_ok and budget > 0.0 and speed_cap > 0.0:
             accepted = self._search(
-                observation, x, gp, wp, carrot, remaining, r, Ke, budget, speed_cap
+                observation, v_robot, gp, wp, carrot, remaining, r, Ke, budget, speed_cap
             )
         if accepted is not None:
             a, slack, dhat0, heading_on = accepted
@@ -262,7 +263,6 @@ class MovingGovernorRun:
         self.g, self.w = advance(g, w, a_full, dt)
         u_planar = math.sqrt(float(u[:m1] @ u[:m1]))
         input_margin = min(self.accel - u_planar, ctx.input_limit - float(np.max(np.abs(u))))
-        v_robot = ctx.maps.velocity @ x
         speed_margin = ctx.speed_limit - math.sqrt(float(v_robot @ v_robot))
         # V_k <= V_{k-1} up to rounding (relative 1e-9, absolute 1e-15); at the first sample V
         # is compared with itself.
@@ -320,7 +320,7 @@ class MovingGovernorRun:
     def _search(
         self,
         observation: Observation,
-        x: np.ndarray,
+        v_robot: np.ndarray,
         gp: np.ndarray,
         wp: np.ndarray,
         carrot: np.ndarray,
@@ -340,7 +340,6 @@ class MovingGovernorRun:
         # Aim a little below the cap, so that rounding in w + a·dt never crosses it.
         wanted = min(speed_cap * (1.0 - 1e-6), math.sqrt(2.0 * self.decel * max(remaining, 0.0)))
         unit = heading / distance if distance > 1e-12 else np.zeros(m1)
-        v_robot = ctx.maps.velocity @ x
         # d̂ at g once: every candidate's chain starts there (its first point is g exactly).
         d_here = float(self._distances(observation, gp[None, :])[0])
         here = d_here - r
