@@ -59,6 +59,11 @@ RECORD_FIELDS: dict[str, str] = {
 LAYER_FIELDS = ("sigma", "delta_e", "distance", "lyapunov", "radius")
 
 
+def record_column(key: str) -> str:
+    """The trajectory column of a layer's record key (its own keys get a ``layer_`` prefix)."""
+    return key if key in LAYER_FIELDS else f"layer_{key}"
+
+
 class Outcome(StrEnum):
     """How a run ended — one vocabulary for runs, audits, benches and BARN verdicts."""
 
@@ -248,7 +253,7 @@ class _Recorder:
         nan = math.nan
         for key in keys:
             values = np.array([r.get(key, nan) for r in self.records], dtype=float)
-            out[key if key in LAYER_FIELDS else f"layer_{key}"] = values
+            out[record_column(key)] = values
         return {**{key: out[key] for key in RECORD_FIELDS}, **out}
 
     def scan_arrays(self) -> dict[str, np.ndarray]:
@@ -415,14 +420,17 @@ class LoopRun:
 
     def _check_invariants(self, command: SafetyCommand, t: float) -> None:
         """Every invariant the layer's guarantee rests on is >= 0 at this sample (a missing or
-        NaN value counts as a violation); violations are counted and the first is logged."""
+        NaN value counts as a violation); samples with a violation are counted and the first is
+        logged."""
         record = command.record
         for key in self.loop.safety.invariants:
             value = record.get(key, math.nan)
             if not value >= 0:
                 if self.invariant_violations == 0:
                     log.warning("invariant %s = %.3g < 0 at t = %.3f s", key, value, t)
+                # Counted per sample (as the audit reports them), however many fail there.
                 self.invariant_violations += 1
+                return
 
     def _with_target(self, obs: Observation, target: np.ndarray) -> Observation:
         target = np.asarray(target, dtype=float).reshape(-1)
@@ -535,7 +543,7 @@ def invariant_summary(trajectory: dict[str, np.ndarray], keys: tuple[str, ...]) 
     """The least value of each invariant over the record (``min_invariant``: of all)."""
     mins: dict[str, float | None] = {}
     for key in keys:
-        column = key if key in LAYER_FIELDS else f"layer_{key}"
+        column = record_column(key)
         mins[key] = _nanmin(trajectory[column]) if column in trajectory else None
     present = [v for v in mins.values() if v is not None]
     return {"min_invariant": min(present) if present else None, "invariants": mins}
