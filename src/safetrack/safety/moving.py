@@ -43,7 +43,7 @@ from safetrack.safety.registry import register_layer
 SPEED_FACTORS = (1.0, 0.7, 0.5, 0.35, 0.25, 0.15, 0.08, 0.0)
 #: The governor keeps this fraction below its speed and acceleration limits, so that rounding
 #: never meets them.
-_SPEED_MARGIN = 1e-9
+_LIMIT_MARGIN = 1e-9
 #: How far [m] (rounding) a braking governor may sit off its committed straight line.
 _ON_LINE = 1e-9
 
@@ -234,7 +234,7 @@ class MovingGovernorRun:
         budget = self.accel - math.sqrt(float(Ke[:m1] @ Ke[:m1]))
         if math.isfinite(ctx.input_limit):
             budget = min(budget, ctx.input_limit - float(np.max(np.abs(Ke[:m1]))))
-        budget *= 1.0 - _SPEED_MARGIN  # so that rounding never meets the limit either
+        budget *= 1.0 - _LIMIT_MARGIN  # so that rounding never meets the limit either
         # Braking later must fit the budget of every later period (V never grows).
         brake_ok = self.bounds.planar_input * root_v + self.decel <= self.accel
         if math.isfinite(ctx.input_limit):
@@ -242,7 +242,7 @@ class MovingGovernorRun:
             rows = self.bounds.input * root_v
             rows[:m1] += self.decel
             brake_ok = brake_ok and bool(np.all(rows <= ctx.input_limit))
-        speed_cap = (self.speed - self.bounds.velocity * root_v) * (1.0 - _SPEED_MARGIN)
+        speed_cap = (self.speed - self.bounds.velocity * root_v) * (1.0 - _LIMIT_MARGIN)
         v_robot = ctx.maps.velocity @ x
         accepted = None
         if brake_ok and budget > 0.0 and speed_cap > 0.0:
