@@ -13,13 +13,20 @@ robot's limits, so the plant's saturation never acts.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
-from safetrack.design import moving_equilibrium, sampled_error_bounds
+from safetrack.design import (
+    MovingEquilibrium,
+    RegulatorDesign,
+    SampledErrorBounds,
+    moving_equilibrium,
+    sampled_error_bounds,
+)
 from safetrack.errors import InvalidParameterError
 from safetrack.governor import Status, path_arc_lengths
 from safetrack.moving_governor import (
@@ -30,6 +37,7 @@ from safetrack.moving_governor import (
     stopping_trajectory,
     tracking_acceleration,
 )
+from safetrack.plant.base import OutputMaps
 from safetrack.safety.base import (
     LayerContext,
     Observation,
@@ -150,7 +158,7 @@ class MovingGovernor(SetsSetpoint):
                 None,
                 "use pbf for this system",
             )
-        eq = moving_equilibrium(context.design)
+        eq, _ = _design_terms(context.design, context.maps, context.dt)
         maps = context.maps
         m1 = maps.n_constrained
         n_out = context.design.system.n_outputs
@@ -165,7 +173,6 @@ class MovingGovernor(SetsSetpoint):
                 None,
                 "use pbf for this system",
             )
-        sampled_error_bounds(context.design, maps.position, maps.velocity, context.dt)
         speed, decel, _ = self.limits_in(context)
         if speed / (decel * context.dt) > 1e5:
             raise InvalidParameterError(
@@ -179,6 +186,18 @@ class MovingGovernor(SetsSetpoint):
         return MovingGovernorRun(self, context)
 
 
+@functools.lru_cache(maxsize=16)
+def _design_terms(
+    design: RegulatorDesign, maps: OutputMaps, dt: float
+) -> tuple[MovingEquilibrium, SampledErrorBounds]:
+    """The design's moving equilibrium and sampled error bounds (200 matrix exponentials),
+    computed once for a loop: validate() at build time and begin() for its run share them
+    (design and maps are frozen and hashed by identity)."""
+    return moving_equilibrium(design), sampled_error_bounds(
+        design, maps.position, maps.velocity, dt
+    )
+
+
 class MovingGovernorRun:
     """One run: the governor (g, ġ), the committed stopping trajectory and its certificate."""
 
@@ -188,8 +207,7 @@ class MovingGovernorRun:
         design, maps = context.design, context.maps
         self.m1 = maps.n_constrained
         self.speed, self.decel, self.accel = params.limits_in(context)
-        self.bounds = sampled_error_bounds(design, maps.position, maps.velocity, context.dt)
-        eq = moving_equilibrium(design)
+        eq, self.bounds = _design_terms(design, maps, context.dt)
         self.K, self.X = design.K, design.X
         self.Xv, self.Fa = eq.X_velocity, eq.F_acceleration
         self.CA = design.system.C @ design.system.A
