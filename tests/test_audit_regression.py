@@ -6,6 +6,10 @@ acceleration limit).
 Row 14 was stored again when the planner learnt to plan a governor out of a lethal start cell
 (issue 10's deadlock): it was map-blocked (50 blocked plans), it now times out with none; the
 governor's decisions are unchanged, the path it is given differs.
+
+All rows were stored again (issue 10) when the mapper learnt to bin a hit beyond it along its
+beam (every map, and so every plan, moved) and ``local_projected_goal`` to return the tangent
+point of a tangent segment; the governor's rule is otherwise the paper's.
 """
 
 import csv

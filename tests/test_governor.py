@@ -136,3 +136,15 @@ def test_governor_params_validation():
         GovernorParams(k_g=0.0)
     with pytest.raises(InvalidParameterError, match="distance_cap: must be > 0"):
         GovernorParams(distance_cap=-1.0)
+
+
+def test_a_tangent_segment_gives_the_tangent_point():
+    """The segment y = 1 touches the unit ball at (0, 1): the furthest path point in the ball is
+    that point, not one micrometres beyond it (the membership tolerance used to leak into the
+    chord's half-length through the square root)."""
+    path = np.array([[-2.0, 1.0], [2.0, 1.0]])
+    for center in (np.array([0.0, 0.0]), np.array([1000.0, 0.0])):
+        shifted = path + np.array([center[0], 0.0])
+        point, _ = local_projected_goal(shifted, center, 1.0)
+        np.testing.assert_allclose(point, center + np.array([0.0, 1.0]), atol=1e-12)
+        assert np.linalg.norm(point - center) <= 1.0 + 1e-12

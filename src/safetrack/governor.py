@@ -141,7 +141,9 @@ def _projected_goal_kernel(
                 f = a[j] - center[j] + t_foot * (b[j] - a[j])
                 h2 += f * f
             if h2 <= tol2:
-                half = np.sqrt((tol2 - h2) / len2)
+                # The tolerance decides whether the segment meets the ball; the chord itself is
+                # the true one (a tangent segment gives the tangent point, not a point beyond).
+                half = np.sqrt(max(radius * radius - h2, 0.0) / len2)
                 t_hi = t_foot + half
                 t_lo = t_foot - half
                 if t_lo <= 1.0 and t_hi >= 0.0:

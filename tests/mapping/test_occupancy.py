@@ -4,7 +4,7 @@ import pytest
 from safetrack.errors import InvalidParameterError
 from safetrack.mapping.occupancy import GridParams, OccupancyGrid, inflate
 from safetrack.sensor.lidar import LidarParams, scan
-from safetrack.world import World
+from safetrack.world import RasterWorld, World
 
 
 def test_hits_marked_and_reported_once():
@@ -13,11 +13,27 @@ def test_hits_marked_and_reported_once():
     s = scan(w, np.zeros(2), LidarParams(n_beams=360))
     new = grid.integrate(s)
     assert len(new) > 0
-    ix = grid.cells_of(s.hits)
-    assert np.all(grid.state[ix[:, 0], ix[:, 1]] == 1)
-    # Every newly occupied cell holds a hit: the face x = 3 lies in column (3 + 5)/0.5 = 16.
-    assert set(new[:, 0]) <= {15, 16}
+    # The face x = 3 is the left edge of column (3 + 5)/0.5 = 16: every hit on it is binned in
+    # the obstacle's column, never by rounding in column 15 in front of it.
+    assert set(new[:, 0]) == {16}
+    assert set(new[:, 1]) == set(range(8, 12))
     assert len(grid.integrate(s)) == 0
+
+
+def test_hits_on_a_raster_mark_its_occupied_cells_only():
+    # A raster world's surfaces are cell boundaries, where rounding the hit picks either side.
+    occupied = np.zeros((40, 40), dtype=bool)
+    occupied[25:30, 5:35] = True
+    occupied[5:35, 30:33] = True
+    occupied[8, 8:20] = True
+    world = RasterWorld(occupied, origin=(-2.0, -2.0), resolution=0.25)
+    grid = OccupancyGrid(GridParams(resolution=0.25, inflation=0.0), world.bounds)
+    marked = 0
+    for origin in ([1.5, 1.5], [2.3, 4.1], [0.7, 2.9]):
+        marked += len(grid.integrate(scan(world, np.asarray(origin), LidarParams(n_beams=720))))
+    hit = grid.state == 1
+    assert marked > 40
+    assert not np.any(hit & ~occupied), "a hit was binned in a free cell"
 
 
 def test_incremental_inflation_equals_full_dilation():

@@ -18,6 +18,9 @@ from scipy import ndimage
 from safetrack.errors import InvalidParameterError
 from safetrack.sensor.scan import LaserScan
 
+#: How far beyond a hit, in cells along its beam, the hit is binned (see ``_mark_hits``).
+HIT_BIN_DEPTH = 1e-3
+
 UNKNOWN, FREE, OCCUPIED = -1, 0, 1
 
 
@@ -175,14 +178,20 @@ def _mark_hits(
     grid_origin: np.ndarray,
     res: float,
 ) -> np.ndarray:
-    """Mark the cells of valid finite returns occupied; return the cells that were not yet."""
+    """Mark the cells of valid finite returns occupied; return the cells that were not yet.
+
+    A hit lies on the obstacle's surface, which on a raster world is a cell boundary: it is
+    binned a thousandth of a cell beyond the hit along its beam, so that it lands in the cell
+    the beam entered (the obstacle's), not by rounding in the free cell in front of it."""
     nx, ny = state.shape
     new = np.empty((angles.shape[0], 2), dtype=np.int64)
+    beyond = HIT_BIN_DEPTH * res
     k = 0
     for j in range(angles.shape[0]):
         r = ranges[j]
         if not valid[j] or not np.isfinite(r):
             continue
+        r += beyond
         ix = int(math.floor((origin[0] + r * math.cos(angles[j]) - grid_origin[0]) / res))
         iy = int(math.floor((origin[1] + r * math.sin(angles[j]) - grid_origin[1]) / res))
         if 0 <= ix < nx and 0 <= iy < ny and state[ix, iy] != 1:
