@@ -9,7 +9,8 @@ governor's decisions are unchanged, the path it is given differs.
 
 All rows were stored again (issue 10) when the mapper learnt to bin a hit beyond it along its
 beam (every map, and so every plan, moved) and ``local_projected_goal`` to return the tangent
-point of a tangent segment; the governor's rule is otherwise the paper's.
+point of a tangent segment, and again when A* learnt to break near-ties toward the goal
+(``HEURISTIC_WEIGHT``); the governor's rule is otherwise the paper's.
 """
 
 import csv

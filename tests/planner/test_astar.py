@@ -6,7 +6,13 @@ import pytest
 from scipy.sparse import lil_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from safetrack.planner.astar import astar_grid, astar_pyastar2d, merge_collinear, path_length
+from safetrack.planner.astar import (
+    HEURISTIC_WEIGHT,
+    astar_grid,
+    astar_pyastar2d,
+    merge_collinear,
+    path_length,
+)
 
 
 def _path_cost(cost, cells):
@@ -54,7 +60,17 @@ def test_matches_dijkstra_on_random_weighted_grids():
         if np.isinf(ref):
             assert len(cells) == 0
         else:
-            assert _path_cost(cost, cells) == pytest.approx(ref)
+            # Weighted A*: never cheaper than the least cost, at most HEURISTIC_WEIGHT above it.
+            assert ref * (1 - 1e-12) <= _path_cost(cost, cells) <= ref * HEURISTIC_WEIGHT
+
+
+def test_open_grid_path_is_least_cost_within_the_weight():
+    # Many optimal paths tie here; the weighted heuristic must still give one of least cost.
+    cost = np.ones((300, 300))
+    cells = astar_grid(cost, (0, 0), (299, 100))
+    least = 100 * math.sqrt(2) + 199
+    assert least * (1 - 1e-12) <= _path_cost(cost, cells) <= least * HEURISTIC_WEIGHT
+    assert np.all(np.abs(np.diff(cells, axis=0)).max(axis=1) == 1)
 
 
 def test_unreachable_and_blocked_goal():

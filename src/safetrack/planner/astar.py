@@ -13,46 +13,19 @@ import numpy as np
 SQRT2 = math.sqrt(2.0)
 
 
-@numba.njit(cache=True)
-def _heap_push(keys: np.ndarray, vals: np.ndarray, size: int, key: float, val: int) -> int:
-    i = size
-    keys[i] = key
-    vals[i] = val
-    while i > 0:
-        parent = (i - 1) >> 1
-        if keys[parent] <= keys[i]:
-            break
-        keys[parent], keys[i] = keys[i], keys[parent]
-        vals[parent], vals[i] = vals[i], vals[parent]
-        i = parent
-    return size + 1
+#: The octile heuristic is inflated by this factor: near-ties in f (sums of 1s and √2s differ
+#: only by rounding) then go to the node nearer the goal, so an open grid is crossed expanding a
+#: line of cells instead of the whole parallelogram of optimal paths. Weighted A* without
+#: re-expansion returns a path whose cost is at most this factor times the least cost.
+HEURISTIC_WEIGHT = 1.0 + 1e-6
 
-
-@numba.njit(cache=True)
-def _heap_pop(keys: np.ndarray, vals: np.ndarray, size: int) -> tuple[float, int, int]:
-    key, val = keys[0], vals[0]
-    size -= 1
-    keys[0] = keys[size]
-    vals[0] = vals[size]
-    i = 0
-    while True:
-        left = 2 * i + 1
-        if left >= size:
-            break
-        child = left
-        if left + 1 < size and keys[left + 1] < keys[left]:
-            child = left + 1
-        if keys[i] <= keys[child]:
-            break
-        keys[child], keys[i] = keys[i], keys[child]
-        vals[child], vals[i] = vals[i], vals[child]
-        i = child
-    return key, val, size
+_UNSEEN, _OPEN, _CLOSED = 0, 1, 2
 
 
 @numba.njit(cache=True)
 def astar_grid(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> np.ndarray:
-    """Cells (k, 2) of a least-cost 8-connected path from start to goal; empty if none.
+    """Cells (k, 2) of a least-cost 8-connected path from start to goal (within a factor
+    ``HEURISTIC_WEIGHT``); empty if none.
 
     ``cost[ix, iy]`` >= 1 is the price per metre of entering a cell, inf for impassable. A step
     costs its length (1 or √2 cells) times the cost of the cell entered; a diagonal step may not
@@ -66,28 +39,39 @@ def astar_grid(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) 
         return np.zeros((0, 2), dtype=np.int64)
     if not (0 <= sx < nx and 0 <= sy < ny):
         return np.zeros((0, 2), dtype=np.int64)
-    g_cost = np.full(n, np.inf)
-    parent = np.full(n, -1, dtype=np.int64)
-    closed = np.zeros(n, dtype=np.bool_)
+    # g_cost and parent are read only where state says a cell was reached, so they need no
+    # initialising pass over the grid (on 1000² that pass cost a fifth of the search).
+    state = np.zeros(n, dtype=np.uint8)
+    g_cost = np.empty(n)
+    parent = np.empty(n, dtype=np.int32)
+    # A binary heap of (f, cell) with lazy deletion: at most 8 pushes per expanded cell.
     cap = 8 * n + 8
     keys = np.empty(cap)
-    vals = np.empty(cap, dtype=np.int64)
+    vals = np.empty(cap, dtype=np.int32)
     s = sx * ny + sy
     goal_idx = gx * ny + gy
     g_cost[s] = 0.0
-    size = _heap_push(keys, vals, 0, 0.0, s)
+    parent[s] = -1
+    state[s] = _OPEN
+    keys[0] = 0.0
+    vals[0] = s
+    size = 1
     dxs = np.array([1, -1, 0, 0, 1, 1, -1, -1])
     dys = np.array([0, 0, 1, -1, 1, -1, 1, -1])
     found = False
     while size > 0:
-        _, cur, size = _heap_pop(keys, vals, size)
-        if closed[cur]:
+        cur = np.int64(vals[0])
+        size -= 1
+        _sift_down(keys, vals, size)
+        if state[cur] == _CLOSED:
             continue
         if cur == goal_idx:
             found = True
             break
-        closed[cur] = True
-        cx, cy = cur // ny, cur % ny
+        state[cur] = _CLOSED
+        cx = cur // ny
+        cy = cur - cx * ny
+        g_cur = g_cost[cur]
         for k in range(8):
             x, y = cx + dxs[k], cy + dys[k]
             if x < 0 or x >= nx or y < 0 or y >= ny:
@@ -99,16 +83,18 @@ def astar_grid(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) 
             if k >= 4 and not (np.isfinite(cost[x, cy]) and np.isfinite(cost[cx, y])):
                 continue
             nb = x * ny + y
-            if closed[nb]:
+            seen = state[nb]
+            if seen == _CLOSED:
                 continue
-            step = 1.0 if k < 4 else SQRT2
-            new_g = g_cost[cur] + step * c
-            if new_g < g_cost[nb]:
+            new_g = g_cur + (1.0 if k < 4 else SQRT2) * c
+            if seen == _UNSEEN or new_g < g_cost[nb]:
+                state[nb] = _OPEN
                 g_cost[nb] = new_g
                 parent[nb] = cur
                 ddx, ddy = abs(x - gx), abs(y - gy)
-                h = max(ddx, ddy) + (SQRT2 - 1.0) * min(ddx, ddy)
-                size = _heap_push(keys, vals, size, new_g + h, nb)
+                h = (max(ddx, ddy) + (SQRT2 - 1.0) * min(ddx, ddy)) * HEURISTIC_WEIGHT
+                _sift_up(keys, vals, size, new_g + h, nb)
+                size += 1
     if not found:
         return np.zeros((0, 2), dtype=np.int64)
     length = 0
@@ -123,6 +109,42 @@ def astar_grid(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) 
         out[i, 1] = cur % ny
         cur = parent[cur]
     return out
+
+
+@numba.njit(cache=True, inline="always")
+def _sift_up(keys: np.ndarray, vals: np.ndarray, size: int, key: float, val: int) -> None:
+    """Insert (key, val) into the heap of ``size`` entries, moving parents down into the hole."""
+    j = size
+    while j > 0:
+        p = (j - 1) >> 1
+        if keys[p] <= key:
+            break
+        keys[j] = keys[p]
+        vals[j] = vals[p]
+        j = p
+    keys[j] = key
+    vals[j] = val
+
+
+@numba.njit(cache=True, inline="always")
+def _sift_down(keys: np.ndarray, vals: np.ndarray, size: int) -> None:
+    """Refill the root after a pop: entry ``size`` (the old last) sinks from the root."""
+    last_key, last_val = keys[size], vals[size]
+    i = 0
+    while True:
+        left = 2 * i + 1
+        if left >= size:
+            break
+        child = left
+        if left + 1 < size and keys[left + 1] < keys[left]:
+            child = left + 1
+        if last_key <= keys[child]:
+            break
+        keys[i] = keys[child]
+        vals[i] = vals[child]
+        i = child
+    keys[i] = last_key
+    vals[i] = last_val
 
 
 def astar_pyastar2d(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> np.ndarray:
