@@ -10,7 +10,9 @@ governor's decisions are unchanged, the path it is given differs.
 All rows were stored again (issue 10) when the mapper learnt to bin a hit beyond it along its
 beam (every map, and so every plan, moved) and ``local_projected_goal`` to return the tangent
 point of a tangent segment, and again when A* learnt to break near-ties toward the goal
-(``HEURISTIC_WEIGHT``); the governor's rule is otherwise the paper's.
+(``HEURISTIC_WEIGHT``), and once more when raster beams learnt to jump through open space
+(boundary times measured from the beam's origin; hits move by ~1e-15 m); the governor's rule is
+otherwise the paper's.
 """
 
 import csv

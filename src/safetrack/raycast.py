@@ -133,46 +133,68 @@ def cast_grid(
     x0: float,
     y0: float,
     resolution: float,
+    center_distance: np.ndarray,
 ) -> np.ndarray:
     """Ranges of n beams through a raster (occupied[ix, iy], cell (ix, iy) spans
     [x0 + ix·res, x0 + (ix+1)·res) × …); inf if nothing occupied within max_range. Cells outside
-    the raster are free."""
+    the raster are free.
+
+    Cell by cell (Amanatides–Woo traversal, each boundary time measured from the beam's origin),
+    but where ``center_distance`` (each cell centre's distance to the nearest occupied centre)
+    says nothing occupied is near, the beam jumps: from a point of a cell whose centre is D from
+    the nearest occupied centre no occupied square is nearer than D − res·√2."""
     nx, ny = occupied.shape
     ranges = np.full(n, np.inf)
-    gx = (ox - x0) / resolution
-    gy = (oy - y0) / resolution
+    res = resolution
+    skip_margin = 1.5 * res  # > res·√2: a jump never lands on an occupied square's edge
     for j in range(n):
         a = angle_min + j * step
         dx, dy = math.cos(a), math.sin(a)
-        ix = int(math.floor(gx))
-        iy = int(math.floor(gy))
         step_x = 1 if dx > 0 else -1
         step_y = 1 if dy > 0 else -1
-        t_delta_x = abs(resolution / dx) if dx != 0.0 else np.inf
-        t_delta_y = abs(resolution / dy) if dy != 0.0 else np.inf
-        if dx > 0:
-            t_max_x = (ix + 1 - gx) * resolution / dx
-        elif dx < 0:
-            t_max_x = (gx - ix) * resolution / -dx
-        else:
-            t_max_x = np.inf
-        if dy > 0:
-            t_max_y = (iy + 1 - gy) * resolution / dy
-        elif dy < 0:
-            t_max_y = (gy - iy) * resolution / -dy
-        else:
-            t_max_y = np.inf
+        ix = int(math.floor((ox - x0) / res))
+        iy = int(math.floor((oy - y0) / res))
         t = 0.0
+        t_max_x = _boundary_time(ox, x0, res, ix, dx)
+        t_max_y = _boundary_time(oy, y0, res, iy, dy)
         while t <= max_range:
-            if 0 <= ix < nx and 0 <= iy < ny and occupied[ix, iy]:
-                ranges[j] = t
-                break
+            if 0 <= ix < nx and 0 <= iy < ny:
+                if occupied[ix, iy]:
+                    ranges[j] = t
+                    break
+                safe = center_distance[ix, iy] - skip_margin
+                if safe > 2.0 * res:
+                    t += safe
+                    if t > max_range:
+                        break
+                    ix = int(math.floor((ox + t * dx - x0) / res))
+                    iy = int(math.floor((oy + t * dy - y0) / res))
+                    t_max_x = _boundary_time(ox, x0, res, ix, dx)
+                    t_max_y = _boundary_time(oy, y0, res, iy, dy)
+                    continue
+            elif (
+                (ix < 0 and dx <= 0.0)
+                or (ix >= nx and dx >= 0.0)
+                or (iy < 0 and dy <= 0.0)
+                or (iy >= ny and dy >= 0.0)
+            ):
+                break  # outside the raster and moving away from it: nothing left to hit
             if t_max_x < t_max_y:
                 t = t_max_x
-                t_max_x += t_delta_x
                 ix += step_x
+                t_max_x = _boundary_time(ox, x0, res, ix, dx)
             else:
                 t = t_max_y
-                t_max_y += t_delta_y
                 iy += step_y
+                t_max_y = _boundary_time(oy, y0, res, iy, dy)
     return ranges
+
+
+@numba.njit(cache=True, inline="always")
+def _boundary_time(o: float, x0: float, res: float, i: int, d: float) -> float:
+    """Beam parameter at which a beam from o along d leaves cell column/row i."""
+    if d > 0.0:
+        return (x0 + (i + 1) * res - o) / d
+    if d < 0.0:
+        return (x0 + i * res - o) / d
+    return np.inf

@@ -12,10 +12,12 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 import shapely
-from scipy.spatial import cKDTree
+from scipy import ndimage
 
 from safetrack.errors import InvalidParameterError
 from safetrack.raycast import cast_grid, cast_shapes
+
+SQRT2 = math.sqrt(2.0)
 
 
 class _ClearanceQueries:
@@ -254,8 +256,9 @@ class RasterWorld(_ClearanceQueries):
     """Obstacles given as occupied cells of a raster (ROS maps, MovingAI grids).
 
     ``occupied[ix, iy]`` is cell [x0 + ix·res, x0 + (ix+1)·res) × [y0 + iy·res, …); the true
-    obstacle set is the union of the occupied squares. Distances are exact outside (nearest
-    occupied cells from a KD-tree of cell centres, then the exact point-to-square distance).
+    obstacle set is the union of the occupied squares. Distances are exact outside: the
+    squares that can be nearest are found from a distance transform of the cell centres
+    (computed once), then measured exactly (see ``_raster_signed_distance``).
     """
 
     occupied: np.ndarray
@@ -269,9 +272,13 @@ class RasterWorld(_ClearanceQueries):
         if not (math.isfinite(self.resolution) and self.resolution > 0):
             raise InvalidParameterError("map.resolution", "must be > 0", self.resolution, "")
         object.__setattr__(self, "occupied", occ)
-        centers = (np.argwhere(occ) + 0.5) * self.resolution + np.asarray(self.origin)
-        object.__setattr__(self, "_centers", centers)
-        object.__setattr__(self, "_tree", cKDTree(centers) if len(centers) else None)
+        # Distance from each cell centre to the nearest occupied cell's centre [m].
+        if occ.any():
+            center_distance = ndimage.distance_transform_edt(~occ) * self.resolution
+        else:
+            center_distance = np.full(occ.shape, np.inf)
+        object.__setattr__(self, "_center_distance", center_distance)
+        object.__setattr__(self, "_empty", not occ.any())
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -281,39 +288,21 @@ class RasterWorld(_ClearanceQueries):
 
     @property
     def is_empty(self) -> bool:
-        return self._tree is None
-
-    def _cell_of(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        idx = np.floor((flat - np.asarray(self.origin)) / self.resolution).astype(np.int64)
-        nx, ny = self.occupied.shape
-        inside = (idx[:, 0] >= 0) & (idx[:, 0] < nx) & (idx[:, 1] >= 0) & (idx[:, 1] < ny)
-        occ = np.zeros(len(flat), dtype=bool)
-        occ[inside] = self.occupied[idx[inside, 0], idx[inside, 1]]
-        return idx, occ
+        return self._empty
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         """Exact distance to the occupied squares outside them; inside, minus the distance to
         the cell's own boundary (a lower bound on the depth)."""
         pts = np.asarray(points, dtype=float)
-        flat = pts.reshape(-1, 2)
-        if self._tree is None:
-            return np.full(pts.shape[:-1], np.inf)
-        half = 0.5 * self.resolution
-        nearest, _ = self._tree.query(flat)
-        out = np.empty(len(flat))
-        for i, p in enumerate(flat):
-            # Any square whose centre is within nearest + half-diagonal may be the closest one.
-            cand = self._tree.query_ball_point(p, nearest[i] + half * math.sqrt(2.0) + 1e-12)
-            c = self._centers[cand]
-            dx = np.maximum(np.abs(p[0] - c[:, 0]) - half, 0.0)
-            dy = np.maximum(np.abs(p[1] - c[:, 1]) - half, 0.0)
-            out[i] = np.sqrt(dx * dx + dy * dy).min()
-        idx, occ = self._cell_of(flat)
-        if np.any(occ):
-            lo = idx[occ] * self.resolution + np.asarray(self.origin)
-            rel = flat[occ] - lo
-            depth = np.minimum(rel, self.resolution - rel).min(axis=1)
-            out[occ] = -depth
+        flat = np.ascontiguousarray(pts.reshape(-1, 2))
+        out = _raster_signed_distance(
+            flat,
+            self.occupied,
+            self._center_distance,
+            float(self.origin[0]),
+            float(self.origin[1]),
+            float(self.resolution),
+        )
         return out.reshape(pts.shape[:-1])
 
     def raycast(
@@ -331,7 +320,76 @@ class RasterWorld(_ClearanceQueries):
             float(self.origin[0]),
             float(self.origin[1]),
             float(self.resolution),
+            self._center_distance,
         )
+
+
+@numba.njit(cache=True)
+def _raster_signed_distance(
+    points: np.ndarray,
+    occupied: np.ndarray,
+    center_distance: np.ndarray,
+    x0: float,
+    y0: float,
+    res: float,
+) -> np.ndarray:
+    """Signed distance of each point to the union of occupied squares (RasterWorld).
+
+    Let c be the centre of the raster cell nearest to p and D the distance from c to the nearest
+    occupied centre. Every occupied centre is then at least D − |p − c| from p (triangle
+    inequality), and the nearest square is no further than the square of the nearest centre,
+    whose centre is at most D + |p − c| away; a square is at most half a diagonal nearer than
+    its centre. So only squares whose centres lie in the annulus
+    [D − |p − c|, D + |p − c| + res/√2] around p can be nearest: those are measured exactly."""
+    nx, ny = occupied.shape
+    half = 0.5 * res
+    out = np.empty(points.shape[0])
+    for n in range(points.shape[0]):
+        px, py = points[n, 0], points[n, 1]
+        ix = int(math.floor((px - x0) / res))
+        iy = int(math.floor((py - y0) / res))
+        if 0 <= ix < nx and 0 <= iy < ny and occupied[ix, iy]:
+            rx = px - (ix * res + x0)
+            ry = py - (iy * res + y0)
+            out[n] = -min(min(rx, res - rx), min(ry, res - ry))
+            continue
+        cx = min(max(ix, 0), nx - 1)
+        cy = min(max(iy, 0), ny - 1)
+        d_c = center_distance[cx, cy]
+        if not math.isfinite(d_c):
+            out[n] = math.inf
+            continue
+        off = math.hypot(px - ((cx + 0.5) * res + x0), py - ((cy + 0.5) * res + y0))
+        slack = 1e-9 * (1.0 + d_c + off)
+        r_out = d_c + off + half * SQRT2 + slack
+        r_in = max(d_c - off - slack, 0.0)
+        best = math.inf
+        j_lo = max(int(math.floor((py - r_out - y0) / res - 0.5)) - 1, 0)
+        j_hi = min(int(math.ceil((py + r_out - y0) / res - 0.5)) + 1, ny - 1)
+        for j in range(j_lo, j_hi + 1):
+            cyj = (j + 0.5) * res + y0
+            dyc = cyj - py
+            if dyc * dyc > r_out * r_out:
+                continue
+            x_out = math.sqrt(r_out * r_out - dyc * dyc)
+            x_in = math.sqrt(max(r_in * r_in - dyc * dyc, 0.0))
+            dy = max(abs(dyc) - half, 0.0)
+            # The left and the right run of the annulus in this row (one run when x_in = 0).
+            for side in range(2):
+                if side == 0:
+                    a, b = px - x_out, px - x_in
+                else:
+                    a, b = px + x_in, px + x_out
+                i_lo = max(int(math.floor((a - x0) / res - 0.5)) - 1, 0)
+                i_hi = min(int(math.ceil((b - x0) / res - 0.5)) + 1, nx - 1)
+                for i in range(i_lo, i_hi + 1):
+                    if occupied[i, j]:
+                        dx = max(abs(px - ((i + 0.5) * res + x0)) - half, 0.0)
+                        d = math.sqrt(dx * dx + dy * dy)
+                        if d < best:
+                            best = d
+        out[n] = best
+    return out
 
 
 #: Anything the simulator can use as ground truth.

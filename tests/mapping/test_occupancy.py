@@ -49,6 +49,19 @@ def test_incremental_inflation_equals_full_dilation():
     np.testing.assert_array_equal(grid.lethal, inflate(occupied, 0.5, 0.5))
 
 
+def test_incremental_inflation_clipped_at_the_grid_edge():
+    # Obstacles on the grid's edge: their discs reach past it and must be clipped, as scipy's.
+    w = World.from_shapes(polygons=[[(-1, -1), (11, -1), (11, 0.2), (-1, 0.2)]])
+    grid = OccupancyGrid(
+        GridParams(resolution=0.5, inflation=1.5, lethal_radius=1.0), (0, 0, 10, 6)
+    )
+    grid.integrate(scan(w, np.array([5.0, 3.0]), LidarParams(n_beams=720)))
+    occupied = grid.state == 1
+    assert occupied[:, 0].sum() > 10
+    np.testing.assert_array_equal(grid.inflated, inflate(occupied, 1.5, 0.5))
+    np.testing.assert_array_equal(grid.lethal, inflate(occupied, 1.0, 0.5))
+
+
 def test_inflation_radius_against_brute_force():
     occ = np.zeros((21, 21), dtype=bool)
     occ[10, 10] = True

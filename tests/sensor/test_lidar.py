@@ -93,6 +93,37 @@ def test_raster_traversal():
     assert np.isinf(s.ranges[4])
 
 
+def _first_square_hit(occupied, origin, res, o, angle, max_range):
+    """Entry distance of the beam into the nearest occupied square (slab method, every square)."""
+    lo = np.argwhere(occupied) * res + np.asarray(origin)
+    d = np.array([math.cos(angle), math.sin(angle)])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = (lo - o) / d
+        t2 = (lo + res - o) / d
+    # A beam parallel to an axis meets a square's slab never or along its whole length.
+    in_slab = (lo <= o) & (o < lo + res)
+    t1 = np.where(d == 0, np.where(in_slab, -np.inf, np.inf), t1)
+    t2 = np.where(d == 0, np.inf, t2)
+    enter = np.minimum(t1, t2).max(axis=1)
+    leave = np.maximum(t1, t2).min(axis=1)
+    hit = (enter <= leave) & (leave > 0)
+    t = np.maximum(enter[hit], 0.0).min() if hit.any() else np.inf
+    return t if t <= max_range else np.inf
+
+
+def test_raster_ranges_match_every_square_with_and_without_jumps():
+    # Sparse rasters make the traversal jump through open space on the distance transform.
+    rng = np.random.default_rng(5)
+    for density in (0.0005, 0.01, 0.2):
+        occupied = rng.random((150, 120)) < density
+        world = RasterWorld(occupied, (-2.0, -1.0), 0.05)
+        for o in rng.uniform((-3.0, -2.0), (6.5, 6.0), (4, 2)):
+            s = scan(world, o, LidarParams(n_beams=90, max_range=12.0))
+            for a, r in zip(s.angles, s.ranges, strict=True):
+                ref = _first_square_hit(occupied, world.origin, 0.05, o, a, 12.0)
+                assert r == pytest.approx(ref, abs=1e-9) or (np.isinf(r) and np.isinf(ref))
+
+
 def test_noise_and_dropout_are_seeded_per_step():
     w = World.from_shapes(circles=[((5.0, 0.0), 3.0)])
     p = LidarParams(n_beams=72, noise_std=0.05, dropout=0.2, seed=7)

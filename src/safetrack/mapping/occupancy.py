@@ -74,9 +74,10 @@ class OccupancyGrid:
         self.state = np.full(self.shape, UNKNOWN, dtype=np.int8)
         self.lethal = np.zeros(self.shape, dtype=bool)
         self.inflated = np.zeros(self.shape, dtype=bool)
-        self._lethal_disk = disk(params.lethal_radius / res)
-        self._inflation_disk = disk(max(params.inflation, params.lethal_radius) / res)
-        self._lethal_disk = disk(params.lethal_radius / res)
+        self._lethal_offsets = _disk_offsets(disk(params.lethal_radius / res))
+        self._inflation_offsets = _disk_offsets(
+            disk(max(params.inflation, params.lethal_radius) / res)
+        )
 
     @property
     def resolution(self) -> float:
@@ -132,14 +133,28 @@ class OccupancyGrid:
         return new
 
     def _dilate_around(self, new: np.ndarray) -> None:
-        # Dilation is local: re-dilate only the window the new cells can reach.
-        r = self._inflation_disk.shape[0] // 2
-        lo = np.maximum(new.min(axis=0) - 2 * r, 0)
-        hi = np.minimum(new.max(axis=0) + 2 * r + 1, self.shape)
-        window = (slice(lo[0], hi[0]), slice(lo[1], hi[1]))
-        occ = self.state[window] == OCCUPIED
-        self.inflated[window] |= ndimage.binary_dilation(occ, structure=self._inflation_disk)
-        self.lethal[window] |= ndimage.binary_dilation(occ, structure=self._lethal_disk)
+        # Dilation distributes over union, so stamping each new cell's disc gives the full
+        # dilation. (scipy's binary_dilation of the new cells' bounding window did the same
+        # work over the window: a full scan's window is the whole scan area, 83 % of a run on
+        # a warehouse-sized map; the stamps touch k · disc cells.)
+        _stamp_offsets(self.inflated, new, self._inflation_offsets)
+        _stamp_offsets(self.lethal, new, self._lethal_offsets)
+
+
+def _disk_offsets(structure: np.ndarray) -> np.ndarray:
+    """Offsets (k, 2) of a centred structuring element's True cells."""
+    return (np.argwhere(structure) - np.asarray(structure.shape) // 2).astype(np.int64)
+
+
+@numba.njit(cache=True)
+def _stamp_offsets(mask: np.ndarray, cells: np.ndarray, offsets: np.ndarray) -> None:
+    nx, ny = mask.shape
+    for i in range(cells.shape[0]):
+        cx, cy = cells[i, 0], cells[i, 1]
+        for k in range(offsets.shape[0]):
+            x, y = cx + offsets[k, 0], cy + offsets[k, 1]
+            if 0 <= x < nx and 0 <= y < ny:
+                mask[x, y] = True
 
 
 @numba.njit(cache=True)

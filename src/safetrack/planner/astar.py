@@ -161,15 +161,26 @@ def merge_collinear(points: np.ndarray, tol: float = 1e-9) -> np.ndarray:
     """Drop interior waypoints that lie on the straight line through their neighbours."""
     if len(points) <= 2:
         return points
-    keep = [0]
-    for i in range(1, len(points) - 1):
-        a, b, c = points[keep[-1]], points[i], points[i + 1]
-        u, v = b - a, c - b
-        cross = u[0] * v[1] - u[1] * v[0]
-        if abs(cross) > tol * max(1.0, np.linalg.norm(u) * np.linalg.norm(v)) or u @ v < 0:
-            keep.append(i)
-    keep.append(len(points) - 1)
-    return points[keep]
+    return points[_collinear_keep(np.ascontiguousarray(points, dtype=float), tol)]
+
+
+@numba.njit(cache=True)
+def _collinear_keep(points: np.ndarray, tol: float) -> np.ndarray:
+    n = points.shape[0]
+    keep = np.empty(n, dtype=np.int64)
+    keep[0] = 0
+    m = 1
+    for i in range(1, n - 1):
+        a = keep[m - 1]
+        ux, uy = points[i, 0] - points[a, 0], points[i, 1] - points[a, 1]
+        vx, vy = points[i + 1, 0] - points[i, 0], points[i + 1, 1] - points[i, 1]
+        cross = ux * vy - uy * vx
+        scale = max(1.0, math.sqrt(ux * ux + uy * uy) * math.sqrt(vx * vx + vy * vy))
+        if abs(cross) > tol * scale or ux * vx + uy * vy < 0:
+            keep[m] = i
+            m += 1
+    keep[m] = n - 1
+    return keep[: m + 1].copy()
 
 
 def path_length(points: np.ndarray) -> float:
