@@ -46,8 +46,9 @@ def warehouse_pixels(rng: np.random.Generator) -> np.ndarray:
     for cx, cy in rng.uniform((2.0, 2.0), (28.0, 49.0), (40, 2)):
         img[meters(cy) : meters(cy) + meters(0.6), meters(cx) : meters(cx) + meters(0.6)] = 0
     # Keep the start and goal corners clear.
-    img[meters(1.5) : meters(4.5), meters(1.5) : meters(4.5)] = 254
-    img[HEIGHT - meters(4.5) : HEIGHT - meters(1.5), WIDTH - meters(4.5) : WIDTH - meters(1.5)] = 254
+    near, far = meters(1.5), meters(4.5)
+    img[near:far, near:far] = 254
+    img[HEIGHT - far : HEIGHT - near, WIDTH - far : WIDTH - near] = 254
     return img
 
 
