@@ -89,25 +89,29 @@ def scenario(map_yaml: Path) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--profile", action="store_true", help="print the top of a profile")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--methods", default="moving-governor,pbf")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        loop, x0 = build(parse_scenario(scenario(write_map(Path(tmp))), "warehouse"))
-        simulate(loop, x0)  # compile and warm the caches
-        if args.profile:
-            prof = cProfile.Profile()
-            prof.enable()
-            simulate(loop, x0)
-            prof.disable()
-            pstats.Stats(prof).sort_stats("tottime").print_stats(18)
-        runs = [simulate(loop, x0) for _ in range(args.repeats)]
-    wall = statistics.median(r.wall_time_s for r in runs)
-    sim = float(runs[0].trajectory["t"][-1])
-    print(
-        f"warehouse-sized ROS map ({WIDTH} x {HEIGHT} px at {RESOLUTION} m), moving governor, "
-        f"360 beams, 0.05 m map: reached={runs[0].reached_goal}, {sim:.2f} s simulated, "
-        f"median wall {wall:.2f} s over {args.repeats} runs -> real-time factor {sim / wall:.0f}x"
-    )
+        world_yaml = write_map(Path(tmp))
+        for method in args.methods.split(","):
+            loop, x0 = build(parse_scenario(scenario(world_yaml), "warehouse"), method=method)
+            simulate(loop, x0)  # compile and warm the caches
+            if args.profile:
+                prof = cProfile.Profile()
+                prof.enable()
+                simulate(loop, x0)
+                prof.disable()
+                pstats.Stats(prof).sort_stats("tottime").print_stats(18)
+            runs = [simulate(loop, x0) for _ in range(args.repeats)]
+            wall = statistics.median(r.wall_time_s for r in runs)
+            sim = float(runs[0].trajectory["t"][-1])
+            print(
+                f"warehouse-sized ROS map ({WIDTH} x {HEIGHT} px at {RESOLUTION} m), {method}, "
+                f"360 beams, 0.05 m map: outcome {runs[0].outcome}, {sim:.2f} s simulated, "
+                f"median wall {wall:.2f} s over {args.repeats} runs -> real-time factor "
+                f"{sim / wall:.0f}x ({wall / runs[0].steps * 1e6:.0f} µs/step)"
+            )
 
 
 if __name__ == "__main__":
