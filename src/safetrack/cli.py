@@ -48,6 +48,11 @@ def _build_parser() -> argparse.ArgumentParser:
         "--method",
         help="safety layer in place of the scenario's (see 'safetrack methods'), e.g. cbf-qp",
     )
+    run.add_argument(
+        "--record",
+        metavar="FILE.mcap",
+        help="also write the run as MCAP for Foxglove (extra 'record')",
+    )
     sub.add_parser("scenarios", help="list the built-in scenarios")
     sub.add_parser("methods", help="list the registered safety layers")
     audit = sub.add_parser("audit", help="Monte Carlo safety audit over generated worlds")
@@ -153,6 +158,23 @@ def _out_folder(value: str) -> Path:
     return out
 
 
+def _record_file(value: str | None) -> Path | None:
+    """The MCAP file of --record, checked before anything is computed."""
+    if value is None:
+        return None
+    path = Path(value)
+    if path.suffix != ".mcap":
+        raise SafetrackError(
+            f"--record: {value} does not end in .mcap; name the file e.g. run.mcap"
+        )
+    if path.is_dir():
+        raise SafetrackError(f"--record: {value} is a folder; give a file name, e.g. run.mcap")
+    from safetrack.record import require_foxglove
+
+    require_foxglove()
+    return path
+
+
 def _progress(total_steps: int) -> Any:
     if not sys.stderr.isatty():
         return None, None
@@ -168,6 +190,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from safetrack.simulator import Outcome, simulate
 
     out = _out_folder(args.out)
+    record = _record_file(args.record)
     scenario = _resolve_scenario(args)
     loop, x0 = build(scenario, method=args.method)
     steps = int(loop.config.t_max / loop.config.dt)
@@ -190,6 +213,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         summary["barn"] = barn_verdict(args.world, summary)
     write_trajectory(out / "trajectory.npz", result)
     write_summary(out / "summary.json", summary)
+    if record is not None:
+        from safetrack.record import write_mcap
+
+        counts = write_mcap(record, result, loop.world)
+        print(f"{'record':>20}: {record} ({sum(counts.values())} messages, MCAP)")
     if not args.no_figure and result.steps:
         from safetrack.plotting import figure_for_result
 

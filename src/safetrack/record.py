@@ -1,0 +1,264 @@
+"""A run as an MCAP file with Foxglove's well-known schemas, to play back in Foxglove (or any
+MCAP tool) with no plug-in. At the file edge: it reads a finished (or interrupted) run's record.
+
+Topics (frame ``world``; time stamps are simulated time, nanoseconds from t = 0):
+
+* ``/tf`` — ``foxglove.FrameTransform`` world → robot at every sample;
+* ``/robot/pose``, ``/governor/pose``, ``/governor/local_goal`` — ``foxglove.PoseInFrame``:
+  the output y, the governor g and the held governor input ḡ at every sample;
+* ``/plan`` — ``foxglove.PosesInFrame``: each path the planner gave, at its time;
+* ``/scan`` — ``foxglove.LaserScan``: the recorded scans (``simulation.scan_record_period``);
+* ``/map`` — ``foxglove.Grid``: the occupancy grid at the end of the run (-1 unknown, 0 free,
+  100 occupied, as ``nav_msgs/OccupancyGrid``);
+* ``/world`` — ``foxglove.SceneUpdate``: the true obstacles (circles, polygons) at t = 0;
+* ``/safety`` — JSON: ΔE (or the layer's slack), d_s, V, the safe-zone radius, the true
+  clearance and the status at every sample (plottable in Foxglove's Plot panel).
+
+Needs the optional extra ``record`` (``foxglove-sdk``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from safetrack.errors import SafetrackError
+from safetrack.simulator import SimulationResult
+from safetrack.world import Obstacles, World
+
+FRAME = "world"
+ROBOT_FRAME = "robot"
+
+SAFETY_SCHEMA_NAME = "safetrack.Safety"
+#: The JSON schema of ``/safety`` messages.
+SAFETY_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "properties": {
+        key: {"type": "number"}
+        for key in ("t", "delta_e", "distance", "lyapunov", "radius", "true_clearance", "status")
+    },
+}
+
+
+def require_foxglove() -> Any:
+    """The ``foxglove`` module, or a one-line error naming the extra to install."""
+    try:
+        import foxglove
+    except ImportError as exc:
+        raise SafetrackError(
+            "--record: writing MCAP needs foxglove-sdk; pip install 'safetrack[record]'"
+        ) from exc
+    return foxglove
+
+
+def _nanoseconds(t: float) -> int:
+    return int(round(t * 1e9))
+
+
+def write_mcap(
+    path: str | Path, result: SimulationResult, world: Obstacles | None = None
+) -> dict[str, int]:
+    """Write ``result`` as MCAP at ``path`` (replaced atomically); returns the message count of
+    each topic."""
+    from safetrack.output import _atomic_write
+
+    counts: dict[str, int] = {}
+
+    def write(tmp: str) -> None:
+        counts.update(_write(tmp, result, world))
+
+    _atomic_write(Path(path), write, ".mcap")
+    return counts
+
+
+def _write(path: str, result: SimulationResult, world: Obstacles | None) -> dict[str, int]:
+    foxglove = require_foxglove()
+    from foxglove import channels as ch
+    from foxglove import messages as msg
+
+    context = foxglove.Context()  # no global state: the channels live only for this file
+    writer = foxglove.open_mcap(path, allow_overwrite=True, context=context)
+    counts: dict[str, int] = {}
+
+    def log(channel: Any, message: Any, t: float) -> None:
+        channel.log(message, log_time=_nanoseconds(t))
+        topic = channel.topic()
+        counts[topic] = counts.get(topic, 0) + 1
+
+    def stamp(t: float) -> Any:
+        ns = _nanoseconds(t)
+        return msg.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
+
+    def position(point: np.ndarray) -> Any:
+        return msg.Vector3(x=float(point[0]), y=float(point[1]), z=0.0)
+
+    def rotation(yaw: float) -> Any:
+        return msg.Quaternion(x=0.0, y=0.0, z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw))
+
+    def pose(point: np.ndarray, yaw: float = 0.0) -> Any:
+        return msg.Pose(position=position(point), orientation=rotation(yaw))
+
+    try:
+        tr = result.trajectory
+        arrays = result.arrays
+        t_all, y_all, g_all, gbar_all = tr["t"], tr["y"], tr["g"], tr["g_bar"]
+        m = y_all.shape[1] if y_all.ndim == 2 else 0
+        tf = ch.FrameTransformChannel("/tf", context=context)
+        robot = ch.PoseInFrameChannel("/robot/pose", context=context)
+        governor = ch.PoseInFrameChannel("/governor/pose", context=context)
+        local_goal = ch.PoseInFrameChannel("/governor/local_goal", context=context)
+        safety = foxglove.Channel(
+            "/safety",
+            schema=foxglove.Schema(
+                name=SAFETY_SCHEMA_NAME,
+                encoding="jsonschema",
+                data=json.dumps(SAFETY_SCHEMA).encode(),
+            ),
+            message_encoding="json",
+            context=context,
+        )
+        heading = m == 3  # the omni robot's outputs are (x, y, θ)
+        if world is not None:
+            log(
+                ch.SceneUpdateChannel("/world", context=context),
+                _scene(msg, world, stamp(0.0)),
+                0.0,
+            )
+        for i in range(len(t_all)):
+            t = float(t_all[i])
+            y, g = y_all[i], g_all[i]
+            yaw = float(y[2]) if heading else 0.0
+            p = pose(y, yaw)
+            log(
+                tf,
+                msg.FrameTransform(
+                    timestamp=stamp(t),
+                    parent_frame_id=FRAME,
+                    child_frame_id=ROBOT_FRAME,
+                    translation=position(y),
+                    rotation=rotation(yaw),
+                ),
+                t,
+            )
+            log(robot, msg.PoseInFrame(timestamp=stamp(t), frame_id=FRAME, pose=p), t)
+            g_yaw = float(g[2]) if heading else 0.0
+            log(
+                governor,
+                msg.PoseInFrame(timestamp=stamp(t), frame_id=FRAME, pose=pose(g, g_yaw)),
+                t,
+            )
+            gb = gbar_all[i]
+            gb_yaw = float(gb[2]) if heading else 0.0
+            log(
+                local_goal,
+                msg.PoseInFrame(timestamp=stamp(t), frame_id=FRAME, pose=pose(gb, gb_yaw)),
+                t,
+            )
+            row = {"t": t, "status": int(tr["status"][i])}
+            for key in ("delta_e", "distance", "lyapunov", "radius", "true_clearance"):
+                value = float(tr[key][i])
+                row[key] = value if math.isfinite(value) else None
+            log(safety, row, t)
+        if "plan_times" in arrays and len(arrays["plan_times"]):
+            plan = ch.PosesInFrameChannel("/plan", context=context)
+            starts = [*arrays["plan_starts"], len(arrays["plan_points"])]
+            for k, t in enumerate(arrays["plan_times"]):
+                points = arrays["plan_points"][starts[k] : starts[k + 1]]
+                poses = [pose(p) for p in points]
+                log(
+                    plan,
+                    msg.PosesInFrame(timestamp=stamp(float(t)), frame_id=FRAME, poses=poses),
+                    float(t),
+                )
+        if "scan_step" in arrays:
+            scan = ch.LaserScanChannel("/scan", context=context)
+            for k in range(len(arrays["scan_step"])):
+                t = float(arrays["scan_stamp"][k])
+                n = int(arrays["scan_n_beams"][k])
+                x, yy, yaw = (float(v) for v in arrays["scan_pose"][k][:3])
+                start = float(arrays["scan_angle_min"][k])
+                end = start + (n - 1) * float(arrays["scan_angle_increment"][k])
+                log(
+                    scan,
+                    msg.LaserScan(
+                        timestamp=stamp(t),
+                        frame_id=FRAME,
+                        pose=pose(np.array([x, yy]), yaw),
+                        start_angle=start,
+                        end_angle=end,
+                        ranges=[float(r) for r in arrays["scan_ranges"][k][:n]],
+                    ),
+                    t,
+                )
+        if "map_state" in arrays and len(t_all):
+            t_end = float(t_all[-1])
+            log(ch.GridChannel("/map", context=context), _grid(msg, arrays, stamp(t_end)), t_end)
+    finally:
+        writer.close()
+    return counts
+
+
+def _grid(msg: Any, arrays: dict[str, np.ndarray], timestamp: Any) -> Any:
+    state = np.asarray(arrays["map_state"])
+    nx = state.shape[0]
+    occupancy = np.where(state < 0, -1, np.where(state > 0, 100, 0)).astype(np.int8)
+    x0, y0 = (float(v) for v in arrays["map_origin"])
+    res = float(arrays["map_resolution"])
+    return msg.Grid(
+        timestamp=timestamp,
+        frame_id=FRAME,
+        pose=msg.Pose(
+            position=msg.Vector3(x=x0, y=y0, z=0.0),
+            orientation=msg.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+        ),
+        column_count=nx,
+        cell_size=msg.Vector2(x=res, y=res),
+        row_stride=nx,
+        cell_stride=1,
+        fields=[
+            msg.PackedElementField(
+                name="occupancy", offset=0, type=msg.PackedElementFieldNumericType.Int8
+            )
+        ],
+        # Row-major in y: row iy holds the cells (0..nx-1, iy).
+        data=np.ascontiguousarray(occupancy.T).tobytes(),
+    )
+
+
+def _scene(msg: Any, world: Obstacles, timestamp: Any) -> Any:
+    grey = msg.Color(r=0.45, g=0.45, b=0.5, a=1.0)
+    identity = msg.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+    cylinders, lines = [], []
+    if isinstance(world, World):
+        for (cx, cy), r in zip(world.circle_centers, world.circle_radii, strict=True):
+            cylinders.append(
+                msg.CylinderPrimitive(
+                    pose=msg.Pose(
+                        position=msg.Vector3(x=float(cx), y=float(cy), z=0.25), orientation=identity
+                    ),
+                    size=msg.Vector3(x=2 * float(r), y=2 * float(r), z=0.5),
+                    bottom_scale=1.0,
+                    top_scale=1.0,
+                    color=grey,
+                )
+            )
+        for polygon in world.polygons:
+            ring = np.asarray(polygon.exterior.coords)
+            lines.append(
+                msg.LinePrimitive(
+                    type=msg.LinePrimitiveLineType.LineStrip,
+                    pose=msg.Pose(position=msg.Vector3(x=0.0, y=0.0, z=0.0), orientation=identity),
+                    thickness=0.05,
+                    scale_invariant=False,
+                    points=[msg.Point3(x=float(px), y=float(py), z=0.0) for px, py in ring],
+                    color=grey,
+                )
+            )
+    entity = msg.SceneEntity(
+        timestamp=timestamp, frame_id=FRAME, id="obstacles", cylinders=cylinders, lines=lines
+    )
+    return msg.SceneUpdate(entities=[entity])
