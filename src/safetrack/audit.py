@@ -59,6 +59,27 @@ AUDIT_TEMPLATE: dict[str, Any] = {
     "simulation": {"dt": 0.01, "t_max": 60.0},
 }
 
+#: The robots a campaign can run (``--robot``): the omni robot of the template, or the
+#: differential drive with its Jackal-like defaults (2 m/s and 4 m/s² at the wheels).
+ROBOTS = ("omni", "diffdrive")
+
+
+def robot_variant(data: dict[str, Any], robot: str) -> dict[str, Any]:
+    """A scenario written for the omni robot, for ``robot``: the differential drive replaces
+    the robot section (its body sets the footprint), starts at the same pose and aims its
+    output point at the goal's position."""
+    if robot not in ROBOTS:
+        raise ScenarioError("--robot", f"must be one of {', '.join(ROBOTS)}", robot, "")
+    if robot == "omni":
+        return data
+    out = copy.deepcopy(data)
+    out["robot"] = {"model": "diffdrive"}
+    if out.get("goal") is not None:
+        out["goal"] = list(out["goal"][:2])
+    out.pop("initial_state", None)
+    return out
+
+
 CSV_FIELDS = [
     "index",
     "kind",
@@ -103,6 +124,8 @@ class AuditSettings:
     #: maps (``scen_resolution`` metres per cell).
     scen_file: str | None = None
     scen_resolution: float = 1.0
+    #: The robot (:data:`ROBOTS`).
+    robot: str = "omni"
 
     @property
     def scenario_overrides(self) -> tuple[tuple[str, Any], ...]:
@@ -118,6 +141,8 @@ class AuditSettings:
             "overrides": [list(o) for o in self.overrides],
         }
         ident["method"] = self.method
+        if self.robot != "omni":
+            ident["robot"] = self.robot
         if self.barn_worlds:
             ident["barn_worlds"] = [Path(w).name for w in self.barn_worlds]
             ident["barn_footprint"] = self.barn_footprint
@@ -158,7 +183,8 @@ def audit_scenario(settings: AuditSettings) -> Any:
     """The validated scenario of the audit's runs (raises on bad overrides)."""
     from safetrack.config import parse_scenario
 
-    return parse_scenario(apply_overrides(settings.template, settings.scenario_overrides), "--set")
+    template = robot_variant(settings.template, settings.robot)
+    return parse_scenario(apply_overrides(template, settings.scenario_overrides), "--set")
 
 
 def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
@@ -177,9 +203,9 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
                 (index // len(settings.kinds)) % len(settings.barn_worlds)
             ]
             base["world"] = Path(world_file).name
-            template = barn_scenario(world_file, settings.barn_footprint).model_dump(
-                exclude={"base_dir"}
-            )
+            template = barn_scenario(
+                world_file, settings.barn_footprint, settings.robot
+            ).model_dump(exclude={"base_dir"})
             scenario = parse_scenario(
                 apply_overrides(template, settings.scenario_overrides), "--set"
             )
@@ -192,6 +218,7 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
             template["start"] = [start[0], start[1], 0.0]
             template["goal"] = [goal[0], goal[1], 0.0]
             template.get("mapping", {}).pop("bounds", None)
+            template = robot_variant(template, settings.robot)
             scenario = parse_scenario(
                 apply_overrides(template, settings.scenario_overrides), "--set"
             )

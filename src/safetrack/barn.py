@@ -38,14 +38,23 @@ def check_footprint(footprint_radius: float) -> None:
         raise ScenarioError("--footprint", "must be a finite number >= 0", footprint_radius, "")
 
 
-def barn_scenario(world_file: str | Path, footprint_radius: float = 0.2) -> Scenario:
+def barn_scenario(
+    world_file: str | Path, footprint_radius: float = 0.2, robot: str = "omni"
+) -> Scenario:
     """The BARN challenge protocol on one world: start (-2.25, 3) heading +y, goal 10 m ahead,
     success within 1 m, 100 s limit, a collision ends the run; lidar and an unknown map; the
-    robot limited to 2 m/s and 4 m/s²; the moving governor."""
+    robot limited to 2 m/s and 4 m/s²; the moving governor. ``robot`` "diffdrive" is the
+    Jackal-like differential drive (its body, not ``footprint_radius``, sets its size)."""
+    from safetrack.audit import robot_variant
+    from safetrack.config.schema import DiffDriveRobotConfig
+
     check_footprint(footprint_radius)
     path = Path(world_file)
     start = [BARN_START[0], BARN_START[1], BARN_HEADING]
-    return parse_scenario(
+    if robot == "diffdrive":
+        # Its body's covering discs, for the planner's inflation.
+        footprint_radius = DiffDriveRobotConfig(model="diffdrive").footprint_radius
+    data = robot_variant(
         {
             "name": f"barn-{path.stem}",
             "description": f"BARN challenge run on {path.name}",
@@ -75,8 +84,9 @@ def barn_scenario(world_file: str | Path, footprint_radius: float = 0.2) -> Scen
                 "snapshot_time": 10.0,
             },
         },
-        path.name,
+        robot,
     )
+    return parse_scenario(data, path.name)
 
 
 def barn_reference_path(world_path: str | Path) -> np.ndarray | None:
@@ -179,6 +189,7 @@ def run_barn(
     footprint: float = 0.2,
     overrides: tuple[tuple[str, Any], ...] = (),
     on_row: Any = None,
+    robot: str = "omni",
 ) -> dict[str, dict[str, float | int]]:
     """Every world under the challenge's rules, for each method, into out/<method>/ (an audit
     of kind "barn": resumable, nothing lost on an interrupt); out/runs.csv holds every run and
@@ -197,6 +208,7 @@ def run_barn(
             barn_worlds=worlds,
             barn_footprint=footprint,
             overrides=overrides,
+            robot=robot,
         )
         rows, _ = run_audit(settings, out / method, jobs, on_row)
         table[method] = barn_aggregates(rows)

@@ -49,6 +49,12 @@ def _build_parser() -> argparse.ArgumentParser:
         help="safety layer in place of the scenario's (see 'safetrack methods'), e.g. cbf-qp",
     )
     run.add_argument(
+        "--robot",
+        choices=["omni", "diffdrive"],
+        help="run an omni-robot scenario (or --world) with this robot instead "
+        "(diffdrive: Jackal-like, docs/diffdrive.md)",
+    )
+    run.add_argument(
         "--record",
         metavar="FILE.mcap",
         help="also write the run as MCAP for Foxglove (extra 'record')",
@@ -56,6 +62,9 @@ def _build_parser() -> argparse.ArgumentParser:
     sub.add_parser("scenarios", help="list the built-in scenarios")
     sub.add_parser("methods", help="list the registered safety layers")
     audit = sub.add_parser("audit", help="Monte Carlo safety audit over generated worlds")
+    audit.add_argument(
+        "--robot", choices=["omni", "diffdrive"], default="omni", help="the robot (default omni)"
+    )
     audit.add_argument("--runs", type=int, default=100, help="number of runs (default 100)")
     audit.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
     audit.add_argument(
@@ -121,6 +130,9 @@ def _build_parser() -> argparse.ArgumentParser:
     barn.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     barn.add_argument("--out", default="barn", help="output folder (default: ./barn)")
     barn.add_argument("--footprint", type=float, default=0.2, help="robot radius [m] (default 0.2)")
+    barn.add_argument(
+        "--robot", choices=["omni", "diffdrive"], default="omni", help="the robot (default omni)"
+    )
     barn.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     return parser
 
@@ -141,13 +153,29 @@ def _resolve_scenario(args: argparse.Namespace) -> Any:
     chosen = [a for a in (args.scenario_file, args.scenario, args.world) if a]
     if len(chosen) > 1:
         raise SafetrackError("give one of a scenario file, --scenario NAME or --world FILE")
+    robot = getattr(args, "robot", None)
     if args.world:
         from safetrack.barn import barn_scenario
 
-        return barn_scenario(args.world, args.footprint)
+        return barn_scenario(args.world, args.footprint, robot or "omni")
     if args.scenario_file:
-        return load_scenario(args.scenario_file)
-    return load_builtin(args.scenario or DEFAULT_SCENARIO)
+        scenario = load_scenario(args.scenario_file)
+    else:
+        scenario = load_builtin(args.scenario or DEFAULT_SCENARIO)
+    if robot is None or robot == scenario.robot.model:
+        return scenario
+    from safetrack.audit import robot_variant
+    from safetrack.config import parse_scenario
+
+    if scenario.robot.model != "omni":
+        raise SafetrackError(
+            f"--robot: only an omni-robot scenario can be run as {robot} "
+            f"(this one is {scenario.robot.model}); edit its robot section"
+        )
+    data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
+    return parse_scenario(
+        robot_variant(data, robot), scenario.source or "--robot", scenario.base_dir
+    )
 
 
 def _out_folder(value: str) -> Path:
@@ -339,6 +367,7 @@ def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = 
         barn_worlds=barn_worlds,
         scen_file=str(Path(scen).resolve()) if scen is not None else None,
         scen_resolution=getattr(args, "scen_resolution", 1.0),
+        robot=getattr(args, "robot", "omni"),
     )
 
 
@@ -439,7 +468,9 @@ def cmd_barn(args: argparse.Namespace) -> int:
     done = _with_progress(
         len(worlds) * len(methods),
         f"barn campaign interrupted; finished rows are kept under {out}/",
-        lambda on_row: run_barn(worlds, methods, out, args.jobs, args.footprint, overrides, on_row),
+        lambda on_row: run_barn(
+            worlds, methods, out, args.jobs, args.footprint, overrides, on_row, args.robot
+        ),
     )
     if done is None:
         return 130

@@ -23,6 +23,8 @@ import math
 import numba
 import numpy as np
 
+from safetrack.plant.diffdrive import wheel_accelerations, wheel_speeds
+
 
 @numba.njit(cache=True)
 def advance(
@@ -159,3 +161,149 @@ def path_carrot(
         j += 1
     u = (target - arc[j]) / (arc[j + 1] - arc[j])
     return path[j] + u * (path[j + 1] - path[j]), remaining
+
+
+@numba.njit(cache=True)
+def body_chains(
+    theta0: float,
+    g: np.ndarray,
+    w: np.ndarray,
+    a: np.ndarray,
+    u_first: np.ndarray,
+    dt: float,
+    deceleration: float,
+    lookahead: float,
+    offsets: np.ndarray,
+    wheel_base: float,
+    wheel_speed: float,
+    wheel_acceleration: float,
+    spacing: float,
+    substeps: int,
+    error_velocity: float,
+    error_input: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float]:
+    """The differential drive's rear discs along a stopping trajectory of g (docs/diffdrive.md).
+
+    The trajectory is one period under ``a`` (the robot's input ``u_first`` = Ke + a), then
+    :func:`braking_acceleration` period after period until rest. The heading follows
+    θ̇ = n(θ)·ġ/ℓ from θ₀ (RK4, ``substeps`` per period); rear disc k is at g − oₖ·h(θ).
+
+    Returns the rear chains' points (R, N, 2) and piece bounds (R, N−1) for the offsets
+    oₖ > 0 (a node is emitted whenever a piece bound reaches ``spacing``), the node times (N,),
+    the least wheel speed margin and wheel acceleration margin over the quarter-period nodes
+    (against 98 % of the limits, error terms included), and Δθ, the bound on the heading's
+    deviation caused by a tracking error ``error_velocity`` (Grönwall)."""
+    m1 = g.shape[0]
+    rear = offsets[offsets > 0.0]
+    n_rear = rear.shape[0]
+    o_max = rear.max() if n_rear > 0 else 0.0
+    # Horizon and distance, for the Grönwall bound on the heading error.
+    w_end = w + dt * a
+    top = max(math.sqrt(np.dot(w, w)), math.sqrt(np.dot(w_end, w_end)))
+    speed_end = math.sqrt(np.dot(w_end, w_end))
+    horizon = dt + speed_end / deceleration + dt
+    travel = top * dt + braking_distance(speed_end, deceleration, dt)
+    dtheta = 0.0
+    if error_velocity > 0.0:
+        dtheta = min(error_velocity * horizon / lookahead * math.exp(travel / lookahead), math.pi)
+    k1 = math.sqrt(1.0 + (0.5 * wheel_base / lookahead) ** 2)
+    lateral = 1.0 + 0.5 * wheel_base / lookahead
+    n_periods = 1 + int(math.ceil(speed_end / (deceleration * dt))) + 1
+    cap = (n_periods + 2) * substeps + 2
+    points = np.empty((n_rear, cap, m1))
+    lengths = np.zeros((n_rear, cap))
+    times = np.empty(cap)
+    h = dt / substeps
+    theta = theta0
+    gp = g.copy()
+    wp = w.copy()
+    acc = a.copy()
+    t = 0.0
+    n_nodes = 0
+    accumulated = 0.0
+    speed_margin = math.inf
+    accel_margin = math.inf
+    c, s = math.cos(theta), math.sin(theta)
+    for k in range(n_rear):
+        points[k, 0, 0] = gp[0] - rear[k] * c
+        points[k, 0, 1] = gp[1] - rear[k] * s
+    times[0] = 0.0
+    n_nodes = 1
+    period = 0
+    while True:
+        if period == 0:
+            acc = a.copy()
+            u = u_first
+            u_error = 0.0
+        else:
+            acc = braking_acceleration(wp, deceleration, dt)
+            u = acc
+            u_error = error_input
+        u_norm = math.sqrt(np.dot(u, u))
+        for i in range(substeps + 1):
+            # The wheels at this node, under this period's input (both sides of a boundary).
+            vx, vy = wp[0] + acc[0] * (i * h), wp[1] + acc[1] * (i * h)
+            speed = math.hypot(vx, vy)
+            if i > 0:
+                # RK4 on θ̇ = (−sin θ vₓ + cos θ v_y)/ℓ with ġ affine over the step.
+                v0x, v0y = wp[0] + acc[0] * ((i - 1) * h), wp[1] + acc[1] * ((i - 1) * h)
+                vmx, vmy = 0.5 * (v0x + vx), 0.5 * (v0y + vy)
+                r1 = (-math.sin(theta) * v0x + math.cos(theta) * v0y) / lookahead
+                th = theta + 0.5 * h * r1
+                r2 = (-math.sin(th) * vmx + math.cos(th) * vmy) / lookahead
+                th = theta + 0.5 * h * r2
+                r3 = (-math.sin(th) * vmx + math.cos(th) * vmy) / lookahead
+                th = theta + h * r3
+                r4 = (-math.sin(th) * vx + math.cos(th) * vy) / lookahead
+                theta = theta + (h / 6.0) * (r1 + 2.0 * r2 + 2.0 * r3 + r4)
+                speed0 = math.hypot(v0x, v0y)
+                accumulated += max(speed0, speed) * (1.0 + o_max / lookahead) * h
+                t += h
+            v_r, v_l = wheel_speeds(theta, vx, vy, lookahead, wheel_base)
+            speed_error = k1 * error_velocity + speed * dtheta * lateral
+            speed_margin = min(
+                speed_margin, 0.98 * wheel_speed - max(abs(v_r), abs(v_l)) - speed_error
+            )
+            a_r, a_l = wheel_accelerations(theta, vx, vy, u[0], u[1], lookahead, wheel_base)
+            accel_error = (
+                k1 * u_error + (u_norm + 2.0 * speed * speed / lookahead) * dtheta * lateral
+            )
+            accel_margin = min(
+                accel_margin, 0.98 * wheel_acceleration - max(abs(a_r), abs(a_l)) - accel_error
+            )
+            if i > 0 and accumulated >= spacing:
+                px = gp[0] + wp[0] * (i * h) + 0.5 * acc[0] * (i * h) ** 2
+                py = gp[1] + wp[1] * (i * h) + 0.5 * acc[1] * (i * h) ** 2
+                c, s = math.cos(theta), math.sin(theta)
+                for k in range(n_rear):
+                    points[k, n_nodes, 0] = px - rear[k] * c
+                    points[k, n_nodes, 1] = py - rear[k] * s
+                    lengths[k, n_nodes - 1] = (
+                        accumulated * (1.0 + rear[k] / lookahead) / (1.0 + o_max / lookahead)
+                    )
+                times[n_nodes] = t
+                n_nodes += 1
+                accumulated = 0.0
+        gp, wp = advance(gp, wp, acc, dt)
+        period += 1
+        # At rest (braking_acceleration stops it exactly), or past the braking time (rounding).
+        if np.dot(wp, wp) == 0.0 or period >= n_periods + 2:
+            break
+    # The final rest point closes every chain.
+    c, s = math.cos(theta), math.sin(theta)
+    for k in range(n_rear):
+        points[k, n_nodes, 0] = gp[0] - rear[k] * c
+        points[k, n_nodes, 1] = gp[1] - rear[k] * s
+        lengths[k, n_nodes - 1] = (
+            accumulated * (1.0 + rear[k] / lookahead) / (1.0 + o_max / lookahead)
+        )
+    times[n_nodes] = t
+    n_nodes += 1
+    return (
+        points[:, :n_nodes].copy(),
+        lengths[:, : n_nodes - 1].copy(),
+        times[:n_nodes].copy(),
+        speed_margin,
+        accel_margin,
+        dtheta,
+    )

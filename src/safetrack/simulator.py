@@ -149,6 +149,7 @@ class ClosedLoop:
             self.plant.speed_limit,
             self.plant.acceleration_limit,
             self.config.control_delay_steps,
+            getattr(self.plant, "diffdrive_params", None),
         )
 
     def begin(self, x0: np.ndarray, g0: np.ndarray | None = None) -> LoopRun:
@@ -327,7 +328,8 @@ class LoopRun:
         self.seed = seed
         self.k = 0
         self.x = self.x0.copy()
-        self.g = self.loop.design.system.C @ self.x if self.g0 is None else self.g0.copy()
+        model_state = self.loop.plant.model_state(self.x)
+        self.g = self.loop.design.system.C @ model_state if self.g0 is None else self.g0.copy()
         self.recorder = _Recorder()
         self.stop = Outcome.TIMEOUT
         self.time_to_goal: float | None = None
@@ -345,6 +347,8 @@ class LoopRun:
         self.reference = loop.reference.begin()
         self.layer = loop.safety.begin(loop.layer_context())
         self._sub_positions = np.empty((loop.config.substeps + 1, loop.n_constrained))
+        # A plant with a body (the differential drive) is checked over its covering discs.
+        self._body = getattr(loop.plant, "body", None)
         self.done = False
         self.observation = self._observe()
         return self.observation
@@ -352,13 +356,14 @@ class LoopRun:
     def _observe(self) -> Observation:
         loop = self.loop
         t = self.k * loop.config.dt
-        y = loop.design.system.C @ self.x
+        x = loop.plant.model_state(self.x)
+        y = loop.design.system.C @ x
         position = constrained_coordinates(y, loop.n_constrained)
         scan = loop.sensor.sense(position, self.k, self.seed, t)
         if scan is not None and self._scan_stride and self.k % self._scan_stride == 0:
             self.recorder.scans.append((self.k, scan))
         path = self.reference.update(t, self.g, scan)
-        return Observation(t, self.k, self.x, y, self.g, path, self.reference.goal, scan)
+        return Observation(t, self.k, x, y, self.g, path, self.reference.goal, scan, self.x)
 
     def step(self, target: np.ndarray | None = None) -> StepResult:
         """Advance one control period.
@@ -389,21 +394,30 @@ class LoopRun:
             status = Status.BLOCKED
         position = constrained_coordinates(y, loop.n_constrained)
         last = at_goal or k == cfg.n_steps
+        body = self._body
         if last:
             # The final sample: nothing is integrated, only the output there is checked.
-            clearance = _clearance(loop, position[None, :])
+            clearance = (
+                _clearance(loop, position[None, :])
+                if body is None
+                else _body_clearance(loop, body, position[None, :], [obs.plant_state[4]])
+            )
         else:
             u = command.u_held
             if cfg.control_delay_steps:
                 # One-step delay: hold over this period the input computed at the last sample.
                 u_now = output_regulator_input(x, g, loop.design) if u is None else u
                 u, self._u_prev = (u_now if self._u_prev is None else self._u_prev), u_now
-            x_next, g_next, outputs = self._advance(x, g, command.g_bar, u)
+            x_next, g_next, outputs = self._advance(self.x, g, command.g_bar, u)
             subs = self._sub_positions
             subs[0] = position
             subs[1:] = outputs[:, : loop.n_constrained]
-            clearance = _clearance(loop, subs)
-        self.recorder.add((t, x, y, g, command.g_bar, clearance, int(status)), command.record)
+            if body is None:
+                clearance = _clearance(loop, subs)
+            else:
+                headings = np.concatenate([[obs.plant_state[4]], outputs[:, -1]])
+                clearance = _body_clearance(loop, body, subs, headings)
+        self.recorder.add((t, self.x, y, g, command.g_bar, clearance, int(status)), command.record)
         if last:
             if at_goal:
                 self.stop, self.time_to_goal = Outcome.REACHED, t
@@ -444,7 +458,9 @@ class LoopRun:
             )
         point[: target.shape[0]] = target
         path = np.ascontiguousarray(np.vstack([obs.g, point]))
-        return Observation(obs.t, obs.step, obs.x, obs.y, obs.g, path, obs.goal, obs.scan)
+        return Observation(
+            obs.t, obs.step, obs.x, obs.y, obs.g, path, obs.goal, obs.scan, obs.plant_state
+        )
 
     def _finish(self, command: SafetyCommand, status: Status, clearance: float) -> StepResult:
         self.done = True
@@ -552,6 +568,14 @@ def invariant_summary(trajectory: dict[str, np.ndarray], keys: tuple[str, ...]) 
 def _nanmin(values: np.ndarray) -> float | None:
     finite = values[np.isfinite(values)]
     return float(finite.min()) if finite.size else None
+
+
+def _body_clearance(loop: ClosedLoop, body: Any, positions: np.ndarray, headings: Any) -> float:
+    """The least true clearance of the discs that cover a body (a lower bound on the body's)."""
+    if loop.world is None or loop.world.is_empty:
+        return math.inf
+    centres = body.centres(positions, np.asarray(headings, dtype=float))
+    return float(loop.world.signed_distance(centres).min()) - body.radius
 
 
 def _clearance(loop: ClosedLoop, positions: np.ndarray) -> float:

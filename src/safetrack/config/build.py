@@ -16,6 +16,7 @@ from safetrack.config.budget import check_budget
 from safetrack.config.schema import (
     AstarPlannerConfig,
     ControllerConfig,
+    DiffDriveRobotConfig,
     LidarSensingConfig,
     LtiRobotConfig,
     OmniRobotConfig,
@@ -23,6 +24,7 @@ from safetrack.config.schema import (
     WorldConfig,
 )
 from safetrack.config.start_checks import (
+    check_body_margin,
     check_free,
     check_initial_margin,
     check_initial_state,
@@ -42,6 +44,7 @@ from safetrack.plant import (
     OmniRobotPlant,
 )
 from safetrack.plant.base import Plant
+from safetrack.plant.diffdrive import DiffDriveParams, DiffDrivePlant
 from safetrack.safety.registry import make_layer
 from safetrack.sensor.distance import DistanceSensor, ExactDistanceSensor
 from safetrack.sensor.lidar import LidarDistanceSensor, LidarParams
@@ -73,8 +76,21 @@ def _limit(value: float | None) -> float:
     return math.inf if value is None else value
 
 
-def build_plant(robot: OmniRobotConfig | LtiRobotConfig) -> Plant:
-    """The plant: the omni robot (20) under (23), or the LTI system (1)."""
+def build_plant(robot: OmniRobotConfig | LtiRobotConfig | DiffDriveRobotConfig) -> Plant:
+    """The plant: the omni robot (20) under (23), the differential drive at its look-ahead
+    point, or the LTI system (1)."""
+    if isinstance(robot, DiffDriveRobotConfig):
+        with fields_of("robot"):
+            return DiffDrivePlant(
+                DiffDriveParams(
+                    robot.wheel_base,
+                    robot.body_length,
+                    robot.body_width,
+                    robot.body_discs,
+                    robot.max_wheel_speed,
+                    robot.max_wheel_acceleration,
+                )
+            )
     if isinstance(robot, OmniRobotConfig):
         with fields_of("robot"):
             nominal = OmniRobotParams(
@@ -108,7 +124,9 @@ def build_design(
     """K, P, X, U, L from the controller section (see :class:`ControllerConfig`); ``plant``
     gives the input limit the speed-cost SDP respects."""
     kwargs: dict[str, Any] = {}
-    default = "paper" if model == "omni" else None
+    # The differential drive's look-ahead point is two of the omni robot's double integrators.
+    default = "paper" if model in ("omni", "diffdrive") else None
+    n = system.n_states
     K, P = controller.K or default, controller.P or default
     if K == "sdp" or P == "sdp":
         if not (K == "sdp" and P == "sdp"):
@@ -126,23 +144,23 @@ def build_design(
         with fields_of("controller.sdp", {"system": "robot (A, B, C)"}):
             K_sdp, P_sdp = speed_cost_design(system, m1, sdp.decay_rate, limit, sdp.distance)
             return design_output_regulator(system, K=K_sdp, P=P_sdp)
-    if (K == "paper" or P == "paper") and model != "omni":
+    if (K == "paper" or P == "paper") and model not in ("omni", "diffdrive"):
         raise ScenarioError(
             "controller.K" if K == "paper" else "controller.P",
-            "'paper' values exist only for the omni robot",
+            "'paper' values exist only for the omni and diff-drive robots",
             None,
             "give a matrix, or 'lqr' / 'lyapunov' to design it",
         )
     with fields_of("controller"):
         if K == "paper":
-            kwargs["K"] = PAPER_GAIN
+            kwargs["K"] = PAPER_GAIN[: system.n_inputs, :n]
         elif isinstance(K, list):
             kwargs["K"] = np.array(as_matrix(K, "controller.K"))
         elif controller.lqr is not None:
             kwargs["lqr_state_weight"] = as_matrix(controller.lqr.state_weight, "controller.lqr")
             kwargs["lqr_input_weight"] = as_matrix(controller.lqr.input_weight, "controller.lqr")
         if P == "paper":
-            kwargs["P"] = PAPER_LYAPUNOV
+            kwargs["P"] = PAPER_LYAPUNOV[:n, :n]
         elif isinstance(P, list):
             kwargs["P"] = np.array(as_matrix(P, "controller.P"))
         elif controller.Q is not None:
@@ -173,10 +191,14 @@ def build_world(world: WorldConfig, base_dir: str | None = None) -> Obstacles:
         )
 
 
-def build_sensor(scenario: Scenario, world: Obstacles) -> DistanceSensor:
-    """Exact d_s on a known world, or the lidar and its safe distance estimate."""
+def build_sensor(
+    scenario: Scenario, world: Obstacles, footprint: float | None = None
+) -> DistanceSensor:
+    """Exact d_s on a known world, or the lidar and its safe distance estimate, both less the
+    ``footprint`` (default the robot's)."""
     sensing = scenario.sensing
-    footprint = scenario.robot.footprint_radius
+    if footprint is None:
+        footprint = scenario.robot.footprint_radius
     if not isinstance(sensing, LidarSensingConfig):
         with fields_of("sensing"):
             return ExactDistanceSensor(world, sensing.sensing_range, footprint)
@@ -275,15 +297,17 @@ def _padded_bounds(
     return (xmin, ymin, xmax, ymax)
 
 
-def build_simulation_config(scenario: Scenario) -> SimulationConfig:
+def build_simulation_config(scenario: Scenario, footprint: float | None = None) -> SimulationConfig:
     sim = scenario.simulation
+    if footprint is None:
+        footprint = scenario.robot.footprint_radius
     with fields_of("simulation"):
         return SimulationConfig(
             dt=sim.dt,
             t_max=sim.t_max,
             substeps=sim.substeps,
             goal_tolerance=sim.goal_tolerance,
-            footprint_radius=scenario.robot.footprint_radius,
+            footprint_radius=footprint,
             stop_on_collision=sim.stop_on_collision,
             control_delay_steps=sim.control_delay_steps,
             scan_record_period=sim.scan_record_period,
@@ -325,6 +349,15 @@ def build_loop(
             "order the outputs so that the first two are the position",
         )
     start = np.array(scenario.start, dtype=float)
+    pose = None
+    if isinstance(plant, DiffDrivePlant):
+        # The start is the axle's pose; the output starts at the look-ahead point.
+        if start.shape != (3,) or not np.all(np.isfinite(start)):
+            raise ScenarioError(
+                "start", "must be the robot's pose [x, y, θ] (3 finite numbers)", scenario.start, ""
+            )
+        pose = plant.state_from_pose(*start)
+        start = plant.model_state(pose)[[0, 2]]
     if start.shape != (m,) or not np.all(np.isfinite(start)):
         raise ScenarioError("start", f"must have {m} finite coordinates", scenario.start, "")
     if world is None:
@@ -334,17 +367,34 @@ def build_loop(
         safety = make_layer(scenario.safety.method, scenario.safety.params)
     else:
         safety = make_layer(method, {}, field="--method")
-    sensor = build_sensor(scenario, world)
-    reference = build_reference(scenario, start, m, m1, world, sensor.nominal_margin)
     footprint = scenario.robot.footprint_radius
-    check_free(world, start, footprint, m1, "start")
+    if isinstance(plant, DiffDrivePlant) and not getattr(safety, "certifies_body", False):
+        # A layer that certifies only the output point needs one disc that covers the body.
+        footprint = plant.body.covering_radius
+    sensor = build_sensor(scenario, world, footprint)
+    reference = build_reference(scenario, start, m, m1, world, sensor.nominal_margin)
+    if pose is None:
+        check_free(world, start, footprint, m1, "start")
+    else:
+        body = plant.body
+        for centre in body.centres(start[None, :], np.array([pose[4]])):
+            check_free(world, centre, body.radius, m1, "start")
     check_free(world, reference.goal, footprint, m1, "goal")
-    config = build_simulation_config(scenario)
-    x0 = design.X @ start
+    config = build_simulation_config(scenario, footprint)
+    x0 = design.X @ start if pose is None else pose
     if scenario.initial_state is not None:
+        if pose is not None:
+            raise ScenarioError(
+                "initial_state",
+                "is not used by the diffdrive robot (it starts at rest at its pose)",
+                None,
+                "leave it out; start is the pose [x, y, θ]",
+            )
         x0 = np.array(scenario.initial_state, dtype=float)
         check_initial_state(x0, start, design)
-    check_initial_margin(sensor, design, x0, start, m1)
+    check_initial_margin(sensor, design, plant.model_state(x0), start, m1)
+    if pose is not None and getattr(safety, "certifies_body", False):
+        check_body_margin(sensor, plant.body.centres(start[None, :], np.array([pose[4]])), start)
     loop = ClosedLoop(plant, design, safety, sensor, reference, config, world)
     with fields_of("safety"):
         safety.validate(loop.layer_context())

@@ -10,6 +10,7 @@ here with no change to this file.
 
 from __future__ import annotations
 
+import math
 import typing
 from typing import Annotated, Any, Literal
 
@@ -99,8 +100,30 @@ class LtiRobotConfig(_Strict):
     input_limit: float | None = None
 
 
+class DiffDriveRobotConfig(_Strict):
+    """A differential-drive robot seen through its look-ahead point (docs/diffdrive.md):
+    wheel base [m], a rectangular body centred on the axle covered by ``body_discs`` discs,
+    wheel speed [m/s] and acceleration [m/s²] limits. ``start`` is the axle's pose
+    [x, y, θ]; the output (and the goal) is the front disc's centre."""
+
+    model: Literal["diffdrive"]
+    wheel_base: float = 0.37
+    body_length: float = 0.51
+    body_width: float = 0.43
+    body_discs: int = 3
+    max_wheel_speed: float = 2.0
+    max_wheel_acceleration: float = 4.0
+
+    @property
+    def footprint_radius(self) -> float:
+        """The radius of each disc covering the body."""
+        return math.hypot(0.5 * self.body_length / self.body_discs, 0.5 * self.body_width)
+
+
 RobotConfig = Annotated[
-    Annotated[OmniRobotConfig, Tag("omni")] | Annotated[LtiRobotConfig, Tag("lti")],
+    Annotated[OmniRobotConfig, Tag("omni")]
+    | Annotated[LtiRobotConfig, Tag("lti")]
+    | Annotated[DiffDriveRobotConfig, Tag("diffdrive")],
     _tagged("model", "omni"),
 ]
 

@@ -70,3 +70,19 @@ def check_initial_margin(
             "start slower or further from obstacles",
         )
     return de0
+
+
+def check_body_margin(sensor: DistanceSensor, centres: np.ndarray, start: np.ndarray) -> None:
+    """Every disc of a differential drive's body starts with a certified clearance > 0, measured
+    by the first scan from the start (its rear discs' chains start there)."""
+    position = np.asarray(start, dtype=float)[:2]
+    d = sensor.distances(sensor.sense(position, 0), np.asarray(centres, dtype=float))
+    if not np.all(d > 0):
+        k = int(np.argmin(d))
+        raise ScenarioError(
+            "start",
+            f"body disc {k} starts with a certified clearance of {float(d[k]):.3g} m; it must "
+            "be > 0 (the lidar's margins included)",
+            np.asarray(centres[k]).round(3).tolist(),
+            "start the robot further from obstacles",
+        )

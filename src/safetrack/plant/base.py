@@ -89,6 +89,10 @@ class Plant(Protocol):
 
     def compiled_period(self) -> CompiledPeriod | None: ...
 
+    def model_state(self, state: np.ndarray) -> np.ndarray:
+        """The LTI model's state x of the plant's state (the same array when they agree)."""
+        ...
+
 
 def _check_limit(field: str, value: float, example: str) -> None:
     """A limit is a positive number (inf: no limit)."""
@@ -140,6 +144,9 @@ class LinearPlant:
     def derivative(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
         u = np.clip(u, -self.input_limit, self.input_limit)
         return self.model.A @ state + self.model.B @ u
+
+    def model_state(self, state: np.ndarray) -> np.ndarray:
+        return state
 
     def compiled_period(self) -> CompiledPeriod | None:
         return None

@@ -122,6 +122,10 @@ class OmniRobotPlant:
         """The planar position (x, y) is constrained; θ is free (Remark 2, eq. 21)."""
         return output_maps(self.model, 2)
 
+    def model_state(self, state: np.ndarray) -> np.ndarray:
+        """The robot's state is the LTI model's (24)."""
+        return state
+
     def derivative(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
         believed = self.params if self.model_params is None else self.model_params
         u = np.clip(u, -self.input_limit, self.input_limit)

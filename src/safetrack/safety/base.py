@@ -20,6 +20,7 @@ from safetrack.design import RegulatorDesign
 from safetrack.errors import InvalidParameterError
 from safetrack.governor import Status
 from safetrack.plant.base import OutputMaps
+from safetrack.plant.diffdrive import DiffDriveParams
 from safetrack.sensor.distance import DistanceSensor
 from safetrack.sensor.scan import LaserScan
 
@@ -27,8 +28,8 @@ from safetrack.sensor.scan import LaserScan
 class Observation(NamedTuple):
     """What a layer sees at sample ``step`` (time ``t``): the state x of the LTI model, its
     output y = Cx, the regulator's set point g (the governor state), the reference path r in
-    force (N, m) and its goal, and the scan (None for a known world). A named tuple: one is
-    made every control period."""
+    force (N, m) and its goal, the scan (None for a known world) and the plant's state. A named
+    tuple: one is made every control period."""
 
     t: float
     step: int
@@ -38,6 +39,9 @@ class Observation(NamedTuple):
     path: np.ndarray
     goal: np.ndarray
     scan: LaserScan | None
+    #: The plant's own state when it differs from the model's (the differential drive's
+    #: heading rides along); None when the simulator was not given one.
+    plant_state: np.ndarray | None = None
 
 
 class SafetyCommand(NamedTuple):
@@ -64,8 +68,8 @@ class LayerContext:
     """What a layer may know of the loop it runs in, given once at :meth:`SafetyLayer.begin`:
     the regulator design (K, X, U, P, L), the plant's output maps and input limit, the distance
     estimator, the control period, the robot's footprint radius, its limits on the speed and
-    acceleration of the constrained position (norms; inf: none) and the loop's control delay
-    [periods]."""
+    acceleration of the constrained position (norms; inf: none), the loop's control delay
+    [periods] and, for a differential drive, its body and wheels."""
 
     design: RegulatorDesign
     maps: OutputMaps
@@ -76,6 +80,9 @@ class LayerContext:
     speed_limit: float = math.inf
     acceleration_limit: float = math.inf
     control_delay_steps: int = 0
+    #: The differential drive's geometry and wheel limits (None for other robots): layers that
+    #: know it certify the whole body (docs/diffdrive.md).
+    diffdrive: DiffDriveParams | None = None
 
 
 class SafetyRun(Protocol):

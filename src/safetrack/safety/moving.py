@@ -31,6 +31,7 @@ from safetrack.errors import InvalidParameterError
 from safetrack.governor import Status, path_arc_lengths
 from safetrack.moving_governor import (
     advance,
+    body_chains,
     braking_acceleration,
     chain_slack,
     path_carrot,
@@ -38,6 +39,7 @@ from safetrack.moving_governor import (
     tracking_acceleration,
 )
 from safetrack.plant.base import OutputMaps
+from safetrack.plant.diffdrive import wheel_accelerations, wheel_speeds
 from safetrack.safety.base import (
     LayerContext,
     Observation,
@@ -84,6 +86,8 @@ class MovingGovernor(SetsSetpoint):
     keep_margin: float = 0.02
     stopping: bool = True
     name: ClassVar[str] = "moving-governor"
+    #: It certifies a differential drive's whole body, not only its output point.
+    certifies_body: ClassVar[bool] = True
     #: The committed stopping trajectory is certified (chain slack, ``delta_e``), the held input
     #: and the robot's speed are inside the limits, and V has not grown (docs/moving_governor.md).
     invariants: ClassVar[tuple[str, ...]] = (
@@ -120,6 +124,13 @@ class MovingGovernor(SetsSetpoint):
             )
         speed = min(speed, context.speed_limit)
         accel = min(context.acceleration_limit, context.input_limit)
+        if context.diffdrive is not None:
+            # A differential drive's wheels turn ‖u‖ into up to k‖u‖ of wheel acceleration
+            # (k = √(1 + (b/2ℓ)²), at rest, in the worst direction): the governor's planar
+            # budget, and its braking, stay inside 98 % of the wheels' limit in any direction.
+            dd = context.diffdrive
+            k = math.hypot(1.0, 0.5 * dd.wheel_base / dd.body.lookahead)
+            accel = min(accel, 0.98 * dd.max_wheel_acceleration / k)
         if self.deceleration is None:
             if not math.isfinite(accel):
                 raise InvalidParameterError(
@@ -218,6 +229,12 @@ class MovingGovernorRun:
         self._path: np.ndarray | None = None
         self._arc = np.zeros(0)
         self.fallbacks = 0
+        # A differential drive's rear discs (docs/diffdrive.md): their chains along the
+        # committed trajectory, and the sample at which it was committed.
+        self.diffdrive = context.diffdrive
+        self.body = None if self.diffdrive is None else self.diffdrive.body
+        self.body_cert: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float] | None = None
+        self._committed_step = 0
         self.steps = 0
         self._previous_v = math.nan
 
@@ -265,13 +282,13 @@ class MovingGovernorRun:
         accepted = None
         if brake_ok and budget > 0.0 and speed_cap > 0.0:
             accepted = self._search(
-                observation, v_robot, gp, wp, carrot, remaining, r, Ke, budget, speed_cap
+                observation, v_robot, gp, wp, carrot, remaining, r, Ke, budget, speed_cap, root_v
             )
         if accepted is not None:
             a, slack, dhat0, heading_on = accepted
             status = Status.TRACKING if heading_on else Status.HOLDING
         else:
-            a, slack, dhat0 = self._fallback(observation, gp, wp, r)
+            a, slack, dhat0 = self._fallback(observation, gp, wp, r, Ke, root_v)
             status = Status.HOLDING
             self.fallbacks += 1
         self.steps += 1
@@ -282,6 +299,10 @@ class MovingGovernorRun:
         u_planar = math.sqrt(float(u[:m1] @ u[:m1]))
         input_margin = min(self.accel - u_planar, ctx.input_limit - float(np.max(np.abs(u))))
         speed_margin = ctx.speed_limit - math.sqrt(float(v_robot @ v_robot))
+        if self.diffdrive is not None:
+            wheel_speed, wheel_accel = self._wheel_margins(observation, v_robot, u)
+            input_margin = min(input_margin, wheel_accel)
+            speed_margin = min(speed_margin, wheel_speed)
         # V_k <= V_{k-1} up to rounding (relative 1e-9, absolute 1e-15); at the first sample V
         # is compared with itself.
         previous = V if math.isnan(self._previous_v) else self._previous_v
@@ -347,6 +368,7 @@ class MovingGovernorRun:
         Ke: np.ndarray,
         budget: float,
         speed_cap: float,
+        root_v: float,
     ) -> tuple[np.ndarray, float, float, bool] | None:
         """The first candidate acceleration whose stopping trajectory the scan certifies and
         that keeps the input and the robot's speed inside the limits; stores its certificate.
@@ -383,13 +405,111 @@ class MovingGovernorRun:
             dhat[0] = d_here
             dhat[1:] = self._distances(observation, points[1:])
             slack = chain_slack(dhat, lengths, r, 0)
-            if slack >= (keep if factor > 0 else 0.0):
-                self.cert = (points, lengths, dhat)
-                return a, slack, float(dhat[0]), factor > 0
+            needed = keep if factor > 0 else 0.0
+            if not slack >= needed:
+                continue
+            body = None
+            if self.diffdrive is not None:
+                body = self._body_certificate(observation, gp, wp, a, Ke + a, r, root_v)
+                if body is None or not body[0] >= needed:
+                    continue
+                slack = min(slack, body[0])
+            self.cert = (points, lengths, dhat)
+            if body is not None:
+                self.body_cert, self._committed_step = body[1], observation.step
+            return a, slack, float(dhat[0]), factor > 0
         return None
 
+    def _body_certificate(
+        self,
+        observation: Observation,
+        gp: np.ndarray,
+        wp: np.ndarray,
+        a: np.ndarray,
+        u_first: np.ndarray,
+        r: float,
+        root_v: float,
+    ) -> tuple[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]] | None:
+        """The rear discs' chains along the stopping trajectory from (gp, wp) under a, and the
+        wheels along it (docs/diffdrive.md): (least rear chain slack, the certificate), or None
+        when a wheel would leave its limits."""
+        dd, body = self.diffdrive, self.body
+        p = self.params
+        state = observation.plant_state
+        if state is None:
+            raise InvalidParameterError(
+                "observation.plant_state",
+                "the moving governor needs the differential drive's heading",
+                None,
+                "pass the plant state in the observation",
+            )
+        points, lengths, times, speed_margin, accel_margin, dtheta = body_chains(
+            float(state[4]),
+            gp,
+            wp,
+            a,
+            np.asarray(u_first[: self.m1], dtype=float),
+            self.context.dt,
+            self.decel,
+            body.lookahead,
+            np.asarray(body.offsets),
+            dd.wheel_base,
+            dd.max_wheel_speed,
+            dd.max_wheel_acceleration,
+            p.spacing,
+            4,
+            self.bounds.velocity * root_v,
+            self.bounds.planar_input * root_v,
+        )
+        if not (speed_margin >= 0.0 and accel_margin >= 0.0):
+            return None
+        n_rear, n_nodes = points.shape[0], points.shape[1]
+        dhat = self._distances(observation, points.reshape(-1, self.m1)).reshape(n_rear, n_nodes)
+        rear = np.asarray([o for o in body.offsets if o > 0.0])
+        radii = r + rear * dtheta
+        slack = min(chain_slack(dhat[k], lengths[k], radii[k], 0) for k in range(n_rear))
+        return slack, (lengths, dhat, times, rear, dtheta)
+
+    def _body_slack_committed(self, step: int, r: float) -> float:
+        """The rear chains' slack over what is left of the committed trajectory."""
+        lengths, dhat, times, rear, dtheta = self.body_cert
+        elapsed = (step - self._committed_step) * self.context.dt
+        start = int(np.searchsorted(times[1:], elapsed + 1e-12, side="right"))
+        return min(
+            chain_slack(dhat[k], lengths[k], r + rear[k] * dtheta, start)
+            for k in range(dhat.shape[0])
+        )
+
+    def _wheel_margins(
+        self, observation: Observation, v_robot: np.ndarray, u: np.ndarray
+    ) -> tuple[float, float]:
+        """The wheels' speed and acceleration margins at this sample under the held input."""
+        dd = self.diffdrive
+        theta = float(observation.plant_state[4])
+        ell = self.body.lookahead
+        v_r, v_l = wheel_speeds(theta, float(v_robot[0]), float(v_robot[1]), ell, dd.wheel_base)
+        a_r, a_l = wheel_accelerations(
+            theta,
+            float(v_robot[0]),
+            float(v_robot[1]),
+            float(u[0]),
+            float(u[1]),
+            ell,
+            dd.wheel_base,
+        )
+        return (
+            dd.max_wheel_speed - max(abs(v_r), abs(v_l)),
+            dd.max_wheel_acceleration - max(abs(a_r), abs(a_l)),
+        )
+
     def _fallback(
-        self, observation: Observation, gp: np.ndarray, wp: np.ndarray, r: float
+        self,
+        observation: Observation,
+        gp: np.ndarray,
+        wp: np.ndarray,
+        r: float,
+        Ke: np.ndarray,
+        root_v: float,
     ) -> tuple[np.ndarray, float, float]:
         """Brake along the committed trajectory. The invariant is re-checked: the rest of the
         committed chain against its stored certificate with the current error bound r. Off
@@ -402,13 +522,27 @@ class MovingGovernorRun:
             points, lengths, dhat = self.cert
             piece = _piece_index(points, lengths, p.period_samples, gp, wp)
             if piece >= 0:
-                return a, chain_slack(dhat, lengths, r, piece), math.nan
+                slack = chain_slack(dhat, lengths, r, piece)
+                if self.diffdrive is not None and self.body_cert is not None:
+                    slack = min(slack, self._body_slack_committed(observation.step, r))
+                return a, slack, math.nan
         points, lengths = stopping_trajectory(
             gp, wp, a, dt, self.decel, p.period_samples, p.spacing, True
         )
         dhat = self._distances(observation, points)
         self.cert = (points, lengths, dhat)
-        return a, chain_slack(dhat, lengths, r, 0), float(dhat[0])
+        slack = chain_slack(dhat, lengths, r, 0)
+        if self.diffdrive is not None:
+            # Braking afresh: its rear chains and wheels certified now (a wheel that would leave
+            # its limits reports the invariant failing: −inf).
+            body = self._body_certificate(observation, gp, wp, a, Ke + a, r, root_v)
+            if body is None:
+                self.body_cert = None
+                slack = -math.inf
+            else:
+                self.body_cert, self._committed_step = body[1], observation.step
+                slack = min(slack, body[0])
+        return a, slack, float(dhat[0])
 
     def report(self) -> dict[str, Any]:
         return {"fallback_fraction": self.fallbacks / self.steps if self.steps else 0.0}

@@ -1,0 +1,298 @@
+"""A differential-drive robot (unicycle) seen through a look-ahead point (beyond the paper).
+
+The robot: axle centre (x, y), heading θ, forward speed v and yaw rate ω, driven by the
+accelerations of its two wheels, each limited in speed and acceleration. Its output is the
+point p = (x, y) + ℓ·h(θ) at a look-ahead ℓ > 0 ahead of the axle (h = (cos θ, sin θ), n the
+left normal). With ṗ = v·h + ℓω·n and p̈ = (a − ℓω²)·h + (vω + ℓα)·n, the input
+
+    a = h·u + ℓω²,   α = (n·u − vω)/ℓ                                         (feedback law)
+
+makes p̈ = u exactly: p is a double integrator in the plane, the LTI model of eq. (1) with
+x̄ = [pₓ, ṗₓ, p_y, ṗ_y], and θ is the internal dynamics θ̇ = n(θ)·ṗ/ℓ (the decoupling matrix
+[[h], [ℓ n]] has determinant ℓ, so the transform needs only ℓ ≠ 0). This is the classical
+look-ahead (off-axle point) linearisation of the unicycle: B. d'Andréa-Novel, G. Bastin,
+G. Campion, "Dynamic feedback linearization of nonholonomic wheeled mobile robots", ICRA 1992;
+A. De Luca, G. Oriolo, M. Vendittelli, "Control of wheeled mobile robots: an experimental
+overview", in *RAMSETE*, LNCIS 270, Springer 2001, §4.
+
+The simulated state is z = [pₓ, ṗₓ, p_y, ṗ_y, θ] (a diffeomorphic image of (x, y, θ, v, ω) for
+ℓ > 0), so the LTI model's state is z[:4]. Wheel i's speed is v ± ωb/2 and its acceleration
+a ± αb/2 (b the wheel base); the motors saturate each at its limit, and then p̈ ≠ u.
+
+The body is a rectangle centred on the axle, covered by ``body_discs`` equal discs along its
+length (:class:`DiffDriveBody`); the output point is the front disc's centre.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numba
+import numpy as np
+
+from safetrack.errors import InvalidParameterError
+from safetrack.plant.base import CompiledPeriod, OutputMaps, output_maps
+from safetrack.regulator import regulator_law_jit
+from safetrack.system import LTISystem
+
+
+@dataclass(frozen=True)
+class DiffDriveParams:
+    """A Jackal-like robot by default: wheels 0.37 m apart, a 0.51 × 0.43 m body covered by
+    three discs, wheel speeds up to 2 m/s and wheel accelerations up to 4 m/s²."""
+
+    wheel_base: float = 0.37
+    body_length: float = 0.51
+    body_width: float = 0.43
+    body_discs: int = 3
+    max_wheel_speed: float = 2.0
+    max_wheel_acceleration: float = 4.0
+
+    def __post_init__(self) -> None:
+        for name in (
+            "wheel_base",
+            "body_length",
+            "body_width",
+            "max_wheel_speed",
+            "max_wheel_acceleration",
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (
+                isinstance(value, (int, float)) and math.isfinite(value) and value > 0
+            ):
+                raise InvalidParameterError(
+                    f"robot.{name}", "must be a positive finite number", value, "e.g. the default"
+                )
+        if not (
+            isinstance(self.body_discs, int)
+            and not isinstance(self.body_discs, bool)
+            and self.body_discs >= 2
+        ):
+            raise InvalidParameterError(
+                "robot.body_discs", "must be a whole number >= 2", self.body_discs, "e.g. 3"
+            )
+
+    @property
+    def body(self) -> DiffDriveBody:
+        n, length = self.body_discs, self.body_length
+        radius = math.hypot(0.5 * length / n, 0.5 * self.body_width)
+        lookahead = 0.5 * length - 0.5 * length / n
+        # Disc centres behind the output point along the heading: 0, L/n, 2L/n, …
+        offsets = tuple(k * length / n for k in range(n))
+        return DiffDriveBody(lookahead, offsets, radius)
+
+
+@dataclass(frozen=True)
+class DiffDriveBody:
+    """The body as discs of ``radius`` centred at p − ``offsets[k]``·h(θ) (offset 0 is the
+    output point p itself), p being ``lookahead`` ahead of the axle."""
+
+    lookahead: float
+    offsets: tuple[float, ...]
+    radius: float
+
+    @property
+    def covering_radius(self) -> float:
+        """The radius of one disc around p that covers every body disc (for layers that
+        certify only the output point)."""
+        return max(self.offsets) + self.radius
+
+    def centres(self, p: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """Disc centres (k·n_discs, 2) for positions p (k, 2) and headings θ (k,)."""
+        p = np.asarray(p, dtype=float).reshape(-1, 2)
+        theta = np.asarray(theta, dtype=float).reshape(-1)
+        h = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+        offsets = np.asarray(self.offsets)
+        return (p[:, None, :] - offsets[None, :, None] * h[:, None, :]).reshape(-1, 2)
+
+
+def diffdrive_lti_system() -> LTISystem:
+    """The look-ahead point's LTI model: two decoupled double integrators, x̄ = [pₓ, ṗₓ, p_y,
+    ṗ_y], y = p."""
+    Ai = np.array([[0.0, 1.0], [0.0, 0.0]])
+    bi = np.array([[0.0], [1.0]])
+    ci = np.array([[1.0, 0.0]])
+    eye = np.eye(2)
+    return LTISystem(np.kron(eye, Ai), np.kron(eye, bi), np.kron(eye, ci))
+
+
+@numba.njit(cache=True)
+def unicycle_rates(theta: float, vx: float, vy: float, lookahead: float) -> tuple[float, float]:
+    """(v, ω) of the unicycle whose look-ahead point moves at (vx, vy)."""
+    c, s = math.cos(theta), math.sin(theta)
+    return c * vx + s * vy, (-s * vx + c * vy) / lookahead
+
+
+@numba.njit(cache=True)
+def wheel_speeds(
+    theta: float, vx: float, vy: float, lookahead: float, wheel_base: float
+) -> tuple[float, float]:
+    """(right, left) wheel speeds v ± ωb/2."""
+    v, omega = unicycle_rates(theta, vx, vy, lookahead)
+    return v + 0.5 * wheel_base * omega, v - 0.5 * wheel_base * omega
+
+
+@numba.njit(cache=True)
+def wheel_accelerations(
+    theta: float, vx: float, vy: float, ux: float, uy: float, lookahead: float, wheel_base: float
+) -> tuple[float, float]:
+    """(right, left) wheel accelerations a ± αb/2 that make p̈ = u (the feedback law)."""
+    c, s = math.cos(theta), math.sin(theta)
+    v, omega = unicycle_rates(theta, vx, vy, lookahead)
+    a = c * ux + s * uy + lookahead * omega * omega
+    alpha = (-s * ux + c * uy - v * omega) / lookahead
+    return a + 0.5 * wheel_base * alpha, a - 0.5 * wheel_base * alpha
+
+
+@numba.njit(cache=True)
+def diffdrive_dynamics(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """ż of the robot when the regulator asks for p̈ = u: the feedback law, each wheel's
+    acceleration saturated at its limit and cut when it would push the wheel past its top
+    speed, then the unicycle. params = [ℓ, b, wheel speed limit, wheel acceleration limit]."""
+    lookahead, wheel_base, v_max, a_max = params[0], params[1], params[2], params[3]
+    theta = z[4]
+    c, s = math.cos(theta), math.sin(theta)
+    v, omega = unicycle_rates(theta, z[1], z[3], lookahead)
+    a_r, a_l = wheel_accelerations(theta, z[1], z[3], u[0], u[1], lookahead, wheel_base)
+    a_r = min(max(a_r, -a_max), a_max)
+    a_l = min(max(a_l, -a_max), a_max)
+    v_r, v_l = v + 0.5 * wheel_base * omega, v - 0.5 * wheel_base * omega
+    if (v_r >= v_max and a_r > 0.0) or (v_r <= -v_max and a_r < 0.0):
+        a_r = 0.0
+    if (v_l >= v_max and a_l > 0.0) or (v_l <= -v_max and a_l < 0.0):
+        a_l = 0.0
+    a = 0.5 * (a_r + a_l)
+    alpha = (a_r - a_l) / wheel_base
+    along = a - lookahead * omega * omega
+    across = v * omega + lookahead * alpha
+    out = np.empty(5)
+    out[0] = z[1]
+    out[1] = c * along - s * across
+    out[2] = z[3]
+    out[3] = s * along + c * across
+    out[4] = omega
+    return out
+
+
+@numba.njit(cache=True)
+def _regulated(
+    params: np.ndarray,
+    z: np.ndarray,
+    g: np.ndarray,
+    K: np.ndarray,
+    F: np.ndarray,
+    held: bool,
+    u_held: np.ndarray,
+) -> np.ndarray:
+    u = u_held.copy() if held else regulator_law_jit(K, F, z[:4].copy(), g)
+    return diffdrive_dynamics(z, u, params)
+
+
+@numba.njit(cache=True)
+def diffdrive_period(
+    params: np.ndarray,
+    x: np.ndarray,
+    g: np.ndarray,
+    g_bar: np.ndarray,
+    K: np.ndarray,
+    F: np.ndarray,
+    C: np.ndarray,
+    h: float,
+    substeps: int,
+    decay: np.ndarray,
+    held: bool,
+    u_held: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One compiled RK4 control period (the contract of
+    :func:`safetrack.integrators.compiled_rk4_period_integrator`, as
+    :func:`safetrack.plant.omni.omni_period`); the outputs at the sub-step ends are
+    [p, θ] (the heading too: the simulator checks the whole body)."""
+    offset = g - g_bar
+    outputs = np.empty((substeps, C.shape[0] + 1))
+    for i in range(substeps):
+        g0 = g_bar + offset * decay[2 * i]
+        gm = g_bar + offset * decay[2 * i + 1]
+        g1 = g_bar + offset * decay[2 * i + 2]
+        k1 = _regulated(params, x, g0, K, F, held, u_held)
+        k2 = _regulated(params, x + 0.5 * h * k1, gm, K, F, held, u_held)
+        k3 = _regulated(params, x + 0.5 * h * k2, gm, K, F, held, u_held)
+        k4 = _regulated(params, x + h * k3, g1, K, F, held, u_held)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        outputs[i, : C.shape[0]] = C @ x[:4]
+        outputs[i, C.shape[0]] = x[4]
+    return x, g_bar + offset * decay[2 * substeps], outputs
+
+
+@dataclass(frozen=True, eq=False)
+class DiffDrivePlant:
+    """The differential-drive robot driven through the feedback law at its look-ahead point.
+
+    Its planar limits for layers: the look-ahead point moves at most at the wheel speed limit
+    (ℓ ≤ b/2 keeps |ṗ|² = v² + ℓ²ω² inside it) and accelerates straight at most at the wheel
+    acceleration limit; the wheel limits themselves are in :attr:`params` for layers that
+    check them (the moving governor).
+    """
+
+    params: DiffDriveParams = field(default_factory=DiffDriveParams)
+    model: LTISystem = field(default_factory=diffdrive_lti_system)
+    input_limit: float = math.inf
+
+    def __post_init__(self) -> None:
+        body = self.params.body
+        if body.lookahead > 0.5 * self.params.wheel_base:
+            raise InvalidParameterError(
+                "robot.body_length",
+                f"puts the output point {body.lookahead:.3g} m ahead of the axle, beyond half "
+                f"the wheel base ({0.5 * self.params.wheel_base:g} m)",
+                self.params.body_length,
+                "use more body_discs or a wider wheel_base",
+            )
+
+    @property
+    def speed_limit(self) -> float:
+        return self.params.max_wheel_speed
+
+    @property
+    def acceleration_limit(self) -> float:
+        return self.params.max_wheel_acceleration
+
+    @property
+    def body(self) -> DiffDriveBody:
+        return self.params.body
+
+    @property
+    def diffdrive_params(self) -> DiffDriveParams:
+        """What layers that certify the whole body need (:class:`LayerContext.diffdrive`)."""
+        return self.params
+
+    @cached_property
+    def maps(self) -> OutputMaps:
+        return output_maps(self.model, 2)
+
+    def state_from_pose(self, x: float, y: float, theta: float) -> np.ndarray:
+        """z at rest for the axle centre (x, y) and heading θ."""
+        ell = self.body.lookahead
+        return np.array([x + ell * math.cos(theta), 0.0, y + ell * math.sin(theta), 0.0, theta])
+
+    def model_state(self, z: np.ndarray) -> np.ndarray:
+        """The LTI model's state x̄ = z[:4]."""
+        return z[:4]
+
+    def heading(self, z: np.ndarray) -> float:
+        return float(z[4])
+
+    def _params(self) -> np.ndarray:
+        p = self.params
+        return np.array(
+            [self.body.lookahead, p.wheel_base, p.max_wheel_speed, p.max_wheel_acceleration]
+        )
+
+    def derivative(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
+        return diffdrive_dynamics(
+            np.asarray(state, dtype=float), np.asarray(u, dtype=float), self._params()
+        )
+
+    def compiled_period(self) -> CompiledPeriod:
+        return diffdrive_period, self._params()
