@@ -292,38 +292,46 @@ def _primitives_signed_distance(
 
 @numba.njit(cache=True)
 def _point_triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
-    """Exact distance from p to triangle abc (closest point by Voronoi regions, Ericson 5.1.5)."""
-    ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = np.dot(ab, ap), np.dot(ac, ap)
+    """Exact distance from p to triangle abc (closest point by Voronoi regions, Ericson 5.1.5),
+    in scalars: array temporaries would be a heap allocation each."""
+    abx, aby, abz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    acx, acy, acz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    apx, apy, apz = p[0] - a[0], p[1] - a[1], p[2] - a[2]
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
     if d1 <= 0.0 and d2 <= 0.0:
-        return math.sqrt(np.dot(ap, ap))
-    bp = p - b
-    d3, d4 = np.dot(ab, bp), np.dot(ac, bp)
+        return math.sqrt(apx * apx + apy * apy + apz * apz)
+    bpx, bpy, bpz = p[0] - b[0], p[1] - b[1], p[2] - b[2]
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
     if d3 >= 0.0 and d4 <= d3:
-        return math.sqrt(np.dot(bp, bp))
+        return math.sqrt(bpx * bpx + bpy * bpy + bpz * bpz)
     vc = d1 * d4 - d3 * d2
     if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
         v = d1 / (d1 - d3)
-        e = ap - v * ab
-        return math.sqrt(np.dot(e, e))
-    cp = p - c
-    d5, d6 = np.dot(ab, cp), np.dot(ac, cp)
+        ex, ey, ez = apx - v * abx, apy - v * aby, apz - v * abz
+        return math.sqrt(ex * ex + ey * ey + ez * ez)
+    cpx, cpy, cpz = p[0] - c[0], p[1] - c[1], p[2] - c[2]
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
     if d6 >= 0.0 and d5 <= d6:
-        return math.sqrt(np.dot(cp, cp))
+        return math.sqrt(cpx * cpx + cpy * cpy + cpz * cpz)
     vb = d5 * d2 - d1 * d6
     if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
         w = d2 / (d2 - d6)
-        e = ap - w * ac
-        return math.sqrt(np.dot(e, e))
+        ex, ey, ez = apx - w * acx, apy - w * acy, apz - w * acz
+        return math.sqrt(ex * ex + ey * ey + ez * ez)
     va = d3 * d6 - d5 * d4
     if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
         w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        e = bp - w * (c - b)
-        return math.sqrt(np.dot(e, e))
+        ex = bpx - w * (c[0] - b[0])
+        ey = bpy - w * (c[1] - b[1])
+        ez = bpz - w * (c[2] - b[2])
+        return math.sqrt(ex * ex + ey * ey + ez * ez)
     denom = 1.0 / (va + vb + vc)
     v, w = vb * denom, vc * denom
-    e = ap - v * ab - w * ac
-    return math.sqrt(np.dot(e, e))
+    ex, ey, ez = apx - v * abx - w * acx, apy - v * aby - w * acy, apz - v * abz - w * acz
+    return math.sqrt(ex * ex + ey * ey + ez * ez)
 
 
 @numba.njit(cache=True)
@@ -338,16 +346,19 @@ def _mesh_signed_distance(points: np.ndarray, triangles: np.ndarray) -> np.ndarr
         for t in range(triangles.shape[0]):
             a, b, c = triangles[t, 0], triangles[t, 1], triangles[t, 2]
             best = min(best, _point_triangle_distance(p, a, b, c))
-            ra, rb, rc = a - p, b - p, c - p
-            la = math.sqrt(np.dot(ra, ra))
-            lb = math.sqrt(np.dot(rb, rb))
-            lc = math.sqrt(np.dot(rc, rc))
-            det = (
-                ra[0] * (rb[1] * rc[2] - rb[2] * rc[1])
-                - ra[1] * (rb[0] * rc[2] - rb[2] * rc[0])
-                + ra[2] * (rb[0] * rc[1] - rb[1] * rc[0])
+            ax, ay, az = a[0] - p[0], a[1] - p[1], a[2] - p[2]
+            bx, by, bz = b[0] - p[0], b[1] - p[1], b[2] - p[2]
+            cx, cy, cz = c[0] - p[0], c[1] - p[1], c[2] - p[2]
+            la = math.sqrt(ax * ax + ay * ay + az * az)
+            lb = math.sqrt(bx * bx + by * by + bz * bz)
+            lc = math.sqrt(cx * cx + cy * cy + cz * cz)
+            det = ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx)
+            div = (
+                la * lb * lc
+                + (ax * bx + ay * by + az * bz) * lc
+                + (ax * cx + ay * cy + az * cz) * lb
+                + (bx * cx + by * cy + bz * cz) * la
             )
-            div = la * lb * lc + np.dot(ra, rb) * lc + np.dot(ra, rc) * lb + np.dot(rb, rc) * la
             winding += 2.0 * math.atan2(det, div)
         inside = abs(winding / (4.0 * math.pi)) > 0.5
         out[n] = -best if inside else best
