@@ -18,6 +18,7 @@ from matplotlib.patches import Circle, Polygon
 from safetrack.planner.reference import FixedReference
 from safetrack.simulator import recorded_scan
 from safetrack.world import Obstacles, RasterWorld
+from safetrack.world3d import World3D
 
 
 def draw_world(ax: Axes, world: Obstacles, color: str = "0.55") -> None:
@@ -227,11 +228,113 @@ def plan_at(arrays: dict[str, np.ndarray], t: float) -> np.ndarray | None:
     return arrays["plan_points"][starts[i] : end]
 
 
+def draw_world_3d(ax: Any, world: World3D, color: str = "0.55") -> None:
+    """Cylinders as surfaces, boxes as their edges, spheres and meshes as surfaces."""
+    theta = np.linspace(0, 2 * np.pi, 24)
+    for (cx, cy), r, (z0, z1) in zip(
+        world.cylinder_axes, world.cylinder_radii, world.cylinder_z, strict=True
+    ):
+        xs = cx + r * np.cos(theta)
+        ys = cy + r * np.sin(theta)
+        ax.plot_surface(
+            np.vstack([xs, xs]),
+            np.vstack([ys, ys]),
+            np.array([[z0] * 24, [z1] * 24]),
+            color=color,
+            alpha=0.55,
+            linewidth=0,
+        )
+    corners = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+    edges = [
+        (a, b) for a in range(8) for b in range(a + 1, 8) if np.sum(corners[a] != corners[b]) == 1
+    ]
+    for c, h, rot in zip(
+        world.box_centers, world.box_half_extents, world.box_rotations, strict=True
+    ):
+        pts = c + (corners * h) @ rot.T
+        for a, b in edges:
+            ax.plot(*pts[[a, b]].T, color="0.35", lw=0.8)
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 16), np.linspace(0, np.pi, 9))
+    for c, r in zip(world.sphere_centers, world.sphere_radii, strict=True):
+        ax.plot_surface(
+            c[0] + r * np.cos(u) * np.sin(v),
+            c[1] + r * np.sin(u) * np.sin(v),
+            c[2] + r * np.cos(v),
+            color=color,
+            alpha=0.55,
+            linewidth=0,
+        )
+    if len(world.triangles):
+        from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+        ax.add_collection3d(Poly3DCollection(world.triangles, color=color, alpha=0.4))
+
+
+def figure_run_3d(
+    out: Path,
+    tr: dict[str, np.ndarray],
+    world: World3D,
+    path: np.ndarray,
+    lipschitz: float,
+    snapshot_time: float | None = None,
+    title: str = "",
+) -> None:
+    """The 3-D run figure: the obstacles, the paths of y and g, the reference path and the
+    obstacle-distance ball d_s(g) at the snapshot; below, ΔE, d_s² and L²V against time."""
+    k = snapshot_index(tr["t"], snapshot_time)
+    fig = plt.figure(figsize=(14, 11))
+    gs = fig.add_gridspec(2, 1, height_ratios=[1.6, 1])
+    ax = fig.add_subplot(gs[0, 0], projection="3d")
+    draw_world_3d(ax, world)
+    ax.plot(*path[:, :3].T, "--", color="tab:blue", lw=1, label="reference path (final plan)")
+    ax.plot(*tr["y"][:, :3].T, color="green", lw=1.8, label="system output y")
+    ax.plot(*tr["g"][:, :3].T, color="blue", lw=1, alpha=0.7, label="governor g")
+    ax.plot(*path[-1, :3], "*", color="green", ms=12, label="goal")
+    if len(tr["t"]):
+        g, d = tr["g"][k, :3], float(tr["distance"][k])
+        if d > 0:
+            u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(0, np.pi, 12))
+            ax.plot_wireframe(
+                g[0] + d * np.cos(u) * np.sin(v),
+                g[1] + d * np.sin(u) * np.sin(v),
+                g[2] + d * np.cos(v),
+                color="tab:orange",
+                lw=0.5,
+                alpha=0.7,
+                label=f"d_s(g, O) ball at t = {tr['t'][k]:.1f} s",
+            )
+    lo, hi = np.array(world.bounds[:3]), np.array(world.bounds[3:])
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect(hi - lo)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.view_init(elev=35, azim=-70)
+    ax.set_title(title or "paths", fontsize=11)
+    ax.legend(loc="upper left", fontsize=8)
+    draw_energy(fig.add_subplot(gs[1, 0]), tr, lipschitz)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
 def figure_for_result(
     out: Path, loop: Any, result: Any, snapshot_time: float | None, title: str
 ) -> None:
-    """The run figure: Fig. 3 style for a fixed path, Fig. 4 style (hits, grid) with a planner."""
+    """The run figure: Fig. 3 style for a fixed path, Fig. 4 style (hits, grid) with a planner,
+    and a 3-D figure for a 3-D world."""
     tr = result.trajectory
+    if isinstance(loop.world, World3D):
+        if isinstance(loop.reference, FixedReference):
+            path = loop.reference.path
+        else:
+            final = plan_at(result.arrays, float(tr["t"][-1]))
+            path = final if final is not None else tr["g"]
+        figure_run_3d(out, tr, loop.world, path, loop.design.lipschitz, snapshot_time, title)
+        return
     k = snapshot_index(tr["t"], snapshot_time)
     arrays = result.arrays
     grid = None

@@ -336,6 +336,8 @@ class LoopRun:
         self.incomplete_reason: str | None = None
         self.step_times: list[float] = []
         self._u_prev: np.ndarray | None = None
+        self._last_scan: Any = None
+        self._scan_every = int(getattr(self.loop.sensor, "scan_every", 1))
         self.invariant_violations = 0
         self._started = time.perf_counter()
         self._wall = 0.0
@@ -359,10 +361,14 @@ class LoopRun:
         x = loop.plant.model_state(self.x)
         y = loop.design.system.C @ x
         position = constrained_coordinates(y, loop.n_constrained)
-        scan = loop.sensor.sense(position, self.k, self.seed, t)
-        if scan is not None and self._scan_stride and self.k % self._scan_stride == 0:
+        # A sensor may scan every few periods (the 3-D one): in between, the last scan stands
+        # (a static world: it still bounds the distance from below) and the map is not fed.
+        fresh = self._last_scan is None or self.k % self._scan_every == 0
+        scan = loop.sensor.sense(position, self.k, self.seed, t) if fresh else self._last_scan
+        self._last_scan = scan
+        if isinstance(scan, LaserScan) and self._scan_stride and self.k % self._scan_stride == 0:
             self.recorder.scans.append((self.k, scan))
-        path = self.reference.update(t, self.g, scan)
+        path = self.reference.update(t, self.g, scan if fresh else None)
         return Observation(t, self.k, x, y, self.g, path, self.reference.goal, scan, self.x)
 
     def step(self, target: np.ndarray | None = None) -> StepResult:

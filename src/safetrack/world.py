@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numba
 import numpy as np
@@ -22,6 +23,9 @@ SQRT2 = math.sqrt(2.0)
 
 class _ClearanceQueries:
     """Clearance and collision from a ``signed_distance`` (shared by every world type)."""
+
+    #: The dimension of the space the obstacles live in (3 for a World3D).
+    dimension: ClassVar[int] = 2
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         raise NotImplementedError

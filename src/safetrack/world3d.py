@@ -14,7 +14,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numba
 import numpy as np
@@ -62,6 +62,7 @@ class World3D(_ClearanceQueries):
     cylinder_z: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     triangles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
     bounds: tuple[float, float, float, float, float, float] | None = None
+    dimension: ClassVar[int] = 3
 
     def __post_init__(self) -> None:
         sc = _array(self.sphere_centers, (-1, 3), "world.spheres")

@@ -6,7 +6,12 @@ from __future__ import annotations
 
 import math
 
-from safetrack.config.schema import AstarPlannerConfig, LidarSensingConfig, Scenario
+from safetrack.config.schema import (
+    AstarPlannerConfig,
+    LidarSensingConfig,
+    Range3DSensingConfig,
+    Scenario,
+)
 from safetrack.errors import ScenarioError
 
 #: The limits: generous for a workstation, far below what would hang or crash one.
@@ -27,7 +32,7 @@ def _size(n_bytes: float) -> str:
     return f"{n_bytes:.0f} B"
 
 
-def check_budget(scenario: Scenario, map_bounds: tuple[float, float, float, float] | None) -> None:
+def check_budget(scenario: Scenario, map_bounds: tuple[float, ...] | None) -> None:
     """Raise :class:`ScenarioError` naming the key when the run would need more than the
     limits above; ``map_bounds`` is the planner's grid (None without one)."""
     sim = scenario.simulation
@@ -51,6 +56,24 @@ def check_budget(scenario: Scenario, map_bounds: tuple[float, float, float, floa
             "lower substeps (4 is plenty at dt = 0.01 s)",
         )
     sensing = scenario.sensing
+    if isinstance(sensing, Range3DSensingConfig):
+        beams = sensing.n_azimuth * sensing.n_elevation + 2
+        if beams > MAX_BEAMS:
+            raise ScenarioError(
+                "sensing.n_azimuth",
+                f"{beams:,} beams per scan are over the limit of {MAX_BEAMS:,}",
+                sensing.n_azimuth,
+                "e.g. 64 × 16",
+            )
+        if steps * beams / max(sensing.scan_every, 1) > MAX_BEAM_CASTS:
+            raise ScenarioError(
+                "sensing.n_azimuth",
+                f"the run would cast {steps * beams / sensing.scan_every:.3g} beams, over the "
+                f"limit of {MAX_BEAM_CASTS:.0e} (hours of ray casting)",
+                sensing.n_azimuth,
+                "lower the beams or t_max, or raise scan_every",
+            )
+    sensing = scenario.sensing
     if isinstance(sensing, LidarSensingConfig):
         if sensing.n_beams > MAX_BEAMS:
             raise ScenarioError(
@@ -69,23 +92,24 @@ def check_budget(scenario: Scenario, map_bounds: tuple[float, float, float, floa
             )
     if map_bounds is not None and isinstance(scenario.planner, AstarPlannerConfig):
         res = scenario.mapping.resolution
-        xmin, ymin, xmax, ymax = map_bounds
-        cells = math.ceil((xmax - xmin) / res) * math.ceil((ymax - ymin) / res)
+        dims = len(map_bounds) // 2
+        spans = [map_bounds[i + dims] - map_bounds[i] for i in range(dims)]
+        cells = math.prod(math.ceil(span / res) for span in spans)
         need = cells * MAP_BYTES_PER_CELL
         if need > MAX_MAP_BYTES:
             raise ScenarioError(
                 "mapping.resolution",
                 f"mapping would need {_size(need)} ({cells:.3g} cells of {res:g} m over "
-                f"{xmax - xmin:.4g} × {ymax - ymin:.4g} m), over the limit of "
+                f"{' × '.join(f'{span:.4g}' for span in spans)} m), over the limit of "
                 f"{_size(MAX_MAP_BYTES)}",
                 res,
                 "lower the resolution (larger cells) or the bounds (mapping.bounds, goal)",
             )
         reach = (scenario.mapping.inflation + res) / res
-        if (2 * reach + 1) ** 2 > MAX_INFLATION_CELLS:
+        if (2 * reach + 1) ** dims > MAX_INFLATION_CELLS:
             raise ScenarioError(
                 "mapping.inflation",
-                f"an inflation disc of {(2 * reach + 1) ** 2:.3g} cells is over the limit of "
+                f"an inflation disc of {(2 * reach + 1) ** dims:.3g} cells is over the limit of "
                 f"{MAX_INFLATION_CELLS:.0e}",
                 scenario.mapping.inflation,
                 "lower the inflation or the resolution",

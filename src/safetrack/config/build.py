@@ -20,6 +20,7 @@ from safetrack.config.schema import (
     LidarSensingConfig,
     LtiRobotConfig,
     OmniRobotConfig,
+    Range3DSensingConfig,
     Scenario,
     WorldConfig,
 )
@@ -36,6 +37,7 @@ from safetrack.mapping.formats import load_world_file
 from safetrack.mapping.occupancy import GridParams
 from safetrack.planner.grid_planner import GridPlanner, GridPlannerParams
 from safetrack.planner.reference import FixedReference, validate_path
+from safetrack.planner.voxel_planner import VoxelPlanner
 from safetrack.plant import (
     PAPER_GAIN,
     PAPER_LYAPUNOV,
@@ -48,9 +50,11 @@ from safetrack.plant.diffdrive import DiffDriveParams, DiffDrivePlant
 from safetrack.safety.registry import make_layer
 from safetrack.sensor.distance import DistanceSensor, ExactDistanceSensor
 from safetrack.sensor.lidar import LidarDistanceSensor, LidarParams
+from safetrack.sensor.range3d import RangeSensor3D, RangeSensor3DParams
 from safetrack.simulator import ClosedLoop, SimulationConfig
 from safetrack.system import LTISystem, as_matrix
 from safetrack.world import Obstacles, World
+from safetrack.world3d import World3D, load_mesh_world, rotation_from_euler
 
 
 @contextmanager
@@ -169,8 +173,68 @@ def build_design(
         return design_output_regulator(system, **kwargs)
 
 
-def build_world(world: WorldConfig, base_dir: str | None = None) -> Obstacles:
-    """The true obstacles: shapes, or the map file (shapes given too are an error)."""
+#: Map files that are triangle meshes: a 3-D world.
+MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf")
+
+
+def _is_3d(world: WorldConfig) -> bool:
+    mesh = world.file is not None and Path(world.file).suffix.lower() in MESH_SUFFIXES
+    return mesh or bool(world.spheres or world.boxes or world.cylinders)
+
+
+def build_world_3d(world: WorldConfig, base_dir: str | None = None) -> World3D:
+    """A 3-D world: spheres, boxes, cylinders, or a mesh file (scaled, then shifted)."""
+    if world.circles or world.polygons:
+        raise ScenarioError(
+            "world.circles",
+            "planar shapes cannot be mixed with 3-D ones (spheres, boxes, cylinders, meshes)",
+            None,
+            "give a 3-D world only",
+        )
+    if world.bounds is not None and len(world.bounds) != 6:
+        raise ScenarioError(
+            "world.bounds",
+            "a 3-D world needs 6 numbers",
+            list(world.bounds),
+            "[xmin, ymin, zmin, xmax, ymax, zmax]",
+        )
+    with fields_of("world"):
+        if world.file is not None:
+            if world.spheres or world.boxes or world.cylinders:
+                raise ScenarioError(
+                    "world.file", "cannot be combined with spheres/boxes/cylinders", None, "use one"
+                )
+            path = Path(world.file)
+            if not path.is_absolute() and base_dir is not None:
+                path = Path(base_dir) / path
+            return load_mesh_world(path, world.scale, world.offset, world.bounds)
+        return World3D(
+            sphere_centers=np.array([s.center for s in world.spheres]).reshape(-1, 3),
+            sphere_radii=np.array([s.radius for s in world.spheres]),
+            box_centers=np.array([b.center for b in world.boxes]).reshape(-1, 3),
+            box_half_extents=0.5 * np.array([b.size for b in world.boxes]).reshape(-1, 3),
+            box_rotations=np.array(
+                [rotation_from_euler(*np.radians(b.rpy_deg)) for b in world.boxes]
+            ).reshape(-1, 3, 3),
+            cylinder_axes=np.array([c.center for c in world.cylinders]).reshape(-1, 2),
+            cylinder_radii=np.array([c.radius for c in world.cylinders]),
+            cylinder_z=np.array([c.z for c in world.cylinders]).reshape(-1, 2),
+            bounds=world.bounds,
+        )
+
+
+def build_world(world: WorldConfig, base_dir: str | None = None) -> Obstacles | World3D:
+    """The true obstacles: shapes, or the map file (shapes given too are an error); 3-D shapes
+    or a mesh file make a :class:`~safetrack.world3d.World3D`."""
+    if _is_3d(world):
+        return build_world_3d(world, base_dir)
+    if world.bounds is not None and len(world.bounds) != 4:
+        raise ScenarioError(
+            "world.bounds",
+            "a planar world needs 4 numbers",
+            list(world.bounds),
+            "[xmin, ymin, xmax, ymax]",
+        )
     if world.file is not None:
         if world.circles or world.polygons:
             raise ScenarioError(
@@ -199,6 +263,33 @@ def build_sensor(
     sensing = scenario.sensing
     if footprint is None:
         footprint = scenario.robot.footprint_radius
+    if isinstance(sensing, Range3DSensingConfig):
+        if not isinstance(world, World3D):
+            raise ScenarioError(
+                "sensing.type",
+                "range3d senses a 3-D world",
+                sensing.type,
+                "give spheres, boxes, cylinders or a mesh, or use type: lidar",
+            )
+        with fields_of("sensing"):
+            params = RangeSensor3DParams(
+                sensing.n_azimuth, sensing.n_elevation, sensing.sensing_range
+            )
+            return RangeSensor3D(
+                world,
+                params,
+                footprint,
+                sensing.margin,
+                sensing.trusted_range,
+                sensing.scan_every,
+            )
+    if isinstance(sensing, LidarSensingConfig) and isinstance(world, World3D):
+        raise ScenarioError(
+            "sensing.type",
+            "a 2-D lidar cannot sense a 3-D world",
+            sensing.type,
+            "use type: range3d",
+        )
     if not isinstance(sensing, LidarSensingConfig):
         with fields_of("sensing"):
             return ExactDistanceSensor(world, sensing.sensing_range, footprint)
@@ -256,6 +347,21 @@ def build_reference(
         raise ScenarioError("goal", f"must have {m} finite coordinates", scenario.goal, "")
     mapping = scenario.mapping
     bounds = mapping.bounds or _padded_bounds(world.bounds, start, goal)
+    if isinstance(world, World3D):
+        if len(bounds) != 6:
+            raise ScenarioError(
+                "mapping.bounds",
+                "a 3-D map needs 6 numbers",
+                list(bounds),
+                "[xmin, ymin, zmin, xmax, ymax, zmax]",
+            )
+        with fields_of("planner"):
+            lethal = margin + mapping.resolution * math.sqrt(0.75)
+            grid = GridParams(mapping.resolution, lethal + mapping.inflation, lethal, False)
+            params = GridPlannerParams(
+                planner.replan_period, "numba", planner.inflation_cost, planner.smooth
+            )
+        return VoxelPlanner(goal, tuple(bounds), grid, params, m1)
     with fields_of("planner"):
         # Cell centres within the sensor's margin (footprint included) of a hit are impassable
         # (a hit lies anywhere in its cell: add half a cell diagonal); the paper's inflation is
@@ -288,13 +394,13 @@ def _map_bounds(
 
 
 def _padded_bounds(
-    bounds: tuple[float, float, float, float], start: np.ndarray, goal: np.ndarray
-) -> tuple[float, float, float, float]:
-    xmin = min(bounds[0], start[0], goal[0]) - 2.0
-    ymin = min(bounds[1], start[1], goal[1]) - 2.0
-    xmax = max(bounds[2], start[0], goal[0]) + 2.0
-    ymax = max(bounds[3], start[1], goal[1]) + 2.0
-    return (xmin, ymin, xmax, ymax)
+    bounds: tuple[float, ...], start: np.ndarray, goal: np.ndarray
+) -> tuple[float, ...]:
+    """The world's bounds grown to hold start and goal, plus 2 m (in 2-D or 3-D)."""
+    dims = len(bounds) // 2
+    low = [min(bounds[i], start[i], goal[i]) - 2.0 for i in range(dims)]
+    high = [max(bounds[dims + i], start[i], goal[i]) + 2.0 for i in range(dims)]
+    return (*low, *high)
 
 
 def build_simulation_config(scenario: Scenario, footprint: float | None = None) -> SimulationConfig:
@@ -341,12 +447,13 @@ def build_loop(
     system = plant.model
     design = build_design(system, scenario.controller, scenario.robot.model, plant)
     m, m1 = system.n_outputs, plant.maps.n_constrained
-    if m1 != 2:
+    dims = 3 if _is_3d(scenario.world) or isinstance(world, World3D) else 2
+    if m1 != dims:
         raise ScenarioError(
             "robot.n_constrained",
-            "obstacle worlds are planar: must be 2",
+            f"a {'3-D' if dims == 3 else 'planar'} world constrains {dims} outputs: must be {dims}",
             m1,
-            "order the outputs so that the first two are the position",
+            f"order the outputs so that the first {dims} are the position (Remark 2)",
         )
     start = np.array(scenario.start, dtype=float)
     pose = None

@@ -174,15 +174,46 @@ class CircleConfig(_Strict):
     radius: float = Field(gt=0)
 
 
+class SphereConfig(_Strict):
+    center: tuple[float, float, float]
+    radius: float = Field(gt=0)
+
+
+class BoxConfig(_Strict):
+    """A box: its centre, full ``size`` along its own axes, and its orientation as roll, pitch,
+    yaw [degrees] (R = Rz·Ry·Rx; all zero: axis-aligned)."""
+
+    center: tuple[float, float, float]
+    size: tuple[float, float, float]
+    rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+class CylinderConfig(_Strict):
+    """A vertical cylinder: its axis at ``center`` (x, y), its radius and its z range."""
+
+    center: tuple[float, float]
+    radius: float = Field(gt=0)
+    z: tuple[float, float]
+
+
 class WorldConfig(_Strict):
     """Obstacles as shapes, or a map ``file`` (ROS map YAML, MovingAI .map, BARN .world, shapes
-    YAML), relative to the scenario file. ``resolution`` is for MovingAI grids [m/cell]. For
-    raster maps: ``boundary_wall`` makes the outside of the map a wall, ``unknown_is_free``
-    counts a ROS map's unknown pixels as free (default: obstacles)."""
+    YAML; or a triangle mesh .stl/.obj/.ply, a 3-D world, scaled by ``scale`` and shifted by
+    ``offset``), relative to the scenario file. ``resolution`` is for MovingAI grids [m/cell].
+    For raster maps: ``boundary_wall`` makes the outside of the map a wall, ``unknown_is_free``
+    counts a ROS map's unknown pixels as free (default: obstacles). ``spheres``, ``boxes`` and
+    ``cylinders`` make a 3-D world; ``bounds`` has 4 numbers in 2-D, 6 in 3-D."""
 
     circles: list[CircleConfig] = []
     polygons: list[list[tuple[float, float]]] = []
-    bounds: tuple[float, float, float, float] | None = None
+    spheres: list[SphereConfig] = []
+    boxes: list[BoxConfig] = []
+    cylinders: list[CylinderConfig] = []
+    scale: float = Field(1.0, gt=0)
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    bounds: (
+        tuple[float, float, float, float] | tuple[float, float, float, float, float, float] | None
+    ) = None
     file: str | None = None
     resolution: float | None = Field(None, gt=0)
     boundary_wall: bool = True
@@ -213,8 +244,24 @@ class LidarSensingConfig(_Strict):
     noise_k: float = 0.0
 
 
+class Range3DSensingConfig(_Strict):
+    """A simulated 3-D range sensor at y ∈ R³ (:mod:`safetrack.sensor.range3d`): ``n_azimuth``
+    × ``n_elevation`` beams covering the sphere plus the poles, a new scan every
+    ``scan_every`` control periods."""
+
+    type: Literal["range3d"]
+    sensing_range: float = 25.0
+    n_azimuth: int = 64
+    n_elevation: int = 16
+    trusted_range: float | None = None
+    margin: float = 0.0
+    scan_every: int = 1
+
+
 SensingConfig = Annotated[
-    Annotated[ExactSensingConfig, Tag("exact")] | Annotated[LidarSensingConfig, Tag("lidar")],
+    Annotated[ExactSensingConfig, Tag("exact")]
+    | Annotated[LidarSensingConfig, Tag("lidar")]
+    | Annotated[Range3DSensingConfig, Tag("range3d")],
     _tagged("type", "exact"),
 ]
 
@@ -223,7 +270,9 @@ class MappingConfig(_Strict):
     resolution: float = 0.5
     inflation: float = 0.5
     clear_free: bool = False
-    bounds: tuple[float, float, float, float] | None = None
+    bounds: (
+        tuple[float, float, float, float] | tuple[float, float, float, float, float, float] | None
+    ) = None
 
 
 class FixedPlannerConfig(_Strict):

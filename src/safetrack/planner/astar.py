@@ -245,3 +245,230 @@ def shortcut_path(xy: np.ndarray, cost: np.ndarray, x0: float, y0: float, res: f
     for k in range(len(keep)):
         out[k] = xy[keep[k]]
     return out
+
+
+def _voxel_moves() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The 26 moves, their lengths, and for each the face and edge neighbours it squeezes past
+    (indices into the moves; -1 pads): a move may not cut a corner of an impassable voxel."""
+    moves = [
+        (dx, dy, dz)
+        for dx in (-1, 0, 1)
+        for dy in (-1, 0, 1)
+        for dz in (-1, 0, 1)
+        if (dx, dy, dz) != (0, 0, 0)
+    ]
+    # Straight moves first, then edge diagonals, then corner diagonals.
+    moves.sort(key=lambda m: sum(abs(c) for c in m))
+    index = {m: i for i, m in enumerate(moves)}
+    past = np.full((26, 6), -1, dtype=np.int64)
+    for i, m in enumerate(moves):
+        subs = set()
+        nonzero = [a for a in range(3) if m[a] != 0]
+        for mask in range(1, 2 ** len(nonzero) - 1):
+            sub = list(m)
+            for b, a in enumerate(nonzero):
+                if mask >> b & 1:
+                    sub[a] = 0
+            subs.add(tuple(sub))
+        for k, sub in enumerate(sorted(subs)):
+            past[i, k] = index[sub]
+    arr = np.asarray(moves, dtype=np.int64)
+    return arr, np.sqrt((arr * arr).sum(axis=1)).astype(float), past
+
+
+_MOVES, _MOVE_LENGTHS, _MOVE_PAST = _voxel_moves()
+SQRT3 = math.sqrt(3.0)
+
+
+def astar_voxels(cost: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...]) -> np.ndarray:
+    """Voxels (k, 3) of a least-cost 26-connected path (within ``HEURISTIC_WEIGHT``); empty if
+    none. A step costs its length (1, √2 or √3 voxels) times the cost of the voxel entered; a
+    diagonal step needs every face and edge neighbour it squeezes past passable; the start
+    voxel may be impassable (the search only leaves it). The 3-D form of :func:`astar_grid`."""
+    return _astar_voxels(
+        np.ascontiguousarray(cost, dtype=float),
+        np.asarray(start, dtype=np.int64),
+        np.asarray(goal, dtype=np.int64),
+        _MOVES,
+        _MOVE_LENGTHS,
+        _MOVE_PAST,
+    )
+
+
+@numba.njit(cache=True)
+def _astar_voxels(
+    cost: np.ndarray,
+    start: np.ndarray,
+    goal: np.ndarray,
+    moves: np.ndarray,
+    lengths: np.ndarray,
+    past: np.ndarray,
+) -> np.ndarray:
+    nx, ny, nz = cost.shape
+    n = nx * ny * nz
+    sx, sy, sz = start[0], start[1], start[2]
+    gx, gy, gz = goal[0], goal[1], goal[2]
+    empty = np.zeros((0, 3), dtype=np.int64)
+    if not (0 <= gx < nx and 0 <= gy < ny and 0 <= gz < nz) or not np.isfinite(cost[gx, gy, gz]):
+        return empty
+    if not (0 <= sx < nx and 0 <= sy < ny and 0 <= sz < nz):
+        return empty
+    state = np.zeros(n, dtype=np.uint8)
+    g_cost = np.empty(n)
+    parent = np.empty(n, dtype=np.int64)
+    cap = 26 * n + 26
+    keys = np.empty(cap)
+    vals = np.empty(cap, dtype=np.int64)
+    plane = ny * nz
+    s = sx * plane + sy * nz + sz
+    goal_idx = gx * plane + gy * nz + gz
+    g_cost[s] = 0.0
+    parent[s] = -1
+    state[s] = _OPEN
+    keys[0] = 0.0
+    vals[0] = s
+    size = 1
+    found = False
+    ok = np.empty(26, dtype=np.bool_)
+    while size > 0:
+        cur = vals[0]
+        size -= 1
+        _sift_down_i64(keys, vals, size)
+        if state[cur] == _CLOSED:
+            continue
+        if cur == goal_idx:
+            found = True
+            break
+        state[cur] = _CLOSED
+        cx = cur // plane
+        cy = (cur - cx * plane) // nz
+        cz = cur - cx * plane - cy * nz
+        g_cur = g_cost[cur]
+        for k in range(26):
+            x, y, z = cx + moves[k, 0], cy + moves[k, 1], cz + moves[k, 2]
+            ok[k] = 0 <= x < nx and 0 <= y < ny and 0 <= z < nz and np.isfinite(cost[x, y, z])
+        for k in range(26):
+            if not ok[k]:
+                continue
+            blocked = False
+            for p in range(6):
+                q = past[k, p]
+                if q >= 0 and not ok[q]:
+                    blocked = True
+                    break
+            if blocked:
+                continue
+            x, y, z = cx + moves[k, 0], cy + moves[k, 1], cz + moves[k, 2]
+            nb = x * plane + y * nz + z
+            seen = state[nb]
+            if seen == _CLOSED:
+                continue
+            new_g = g_cur + lengths[k] * cost[x, y, z]
+            if seen == _UNSEEN or new_g < g_cost[nb]:
+                state[nb] = _OPEN
+                g_cost[nb] = new_g
+                parent[nb] = cur
+                d0, d1, d2 = abs(x - gx), abs(y - gy), abs(z - gz)
+                lo = min(d0, min(d1, d2))
+                hi = max(d0, max(d1, d2))
+                mid = d0 + d1 + d2 - lo - hi
+                h = (SQRT3 * lo + SQRT2 * (mid - lo) + (hi - mid)) * HEURISTIC_WEIGHT
+                _sift_up_i64(keys, vals, size, new_g + h, nb)
+                size += 1
+    if not found:
+        return empty
+    length = 0
+    cur = goal_idx
+    while cur != -1:
+        length += 1
+        cur = parent[cur]
+    out = np.empty((length, 3), dtype=np.int64)
+    cur = goal_idx
+    for i in range(length - 1, -1, -1):
+        x = cur // plane
+        y = (cur - x * plane) // nz
+        out[i, 0], out[i, 1], out[i, 2] = x, y, cur - x * plane - y * nz
+        cur = parent[cur]
+    return out
+
+
+@numba.njit(cache=True)
+def _sift_up_i64(keys: np.ndarray, vals: np.ndarray, size: int, key: float, val: int) -> None:
+    j = size
+    while j > 0:
+        p = (j - 1) >> 1
+        if keys[p] <= key:
+            break
+        keys[j] = keys[p]
+        vals[j] = vals[p]
+        j = p
+    keys[j] = key
+    vals[j] = val
+
+
+@numba.njit(cache=True)
+def _sift_down_i64(keys: np.ndarray, vals: np.ndarray, size: int) -> None:
+    last_key, last_val = keys[size], vals[size]
+    i = 0
+    while True:
+        left = 2 * i + 1
+        if left >= size:
+            break
+        child = left
+        if left + 1 < size and keys[left + 1] < keys[left]:
+            child = left + 1
+        if last_key <= keys[child]:
+            break
+        keys[i] = keys[child]
+        vals[i] = vals[child]
+        i = child
+    keys[i] = last_key
+    vals[i] = last_val
+
+
+@numba.njit(cache=True)
+def segment_max_cost_3d(
+    a: np.ndarray, b: np.ndarray, cost: np.ndarray, origin: np.ndarray, res: float
+) -> float:
+    """Largest voxel cost met on the segment a→b, sampled at a quarter voxel."""
+    nx, ny, nz = cost.shape
+    length = math.sqrt((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2 + (b[2] - a[2]) ** 2)
+    n = max(int(length / (0.25 * res)), 1)
+    worst = 0.0
+    for i in range(n + 1):
+        t = i / n
+        ix = int(math.floor((a[0] + t * (b[0] - a[0]) - origin[0]) / res))
+        iy = int(math.floor((a[1] + t * (b[1] - a[1]) - origin[1]) / res))
+        iz = int(math.floor((a[2] + t * (b[2] - a[2]) - origin[2]) / res))
+        if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
+            worst = max(worst, cost[ix, iy, iz])
+    return worst
+
+
+@numba.njit(cache=True)
+def shortcut_path_3d(
+    xyz: np.ndarray, cost: np.ndarray, origin: np.ndarray, res: float
+) -> np.ndarray:
+    """:func:`shortcut_path` in 3-D: jump to the furthest later waypoint whose straight segment
+    meets no costlier voxel than the voxel path it replaces."""
+    n = xyz.shape[0]
+    if n <= 2:
+        return xyz.copy()
+    seg_cost = np.empty(n - 1)
+    for i in range(n - 1):
+        seg_cost[i] = segment_max_cost_3d(xyz[i], xyz[i + 1], cost, origin, res)
+    keep = [0]
+    i = 0
+    while i < n - 1:
+        best = i + 1
+        allowed = seg_cost[i]
+        for j in range(i + 2, n):
+            allowed = max(allowed, seg_cost[j - 1])
+            if segment_max_cost_3d(xyz[i], xyz[j], cost, origin, res) <= allowed:
+                best = j
+        keep.append(best)
+        i = best
+    out = np.empty((len(keep), 3))
+    for k in range(len(keep)):
+        out[k] = xyz[keep[k]]
+    return out

@@ -70,7 +70,7 @@ class ExactDistanceSensor:
         points = np.asarray(points, dtype=float)
         if self.world.is_empty:
             return np.full(points.shape[0], self.sensing_range)
-        d = np.asarray(self.world.signed_distance(points[:, :2]), dtype=float)
+        d = np.asarray(self.world.signed_distance(points[:, : self.world.dimension]), dtype=float)
         return np.asarray(
             truncated_signed_distance(d - self.footprint_radius, self.sensing_range), dtype=float
         )
