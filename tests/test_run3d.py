@@ -171,3 +171,12 @@ def test_3d_errors_name_the_field(patch, message):
     scenario.update(patch)
     with pytest.raises(Exception, match=message):
         build(parse_scenario(scenario))
+
+
+def test_audit_kind_forest3d(tmp_path):
+    from safetrack.audit import AuditSettings, run_audit
+
+    rows, _ = run_audit(AuditSettings(runs=2, seed=3, kinds=("forest3d",)), tmp_path, jobs=1)
+    assert [r["kind"] for r in rows] == ["forest3d", "forest3d"]
+    assert all(r["method"] == "pbf" and r["outcome"] == "reached" for r in rows)
+    assert all(r["collisions"] == 0 and r["min_delta_e"] >= 0 for r in rows)

@@ -25,7 +25,7 @@ import numpy as np
 import yaml
 
 from safetrack.errors import SafetrackError, ScenarioError
-from safetrack.generate import GOAL, KINDS, START, generate
+from safetrack.generate import GOAL, KINDS, KINDS_3D, START, generate
 from safetrack.governor import Status
 from safetrack.output import write_summary
 from safetrack.safety import DEFAULT_LAYER
@@ -222,6 +222,21 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
             scenario = parse_scenario(
                 apply_overrides(template, settings.scenario_overrides), "--set"
             )
+        elif kind in KINDS_3D:
+            from safetrack.config import load_builtin
+
+            generated = generate(kind, rng)
+            base["world"], world = generated.description, generated.world
+            template = load_builtin("forest3d").model_dump(
+                mode="json", exclude={"base_dir", "source"}, exclude_none=True
+            )
+            # 3-D runs fly forest3d's robot with its own layer (pbf) unless --method chose one
+            # (the moving governor needs the robot limits a plain LTI model does not have).
+            overrides = settings.overrides
+            if settings.method != DEFAULT_LAYER:
+                overrides = (("safety.method", settings.method), *overrides)
+            scenario = parse_scenario(apply_overrides(template, overrides), "--set")
+            base["method"] = scenario.safety.method
         else:
             generated = generate(kind, rng)
             base["world"], world = generated.description, generated.world

@@ -330,7 +330,7 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = ()) -> Any:
     """The validated AuditSettings of an audit or bench command line."""
     from safetrack.audit import AuditSettings, parse_override
-    from safetrack.generate import KINDS
+    from safetrack.generate import KINDS, KINDS_3D
 
     if args.runs < 1:
         raise SafetrackError(f"--runs: must be >= 1 (got {args.runs})")
@@ -346,9 +346,16 @@ def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = 
     if args.jobs < 1:
         raise SafetrackError(f"--jobs: must be >= 1 (got {args.jobs})")
     kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
-    unknown = [k for k in kinds if k not in KINDS]
+    unknown = [k for k in kinds if k not in KINDS + KINDS_3D]
     if unknown or not kinds:
-        raise SafetrackError(f"--kinds: unknown kind(s) {unknown}; choose from {', '.join(KINDS)}")
+        raise SafetrackError(
+            f"--kinds: unknown kind(s) {unknown}; choose from {', '.join(KINDS + KINDS_3D)}"
+        )
+    if getattr(args, "robot", "omni") != "omni" and any(k in KINDS_3D for k in kinds):
+        raise SafetrackError(
+            f"--robot: {args.robot} is a ground robot; the 3-D kinds fly forest3d's double "
+            "integrator (leave --robot out)"
+        )
     scen = getattr(args, "scen", None)
     if scen is not None:
         from safetrack.mapping.formats import load_movingai_scenarios

@@ -11,6 +11,7 @@ from scipy import ndimage
 
 from safetrack.mapping.occupancy import disk
 from safetrack.world import Obstacles, RasterWorld, World
+from safetrack.world3d import World3D, rotation_from_euler
 
 #: Arena of every generated world, and its start and goal positions.
 ARENA = (0.0, 0.0, 24.0, 16.0)
@@ -101,11 +102,51 @@ def cellular_automaton_maze(
     raise RuntimeError("no connected maze found; raise max_tries")
 
 
+#: The 3-D kind's start and goal (forest3d's): 20 m apart at 1.5 m height.
+START_3D = (0.0, 0.0, 1.5)
+GOAL_3D = (20.0, 0.0, 1.5)
+
+
+def random_forest_3d(rng: np.random.Generator) -> GeneratedWorld:
+    """A forest3d-like world: 10-24 trees (vertical cylinders of radius 0.3-0.45 m, 5 m tall)
+    and 3-6 floating boxes (0.7-1.3 m, turned about z) between start and goal, on the ground;
+    every trunk and box is thicker than the forest3d sensor's gap margin (0.35 m)."""
+    n_trees = int(rng.integers(10, 25))
+    trees: list[tuple[float, float, float]] = []
+    while len(trees) < n_trees:
+        x, y, r = rng.uniform(2.5, 17.5), rng.uniform(-3.5, 3.5), rng.uniform(0.3, 0.45)
+        if all(math.dist((x, y), p[:2]) > r + KEEP_CLEAR for p in (START_3D, GOAL_3D)):
+            trees.append((x, y, r))
+    n_boxes = int(rng.integers(3, 7))
+    centres, halves, rotations = [], [], []
+    for _ in range(n_boxes):
+        centres.append((rng.uniform(4.0, 16.0), rng.uniform(-3.0, 3.0), rng.uniform(1.8, 3.5)))
+        halves.append(tuple(0.5 * rng.uniform(0.7, 1.3, 3)))
+        rotations.append(rotation_from_euler(0.0, 0.0, rng.uniform(0.0, math.pi / 2)))
+    centres.append((10.0, 0.0, -0.5))  # the ground
+    halves.append((15.0, 6.0, 0.5))
+    rotations.append(np.eye(3))
+    t = np.asarray(trees)
+    world = World3D(
+        box_centers=np.asarray(centres),
+        box_half_extents=np.asarray(halves),
+        box_rotations=np.asarray(rotations),
+        cylinder_axes=t[:, :2],
+        cylinder_radii=t[:, 2],
+        cylinder_z=np.tile([0.0, 5.0], (len(t), 1)),
+        bounds=(-2.0, -5.0, 0.0, 22.0, 5.0, 5.0),
+    )
+    return GeneratedWorld("forest3d", world, f"{n_trees} trees, {n_boxes} boxes")
+
+
 GENERATORS = {
     "circles": random_circles,
     "polygons": random_polygons,
     "maze": cellular_automaton_maze,
+    "forest3d": random_forest_3d,
 }
+#: World kinds in 3-D (their runs use the forest3d scenario, not the planar template).
+KINDS_3D = ("forest3d",)
 
 
 def generate(kind: str, rng: np.random.Generator) -> GeneratedWorld:

@@ -174,3 +174,14 @@ def test_diffdrive_scenario_errors_name_the_field():
         DiffDriveParams(body_discs=1)
     with pytest.raises(InvalidParameterError, match="robot.wheel_base: must be a positive"):
         DiffDriveParams(wheel_base=-0.1)
+
+
+def test_audit_runs_the_diffdrive(tmp_path):
+    from safetrack.audit import AuditSettings, run_audit
+
+    rows, _ = run_audit(AuditSettings(runs=3, seed=0, robot="diffdrive"), tmp_path, jobs=1)
+    assert len(rows) == 3
+    for row in rows:
+        assert row["outcome"] in ("reached", "timeout", "map-blocked"), row
+        assert row["collisions"] == 0 and row["invariant_violations"] == 0
+    assert sum(r["outcome"] == "reached" for r in rows) >= 2
