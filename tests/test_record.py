@@ -105,3 +105,19 @@ def test_cli_record_refused_before_the_run(tmp_path, capsys, name, message):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"safetrack: error: {message.format(p=target)}"]
     assert not (tmp_path / "o").exists()
+
+
+def test_record_of_a_3d_run_and_of_the_diffdrive(tmp_path):
+    scenario = load_builtin("forest3d")
+    short = scenario.model_copy(
+        update={"simulation": scenario.simulation.model_copy(update={"t_max": 2.0})}
+    )
+    loop, x0 = build(short)
+    result = simulate(loop, x0)
+    counts = write_mcap(tmp_path / "f.mcap", result, loop.world)
+    messages = _read(tmp_path / "f.mcap")
+    assert counts["/robot/pose"] == result.steps and "/scan" not in counts
+    assert messages["/map"][0][0].name == "foxglove.PointCloud"
+    # Poses carry the height: z of the last pose is the output's.
+    assert messages["/world"][0][0].name == "foxglove.SceneUpdate"
+    assert counts["/world"] == 1 and counts["/plan"] >= 2

@@ -242,9 +242,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     write_trajectory(out / "trajectory.npz", result)
     write_summary(out / "summary.json", summary)
     if record is not None:
+        from safetrack.plant.diffdrive import DiffDrivePlant
         from safetrack.record import write_mcap
 
-        counts = write_mcap(record, result, loop.world)
+        heading = "state" if isinstance(loop.plant, DiffDrivePlant) else "auto"
+        counts = write_mcap(record, result, loop.world, heading)
         print(f"{'record':>20}: {record} ({sum(counts.values())} messages, MCAP)")
     if not args.no_figure and result.steps:
         from safetrack.plotting import figure_for_result

@@ -29,6 +29,7 @@ import numpy as np
 from safetrack.errors import SafetrackError
 from safetrack.simulator import SimulationResult
 from safetrack.world import Obstacles, World
+from safetrack.world3d import World3D
 
 FRAME = "world"
 ROBOT_FRAME = "robot"
@@ -60,22 +61,33 @@ def _nanoseconds(t: float) -> int:
 
 
 def write_mcap(
-    path: str | Path, result: SimulationResult, world: Obstacles | None = None
+    path: str | Path,
+    result: SimulationResult,
+    world: Obstacles | World3D | None = None,
+    heading: str = "auto",
 ) -> dict[str, int]:
     """Write ``result`` as MCAP at ``path`` (replaced atomically); returns the message count of
-    each topic."""
+    each topic. ``heading`` says where the robot's yaw is: "output" (the omni robot's third
+    output θ), "state" (the differential drive's heading, the recorded state's last entry),
+    "none" (a point in 3-D), or "auto" (from the world and the outputs)."""
     from safetrack.output import _atomic_write
 
     counts: dict[str, int] = {}
 
+    if heading == "auto":
+        m = result.trajectory["y"].shape[1] if result.trajectory["y"].ndim == 2 else 0
+        heading = "none" if isinstance(world, World3D) else "output" if m == 3 else "none"
+
     def write(tmp: str) -> None:
-        counts.update(_write(tmp, result, world))
+        counts.update(_write(tmp, result, world, heading))
 
     _atomic_write(Path(path), write, ".mcap")
     return counts
 
 
-def _write(path: str, result: SimulationResult, world: Obstacles | None) -> dict[str, int]:
+def _write(
+    path: str, result: SimulationResult, world: Obstacles | World3D | None, heading: str
+) -> dict[str, int]:
     foxglove = require_foxglove()
     from foxglove import channels as ch
     from foxglove import messages as msg
@@ -93,8 +105,11 @@ def _write(path: str, result: SimulationResult, world: Obstacles | None) -> dict
         ns = _nanoseconds(t)
         return msg.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
 
+    spatial = isinstance(world, World3D)
+
     def position(point: np.ndarray) -> Any:
-        return msg.Vector3(x=float(point[0]), y=float(point[1]), z=0.0)
+        z = float(point[2]) if spatial else 0.0
+        return msg.Vector3(x=float(point[0]), y=float(point[1]), z=z)
 
     def rotation(yaw: float) -> Any:
         return msg.Quaternion(x=0.0, y=0.0, z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw))
@@ -106,7 +121,6 @@ def _write(path: str, result: SimulationResult, world: Obstacles | None) -> dict
         tr = result.trajectory
         arrays = result.arrays
         t_all, y_all, g_all, gbar_all = tr["t"], tr["y"], tr["g"], tr["g_bar"]
-        m = y_all.shape[1] if y_all.ndim == 2 else 0
         tf = ch.FrameTransformChannel("/tf", context=context)
         robot = ch.PoseInFrameChannel("/robot/pose", context=context)
         governor = ch.PoseInFrameChannel("/governor/pose", context=context)
@@ -121,7 +135,12 @@ def _write(path: str, result: SimulationResult, world: Obstacles | None) -> dict
             message_encoding="json",
             context=context,
         )
-        heading = m == 3  # the omni robot's outputs are (x, y, θ)
+        if heading == "state":
+            yaws = tr["x"][:, -1]
+        elif heading == "output":
+            yaws = y_all[:, 2]
+        else:
+            yaws = np.zeros(len(t_all))
         if world is not None:
             log(
                 ch.SceneUpdateChannel("/world", context=context),
@@ -131,7 +150,7 @@ def _write(path: str, result: SimulationResult, world: Obstacles | None) -> dict
         for i in range(len(t_all)):
             t = float(t_all[i])
             y, g = y_all[i], g_all[i]
-            yaw = float(y[2]) if heading else 0.0
+            yaw = float(yaws[i])
             p = pose(y, yaw)
             log(
                 tf,
@@ -145,14 +164,14 @@ def _write(path: str, result: SimulationResult, world: Obstacles | None) -> dict
                 t,
             )
             log(robot, msg.PoseInFrame(timestamp=stamp(t), frame_id=FRAME, pose=p), t)
-            g_yaw = float(g[2]) if heading else 0.0
+            g_yaw = float(g[2]) if heading == "output" else 0.0
             log(
                 governor,
                 msg.PoseInFrame(timestamp=stamp(t), frame_id=FRAME, pose=pose(g, g_yaw)),
                 t,
             )
             gb = gbar_all[i]
-            gb_yaw = float(gb[2]) if heading else 0.0
+            gb_yaw = float(gb[2]) if heading == "output" else 0.0
             log(
                 local_goal,
                 msg.PoseInFrame(timestamp=stamp(t), frame_id=FRAME, pose=pose(gb, gb_yaw)),
@@ -197,6 +216,13 @@ def _write(path: str, result: SimulationResult, world: Obstacles | None) -> dict
         if "map_state" in arrays and len(t_all):
             t_end = float(t_all[-1])
             log(ch.GridChannel("/map", context=context), _grid(msg, arrays, stamp(t_end)), t_end)
+        if "voxel_occupied" in arrays and len(t_all):
+            t_end = float(t_all[-1])
+            log(
+                ch.PointCloudChannel("/map", context=context),
+                _voxel_cloud(msg, arrays, stamp(t_end)),
+                t_end,
+            )
     finally:
         writer.close()
     return counts
@@ -229,7 +255,107 @@ def _grid(msg: Any, arrays: dict[str, np.ndarray], timestamp: Any) -> Any:
     )
 
 
-def _scene(msg: Any, world: Obstacles, timestamp: Any) -> Any:
+def _voxel_cloud(msg: Any, arrays: dict[str, np.ndarray], timestamp: Any) -> Any:
+    """The occupied voxels' centres as a ``foxglove.PointCloud`` (x, y, z float32)."""
+    res = float(arrays["voxel_resolution"])
+    centres = (arrays["voxel_occupied"] + 0.5) * res + arrays["voxel_origin"]
+    f32 = msg.PackedElementFieldNumericType.Float32
+    return msg.PointCloud(
+        timestamp=timestamp,
+        frame_id=FRAME,
+        pose=msg.Pose(
+            position=msg.Vector3(x=0.0, y=0.0, z=0.0),
+            orientation=msg.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+        ),
+        point_stride=12,
+        fields=[
+            msg.PackedElementField(name=name, offset=4 * k, type=f32)
+            for k, name in enumerate("xyz")
+        ],
+        data=np.ascontiguousarray(centres, dtype=np.float32).tobytes(),
+    )
+
+
+def _quaternion(msg: Any, rot: np.ndarray) -> Any:
+    """A rotation matrix as a unit quaternion (Shepperd's method)."""
+    trace = float(np.trace(rot))
+    if trace > 0:
+        s = 2.0 * math.sqrt(1.0 + trace)
+        w, x = 0.25 * s, (rot[2, 1] - rot[1, 2]) / s
+        y, z = (rot[0, 2] - rot[2, 0]) / s, (rot[1, 0] - rot[0, 1]) / s
+    else:
+        i = int(np.argmax(np.diag(rot)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(1.0 + rot[i, i] - rot[j, j] - rot[k, k])
+        q = [0.0, 0.0, 0.0]
+        q[i] = 0.25 * s
+        q[j] = (rot[j, i] + rot[i, j]) / s
+        q[k] = (rot[k, i] + rot[i, k]) / s
+        w = (rot[k, j] - rot[j, k]) / s
+        x, y, z = q
+    return msg.Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
+
+
+def _scene_3d(msg: Any, world: World3D, timestamp: Any) -> Any:
+    grey = msg.Color(r=0.45, g=0.45, b=0.5, a=1.0)
+    identity = msg.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+
+    def vec(v: Any) -> Any:
+        return msg.Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+    cylinders = [
+        msg.CylinderPrimitive(
+            pose=msg.Pose(position=vec((a[0], a[1], 0.5 * (z[0] + z[1]))), orientation=identity),
+            size=vec((2 * r, 2 * r, z[1] - z[0])),
+            bottom_scale=1.0,
+            top_scale=1.0,
+            color=grey,
+        )
+        for a, r, z in zip(world.cylinder_axes, world.cylinder_radii, world.cylinder_z, strict=True)
+    ]
+    cubes = [
+        msg.CubePrimitive(
+            pose=msg.Pose(position=vec(c), orientation=_quaternion(msg, rot)),
+            size=vec(2 * h),
+            color=grey,
+        )
+        for c, h, rot in zip(
+            world.box_centers, world.box_half_extents, world.box_rotations, strict=True
+        )
+    ]
+    spheres = [
+        msg.SpherePrimitive(
+            pose=msg.Pose(position=vec(c), orientation=identity), size=vec((2 * r,) * 3), color=grey
+        )
+        for c, r in zip(world.sphere_centers, world.sphere_radii, strict=True)
+    ]
+    triangles = []
+    if len(world.triangles):
+        triangles.append(
+            msg.TriangleListPrimitive(
+                pose=msg.Pose(position=vec((0, 0, 0)), orientation=identity),
+                points=[
+                    msg.Point3(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+                    for p in world.triangles.reshape(-1, 3)
+                ],
+                color=grey,
+            )
+        )
+    entity = msg.SceneEntity(
+        timestamp=timestamp,
+        frame_id=FRAME,
+        id="obstacles",
+        cylinders=cylinders,
+        cubes=cubes,
+        spheres=spheres,
+        triangles=triangles,
+    )
+    return msg.SceneUpdate(entities=[entity])
+
+
+def _scene(msg: Any, world: Obstacles | World3D, timestamp: Any) -> Any:
+    if isinstance(world, World3D):
+        return _scene_3d(msg, world, timestamp)
     grey = msg.Color(r=0.45, g=0.45, b=0.5, a=1.0)
     identity = msg.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
     cylinders, lines = [], []
