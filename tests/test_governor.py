@@ -148,3 +148,11 @@ def test_a_tangent_segment_gives_the_tangent_point():
         point, _ = local_projected_goal(shifted, center, 1.0)
         np.testing.assert_allclose(point, center + np.array([0.0, 1.0]), atol=1e-12)
         assert np.linalg.norm(point - center) <= 1.0 + 1e-12
+
+
+def test_segment_tangent_at_its_start_point_meets_the_ball_there():
+    # Found by hypothesis: the path starts (to rounding) on the sphere, tangent to it.
+    path = np.array([[1.0, 1.7866936393127602e-212], [0.0, 0.0]])
+    found, sigma = local_projected_goal(path, np.array([1.0, 1.0]), 1.0)
+    assert sigma == 0.0
+    np.testing.assert_array_equal(found, path[0])

@@ -146,8 +146,11 @@ def _projected_goal_kernel(
                 half = np.sqrt(max(radius * radius - h2, 0.0) / len2)
                 t_hi = t_foot + half
                 t_lo = t_foot - half
-                if t_lo <= 1.0 and t_hi >= 0.0:
-                    t = min(t_hi, 1.0)
+                # The same tolerance along the segment: a chord that ends within it of an end
+                # point (a segment tangent at its end) still meets the ball there.
+                slack = (tol - radius) / np.sqrt(len2)
+                if t_lo <= 1.0 + slack and t_hi >= -slack:
+                    t = min(max(t_hi, 0.0), 1.0)
                     sigma = (arc[i] + t * (arc[i + 1] - arc[i])) / total
                     return i, t, min(max(sigma, 0.0), 1.0)
     return -1, 0.0, 0.0

@@ -173,6 +173,8 @@ class SimulationResult:
     incomplete_reason: str | None = None
     extras: dict[str, Any] = field(default_factory=dict)
     arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    #: How many of the outputs are the position (the path length is measured in them).
+    n_constrained: int = 2
 
     @property
     def steps(self) -> int:
@@ -190,7 +192,9 @@ class SimulationResult:
             "reached_goal": self.reached_goal,
             "time_to_goal": self.time_to_goal,
             "min_delta_e": _nanmin(tr["delta_e"]),
-            "path_length": float(np.sum(np.linalg.norm(np.diff(tr["y"][:, :2], axis=0), axis=1)))
+            "path_length": float(
+                np.sum(np.linalg.norm(np.diff(tr["y"][:, : self.n_constrained], axis=0), axis=1))
+            )
             if n
             else 0.0,
             "min_true_clearance": float(np.min(finite)) if finite.size else None,
@@ -522,6 +526,7 @@ class LoopRun:
             self.time_to_goal,
             wall,
             self.incomplete_reason,
+            n_constrained=self.loop.n_constrained,
         )
         if self.reference is not None:
             result.extras.update(self.reference.report())
