@@ -113,7 +113,8 @@ def astar_grid(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) 
 
 @numba.njit(cache=True, inline="always")
 def _sift_up(keys: np.ndarray, vals: np.ndarray, size: int, key: float, val: int) -> None:
-    """Insert (key, val) into the heap of ``size`` entries, moving parents down into the hole."""
+    """Insert (key, val) into the heap of ``size`` entries, moving parents down into the hole
+    (compiled for each dtype of ``vals``: the grid's int32 cells, the voxels' int64)."""
     j = size
     while j > 0:
         p = (j - 1) >> 1
@@ -333,7 +334,7 @@ def _astar_voxels(
     while size > 0:
         cur = vals[0]
         size -= 1
-        _sift_down_i64(keys, vals, size)
+        _sift_down(keys, vals, size)
         if state[cur] == _CLOSED:
             continue
         if cur == goal_idx:
@@ -373,7 +374,7 @@ def _astar_voxels(
                 hi = max(d0, max(d1, d2))
                 mid = d0 + d1 + d2 - lo - hi
                 h = (SQRT3 * lo + SQRT2 * (mid - lo) + (hi - mid)) * HEURISTIC_WEIGHT
-                _sift_up_i64(keys, vals, size, new_g + h, nb)
+                _sift_up(keys, vals, size, new_g + h, nb)
                 size += 1
     if not found:
         return empty
@@ -390,40 +391,6 @@ def _astar_voxels(
         out[i, 0], out[i, 1], out[i, 2] = x, y, cur - x * plane - y * nz
         cur = parent[cur]
     return out
-
-
-@numba.njit(cache=True)
-def _sift_up_i64(keys: np.ndarray, vals: np.ndarray, size: int, key: float, val: int) -> None:
-    j = size
-    while j > 0:
-        p = (j - 1) >> 1
-        if keys[p] <= key:
-            break
-        keys[j] = keys[p]
-        vals[j] = vals[p]
-        j = p
-    keys[j] = key
-    vals[j] = val
-
-
-@numba.njit(cache=True)
-def _sift_down_i64(keys: np.ndarray, vals: np.ndarray, size: int) -> None:
-    last_key, last_val = keys[size], vals[size]
-    i = 0
-    while True:
-        left = 2 * i + 1
-        if left >= size:
-            break
-        child = left
-        if left + 1 < size and keys[left + 1] < keys[left]:
-            child = left + 1
-        if last_key <= keys[child]:
-            break
-        keys[i] = keys[child]
-        vals[i] = vals[child]
-        i = child
-    keys[i] = last_key
-    vals[i] = last_val
 
 
 @numba.njit(cache=True)

@@ -111,20 +111,67 @@ class GridPlanner:
         return GridPlannerRun(self)
 
 
-class GridPlannerRun:
-    """The mutable state of one run: the map, the current path, replanning bookkeeping."""
+class ReplanningRun:
+    """What every replanning reference keeps (the grid planner's and the voxel planner's): the
+    current path and its cells, when it last planned, its status, counters and every plan."""
 
-    def __init__(self, config: GridPlanner) -> None:
-        self.config = config
-        self.goal = np.asarray(config.goal, dtype=float)
-        self.grid = OccupancyGrid(config.grid, config.bounds)
+    def __init__(self, goal: np.ndarray, n_cells: int) -> None:
+        self.goal = np.asarray(goal, dtype=float)
         self.path: np.ndarray | None = None
-        self._path_cells = np.zeros((0, 2), dtype=np.int64)
+        self._path_cells = np.zeros((0, n_cells), dtype=np.int64)
         self._last_plan = -math.inf
         self.status = "planning"
         self.replans = 0
         self.blocked_plans = 0
         self.history: list[tuple[float, np.ndarray]] = []
+
+    def _due(self, t: float, replan_period: float) -> bool:
+        return self.path is None or t - self._last_plan >= replan_period - 1e-9
+
+    def _blocked(self, t: float, g: np.ndarray) -> np.ndarray:
+        """No path on the map: the path is the single point g (the governor holds)."""
+        self.status = "blocked"
+        self.blocked_plans += 1
+        self.path = g[None, :].copy()
+        self._path_cells = np.zeros((0, self._path_cells.shape[1]), dtype=np.int64)
+        log.info("t=%.2f: goal unreachable on the current map; governor holds", t)
+        return self.path
+
+    def _adopt(self, t: float, g: np.ndarray, points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """The path through ``points`` (its constrained coordinates), from g exactly to the goal."""
+        m1 = points.shape[1]
+        path = np.repeat(self.goal[None, :], len(points), axis=0)
+        path[:, :m1] = points
+        path[0] = g
+        if len(path) == 1 or np.linalg.norm(path[-1] - path[0]) == 0:
+            path = np.vstack([g, self.goal])
+        self.path = path
+        self._path_cells = cells
+        self.status = "tracking"
+        self.history.append((t, path))
+        return path
+
+    def report(self) -> dict[str, Any]:
+        return {"replans": self.replans, "blocked_plans": self.blocked_plans}
+
+    def plan_arrays(self) -> dict[str, np.ndarray]:
+        """Every planned path (concatenated, with start indices and times)."""
+        paths = [p for _, p in self.history] or [np.zeros((0, len(self.goal)))]
+        starts = np.cumsum([0] + [len(p) for p in paths[:-1]])
+        return {
+            "plan_times": np.array([t for t, _ in self.history]),
+            "plan_starts": starts,
+            "plan_points": np.vstack(paths),
+        }
+
+
+class GridPlannerRun(ReplanningRun):
+    """The mutable state of one run: the map, the current path, replanning bookkeeping."""
+
+    def __init__(self, config: GridPlanner) -> None:
+        super().__init__(config.goal, 2)
+        self.config = config
+        self.grid = OccupancyGrid(config.grid, config.bounds)
 
     def _cost(self) -> np.ndarray:
         params = self.config.params
@@ -159,12 +206,7 @@ class GridPlannerRun:
         self._last_plan = t
         self.replans += 1
         if len(cells) == 0:
-            self.status = "blocked"
-            self.blocked_plans += 1
-            self.path = g[None, :].copy()
-            self._path_cells = np.zeros((0, 2), dtype=np.int64)
-            log.info("t=%.2f: goal unreachable on the current map; governor holds", t)
-            return self.path
+            return self._blocked(t, g)
         xy = self.grid.centers_of(cells)
         xy[0] = g[:m1]
         xy[-1] = self.goal[:m1]
@@ -172,16 +214,7 @@ class GridPlannerRun:
         if self.config.params.smooth:
             x0, y0 = self.grid.origin
             xy = shortcut_path(np.ascontiguousarray(xy), cost, x0, y0, self.grid.resolution)
-        path = np.repeat(self.goal[None, :], len(xy), axis=0)
-        path[:, :m1] = xy
-        path[0] = g
-        if len(path) == 1 or np.linalg.norm(path[-1] - path[0]) == 0:
-            path = np.vstack([g, self.goal])
-        self.path = path
-        self._path_cells = cells
-        self.status = "tracking"
-        self.history.append((t, path))
-        return path
+        return self._adopt(t, g, xy, cells)
 
     def _path_hit(self, new_cells: np.ndarray) -> bool:
         if len(new_cells) == 0 or len(self._path_cells) == 0:
@@ -193,26 +226,18 @@ class GridPlannerRun:
         new_cells = np.zeros((0, 2), dtype=np.int64)
         if isinstance(observation, LaserScan):
             new_cells = self.grid.integrate(observation)
-        due = t - self._last_plan >= self.config.params.replan_period - 1e-9
-        if self.path is None or due or self._path_hit(new_cells):
+        if self._due(t, self.config.params.replan_period) or self._path_hit(new_cells):
             return self.plan(t, g)
         return self.path
 
-    def report(self) -> dict[str, Any]:
-        return {"replans": self.replans, "blocked_plans": self.blocked_plans}
-
     def arrays(self) -> dict[str, np.ndarray]:
         """The final map and every planned path (concatenated, with start indices and times)."""
-        paths = [p for _, p in self.history] or [np.zeros((0, len(self.goal)))]
-        starts = np.cumsum([0] + [len(p) for p in paths[:-1]])
         return {
             "map_state": self.grid.state,
             "map_inflated": self.grid.inflated,
             "map_origin": self.grid.origin,
             "map_resolution": np.array(self.grid.resolution),
-            "plan_times": np.array([t for t, _ in self.history]),
-            "plan_starts": starts,
-            "plan_points": np.vstack(paths),
+            **self.plan_arrays(),
         }
 
 

@@ -15,7 +15,7 @@ import numpy as np
 from safetrack.mapping.occupancy import GridParams
 from safetrack.mapping.voxels import OCCUPIED, VoxelGrid
 from safetrack.planner.astar import astar_voxels, shortcut_path_3d
-from safetrack.planner.grid_planner import GridPlannerParams
+from safetrack.planner.grid_planner import GridPlannerParams, ReplanningRun
 
 log = logging.getLogger(__name__)
 
@@ -34,20 +34,13 @@ class VoxelPlanner:
         return VoxelPlannerRun(self)
 
 
-class VoxelPlannerRun:
+class VoxelPlannerRun(ReplanningRun):
     """One run: the voxel map, the current path, replanning bookkeeping."""
 
     def __init__(self, config: VoxelPlanner) -> None:
+        super().__init__(config.goal, 3)
         self.config = config
-        self.goal = np.asarray(config.goal, dtype=float)
         self.grid = VoxelGrid(config.grid, config.bounds)
-        self.path: np.ndarray | None = None
-        self._path_cells = np.zeros((0, 3), dtype=np.int64)
-        self._last_plan = -math.inf
-        self.status = "planning"
-        self.replans = 0
-        self.blocked_plans = 0
-        self.history: list[tuple[float, np.ndarray]] = []
 
     def _cost(self) -> np.ndarray:
         cost = np.where(self.grid.inflated, 1.0 + self.config.params.inflation_cost, 1.0)
@@ -63,12 +56,7 @@ class VoxelPlannerRun:
         self._last_plan = t
         self.replans += 1
         if len(cells) == 0:
-            self.status = "blocked"
-            self.blocked_plans += 1
-            self.path = g[None, :].copy()
-            self._path_cells = np.zeros((0, 3), dtype=np.int64)
-            log.info("t=%.2f: goal unreachable on the voxel map; governor holds", t)
-            return self.path
+            return self._blocked(t, g)
         xyz = self.grid.centers_of(cells)
         xyz[0] = g[:m1]
         xyz[-1] = self.goal[:m1]
@@ -77,45 +65,28 @@ class VoxelPlannerRun:
             xyz = shortcut_path_3d(
                 np.ascontiguousarray(xyz), cost, self.grid.origin, self.grid.resolution
             )
-        path = np.repeat(self.goal[None, :], len(xyz), axis=0)
-        path[:, :m1] = xyz
-        path[0] = g
-        if len(path) == 1 or np.linalg.norm(path[-1] - path[0]) == 0:
-            path = np.vstack([g, self.goal])
-        self.path = path
-        self._path_cells = cells
-        self.status = "tracking"
-        self.history.append((t, path))
-        return path
+        return self._adopt(t, g, xyz, cells)
 
     def update(self, t: float, g: np.ndarray, observation: Any) -> np.ndarray:
         new_cells = np.zeros((0, 3), dtype=np.int64)
         if observation is not None and hasattr(observation, "directions"):
             new_cells = self.grid.integrate(observation)
-        due = t - self._last_plan >= self.config.params.replan_period - 1e-9
         hit = (
             len(new_cells) > 0
             and len(self._path_cells) > 0
             and bool(np.any(self.grid.lethal[tuple(self._path_cells.T)]))
         )
-        if self.path is None or due or hit:
+        if self._due(t, self.config.params.replan_period) or hit:
             return self.plan(t, g)
         return self.path
 
-    def report(self) -> dict[str, Any]:
-        return {"replans": self.replans, "blocked_plans": self.blocked_plans}
-
     def arrays(self) -> dict[str, np.ndarray]:
         """The final voxel map's occupied voxels and every planned path."""
-        paths = [p for _, p in self.history] or [np.zeros((0, len(self.goal)))]
-        starts = np.cumsum([0] + [len(p) for p in paths[:-1]])
         return {
             "voxel_occupied": np.argwhere(self.grid.state == OCCUPIED),
             "voxel_origin": self.grid.origin,
             "voxel_resolution": np.array(self.grid.resolution),
-            "plan_times": np.array([t for t, _ in self.history]),
-            "plan_starts": starts,
-            "plan_points": np.vstack(paths),
+            **self.plan_arrays(),
         }
 
 
