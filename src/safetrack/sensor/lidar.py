@@ -167,7 +167,7 @@ def _visible_and_gap(scan: LaserScan, point: np.ndarray) -> tuple[float, float]:
 
 
 @numba.njit(cache=True)
-def _visible_distance_kernel(
+def _scan_polygon(
     origin: np.ndarray,
     angles: np.ndarray,
     dirs: np.ndarray,
@@ -175,12 +175,11 @@ def _visible_distance_kernel(
     valid: np.ndarray,
     max_range: float,
     full_circle: bool,
-    point: np.ndarray,
-) -> tuple[float, float]:
+) -> tuple[np.ndarray, np.ndarray, int, float]:
+    """The visibility polygon V of a scan (vertices relative to the origin: valid beam end
+    points in angular order, and the origin for a partial field of view; k of them) and the
+    widest angular gap between consecutive valid beams (dropouts widen it)."""
     n = angles.shape[0]
-    ox, oy = origin[0], origin[1]
-    qx, qy = point[0] - ox, point[1] - oy
-    # Widest angular gap between consecutive valid beams (dropouts widen it).
     gap = 0.0
     first, last = -1, -1
     for j in range(n):
@@ -194,10 +193,6 @@ def _visible_distance_kernel(
         gap = 2.0 * math.pi
     elif full_circle:
         gap = max(gap, angles[first] + 2.0 * math.pi - angles[last])
-    cap = max_range - math.sqrt(qx * qx + qy * qy)
-    if cap <= 0.0:
-        return 0.0, gap
-    # Vertices of V (relative to the origin): valid beam endpoints in angular order.
     xs = np.empty(n + 2)
     ys = np.empty(n + 2)
     k = 0
@@ -211,8 +206,18 @@ def _visible_distance_kernel(
         xs[k] = r * dirs[j, 0]
         ys[k] = r * dirs[j, 1]
         k += 1
-    if k < 2:
-        return 0.0, gap
+    return xs, ys, k, gap
+
+
+@numba.njit(cache=True)
+def _polygon_visible_distance(
+    xs: np.ndarray, ys: np.ndarray, k: int, qx: float, qy: float, max_range: float
+) -> float:
+    """The radius of the largest disc around q (relative to the origin) inside V, capped at
+    β − ‖q‖; 0 outside V."""
+    cap = max_range - math.sqrt(qx * qx + qy * qy)
+    if cap <= 0.0 or k < 2:
+        return 0.0
     # The least squared distance, one square root at the end: sqrt is monotone and correctly
     # rounded, so this is exactly the least of the distances, at a fraction of the cost.
     best2 = math.inf
@@ -242,7 +247,23 @@ def _visible_distance_kernel(
             x_cross = ax + (qy - ay) * ex / ey
             if qx < x_cross:
                 inside = not inside
-    return (min(cap, math.sqrt(best2)) if inside else 0.0), gap
+    return min(cap, math.sqrt(best2)) if inside else 0.0
+
+
+@numba.njit(cache=True)
+def _visible_distance_kernel(
+    origin: np.ndarray,
+    angles: np.ndarray,
+    dirs: np.ndarray,
+    ranges: np.ndarray,
+    valid: np.ndarray,
+    max_range: float,
+    full_circle: bool,
+    point: np.ndarray,
+) -> tuple[float, float]:
+    xs, ys, k, gap = _scan_polygon(origin, angles, dirs, ranges, valid, max_range, full_circle)
+    d = _polygon_visible_distance(xs, ys, k, point[0] - origin[0], point[1] - origin[1], max_range)
+    return d, gap
 
 
 def max_beam_gap(scan: LaserScan) -> float:
@@ -368,6 +389,14 @@ def scan_distance_kernel(
     d, gap = _visible_distance_kernel(
         origin, angles, dirs, ranges, valid, max_range, full_circle, point
     )
+    return _estimate(d, gap, origin, point, constants)
+
+
+@numba.njit(cache=True)
+def _estimate(
+    d: float, gap: float, origin: np.ndarray, point: np.ndarray, constants: np.ndarray
+) -> float:
+    """The visible distance capped at the trusted range, less the margins, truncated at β."""
     fixed, gap_on, trusted, clip, beta = (
         constants[0],
         constants[1],
@@ -397,10 +426,11 @@ def scan_distances_kernel(
     points: np.ndarray,
     constants: np.ndarray,
 ) -> np.ndarray:
-    """:func:`scan_distance_kernel` at each row of ``points``."""
+    """:func:`scan_distance_kernel` at each row of ``points``, the polygon built once."""
+    xs, ys, k, gap = _scan_polygon(origin, angles, dirs, ranges, valid, max_range, full_circle)
     out = np.empty(points.shape[0])
     for i in range(points.shape[0]):
-        out[i] = scan_distance_kernel(
-            origin, angles, dirs, ranges, valid, max_range, full_circle, points[i, :2], constants
-        )
+        q = points[i, :2]
+        d = _polygon_visible_distance(xs, ys, k, q[0] - origin[0], q[1] - origin[1], max_range)
+        out[i] = _estimate(d, gap, origin, q, constants)
     return out
