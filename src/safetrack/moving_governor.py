@@ -265,8 +265,12 @@ def body_chains(
                 speed_margin, 0.98 * wheel_speed - max(abs(v_r), abs(v_l)) - speed_error
             )
             a_r, a_l = wheel_accelerations(theta, vx, vy, u[0], u[1], lookahead, wheel_base)
+            # The input's error part, the heading's, and the velocity error in the terms
+            # quadratic in the velocity (ṗᵀMṗ/ℓ with ‖M‖ <= (1 + k)/2).
             accel_error = (
-                k1 * u_error + (u_norm + 2.0 * speed * speed / lookahead) * dtheta * lateral
+                k1 * u_error
+                + (u_norm + 2.0 * speed * speed / lookahead) * dtheta * lateral
+                + (1.0 + k1) * (speed * error_velocity + 0.5 * error_velocity**2) / lookahead
             )
             accel_margin = min(
                 accel_margin, 0.98 * wheel_acceleration - max(abs(a_r), abs(a_l)) - accel_error

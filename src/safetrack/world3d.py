@@ -22,8 +22,10 @@ import numpy as np
 from safetrack.errors import InvalidParameterError, MapFormatError
 from safetrack.world import _ClearanceQueries
 
-#: Mesh hits come from Embree in single precision: a range is trusted to this relative error.
+#: Mesh hits come from Embree in single precision: a range is trusted to this relative error,
+#: and to this one relative to the coordinates (origin, vertices; 16 float32 epsilons).
 MESH_RANGE_TOLERANCE = 1e-5
+MESH_COORD_TOLERANCE = 1e-6
 
 
 def _array(value: Any, shape: tuple[int, ...], field_name: str) -> np.ndarray:
@@ -209,8 +211,10 @@ class World3D(_ClearanceQueries):
         )
         ranges = hits["tfar"].astype(float)
         ranges[hits["geomID"] < 0] = np.inf
-        # Single precision: report the hit no further than it can be.
-        return ranges * (1.0 - MESH_RANGE_TOLERANCE)
+        # Single precision: report the hit no further than it can be — relative to the range,
+        # and to the coordinates' own rounding (origin and vertices in float32).
+        scale = 1.0 + float(np.max(np.abs(origin))) + float(np.max(np.abs(self.triangles)))
+        return np.maximum(ranges * (1.0 - MESH_RANGE_TOLERANCE) - MESH_COORD_TOLERANCE * scale, 0.0)
 
 
 def load_mesh_world(
@@ -238,6 +242,12 @@ def load_mesh_world(
         raise MapFormatError(str(p), f"is not a mesh trimesh can read ({exc})", None, "") from None
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise MapFormatError(str(p), "holds no triangles", None, "export a triangle mesh")
+    if not loaded.is_watertight:
+        # Inside and outside (the winding number, and what a beam may start in) need a closed
+        # surface.
+        raise MapFormatError(
+            str(p), "is not a closed (watertight) mesh", None, "close its holes, e.g. in Blender"
+        )
     shift = _array(offset, (3,), "world.offset")
     triangles = np.asarray(loaded.vertices, dtype=float)[np.asarray(loaded.faces)] * scale + shift
     return World3D(triangles=triangles, bounds=tuple(bounds) if bounds is not None else None)

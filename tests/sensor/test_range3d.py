@@ -36,7 +36,18 @@ def test_grid_covers_the_sphere_and_its_margin():
     assert nearest.max() <= cover
     # A finer grid has a smaller margin; 64 × 16 at 2 m is about 0.42 m.
     assert grid_gap_margin(RangeSensor3DParams(128, 32), 2.0) < grid_gap_margin(params, 2.0)
-    assert grid_gap_margin(params, 2.0) == pytest.approx(0.4212, abs=1e-3)
+    assert grid_gap_margin(params, 2.0) == pytest.approx(0.4176, abs=1e-3)
+
+
+@pytest.mark.parametrize("grid", [(16, 4), (8, 40), (200, 2), (3, 1)])
+def test_covering_angle_holds_on_coarse_and_uneven_grids(grid):
+    # The sphere bulges past the planar triangles: the angle must be the spherical one.
+    params = RangeSensor3DParams(*grid)
+    rng = np.random.default_rng(1)
+    u = rng.normal(size=(100000, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    nearest = np.arccos(np.clip((u @ params.directions.T).max(axis=1), -1, 1))
+    assert nearest.max() <= math.asin(grid_gap_margin(params, 1.0) / 2.0)
 
 
 def test_estimate_is_a_lower_bound_lipschitz_and_below_the_nearest_hit():

@@ -54,6 +54,11 @@ SPEED_FACTORS = (1.0, 0.7, 0.5, 0.35, 0.25, 0.15, 0.08, 0.0)
 #: The governor keeps this fraction below its speed and acceleration limits, so that rounding
 #: never meets them.
 _LIMIT_MARGIN = 1e-9
+#: Wheel checks per control period along a differential drive's committed trajectory: at
+#: 16 (0.6 ms apart at dt = 0.01 s) a wheel acceleration can drift between checks by jerk ×
+#: 0.3 ms, about 0.05 m/s² at the 150 m/s³ a tight turn at speed reaches, inside the 2 % (0.08
+#: m/s²) margin of the check (docs/diffdrive.md).
+_WHEEL_CHECKS_PER_PERIOD = 16
 #: How far [m] (rounding) a braking governor may sit off its committed straight line.
 _ON_LINE = 1e-9
 
@@ -457,7 +462,7 @@ class MovingGovernorRun:
             dd.max_wheel_speed,
             dd.max_wheel_acceleration,
             p.spacing,
-            4,
+            _WHEEL_CHECKS_PER_PERIOD,
             self.bounds.velocity * root_v,
             self.bounds.planar_input * root_v,
         )
@@ -469,6 +474,33 @@ class MovingGovernorRun:
         radii = r + rear * dtheta
         slack = min(chain_slack(dhat[k], lengths[k], radii[k], 0) for k in range(n_rear))
         return slack, (lengths, dhat, times, rear, dtheta)
+
+    def _body_slack_braking(
+        self,
+        observation: Observation,
+        gp: np.ndarray,
+        wp: np.ndarray,
+        a: np.ndarray,
+        Ke: np.ndarray,
+        r: float,
+        root_v: float,
+    ) -> float:
+        """The rear discs' slack while braking along the committed trajectory: the rest of its
+        stored chains while it lasts (their heading bound Δθ holds up to its end); past its end,
+        without a stored certificate, or where the stored one fails, a fresh certificate from the
+        measured heading (−inf when a wheel would leave its limits)."""
+        if self.body_cert is not None:
+            times = self.body_cert[2]
+            if (observation.step - self._committed_step) * self.context.dt <= times[-1]:
+                stored = self._body_slack_committed(observation.step, r)
+                if stored >= 0.0:
+                    return stored
+        body = self._body_certificate(observation, gp, wp, a, Ke + a, r, root_v)
+        if body is None:
+            self.body_cert = None
+            return -math.inf
+        self.body_cert, self._committed_step = body[1], observation.step
+        return body[0]
 
     def _body_slack_committed(self, step: int, r: float) -> float:
         """The rear chains' slack over what is left of the committed trajectory."""
@@ -523,8 +555,10 @@ class MovingGovernorRun:
             piece = _piece_index(points, lengths, p.period_samples, gp, wp)
             if piece >= 0:
                 slack = chain_slack(dhat, lengths, r, piece)
-                if self.diffdrive is not None and self.body_cert is not None:
-                    slack = min(slack, self._body_slack_committed(observation.step, r))
+                if self.diffdrive is not None:
+                    slack = min(
+                        slack, self._body_slack_braking(observation, gp, wp, a, Ke, r, root_v)
+                    )
                 return a, slack, math.nan
         points, lengths = stopping_trajectory(
             gp, wp, a, dt, self.decel, p.period_samples, p.spacing, True

@@ -112,25 +112,21 @@ def _grid(n_az: int, n_el: int) -> tuple[np.ndarray, np.ndarray, float]:
     cover = 0.0
     for t in triangles:
         p = dirs[t]
-        sides = [
+        # The plane through three unit vectors cuts the sphere in their circumcircle, of planar
+        # radius R = sin θ for the angular radius θ of the cap it bounds; every direction in the
+        # triangle is within θ of a vertex (within the circumcentre's θ when it is inside, within
+        # half the longest side otherwise, which is less).
+        a_, b_, c_ = (
             np.linalg.norm(p[1] - p[2]),
             np.linalg.norm(p[0] - p[2]),
             np.linalg.norm(p[0] - p[1]),
-        ]
-        longest = max(sides)
-        # Chord covering radius of the planar triangle: its circumradius when acute, half the
-        # longest side otherwise (every point is then within that of a vertex).
-        a2, b2, c2 = sorted(s * s for s in sides)
-        if c2 < a2 + b2:
-            area = 0.5 * np.linalg.norm(np.cross(p[1] - p[0], p[2] - p[0]))
-            radius = sides[0] * sides[1] * sides[2] / (4.0 * area)
-        else:
-            radius = 0.5 * longest
-        cover = max(cover, 2.0 * math.asin(min(radius / 2.0, 1.0)))
+        )
+        area = 0.5 * np.linalg.norm(np.cross(p[1] - p[0], p[2] - p[0]))
+        radius = a_ * b_ * c_ / (4.0 * area) if area > 0 else 1.0
+        cover = max(cover, math.asin(min(radius, 1.0)))
     dirs.setflags(write=False)
     triangles.setflags(write=False)
-    # 1 % for the sphere bulging past the planar triangles between their vertices.
-    return dirs, triangles, cover * 1.01
+    return dirs, triangles, cover
 
 
 def grid_gap_margin(params: RangeSensor3DParams, trusted_range: float) -> float:
