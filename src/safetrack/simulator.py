@@ -343,6 +343,7 @@ class LoopRun:
         self._last_scan: Any = None
         self._scan_every = int(getattr(self.loop.sensor, "scan_every", 1))
         self.invariant_violations = 0
+        self.wheel_clipping = 0.0
         self._started = time.perf_counter()
         self._wall = 0.0
 
@@ -425,8 +426,10 @@ class LoopRun:
             if body is None:
                 clearance = _clearance(loop, subs)
             else:
-                headings = np.concatenate([[obs.plant_state[4]], outputs[:, -1]])
+                m1 = loop.n_constrained
+                headings = np.concatenate([[obs.plant_state[4]], outputs[:, m1]])
                 clearance = _body_clearance(loop, body, subs, headings)
+                self._check_wheels(float(outputs[:, m1 + 1].max()), t)
         self.recorder.add((t, self.x, y, g, command.g_bar, clearance, int(status)), command.record)
         if last:
             if at_goal:
@@ -455,6 +458,19 @@ class LoopRun:
                 # Counted per sample (as the audit reports them), however many fail there.
                 self.invariant_violations += 1
                 return
+
+    def _check_wheels(self, clipping: float, t: float) -> None:
+        """A layer that certifies a differential drive's body keeps its wheels inside their
+        limits: the motors must never have cut an acceleration over the period (checked at every
+        RK4 evaluation, independently of the layer's own grid check); a sample where they did
+        counts as an invariant violation."""
+        self.wheel_clipping = max(self.wheel_clipping, clipping)
+        if clipping > 1e-9 and getattr(self.loop.safety, "certifies_body", False):
+            if self.invariant_violations == 0:
+                log.warning(
+                    "the motors cut a wheel's acceleration by %.3g m/s² at t = %.3f s", clipping, t
+                )
+            self.invariant_violations += 1
 
     def _with_target(self, obs: Observation, target: np.ndarray) -> Observation:
         target = np.asarray(target, dtype=float).reshape(-1)
@@ -535,6 +551,8 @@ class LoopRun:
             result.extras.update(self.layer.report())
             result.extras.update(invariant_summary(tr, self.loop.safety.invariants))
             result.extras["invariant_violations"] = self.invariant_violations
+            if self._body is not None:
+                result.extras["wheel_clipping_max"] = self.wheel_clipping
         if self.step_times:
             times = np.array(self.step_times) * 1e6
             result.extras["step_time_median_us"] = float(np.median(times))

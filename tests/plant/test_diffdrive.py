@@ -144,6 +144,8 @@ def test_diffdrive_reaches_the_goal_with_every_invariant():
     result = simulate(loop, x0)
     assert result.reached_goal
     _every_invariant_holds(result)
+    # The motors never cut a wheel's acceleration (checked at every RK4 evaluation).
+    assert result.summary()["wheel_clipping_max"] == 0.0
 
 
 def test_rear_disc_certificate_keeps_the_swinging_tail_clear(monkeypatch):
@@ -162,6 +164,8 @@ def test_rear_disc_certificate_keeps_the_swinging_tail_clear(monkeypatch):
     result = simulate(blind, x0)
     assert result.outcome == "collision"
     assert result.summary()["min_true_clearance"] < 0
+    # Blind to the wheels too, it asks them for more than they give.
+    assert result.summary()["wheel_clipping_max"] > 0
 
 
 def test_diffdrive_scenario_errors_name_the_field():

@@ -177,6 +177,24 @@ def diffdrive_dynamics(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.n
 
 
 @numba.njit(cache=True)
+def wheel_clipping(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> float:
+    """How much the motors cut the wheel accelerations the feedback law asks for at z [m/s²]
+    (0 when p̈ = u holds): the simulator's independent check of the wheel limits."""
+    lookahead, wheel_base, v_max, a_max = params[0], params[1], params[2], params[3]
+    theta = z[4]
+    v, omega = unicycle_rates(theta, z[1], z[3], lookahead)
+    want_r, want_l = wheel_accelerations(theta, z[1], z[3], u[0], u[1], lookahead, wheel_base)
+    a_r = min(max(want_r, -a_max), a_max)
+    a_l = min(max(want_l, -a_max), a_max)
+    v_r, v_l = v + 0.5 * wheel_base * omega, v - 0.5 * wheel_base * omega
+    if (v_r >= v_max and a_r > 0.0) or (v_r <= -v_max and a_r < 0.0):
+        a_r = 0.0
+    if (v_l >= v_max and a_l > 0.0) or (v_l <= -v_max and a_l < 0.0):
+        a_l = 0.0
+    return max(abs(want_r - a_r), abs(want_l - a_l))
+
+
+@numba.njit(cache=True)
 def _regulated(
     params: np.ndarray,
     z: np.ndarray,
@@ -185,9 +203,9 @@ def _regulated(
     F: np.ndarray,
     held: bool,
     u_held: np.ndarray,
-) -> np.ndarray:
+) -> tuple[np.ndarray, float]:
     u = u_held.copy() if held else regulator_law_jit(K, F, z[:4].copy(), g)
-    return diffdrive_dynamics(z, u, params)
+    return diffdrive_dynamics(z, u, params), wheel_clipping(z, u, params)
 
 
 @numba.njit(cache=True)
@@ -208,20 +226,23 @@ def diffdrive_period(
     """One compiled RK4 control period (the contract of
     :func:`safetrack.integrators.compiled_rk4_period_integrator`, as
     :func:`safetrack.plant.omni.omni_period`); the outputs at the sub-step ends are
-    [p, θ] (the heading too: the simulator checks the whole body)."""
+    [p, θ, c]: the heading too (the simulator checks the whole body) and c, the most the motors
+    cut a wheel's acceleration at the sub-step's four RK4 evaluations."""
     offset = g - g_bar
-    outputs = np.empty((substeps, C.shape[0] + 1))
+    m = C.shape[0]
+    outputs = np.empty((substeps, m + 2))
     for i in range(substeps):
         g0 = g_bar + offset * decay[2 * i]
         gm = g_bar + offset * decay[2 * i + 1]
         g1 = g_bar + offset * decay[2 * i + 2]
-        k1 = _regulated(params, x, g0, K, F, held, u_held)
-        k2 = _regulated(params, x + 0.5 * h * k1, gm, K, F, held, u_held)
-        k3 = _regulated(params, x + 0.5 * h * k2, gm, K, F, held, u_held)
-        k4 = _regulated(params, x + h * k3, g1, K, F, held, u_held)
+        k1, c1 = _regulated(params, x, g0, K, F, held, u_held)
+        k2, c2 = _regulated(params, x + 0.5 * h * k1, gm, K, F, held, u_held)
+        k3, c3 = _regulated(params, x + 0.5 * h * k2, gm, K, F, held, u_held)
+        k4, c4 = _regulated(params, x + h * k3, g1, K, F, held, u_held)
         x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        outputs[i, : C.shape[0]] = C @ x[:4]
-        outputs[i, C.shape[0]] = x[4]
+        outputs[i, :m] = C @ x[:4]
+        outputs[i, m] = x[4]
+        outputs[i, m + 1] = max(max(c1, c2), max(c3, c4))
     return x, g_bar + offset * decay[2 * substeps], outputs
 
 
