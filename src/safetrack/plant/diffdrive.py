@@ -147,22 +147,33 @@ def wheel_accelerations(
 
 
 @numba.njit(cache=True)
-def diffdrive_dynamics(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.ndarray:
-    """ż of the robot when the regulator asks for p̈ = u: the feedback law, each wheel's
-    acceleration saturated at its limit and cut when it would push the wheel past its top
-    speed, then the unicycle. params = [ℓ, b, wheel speed limit, wheel acceleration limit]."""
+def _motors(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> tuple[float, float, float, float]:
+    """The wheel accelerations the feedback law asks for and what the motors give: each
+    saturated at its limit and cut when it would push the wheel past its top speed."""
     lookahead, wheel_base, v_max, a_max = params[0], params[1], params[2], params[3]
     theta = z[4]
-    c, s = math.cos(theta), math.sin(theta)
     v, omega = unicycle_rates(theta, z[1], z[3], lookahead)
-    a_r, a_l = wheel_accelerations(theta, z[1], z[3], u[0], u[1], lookahead, wheel_base)
-    a_r = min(max(a_r, -a_max), a_max)
-    a_l = min(max(a_l, -a_max), a_max)
+    want_r, want_l = wheel_accelerations(theta, z[1], z[3], u[0], u[1], lookahead, wheel_base)
+    a_r = min(max(want_r, -a_max), a_max)
+    a_l = min(max(want_l, -a_max), a_max)
     v_r, v_l = v + 0.5 * wheel_base * omega, v - 0.5 * wheel_base * omega
     if (v_r >= v_max and a_r > 0.0) or (v_r <= -v_max and a_r < 0.0):
         a_r = 0.0
     if (v_l >= v_max and a_l > 0.0) or (v_l <= -v_max and a_l < 0.0):
         a_l = 0.0
+    return want_r, want_l, a_r, a_l
+
+
+@numba.njit(cache=True)
+def diffdrive_dynamics(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """ż of the robot when the regulator asks for p̈ = u: the feedback law, the motors
+    (:func:`_motors`), then the unicycle. params = [ℓ, b, wheel speed limit, wheel
+    acceleration limit]."""
+    lookahead, wheel_base = params[0], params[1]
+    theta = z[4]
+    c, s = math.cos(theta), math.sin(theta)
+    v, omega = unicycle_rates(theta, z[1], z[3], lookahead)
+    _, _, a_r, a_l = _motors(z, u, params)
     a = 0.5 * (a_r + a_l)
     alpha = (a_r - a_l) / wheel_base
     along = a - lookahead * omega * omega
@@ -180,17 +191,7 @@ def diffdrive_dynamics(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.n
 def wheel_clipping(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> float:
     """How much the motors cut the wheel accelerations the feedback law asks for at z [m/s²]
     (0 when p̈ = u holds): the simulator's independent check of the wheel limits."""
-    lookahead, wheel_base, v_max, a_max = params[0], params[1], params[2], params[3]
-    theta = z[4]
-    v, omega = unicycle_rates(theta, z[1], z[3], lookahead)
-    want_r, want_l = wheel_accelerations(theta, z[1], z[3], u[0], u[1], lookahead, wheel_base)
-    a_r = min(max(want_r, -a_max), a_max)
-    a_l = min(max(want_l, -a_max), a_max)
-    v_r, v_l = v + 0.5 * wheel_base * omega, v - 0.5 * wheel_base * omega
-    if (v_r >= v_max and a_r > 0.0) or (v_r <= -v_max and a_r < 0.0):
-        a_r = 0.0
-    if (v_l >= v_max and a_l > 0.0) or (v_l <= -v_max and a_l < 0.0):
-        a_l = 0.0
+    want_r, want_l, a_r, a_l = _motors(z, u, params)
     return max(abs(want_r - a_r), abs(want_l - a_l))
 
 
