@@ -173,7 +173,7 @@ def body_chains(
     dt: float,
     deceleration: float,
     lookahead: float,
-    offsets: np.ndarray,
+    rear: np.ndarray,
     wheel_base: float,
     wheel_speed: float,
     wheel_acceleration: float,
@@ -188,13 +188,12 @@ def body_chains(
     :func:`braking_acceleration` period after period until rest. The heading follows
     θ̇ = n(θ)·ġ/ℓ from θ₀ (RK4, ``substeps`` per period); rear disc k is at g − oₖ·h(θ).
 
-    Returns the rear chains' points (R, N, 2) and piece bounds (R, N−1) for the offsets
-    oₖ > 0 (a node is emitted whenever a piece bound reaches ``spacing``), the node times (N,),
-    the least wheel speed margin and wheel acceleration margin over the quarter-period nodes
+    Returns the rear chains' points (R, N, 2) and piece bounds (R, N−1) for the ``rear``
+    offsets oₖ > 0 (a node is emitted whenever a piece bound reaches ``spacing``), the node
+    times (N,), the least wheel speed margin and wheel acceleration margin over the nodes
     (against 98 % of the limits, error terms included), and Δθ, the bound on the heading's
     deviation caused by a tracking error ``error_velocity`` (Grönwall)."""
     m1 = g.shape[0]
-    rear = offsets[offsets > 0.0]
     n_rear = rear.shape[0]
     o_max = rear.max() if n_rear > 0 else 0.0
     # Horizon and distance, for the Grönwall bound on the heading error.
@@ -219,7 +218,6 @@ def body_chains(
     wp = w.copy()
     acc = a.copy()
     t = 0.0
-    n_nodes = 0
     accumulated = 0.0
     speed_margin = math.inf
     accel_margin = math.inf

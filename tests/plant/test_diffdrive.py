@@ -77,7 +77,7 @@ def test_body_discs_cover_the_rectangle():
 
 
 def test_rear_chains_bound_the_motion_between_their_nodes():
-    offsets = np.asarray(PLANT.body.offsets)
+    rear = PLANT.body.rear_offsets
     points, lengths, times, speed_margin, accel_margin, dtheta = body_chains(
         0.4,
         np.zeros(2),
@@ -87,7 +87,7 @@ def test_rear_chains_bound_the_motion_between_their_nodes():
         0.01,
         1.9,
         ELL,
-        offsets,
+        rear,
         B,
         2.0,
         4.0,

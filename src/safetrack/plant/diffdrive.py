@@ -94,6 +94,12 @@ class DiffDriveBody:
     radius: float
 
     @property
+    def rear_offsets(self) -> np.ndarray:
+        """The offsets of the discs behind the output point (> 0), whose centres the moving
+        governor certifies by their own chains."""
+        return np.asarray([o for o in self.offsets if o > 0.0])
+
+    @property
     def covering_radius(self) -> float:
         """The radius of one disc around p that covers every body disc (for layers that
         certify only the output point)."""

@@ -238,7 +238,8 @@ class MovingGovernorRun:
         # committed trajectory, and the sample at which it was committed.
         self.diffdrive = context.diffdrive
         self.body = None if self.diffdrive is None else self.diffdrive.body
-        self.body_cert: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float] | None = None
+        self._rear = np.zeros(0) if self.body is None else self.body.rear_offsets
+        self.body_cert: tuple[np.ndarray, np.ndarray, np.ndarray, float] | None = None
         self._committed_step = 0
         self.steps = 0
         self._previous_v = math.nan
@@ -457,7 +458,7 @@ class MovingGovernorRun:
             self.context.dt,
             self.decel,
             body.lookahead,
-            np.asarray(body.offsets),
+            self._rear,
             dd.wheel_base,
             dd.max_wheel_speed,
             dd.max_wheel_acceleration,
@@ -470,10 +471,9 @@ class MovingGovernorRun:
             return None
         n_rear, n_nodes = points.shape[0], points.shape[1]
         dhat = self._distances(observation, points.reshape(-1, self.m1)).reshape(n_rear, n_nodes)
-        rear = np.asarray([o for o in body.offsets if o > 0.0])
-        radii = r + rear * dtheta
+        radii = r + self._rear * dtheta
         slack = min(chain_slack(dhat[k], lengths[k], radii[k], 0) for k in range(n_rear))
-        return slack, (lengths, dhat, times, rear, dtheta)
+        return slack, (lengths, dhat, times, dtheta)
 
     def _body_slack_braking(
         self,
@@ -504,11 +504,11 @@ class MovingGovernorRun:
 
     def _body_slack_committed(self, step: int, r: float) -> float:
         """The rear chains' slack over what is left of the committed trajectory."""
-        lengths, dhat, times, rear, dtheta = self.body_cert
+        lengths, dhat, times, dtheta = self.body_cert
         elapsed = (step - self._committed_step) * self.context.dt
         start = int(np.searchsorted(times[1:], elapsed + 1e-12, side="right"))
         return min(
-            chain_slack(dhat[k], lengths[k], r + rear[k] * dtheta, start)
+            chain_slack(dhat[k], lengths[k], r + self._rear[k] * dtheta, start)
             for k in range(dhat.shape[0])
         )
 
