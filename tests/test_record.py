@@ -118,6 +118,5 @@ def test_record_of_a_3d_run_and_of_the_diffdrive(tmp_path):
     messages = _read(tmp_path / "f.mcap")
     assert counts["/robot/pose"] == result.steps and "/scan" not in counts
     assert messages["/map"][0][0].name == "foxglove.PointCloud"
-    # Poses carry the height: z of the last pose is the output's.
     assert messages["/world"][0][0].name == "foxglove.SceneUpdate"
     assert counts["/world"] == 1 and counts["/plan"] >= 2

@@ -327,12 +327,12 @@ def figure_for_result(
     """The run figure: Fig. 3 style for a fixed path, Fig. 4 style (hits, grid) with a planner,
     and a 3-D figure for a 3-D world."""
     tr = result.trajectory
+    if isinstance(loop.reference, FixedReference):
+        path = loop.reference.path
+    else:
+        final = plan_at(result.arrays, float(tr["t"][-1]))
+        path = final if final is not None else tr["g"]
     if isinstance(loop.world, World3D):
-        if isinstance(loop.reference, FixedReference):
-            path = loop.reference.path
-        else:
-            final = plan_at(result.arrays, float(tr["t"][-1]))
-            path = final if final is not None else tr["g"]
         figure_run_3d(out, tr, loop.world, path, loop.design.lipschitz, snapshot_time, title)
         return
     k = snapshot_index(tr["t"], snapshot_time)
@@ -353,11 +353,6 @@ def figure_for_result(
     scan = recorded_scan(arrays, k)
     if scan is not None:
         hits = scan.hits
-    if isinstance(loop.reference, FixedReference):
-        path = loop.reference.path
-    else:
-        final = plan_at(arrays, float(tr["t"][-1]))
-        path = final if final is not None else tr["g"]
     figure_run(
         out,
         tr,

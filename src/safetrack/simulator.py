@@ -356,6 +356,7 @@ class LoopRun:
         self._sub_positions = np.empty((loop.config.substeps + 1, loop.n_constrained))
         # A plant with a body (the differential drive) is checked over its covering discs.
         self._body = getattr(loop.plant, "body", None)
+        self._certifies_body = bool(getattr(loop.safety, "certifies_body", False))
         self.done = False
         self.observation = self._observe()
         return self.observation
@@ -465,7 +466,7 @@ class LoopRun:
         RK4 evaluation, independently of the layer's own grid check); a sample where they did
         counts as an invariant violation."""
         self.wheel_clipping = max(self.wheel_clipping, clipping)
-        if clipping > 1e-9 and getattr(self.loop.safety, "certifies_body", False):
+        if clipping > 1e-9 and self._certifies_body:
             if self.invariant_violations == 0:
                 log.warning(
                     "the motors cut a wheel's acceleration by %.3g m/s² at t = %.3f s", clipping, t
