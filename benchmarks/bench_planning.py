@@ -40,6 +40,15 @@ def main() -> None:
             f"{t_lib * 1e3:8.2f} ms (ratio {t_lib / t_ours:.2f}); Euclidean path length "
             f"{path_length(ours):.1f} vs {path_length(lib):.1f} cells"
         )
+    # An open grid: every path in the parallelogram of optimal moves ties; the weighted
+    # heuristic crosses it expanding a line of cells.
+    open_grid = np.ones((1000, 1000))
+    t_ours = median_seconds(lambda: astar_grid(open_grid, (0, 0), (999, 333)), repeats=5)
+    t_lib = median_seconds(lambda: astar_pyastar2d(open_grid, (0, 0), (999, 333)), repeats=5)
+    print(
+        f"  open 1000 x 1000, (0, 0) -> (999, 333): safetrack {t_ours * 1e3:.2f} ms, "
+        f"pyastar2d {t_lib * 1e3:.2f} ms"
+    )
     for method in ("moving-governor", "pbf"):
         loop, x0 = build(load_builtin("fig4"), method=method)
         simulate(loop, x0)
