@@ -447,7 +447,7 @@ def build_loop(
     system = plant.model
     design = build_design(system, scenario.controller, scenario.robot.model, plant)
     m, m1 = system.n_outputs, plant.maps.n_constrained
-    dims = 3 if _is_3d(scenario.world) or isinstance(world, World3D) else 2
+    dims = world.dimension if world is not None else (3 if _is_3d(scenario.world) else 2)
     if m1 != dims:
         raise ScenarioError(
             "robot.n_constrained",
@@ -464,7 +464,7 @@ def build_loop(
                 "start", "must be the robot's pose [x, y, θ] (3 finite numbers)", scenario.start, ""
             )
         pose = plant.state_from_pose(*start)
-        start = plant.model_state(pose)[[0, 2]]
+        start = system.C @ plant.model_state(pose)
     if start.shape != (m,) or not np.all(np.isfinite(start)):
         raise ScenarioError("start", f"must have {m} finite coordinates", scenario.start, "")
     if world is None:
@@ -475,7 +475,8 @@ def build_loop(
     else:
         safety = make_layer(method, {}, field="--method")
     footprint = scenario.robot.footprint_radius
-    if isinstance(plant, DiffDrivePlant) and not getattr(safety, "certifies_body", False):
+    certifies_body = bool(getattr(safety, "certifies_body", False))
+    if isinstance(plant, DiffDrivePlant) and not certifies_body:
         # A layer that certifies only the output point needs one disc that covers the body.
         footprint = plant.body.covering_radius
     sensor = build_sensor(scenario, world, footprint)
@@ -483,9 +484,9 @@ def build_loop(
     if pose is None:
         check_free(world, start, footprint, m1, "start")
     else:
-        body = plant.body
-        for centre in body.centres(start[None, :], np.array([pose[4]])):
-            check_free(world, centre, body.radius, m1, "start")
+        centres = plant.body.centres(start[None, :], np.array([pose[4]]))
+        for centre in centres:
+            check_free(world, centre, plant.body.radius, m1, "start")
     check_free(world, reference.goal, footprint, m1, "goal")
     config = build_simulation_config(scenario, footprint)
     x0 = design.X @ start if pose is None else pose
@@ -500,8 +501,8 @@ def build_loop(
         x0 = np.array(scenario.initial_state, dtype=float)
         check_initial_state(x0, start, design)
     check_initial_margin(sensor, design, plant.model_state(x0), start, m1)
-    if pose is not None and getattr(safety, "certifies_body", False):
-        check_body_margin(sensor, plant.body.centres(start[None, :], np.array([pose[4]])), start)
+    if pose is not None and certifies_body:
+        check_body_margin(sensor, centres, start)
     loop = ClosedLoop(plant, design, safety, sensor, reference, config, world)
     with fields_of("safety"):
         safety.validate(loop.layer_context())
