@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from safetrack.errors import SafetrackError
+from safetrack.plant.diffdrive import HEADING
 from safetrack.simulator import SimulationResult
 from safetrack.world import Obstacles, World
 from safetrack.world3d import World3D
@@ -68,7 +69,7 @@ def write_mcap(
 ) -> dict[str, int]:
     """Write ``result`` as MCAP at ``path`` (replaced atomically); returns the message count of
     each topic. ``heading`` says where the robot's yaw is: "output" (the omni robot's third
-    output θ), "state" (the differential drive's heading, the recorded state's last entry),
+    output θ), "state" (the differential drive's heading, its place HEADING in the recorded state),
     "none" (a point in 3-D), or "auto" (from the world and the outputs)."""
     from safetrack.output import _atomic_write
 
@@ -136,7 +137,7 @@ def _write(
             context=context,
         )
         if heading == "state":
-            yaws = tr["x"][:, -1]
+            yaws = tr["x"][:, HEADING]
         elif heading == "output":
             yaws = y_all[:, 2]
         else:

@@ -412,7 +412,9 @@ class LoopRun:
             clearance = (
                 _clearance(loop, position[None, :])
                 if body is None
-                else _body_clearance(loop, body, position[None, :], [obs.plant_state[4]])
+                else _body_clearance(
+                    loop, body, position[None, :], [loop.plant.heading(obs.plant_state)]
+                )
             )
         else:
             u = command.u_held
@@ -428,7 +430,7 @@ class LoopRun:
                 clearance = _clearance(loop, subs)
             else:
                 m1 = loop.n_constrained
-                headings = np.concatenate([[obs.plant_state[4]], outputs[:, m1]])
+                headings = np.concatenate([[loop.plant.heading(obs.plant_state)], outputs[:, m1]])
                 clearance = _body_clearance(loop, body, subs, headings)
                 self._check_wheels(float(outputs[:, m1 + 1].max()), t)
         self.recorder.add((t, self.x, y, g, command.g_bar, clearance, int(status)), command.record)

@@ -484,7 +484,7 @@ def build_loop(
     if pose is None:
         check_free(world, start, footprint, m1, "start")
     else:
-        centres = plant.body.centres(start[None, :], np.array([pose[4]]))
+        centres = plant.body.centres(start[None, :], np.array([plant.heading(pose)]))
         for centre in centres:
             check_free(world, centre, plant.body.radius, m1, "start")
     check_free(world, reference.goal, footprint, m1, "goal")

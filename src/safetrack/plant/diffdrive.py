@@ -37,6 +37,9 @@ from safetrack.plant.base import CompiledPeriod, OutputMaps, output_maps
 from safetrack.regulator import regulator_law_jit
 from safetrack.system import LTISystem
 
+#: The heading θ's place in the simulated state z = [pₓ, ṗₓ, p_y, ṗ_y, θ].
+HEADING = 4
+
 
 @dataclass(frozen=True)
 class DiffDriveParams:
@@ -309,7 +312,8 @@ class DiffDrivePlant:
         return z[:4]
 
     def heading(self, z: np.ndarray) -> float:
-        return float(z[4])
+        """θ of the simulated state z."""
+        return float(z[HEADING])
 
     def _params(self) -> np.ndarray:
         p = self.params

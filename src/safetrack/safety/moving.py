@@ -39,7 +39,7 @@ from safetrack.moving_governor import (
     tracking_acceleration,
 )
 from safetrack.plant.base import OutputMaps
-from safetrack.plant.diffdrive import wheel_accelerations, wheel_speeds
+from safetrack.plant.diffdrive import HEADING, wheel_accelerations, wheel_speeds
 from safetrack.safety.base import (
     LayerContext,
     Observation,
@@ -450,7 +450,7 @@ class MovingGovernorRun:
                 "pass the plant state in the observation",
             )
         points, lengths, times, speed_margin, accel_margin, dtheta = body_chains(
-            float(state[4]),
+            float(state[HEADING]),
             gp,
             wp,
             a,
@@ -517,7 +517,7 @@ class MovingGovernorRun:
     ) -> tuple[float, float]:
         """The wheels' speed and acceleration margins at this sample under the held input."""
         dd = self.diffdrive
-        theta = float(observation.plant_state[4])
+        theta = float(observation.plant_state[HEADING])
         ell = self.body.lookahead
         v_r, v_l = wheel_speeds(theta, float(v_robot[0]), float(v_robot[1]), ell, dd.wheel_base)
         a_r, a_l = wheel_accelerations(
