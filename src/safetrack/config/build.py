@@ -46,7 +46,7 @@ from safetrack.plant import (
     OmniRobotPlant,
 )
 from safetrack.plant.base import Plant
-from safetrack.plant.diffdrive import DiffDriveParams, DiffDrivePlant
+from safetrack.plant.diffdrive import DiffDrivePlant
 from safetrack.safety.registry import make_layer
 from safetrack.sensor.distance import DistanceSensor, ExactDistanceSensor
 from safetrack.sensor.lidar import LidarDistanceSensor, LidarParams
@@ -85,16 +85,7 @@ def build_plant(robot: OmniRobotConfig | LtiRobotConfig | DiffDriveRobotConfig) 
     point, or the LTI system (1)."""
     if isinstance(robot, DiffDriveRobotConfig):
         with fields_of("robot"):
-            return DiffDrivePlant(
-                DiffDriveParams(
-                    robot.wheel_base,
-                    robot.body_length,
-                    robot.body_width,
-                    robot.body_discs,
-                    robot.max_wheel_speed,
-                    robot.max_wheel_acceleration,
-                )
-            )
+            return DiffDrivePlant(robot.params())
     if isinstance(robot, OmniRobotConfig):
         with fields_of("robot"):
             nominal = OmniRobotParams(

@@ -10,7 +10,6 @@ here with no change to this file.
 
 from __future__ import annotations
 
-import math
 import typing
 from typing import Annotated, Any, Literal
 
@@ -114,10 +113,23 @@ class DiffDriveRobotConfig(_Strict):
     max_wheel_speed: float = 2.0
     max_wheel_acceleration: float = 4.0
 
+    def params(self) -> Any:
+        """The robot's :class:`~safetrack.plant.diffdrive.DiffDriveParams` (checked there)."""
+        from safetrack.plant.diffdrive import DiffDriveParams
+
+        return DiffDriveParams(
+            self.wheel_base,
+            self.body_length,
+            self.body_width,
+            self.body_discs,
+            self.max_wheel_speed,
+            self.max_wheel_acceleration,
+        )
+
     @property
     def footprint_radius(self) -> float:
         """The radius of each disc covering the body."""
-        return math.hypot(0.5 * self.body_length / self.body_discs, 0.5 * self.body_width)
+        return self.params().body.radius
 
 
 RobotConfig = Annotated[
