@@ -44,6 +44,11 @@ def _merge(base, patch):
     return out
 
 
+#: OMNI planning its own path on the occupancy grid (the mapping section is used).
+ASTAR = _merge(OMNI, {"planner": {"type": "astar"}, "path": None, "goal": [6.0, 0.0, 0.0]})
+BOUNDS_FIX = "[xmin, ymin, xmax, ymax] with xmin < xmax and ymin < ymax"
+
+
 def _lti_matrix(name, value):
     return {"robot": {name: value}}
 
@@ -294,6 +299,43 @@ CASES = [
         ScenarioError,
         "simulation.dt: control period must be > 0",
     ),
+    (
+        "resolution-0",
+        ASTAR,
+        {"mapping": {"resolution": 0}},
+        ScenarioError,
+        "mapping.resolution: must be a finite number > 0 (got 0.0); give the cell size in "
+        "metres, e.g. 0.5",
+    ),
+    (
+        "inflation-negative",
+        ASTAR,
+        {"mapping": {"inflation": -0.1}},
+        ScenarioError,
+        "mapping.inflation: must be a finite number >= 0 (got -0.1); give the radius in metres, "
+        "e.g. 0.5 (0 for none)",
+    ),
+    (
+        "mapping-bounds-inverted",
+        ASTAR,
+        {"mapping": {"bounds": [10.0, -5.0, 0.0, 5.0]}},
+        ScenarioError,
+        f"mapping.bounds: xmax must be > xmin (got [10.0, -5.0, 0.0, 5.0]); {BOUNDS_FIX}",
+    ),
+    (
+        "mapping-bounds-zero-size",
+        ASTAR,
+        {"mapping": {"bounds": [-1.0, 2.0, 8.0, 2.0]}},
+        ScenarioError,
+        f"mapping.bounds: ymax must be > ymin (got [-1.0, 2.0, 8.0, 2.0]); {BOUNDS_FIX}",
+    ),
+    (
+        "world-bounds-inverted",
+        OMNI,
+        {"world": {"bounds": [-1.0, 5.0, 8.0, -5.0]}},
+        ScenarioError,
+        f"world.bounds: ymax must be > ymin (got [-1.0, 5.0, 8.0, -5.0]); {BOUNDS_FIX}",
+    ),
 ]
 
 
@@ -395,8 +437,21 @@ def test_unknown_method_is_refused_before_anything_runs(tmp_path, capsys):
         ({"mapping": {"resolution": 1e-4}}, "mapping.resolution: mapping would need 2.3 TB"),
         ({"goal": [1e6, 0.0, 0.0]}, "mapping.resolution: mapping would need"),
         ({"mapping": {"inflation": 1e4}}, "mapping.inflation: an inflation disc of"),
+        ({"mapping": {"resolution": 1e-320}}, "mapping.resolution: mapping would need"),
+        ({"mapping": {"resolution": 1e-160}}, "mapping.resolution: mapping would need"),
+        ({"mapping": {"inflation": 1e200}}, "mapping.inflation: an inflation disc of"),
     ],
-    ids=["beams", "substeps", "dt", "resolution", "far-goal", "inflation"],
+    ids=[
+        "beams",
+        "substeps",
+        "dt",
+        "resolution",
+        "far-goal",
+        "inflation",
+        "subnormal-resolution",
+        "tiny-resolution",
+        "huge-inflation",
+    ],
 )
 def test_sizes_that_cannot_fit_are_refused_from_an_estimate(patch, message):
     """Refused before anything is allocated, with the estimate and the limit."""
@@ -413,3 +468,86 @@ def test_sizes_that_cannot_fit_are_refused_from_an_estimate(patch, message):
         build(parse_scenario(data, "s.yaml"))
     assert message in str(info.value)
     assert "limit" in str(info.value)
+
+
+BOUNDS_FIX_3D = "[xmin, ymin, zmin, xmax, ymax, zmax] with xmin < xmax, ymin < ymax and zmin < zmax"
+
+
+@pytest.mark.parametrize(
+    ("patch", "message"),
+    [
+        (
+            {"mapping": {"bounds": [-2.0, -5.0, 5.0, 22.0, 5.0, 0.0]}},
+            "mapping.bounds: zmax must be > zmin (got [-2.0, -5.0, 5.0, 22.0, 5.0, 0.0])",
+        ),
+        (
+            {"world": {"bounds": [22.0, -5.0, 0.0, -2.0, 5.0, 5.0]}},
+            "world.bounds: xmax must be > xmin (got [22.0, -5.0, 0.0, -2.0, 5.0, 5.0])",
+        ),
+    ],
+    ids=["mapping", "world"],
+)
+def test_empty_3d_bounds_are_refused_at_build_time(patch, message):
+    from safetrack.config import load_builtin
+
+    data = load_builtin("forest3d").model_dump(
+        mode="json", exclude={"base_dir", "source"}, exclude_none=True
+    )
+    with pytest.raises(ScenarioError) as info:
+        build(parse_scenario(_merge(data, patch), "s.yaml"))
+    assert type(info.value) is ScenarioError
+    assert str(info.value) == f"s.yaml: {message}; {BOUNDS_FIX_3D}"
+
+
+@pytest.mark.parametrize(
+    ("command", "setting", "message"),
+    [
+        ("audit", "mapping.resolution=1e-9", "--set: mapping.resolution: mapping would need"),
+        ("audit", "mapping.resolution=0", "--set: mapping.resolution: must be a finite number > 0"),
+        ("audit", "mapping.bounds=[30, 0, 0, 16]", "--set: mapping.bounds: xmax must be > xmin"),
+        ("audit", "sensing.n_beams=0", "--set: sensing.n_beams: must be a whole number >= 1"),
+        ("bench", "mapping.resolution=1e-9", "--set: mapping.resolution: mapping would need"),
+    ],
+    ids=["audit-resolution", "audit-zero-resolution", "audit-bounds", "audit-beams", "bench"],
+)
+def test_campaign_refuses_a_bad_setting_before_any_run(tmp_path, capsys, command, setting, message):
+    """A --set that makes the scenario invalid on every world is bad input: exit 2 and one
+    line naming the key, not a campaign of "invalid start" rows."""
+    out = tmp_path / "out"
+    argv = [command, "--runs", "2", "--jobs", "1", "--set", setting, "--out", str(out)]
+    if command == "bench":
+        argv += ["--methods", "pbf,cbf-qp"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    assert err.startswith(f"safetrack: error: {message}")
+    assert "Traceback" not in err
+    assert not out.exists()  # nothing ran
+
+
+def test_barn_refuses_a_bad_setting_before_any_run(tmp_path, capsys):
+    (tmp_path / "world_0.world").write_text(
+        "<sdf><model name='unit_cylinder_0'><pose>0 8 0 0 0 0</pose></model></sdf>"
+    )
+    out = tmp_path / "out"
+    argv = ["barn", str(tmp_path), "--jobs", "1", "--set", "mapping.inflation=-1", "--out"]
+    assert main([*argv, str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    assert err.startswith(
+        "safetrack: error: --set: mapping.inflation: must be a finite number >= 0"
+    )
+    assert not out.exists()
+
+
+def test_campaign_still_counts_a_world_that_fails(tmp_path):
+    """Only what fails on every world is refused up front: a world that cannot be built is
+    still one "invalid start" row of the campaign."""
+    from safetrack.audit import AuditSettings, run_audit
+
+    broken = tmp_path / "world_9.world"
+    broken.write_text("<sdf><model name='unit_cylinder_0'><pose>1 2")
+    settings = AuditSettings(runs=1, kinds=("barn",), barn_worlds=(str(broken),))
+    rows, table = run_audit(settings, tmp_path / "out", jobs=1)
+    assert table["invalid_start"] == 1
+    assert "corrupt SDF/XML" in rows[0]["error"]

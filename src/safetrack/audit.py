@@ -187,60 +187,104 @@ def audit_scenario(settings: AuditSettings) -> Any:
     return parse_scenario(apply_overrides(template, settings.scenario_overrides), "--set")
 
 
+def _kind_scenario(
+    kind: str, slot: int, settings: AuditSettings, row: dict[str, Any] | None = None
+) -> Any:
+    """The scenario of run ``slot`` of ``kind``, --set applied; a file world's name goes into
+    ``row`` first (so that a row names it when its scenario fails)."""
+    from safetrack.barn import barn_scenario
+    from safetrack.config import parse_scenario
+
+    row = {} if row is None else row
+    if kind == "barn":
+        world_file = settings.barn_worlds[slot % len(settings.barn_worlds)]
+        row["world"] = Path(world_file).name
+        template = barn_scenario(world_file, settings.barn_footprint, settings.robot).model_dump(
+            exclude={"base_dir"}
+        )
+        return parse_scenario(apply_overrides(template, settings.scenario_overrides), "--set")
+    if kind == "scen":
+        pairs = _scen_pairs(settings.scen_file or "", settings.scen_resolution)
+        map_file, start, goal = pairs[slot % len(pairs)]
+        row["world"] = f"{map_file.name} {start} -> {goal}"
+        template = copy.deepcopy(settings.template)
+        template["world"] = {"file": str(map_file), "resolution": settings.scen_resolution}
+        template["start"] = [start[0], start[1], 0.0]
+        template["goal"] = [goal[0], goal[1], 0.0]
+        template.get("mapping", {}).pop("bounds", None)
+        template = robot_variant(template, settings.robot)
+        return parse_scenario(apply_overrides(template, settings.scenario_overrides), "--set")
+    if kind in KINDS_3D:
+        from safetrack.config import load_builtin
+
+        template = load_builtin("forest3d").model_dump(
+            mode="json", exclude={"base_dir", "source"}, exclude_none=True
+        )
+        # 3-D runs fly forest3d's robot with its own layer (pbf) unless --method chose one
+        # (the moving governor needs the robot limits a plain LTI model does not have).
+        overrides = settings.overrides
+        if settings.method != DEFAULT_LAYER:
+            overrides = (("safety.method", settings.method), *overrides)
+        return parse_scenario(apply_overrides(template, overrides), "--set")
+    return audit_scenario(settings)
+
+
+def _empty_world(scenario: Any, dims: int) -> Any:
+    """A world without obstacles just around the scenario's start and goal: the most lenient
+    one, so that what fails on it fails on every world."""
+    from safetrack.world import World
+    from safetrack.world3d import World3D
+
+    points = [p[:dims] for p in (scenario.start, scenario.goal) if p and len(p) >= dims]
+    bounds = None
+    if points:
+        bounds = (*np.min(points, axis=0).tolist(), *np.max(points, axis=0).tolist())
+    return World3D(bounds=bounds) if dims == 3 else World(bounds=bounds)
+
+
+def check_settings(settings: AuditSettings) -> None:
+    """Raise :class:`SafetrackError` when the settings are bad whatever the world: an unknown
+    layer, bad --set overrides, or a scenario (per kind that runs) that does not build on an
+    empty world (a size over budget, a value out of range). Failures that depend on the world
+    (a blocked start, a map that does not load) stay rows of the campaign."""
+    from safetrack.config import build
+
+    layer_class(settings.method, "--method")
+    scenario = audit_scenario(settings)
+    make_layer(scenario.safety.method, scenario.safety.params)
+    checked: set[str] = set()
+    for kind in settings.kinds[: settings.runs]:
+        group = kind if kind in ("barn", "scen", *KINDS_3D) else "2d"
+        if group in checked:
+            continue
+        checked.add(group)
+        slot = 0
+        if kind == "scen":
+            # The pair with the smallest start-goal box (the smallest map estimate).
+            pairs = _scen_pairs(settings.scen_file or "", settings.scen_resolution)
+            slot = int(np.argmin([np.prod(np.abs(np.subtract(s, g)) + 1) for _, s, g in pairs]))
+        scenario = _kind_scenario(kind, slot, settings)
+        build(scenario, _empty_world(scenario, 3 if kind in KINDS_3D else 2))
+
+
 def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
     """One run: generate world ``index`` from (seed, index), simulate, check, explain."""
-    from safetrack.barn import barn_scenario, barn_verdict
-    from safetrack.config import build, parse_scenario
+    from safetrack.barn import barn_verdict
+    from safetrack.config import build
     from safetrack.simulator import simulate
 
     rng = np.random.default_rng([settings.seed, index])
     kind = settings.kinds[index % len(settings.kinds)]
+    slot = index // len(settings.kinds)
     world = None
     base = {"index": index, "kind": kind, "method": settings.method}
     try:
-        if kind == "barn":
-            world_file = settings.barn_worlds[
-                (index // len(settings.kinds)) % len(settings.barn_worlds)
-            ]
-            base["world"] = Path(world_file).name
-            template = barn_scenario(
-                world_file, settings.barn_footprint, settings.robot
-            ).model_dump(exclude={"base_dir"})
-            scenario = parse_scenario(
-                apply_overrides(template, settings.scenario_overrides), "--set"
-            )
-        elif kind == "scen":
-            pairs = _scen_pairs(settings.scen_file or "", settings.scen_resolution)
-            map_file, start, goal = pairs[(index // len(settings.kinds)) % len(pairs)]
-            base["world"] = f"{map_file.name} {start} -> {goal}"
-            template = copy.deepcopy(settings.template)
-            template["world"] = {"file": str(map_file), "resolution": settings.scen_resolution}
-            template["start"] = [start[0], start[1], 0.0]
-            template["goal"] = [goal[0], goal[1], 0.0]
-            template.get("mapping", {}).pop("bounds", None)
-            template = robot_variant(template, settings.robot)
-            scenario = parse_scenario(
-                apply_overrides(template, settings.scenario_overrides), "--set"
-            )
-        elif kind in KINDS_3D:
-            from safetrack.config import load_builtin
-
+        if kind not in ("barn", "scen"):
             generated = generate(kind, rng)
             base["world"], world = generated.description, generated.world
-            template = load_builtin("forest3d").model_dump(
-                mode="json", exclude={"base_dir", "source"}, exclude_none=True
-            )
-            # 3-D runs fly forest3d's robot with its own layer (pbf) unless --method chose one
-            # (the moving governor needs the robot limits a plain LTI model does not have).
-            overrides = settings.overrides
-            if settings.method != DEFAULT_LAYER:
-                overrides = (("safety.method", settings.method), *overrides)
-            scenario = parse_scenario(apply_overrides(template, overrides), "--set")
+        scenario = _kind_scenario(kind, slot, settings, base)
+        if kind in KINDS_3D:
             base["method"] = scenario.safety.method
-        else:
-            generated = generate(kind, rng)
-            base["world"], world = generated.description, generated.world
-            scenario = audit_scenario(settings)
         loop, x0 = build(scenario, world)
     except SafetrackError as exc:
         # The world cannot be built or violates eq. (17) for these settings: say so in the row.
@@ -257,6 +301,7 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
     status = result.trajectory["status"]
     blocked_fraction = float(np.mean(status == Status.BLOCKED)) if len(status) else 0.0
     if kind == "barn":
+        world_file = settings.barn_worlds[slot % len(settings.barn_worlds)]
         base["barn_score"] = barn_verdict(world_file, summary)["score"]
     times = result.trajectory["t"]
     return {
@@ -421,11 +466,8 @@ def run_audit(
     Rows are appended to runs.partial.csv as they finish; an interrupt keeps them, and the same
     command resumes. Raises :class:`ScenarioError` if ``out`` holds a different audit.
     """
-    # Fail fast on bad overrides, an unknown layer or bad layer parameters, before any process
-    # starts.
-    layer_class(settings.method, "--method")
-    scenario = audit_scenario(settings)
-    make_layer(scenario.safety.method, scenario.safety.params)
+    # Fail fast on settings that are bad on every world, before any process starts.
+    check_settings(settings)
     out.mkdir(parents=True, exist_ok=True)
     meta_path = out / "audit.json"
     identity = settings.identity()

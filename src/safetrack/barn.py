@@ -193,15 +193,16 @@ def run_barn(
 ) -> dict[str, dict[str, float | int]]:
     """Every world under the challenge's rules, for each method, into out/<method>/ (an audit
     of kind "barn": resumable, nothing lost on an interrupt); out/runs.csv holds every run and
-    out/summary.json the aggregates per method."""
-    from safetrack.audit import AuditSettings, run_audit, write_rows
+    out/summary.json the aggregates per method. Every method's settings are checked before the
+    first run (:func:`~safetrack.audit.check_settings`)."""
+    from safetrack.audit import AuditSettings, check_settings, run_audit, write_rows
     from safetrack.output import write_summary
 
     check_footprint(footprint)
     table: dict[str, dict[str, float | int]] = {}
     every: list[dict[str, Any]] = []
-    for method in methods:
-        settings = AuditSettings(
+    campaigns = [
+        AuditSettings(
             runs=len(worlds),
             kinds=("barn",),
             method=method,
@@ -210,6 +211,11 @@ def run_barn(
             overrides=overrides,
             robot=robot,
         )
+        for method in methods
+    ]
+    for settings in campaigns:
+        check_settings(settings)
+    for method, settings in zip(methods, campaigns, strict=True):
         rows, _ = run_audit(settings, out / method, jobs, on_row)
         table[method] = barn_aggregates(rows)
         every.extend(rows)

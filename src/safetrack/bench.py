@@ -14,6 +14,7 @@ from safetrack.audit import (
     CSV_FIELDS,
     TIMING_FIELDS,
     AuditSettings,
+    check_settings,
     read_rows,
     run_audit,
     write_rows,
@@ -30,11 +31,14 @@ def run_bench(
     address: str | None = None,
     on_row: Callable[[dict[str, Any]], None] | None = None,
 ) -> tuple[list[dict[str, Any]], dict[str, dict[str, Any]]]:
-    """One audit per method into out/<method>/, then the comparison table and bench.csv."""
+    """One audit per method into out/<method>/, then the comparison table and bench.csv.
+    Every method's settings are checked before the first run (:func:`check_settings`)."""
     all_rows: list[dict[str, Any]] = []
     table: dict[str, dict[str, Any]] = {}
-    for method in methods:
-        settings = dataclasses.replace(base, method=method)
+    campaigns = [dataclasses.replace(base, method=method) for method in methods]
+    for settings in campaigns:
+        check_settings(settings)
+    for method, settings in zip(methods, campaigns, strict=True):
         rows, _ = run_audit(settings, out / method, jobs, on_row, executor, address)
         timings = read_rows(out / method / "timings.csv")
         for r in rows:

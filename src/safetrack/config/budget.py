@@ -26,15 +26,62 @@ MAP_BYTES_PER_CELL = 40
 
 
 def _size(n_bytes: float) -> str:
+    if not math.isfinite(n_bytes):
+        return "over 1e308 B"
     for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
         if n_bytes >= scale:
             return f"{n_bytes / scale:.1f} {unit}"
     return f"{n_bytes:.0f} B"
 
 
+def _check_box(key: str, bounds: tuple[float, ...] | None) -> None:
+    """``bounds`` (lows, then highs) encloses a region: each high above its low."""
+    if bounds is None:
+        return
+    dims = len(bounds) // 2
+    axes = "xyz"[:dims]
+    for i, axis in enumerate(axes):
+        if not bounds[dims + i] > bounds[i]:
+            lows = ", ".join(f"{a}min" for a in axes)
+            highs = ", ".join(f"{a}max" for a in axes)
+            order = [f"{a}min < {a}max" for a in axes]
+            rule = f"{', '.join(order[:-1])} and {order[-1]}"
+            raise ScenarioError(
+                key,
+                f"{axis}max must be > {axis}min",
+                list(bounds),
+                f"[{lows}, {highs}] with {rule}",
+            )
+
+
+def check_ranges(scenario: Scenario) -> None:
+    """Raise :class:`ScenarioError` naming the key for a mapping or world value that no grid or
+    region can be made of: a cell size <= 0, an inflation < 0, empty bounds."""
+    mapping = scenario.mapping
+    res = mapping.resolution
+    if not (math.isfinite(res) and res > 0):
+        raise ScenarioError(
+            "mapping.resolution",
+            "must be a finite number > 0",
+            res,
+            "give the cell size in metres, e.g. 0.5",
+        )
+    if not (math.isfinite(mapping.inflation) and mapping.inflation >= 0):
+        raise ScenarioError(
+            "mapping.inflation",
+            "must be a finite number >= 0",
+            mapping.inflation,
+            "give the radius in metres, e.g. 0.5 (0 for none)",
+        )
+    _check_box("mapping.bounds", mapping.bounds)
+    _check_box("world.bounds", scenario.world.bounds)
+
+
 def check_budget(scenario: Scenario, map_bounds: tuple[float, ...] | None) -> None:
     """Raise :class:`ScenarioError` naming the key when the run would need more than the
-    limits above; ``map_bounds`` is the planner's grid (None without one)."""
+    limits above, or when a mapping value is out of range (:func:`check_ranges`, first);
+    ``map_bounds`` is the planner's grid (None without one)."""
+    check_ranges(scenario)
     sim = scenario.simulation
     if not (sim.dt > 0 and sim.t_max > 0 and sim.substeps >= 1):
         return  # out of range: SimulationConfig says so, naming the key
@@ -94,7 +141,9 @@ def check_budget(scenario: Scenario, map_bounds: tuple[float, ...] | None) -> No
         res = scenario.mapping.resolution
         dims = len(map_bounds) // 2
         spans = [map_bounds[i + dims] - map_bounds[i] for i in range(dims)]
-        cells = math.prod(math.ceil(span / res) for span in spans)
+        # Floats: a tiny cell size counts more cells than an int converts back from.
+        counts = [span / res for span in spans]
+        cells = math.prod(float(math.ceil(c)) if math.isfinite(c) else math.inf for c in counts)
         need = cells * MAP_BYTES_PER_CELL
         if need > MAX_MAP_BYTES:
             raise ScenarioError(
@@ -105,11 +154,12 @@ def check_budget(scenario: Scenario, map_bounds: tuple[float, ...] | None) -> No
                 res,
                 "lower the resolution (larger cells) or the bounds (mapping.bounds, goal)",
             )
-        reach = (scenario.mapping.inflation + res) / res
-        if (2 * reach + 1) ** dims > MAX_INFLATION_CELLS:
+        side = 2 * (scenario.mapping.inflation + res) / res + 1
+        disc = side**dims if side < 1e100 else math.inf  # no OverflowError from the power
+        if disc > MAX_INFLATION_CELLS:
             raise ScenarioError(
                 "mapping.inflation",
-                f"an inflation disc of {(2 * reach + 1) ** dims:.3g} cells is over the limit of "
+                f"an inflation disc of {disc:.3g} cells is over the limit of "
                 f"{MAX_INFLATION_CELLS:.0e}",
                 scenario.mapping.inflation,
                 "lower the inflation or the resolution",
