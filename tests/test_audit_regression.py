@@ -13,6 +13,12 @@ point of a tangent segment, and again when A* learnt to break near-ties toward t
 (``HEURISTIC_WEIGHT``), and once more when raster beams learnt to jump through open space
 (boundary times measured from the beam's origin; hits move by ~1e-15 m); the governor's rule is
 otherwise the paper's.
+
+Stored again (issue 16) when the lidar's gap margin became the corner-aware one of
+docs/lidar_estimate.md (R·sin δ / sin(α − δ) under the audit's world assumption, 45° and 0.3 m;
+the earlier 2R·sin(δ/2) did not cover sharp tips between beams) and the polygon generator
+learnt to draw only stars that meet that assumption: every lidar distance and every polygon
+world moved. Rows 8 and 14 swapped outcomes (a maze the governor now finishes, one it does not).
 """
 
 import csv

@@ -17,7 +17,7 @@ from safetrack.world import World
 
 WALL_AHEAD = {
     # The reference runs straight through a wall the map has not seen.
-    "sensing": {"type": "lidar", "n_beams": 360},
+    "sensing": {"type": "lidar", "n_beams": 360, "gap_margin": True},
     "world": {"polygons": [[[5, -3], [6, -3], [6, 3], [5, 3]]]},
     "start": [0, 0, 0],
     "path": [[0, 0, 0], [10, 0, 0]],
@@ -89,7 +89,7 @@ def test_nmpc_baseline_plans_around_a_sensed_obstacle():
 
     scenario = parse_scenario(
         {
-            "sensing": {"type": "lidar", "n_beams": 180},
+            "sensing": {"type": "lidar", "n_beams": 180, "gap_margin": True},
             "planner": {"type": "astar"},
             "world": {"circles": [{"center": [4.0, 0.3], "radius": 0.8}]},
             "start": [0, 0, 0],

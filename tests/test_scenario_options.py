@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from safetrack.config import build, parse_scenario
+from safetrack.sensor.lidar import sector_radius
 from safetrack.simulator import simulate
 
 BASE = {
@@ -66,13 +67,15 @@ def test_planner_and_mapping_options_reach_the_planner():
         robot={"footprint_radius": 0.1},
         planner={"type": "astar", "replan_period": 0.5, "inflation_cost": 3.0, "smooth": False},
         mapping={"resolution": 0.25, "inflation": 0.4},
-        sensing={"type": "lidar"},
+        sensing={"type": "lidar", "gap_margin": True},
     )
     planner = loop.reference
     assert planner.params.replan_period == 0.5
     assert planner.params.inflation_cost == 3.0
     assert planner.params.smooth is False
     assert planner.grid.resolution == 0.25
-    lethal = 0.1 + 0.25 * math.sqrt(0.5)
+    # The default world assumption (45°, 0.1 m) limits the 25 m lidar's trust to where its gap
+    # margin equals the sector radius (0.0924 m): footprint + that + half a cell diagonal.
+    lethal = 0.1 + sector_radius(math.radians(45.0), 0.1) + 0.25 * math.sqrt(0.5)
     assert planner.grid.lethal_radius == pytest.approx(lethal)
     assert planner.grid.inflation == pytest.approx(lethal + 0.4)

@@ -40,7 +40,7 @@ def test_safety_does_not_depend_on_the_planner():
     """A fixed reference straight through an obstacle that no map has seen: no collision."""
     scenario = parse_scenario(
         {
-            "sensing": {"type": "lidar", "n_beams": 360},
+            "sensing": {"type": "lidar", "n_beams": 360, "gap_margin": True},
             "world": {"polygons": [[[6, -3], [7, -3], [7, 3], [6, 3]]]},
             "start": [0, 0, 0],
             "path": [[0, 0, 0], [12, 0, 0]],
@@ -95,7 +95,7 @@ def test_map_file_in_scenario(tmp_path):
     )
     (tmp_path / "s.yaml").write_text(
         "world: {file: grid.map, resolution: 1.0}\n"
-        "sensing: {type: lidar}\nplanner: {type: astar}\n"
+        "sensing: {type: lidar, gap_margin: true}\nplanner: {type: astar}\n"
         "start: [1.5, 2.5, 0]\ngoal: [8.5, 2.5, 0]\nsimulation: {t_max: 40}\n"
     )
     from safetrack.config import load_scenario

@@ -71,6 +71,9 @@ def barn_scenario(
                 "n_beams": 360,
                 "gap_margin": True,
                 "trusted_range": 3.0,
+                # BARN's obstacles are cylinders of 0.075 m radius: no corners, 0.15 m wide.
+                "min_corner_deg": 90.0,
+                "min_obstacle_width": 0.15,
             },
             "mapping": {"resolution": 0.1, "inflation": footprint_radius + 0.15},
             "planner": {"type": "astar", "replan_period": 0.5},

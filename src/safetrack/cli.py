@@ -277,6 +277,7 @@ def _print_summary(summary: dict[str, Any], out: Path) -> None:
         "min_delta_e",
         "min_true_clearance",
         "collisions",
+        "certified",
         "steps",
         "wall_time_s",
     ]

@@ -7,6 +7,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 from scipy import ndimage
 
 from safetrack.mapping.occupancy import disk
@@ -56,15 +57,27 @@ def star_polygon(rng: np.random.Generator, center: np.ndarray, radius: float) ->
     return center + np.column_stack([radii * np.cos(angles), radii * np.sin(angles)])
 
 
+#: Every generated polygon meets this world assumption of the lidar estimate (corners of at
+#: least 45°, width at least 0.3 m; docs/lidar_estimate.md): sharper stars are drawn again.
+POLYGON_MIN_CORNER_DEG = 45.0
+POLYGON_MIN_WIDTH = 0.3
+
+
 def random_polygons(rng: np.random.Generator) -> GeneratedWorld:
-    """8-14 random star-shaped non-convex polygons of radius 1-3 m away from start and goal."""
+    """8-14 random star-shaped non-convex polygons of radius 1-3 m away from start and goal,
+    each with corners >= 45° and 0.3 m wide (:data:`POLYGON_MIN_CORNER_DEG`)."""
+    from safetrack.world_assumption import polygon_violation
+
     n = int(rng.integers(8, 15))
     polys = []
+    corner = math.radians(POLYGON_MIN_CORNER_DEG)
     while len(polys) < n:
         c = rng.uniform(ARENA[:2], ARENA[2:])
         r = float(rng.uniform(1.0, 3.0))
         if _clear_of_endpoints(c, r):
-            polys.append(star_polygon(rng, c, r))
+            star = star_polygon(rng, c, r)
+            if polygon_violation(shapely.Polygon(star), corner, POLYGON_MIN_WIDTH) is None:
+                polys.append(star)
     world = World.from_shapes(polygons=polys, bounds=ARENA)
     return GeneratedWorld("polygons", world, f"{n} star polygons")
 

@@ -124,7 +124,9 @@ class SimulationConfig:
 @dataclass(frozen=True, eq=False)
 class ClosedLoop:
     """The block diagram of Fig. 1: plant, regulator design, safety layer, sensor, reference;
-    ``world`` (the true obstacles) only for checking the true clearance."""
+    ``world`` (the true obstacles) only for checking the true clearance; ``certified`` whether
+    the run carries the layer's certificate (a certifying layer whose sensing meets its
+    argument; :func:`~safetrack.config.start_checks.check_certified_sensing`)."""
 
     plant: Plant
     design: RegulatorDesign
@@ -133,6 +135,7 @@ class ClosedLoop:
     reference: ReferenceSource
     config: SimulationConfig = field(default_factory=SimulationConfig)
     world: Obstacles | None = None
+    certified: bool = False
 
     @property
     def n_constrained(self) -> int:
@@ -550,6 +553,13 @@ class LoopRun:
         if self.reference is not None:
             result.extras.update(self.reference.report())
             result.arrays.update(self.reference.arrays())
+        result.extras["certified"] = self.loop.certified
+        assumption = getattr(self.loop.sensor, "world_assumption", None)
+        if self.loop.certified and assumption is not None:
+            result.extras["world_assumption"] = {
+                "min_corner_deg": math.degrees(assumption[0]),
+                "min_obstacle_width": assumption[1],
+            }
         if self.layer is not None:
             result.extras.update(self.layer.report())
             result.extras.update(invariant_summary(tr, self.loop.safety.invariants))

@@ -26,6 +26,7 @@ from safetrack.config.schema import (
 )
 from safetrack.config.start_checks import (
     check_body_margin,
+    check_certified_sensing,
     check_free,
     check_initial_margin,
     check_initial_state,
@@ -293,6 +294,8 @@ def build_sensor(
             noise_std=sensing.noise_std,
             dropout=sensing.dropout,
             seed=sensing.seed,
+            # The estimate's noise margin is the lidar's worst-case error: simulate within it.
+            noise_bound=sensing.noise_k * sensing.noise_std if sensing.noise_k > 0 else math.inf,
         )
         return LidarDistanceSensor(
             world,
@@ -302,6 +305,8 @@ def build_sensor(
             sensing.gap_margin,
             sensing.trusted_range,
             sensing.noise_k,
+            math.radians(sensing.min_corner_deg),
+            sensing.min_obstacle_width,
         )
 
 
@@ -471,6 +476,9 @@ def build_loop(
         # A layer that certifies only the output point needs one disc that covers the body.
         footprint = plant.body.covering_radius
     sensor = build_sensor(scenario, world, footprint)
+    certified = bool(safety.invariants) and check_certified_sensing(
+        sensor, world, scenario.safety.certified
+    )
     reference = build_reference(scenario, start, m, m1, world, sensor.nominal_margin)
     if pose is None:
         check_free(world, start, footprint, m1, "start")
@@ -494,7 +502,7 @@ def build_loop(
     check_initial_margin(sensor, design, plant.model_state(x0), start, m1)
     if pose is not None and certifies_body:
         check_body_margin(sensor, centres, start)
-    loop = ClosedLoop(plant, design, safety, sensor, reference, config, world)
+    loop = ClosedLoop(plant, design, safety, sensor, reference, config, world, certified)
     with fields_of("safety"):
         safety.validate(loop.layer_context())
     return loop, x0

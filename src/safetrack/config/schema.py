@@ -170,11 +170,14 @@ class ControllerConfig(_Strict):
 class SafetyConfig(BaseModel):
     """The safety layer: ``method`` names a registered layer (``pbf``, the paper's governor, by
     default); the other keys are that layer's parameters (for ``pbf``: l, k_g,
-    sampled_data_guard, carry_distance, saturation_aware)."""
+    sampled_data_guard, carry_distance, saturation_aware). ``certified: false`` opts out of
+    the checks that the sensing meets the layer's safety argument (the run is then reported
+    as not certified)."""
 
     model_config = ConfigDict(extra="allow", frozen=True)
 
     method: str = "pbf"
+    certified: bool = True
 
     @property
     def params(self) -> dict[str, Any]:
@@ -254,6 +257,10 @@ class LidarSensingConfig(_Strict):
     gap_margin: bool = False
     trusted_range: float | None = None
     noise_k: float = 0.0
+    #: The world assumption of the certified estimate (docs/lidar_estimate.md): the least
+    #: corner angle [deg] and width [m] of any obstacle.
+    min_corner_deg: float = 45.0
+    min_obstacle_width: float = 0.1
 
 
 class Range3DSensingConfig(_Strict):

@@ -59,7 +59,18 @@ def check_initial_margin(
 ) -> float:
     """ΔE(x0, g0) > 0 with g0 = start, measured as the run will measure it; returns ΔE."""
     position = constrained_coordinates(start, m1)
-    d0 = sensor.distance(sensor.sense(position, 0), position)
+    observation = sensor.sense(position, 0)
+    d0 = sensor.distance(observation, position)
+    shortfall = getattr(sensor, "shortfall", None)
+    if not d0 > 0 and shortfall is not None:
+        key, reason, fix = shortfall(observation, position)
+        raise ScenarioError(
+            key,
+            f"no certified motion at the start: the distance estimate there is {d0:.3g} m, "
+            f"because {reason}",
+            None,
+            fix,
+        )
     V0 = lyapunov_value(x0, start, design.X, design.P)
     de0 = float(parameterized_barrier(d0, V0, design.lipschitz))
     if not de0 > 0:
@@ -86,3 +97,46 @@ def check_body_margin(sensor: DistanceSensor, centres: np.ndarray, start: np.nda
             np.asarray(centres[k]).round(3).tolist(),
             "start the robot further from obstacles",
         )
+
+
+def check_certified_sensing(sensor: DistanceSensor, world: object, certified: bool) -> bool:
+    """Whether the run is certified: a lidar set up without the margins its estimate's lemma
+    needs (docs/lidar_estimate.md) is refused unless ``safety.certified: false``, and so is a
+    known world that breaks the estimate's world assumption. Returns ``certified``."""
+    from safetrack.sensor.lidar import LidarDistanceSensor
+    from safetrack.world_assumption import world_violation
+
+    if not certified or not isinstance(sensor, LidarDistanceSensor):
+        return certified
+    opt_out = "or set safety.certified: false to run without the certificate"
+    if not sensor.gap_margin:
+        raise ScenarioError(
+            "sensing.gap_margin",
+            "must be true for a certified run: without it obstacles between beams are not covered",
+            False,
+            f"set sensing.gap_margin: true, {opt_out}",
+        )
+    if sensor.lidar.noise_std > 0 and not sensor.noise_k > 0:
+        raise ScenarioError(
+            "sensing.noise_k",
+            "must be > 0 when sensing.noise_std > 0: the estimate subtracts the worst range "
+            "error noise_k·noise_std",
+            sensor.noise_k,
+            f"set e.g. sensing.noise_k: 3, {opt_out}",
+        )
+    corner, width = sensor.world_assumption
+    found = world_violation(world, corner, width)
+    if found is not None:
+        fix = (
+            "lower sensing.min_corner_deg to the world's least corner"
+            if found.key.endswith("corner_deg")
+            else "give sensing.min_obstacle_width no larger than the world's thinnest obstacle "
+            "(the scan is then trusted less far)"
+        )
+        raise ScenarioError(
+            found.key,
+            f"the world breaks the lidar estimate's assumption: {found.problem}",
+            round(found.value, 6),
+            f"{fix}, {opt_out}",
+        )
+    return True

@@ -14,6 +14,10 @@ sensing:
   fov_deg: 360
   gap_margin: true      # covers what can hide between beams (README: sensing an unknown world)
   trusted_range: 8.0
+  # The world assumption of the certified estimate (docs/lidar_estimate.md), checked against
+  # the world at the start: the zig-zag's 45° tips and its 1.06 m width are the least here.
+  min_corner_deg: 45
+  min_obstacle_width: 1.0
 mapping: {resolution: 0.5, inflation: 0.5}
 planner: {type: astar, replan_period: 1.0}
 world:

@@ -26,9 +26,10 @@ class RayCastable(Protocol):
 class LidarParams:
     """Beams (count, field of view, first-beam angle in the world frame), range β, noise.
 
-    ``noise_std`` is Gaussian range noise [m]; ``dropout`` the probability that a beam returns
-    nothing valid; both draw from a generator seeded by (seed, step), so a scan is a pure
-    function of the position, the step index and the seed.
+    ``noise_std`` is Gaussian range noise [m], truncated at ±``noise_bound`` (a lidar's
+    specified worst-case error; the estimate's noise margin rests on it); ``dropout`` the
+    probability that a beam returns nothing valid; both draw from a generator seeded by
+    (seed, step), so a scan is a pure function of the position, the step index and the seed.
     """
 
     n_beams: int = 360
@@ -38,6 +39,7 @@ class LidarParams:
     noise_std: float = 0.0
     dropout: float = 0.0
     seed: int = 0
+    noise_bound: float = math.inf
 
     def __post_init__(self) -> None:
         if not (isinstance(self.n_beams, int) and self.n_beams >= 1):
@@ -50,6 +52,8 @@ class LidarParams:
             raise InvalidParameterError("lidar.max_range", "must be > 0", self.max_range, "")
         if not self.noise_std >= 0:
             raise InvalidParameterError("lidar.noise_std", "must be >= 0", self.noise_std, "")
+        if not self.noise_bound > 0:
+            raise InvalidParameterError("lidar.noise_bound", "must be > 0", self.noise_bound, "")
         if not 0 <= self.dropout < 1:
             raise InvalidParameterError("lidar.dropout", "must be in [0, 1)", self.dropout, "")
 
@@ -105,7 +109,10 @@ def scan(
         rng = np.random.default_rng((params.seed if seed is None else seed, step))
         if params.noise_std > 0:
             hit = np.isfinite(ranges)
-            noisy = ranges + rng.normal(0.0, params.noise_std, params.n_beams)
+            noise = rng.normal(0.0, params.noise_std, params.n_beams)
+            if math.isfinite(params.noise_bound):
+                noise = np.clip(noise, -params.noise_bound, params.noise_bound)
+            noisy = ranges + noise
             ranges = np.where(hit, np.clip(noisy, 0.0, params.max_range), ranges)
         if params.dropout > 0:
             ranges = np.where(rng.random(params.n_beams) >= params.dropout, ranges, np.nan)
@@ -279,16 +286,44 @@ def max_beam_gap(scan: LaserScan) -> float:
 
 
 def beam_gap_margin(gap: float, trusted_range: float) -> float:
-    """Distance margin m = 2R·sin(δ/2) for beams δ apart, trusted out to range R.
+    """The earlier gap margin 2R·sin(δ/2) (thickness only; kept for comparison).
 
-    An obstacle point x inside the visibility polygon V that the scan missed lies between two
-    adjacent valid beams, at range r <= R, on the far side of a beam that saw free space there;
-    so it is within the wedge width 2r·sin(δ/2) <= m of the chord that bounds V, and
-    ‖g - x‖ >= dist(g, ∂V) - m. Holds when no part of an obstacle is thinner than m (every
-    obstacle point lies in a disc of diameter m inside the obstacle); blunt corners, curved
-    surfaces and occlusion edges are covered, thin poles, needles and acute tips are not.
+    Its lemma assumed every obstacle point lies in a disc of diameter m inside the obstacle,
+    which no corner point does: a tip between two beams reaches past it (issue 16). The
+    estimator now uses :func:`corner_gap_margin` under the world assumption of
+    docs/lidar_estimate.md.
     """
     return 2.0 * trusted_range * math.sin(0.5 * min(gap, math.pi))
+
+
+def corner_gap_margin(gap: float, trusted_range: float, min_corner: float) -> float:
+    """Distance margin m = R·sin δ / sin(min(α − δ, π/2)) for beams δ apart trusted out to R,
+    when every obstacle boundary point is the apex of a sector of angle α >= 2δ inside the
+    obstacle (docs/lidar_estimate.md, lemma 1); inf when α < 2δ."""
+    if not (min_corner >= 2.0 * gap and gap < 0.5 * math.pi):
+        return math.inf
+    if gap <= 0.0:
+        return 0.0
+    return trusted_range * math.sin(gap) / math.sin(min(min_corner - gap, 0.5 * math.pi))
+
+
+def sector_radius(min_corner: float, min_width: float) -> float:
+    """The radius H of the sector of angle α that fits at every boundary point of an obstacle
+    whose boundary points each see a disc of diameter w inside it under an angle >= α
+    (docs/lidar_estimate.md, lemma 2): H = (w/2)·cos(α/2)·min(2, 1/sin(α/2))."""
+    half = 0.5 * min_corner
+    return 0.5 * min_width * math.cos(half) * min(2.0, 1.0 / math.sin(half))
+
+
+def certified_range(gap: float, min_corner: float, sector: float) -> float:
+    """The largest trusted range R at which the margin of :func:`corner_gap_margin` stays
+    within the sector radius H (so the sector reaches a beam): H·sin(min(α − δ, π/2))/sin δ;
+    0 when α < 2δ."""
+    if not (min_corner >= 2.0 * gap and gap < 0.5 * math.pi):
+        return 0.0
+    if gap <= 0.0:
+        return math.inf
+    return sector * math.sin(min(min_corner - gap, 0.5 * math.pi)) / math.sin(gap)
 
 
 @dataclass(frozen=True, eq=False)
@@ -298,7 +333,14 @@ class LidarDistanceSensor:
     ``distance`` = visible distance at g (see :func:`visible_distance`), capped by
     ``trusted_range`` - ‖g - y‖ (β by default), minus the footprint radius, a fixed ``margin``,
     ``noise_k``·σ for range noise (each polygon vertex moves by at most the noise), and, with
-    ``gap_margin``, :func:`beam_gap_margin` for the widest gap of the scan; truncated at β.
+    ``gap_margin``, :func:`corner_gap_margin` for the widest gap of the scan; truncated at β.
+
+    With ``gap_margin`` the estimate is a lower bound of the true clearance under the world
+    assumption (``min_corner`` α [rad], ``min_width`` w [m]; docs/lidar_estimate.md): every
+    obstacle boundary point sees a disc of diameter w inside the obstacle, with the convex hull
+    of point and disc inside too, under an angle >= α. The scan is trusted out to the trusted
+    range or :func:`certified_range`, whichever is shorter (a thin world or a scan with wide
+    gaps, e.g. dropouts, is trusted less far).
     """
 
     world: RayCastable | None
@@ -308,6 +350,8 @@ class LidarDistanceSensor:
     gap_margin: bool = False
     trusted_range: float | None = None
     noise_k: float = 0.0
+    min_corner: float = math.radians(45.0)
+    min_width: float = 0.1
 
     def __post_init__(self) -> None:
         if self.trusted_range is not None and not 0 < self.trusted_range <= self.lidar.max_range:
@@ -316,6 +360,43 @@ class LidarDistanceSensor:
             )
         if not self.margin >= 0 or not self.noise_k >= 0:
             raise InvalidParameterError("sensing.margin", "margins must be >= 0", None, "")
+        if not 0 < self.min_corner <= math.pi:
+            raise InvalidParameterError(
+                "sensing.min_corner_deg",
+                "must be in (0, 180]",
+                round(math.degrees(self.min_corner), 6),
+                "the least corner angle of any obstacle, e.g. 45",
+            )
+        if not (math.isfinite(self.min_width) and self.min_width > 0):
+            raise InvalidParameterError(
+                "sensing.min_obstacle_width",
+                "must be > 0",
+                self.min_width,
+                "the least width of any obstacle [m], e.g. 0.1",
+            )
+        step = self.lidar.angle_step
+        if self.gap_margin and self.min_corner < 2.0 * step:
+            raise InvalidParameterError(
+                "sensing.n_beams",
+                f"beams {math.degrees(step):.3g}° apart cannot certify corners of "
+                f"{math.degrees(self.min_corner):.3g}° (sensing.min_corner_deg): "
+                "a tip can hide between two beams",
+                self.lidar.n_beams,
+                f"use beams at most {math.degrees(self.min_corner) / 2:.3g}° apart, or a "
+                "larger sensing.min_corner_deg if the world allows it",
+            )
+
+    @property
+    def world_assumption(self) -> tuple[float, float]:
+        """(α [rad], w [m]) the estimate assumes of every obstacle (docs/lidar_estimate.md)."""
+        return self.min_corner, self.min_width
+
+    @property
+    def certified_reach(self) -> float:
+        """How far the scan is trusted at the nominal beam spacing: the trusted range, or less
+        when the world assumption's sector is too short for it (:func:`certified_range`)."""
+        c = self.estimator_constants
+        return min(float(c[2]), certified_range(self.lidar.angle_step, float(c[5]), float(c[6])))
 
     @property
     def sensing_range(self) -> float:
@@ -335,8 +416,11 @@ class LidarDistanceSensor:
 
     def subtracted(self, gap: float) -> float:
         """Everything taken off the visible distance when the widest beam gap is ``gap``."""
-        fixed, _, trusted = self.estimator_constants[:3]
-        return float(fixed + beam_gap_margin(gap, trusted)) if self.gap_margin else float(fixed)
+        c = self.estimator_constants
+        if not self.gap_margin:
+            return float(c[0])
+        reach = min(float(c[2]), certified_range(gap, float(c[5]), float(c[6])))
+        return float(c[0] + (corner_gap_margin(gap, reach, float(c[5])) if reach > 0 else 0.0))
 
     @property
     def nominal_margin(self) -> float:
@@ -345,12 +429,51 @@ class LidarDistanceSensor:
 
     @cached_property
     def estimator_constants(self) -> np.ndarray:
-        """[fixed margin, gap margin on (1/0), trusted range R, clip at R (1/0), β] for
-        :func:`scan_distance_kernel`."""
+        """[fixed margin, gap margin on (1/0), trusted range R, clip at R (1/0), β, α, sector
+        radius H] for :func:`scan_distance_kernel`."""
         trusted = self.trusted_range or self.lidar.max_range
         clip = self.trusted_range is not None or self.gap_margin
         fixed = self.footprint_radius + self.margin + self.noise_k * self.lidar.noise_std
-        return np.array([fixed, float(self.gap_margin), trusted, float(clip), self.lidar.max_range])
+        corner, width = self.world_assumption
+        sector = sector_radius(corner, width)
+        gap_on, beta = float(self.gap_margin), self.lidar.max_range
+        return np.array([fixed, gap_on, trusted, float(clip), beta, corner, sector])
+
+    def shortfall(self, observation: LaserScan, point: np.ndarray) -> tuple[str, str, str]:
+        """Why the estimate at ``point`` is <= 0: (the key to change, the reason, the fix)."""
+        visible, gap = _visible_and_gap(observation, point)
+        trusted = float(self.estimator_constants[2])
+        reach = self.certified_reach if self.gap_margin else trusted
+        if self.gap_margin:
+            c = self.estimator_constants
+            reach = min(trusted, certified_range(gap, float(c[5]), float(c[6])))
+        margin = self.subtracted(gap)
+        taken = (
+            f"the margins take {margin:.3g} m (footprint {self.footprint_radius:.3g}, gap "
+            f"{margin - float(self.estimator_constants[0]):.3g}, noise and fixed "
+            f"{float(self.estimator_constants[0]) - self.footprint_radius:.3g})"
+        )
+        offset = float(np.linalg.norm(np.asarray(point, dtype=float)[:2] - observation.origin))
+        if not self.lidar.full_circle and visible <= offset + 1e-12:
+            return (
+                "sensing.fov_deg",
+                f"a {math.degrees(self.lidar.fov):.4g}° field of view puts the robot on the edge "
+                "of what the scan shows free (the unseen sector is not free)",
+                "use a 360° lidar",
+            )
+        if reach <= margin:
+            key = "sensing.min_obstacle_width" if reach < trusted else "sensing.trusted_range"
+            return (
+                key,
+                f"the scan is trusted out to {reach:.3g} m only and {taken}",
+                "use more beams (sensing.n_beams), a larger sensing.min_obstacle_width or "
+                "sensing.min_corner_deg if the world allows it, or a smaller footprint",
+            )
+        return (
+            "start",
+            f"the nearest obstacle the scan shows is {visible:.3g} m away and {taken}",
+            "start further from obstacles",
+        )
 
     def distance(self, observation: LaserScan, point: np.ndarray) -> float:
         return scan_distance_kernel(
@@ -368,7 +491,8 @@ class LidarDistanceSensor:
         )
 
 
-_gap_margin_jit = numba.njit(cache=True)(beam_gap_margin)
+_corner_gap_margin_jit = numba.njit(cache=True)(corner_gap_margin)
+_certified_range_jit = numba.njit(cache=True)(certified_range)
 
 
 @numba.njit(cache=True)
@@ -404,13 +528,18 @@ def _estimate(
         constants[3],
         constants[4],
     )
+    margin = fixed
+    if gap_on != 0.0:
+        # Lemma 1 of docs/lidar_estimate.md holds out to the range where the margin still fits
+        # in the obstacles' sector; beyond it the scan certifies nothing.
+        corner, sector = constants[5], constants[6]
+        trusted = min(trusted, _certified_range_jit(gap, corner, sector))
+        if trusted > 0.0:
+            margin += _corner_gap_margin_jit(gap, trusted, corner)
     if clip != 0.0:
         dx = point[0] - origin[0]
         dy = point[1] - origin[1]
         d = min(d, trusted - math.sqrt(dx * dx + dy * dy))
-    margin = fixed
-    if gap_on != 0.0:
-        margin += _gap_margin_jit(gap, trusted)
     return min(d - margin, beta)
 
 
