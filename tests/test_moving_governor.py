@@ -1,11 +1,13 @@
 """The moving governor: its stopping-trajectory math (hand-computed cases, the covering
 property) and the safety layer (limits, invariants, the stopping argument's ablation)."""
 
+import copy
 import math
 
 import numpy as np
 import pytest
 
+import safetrack.safety.moving as moving_layer
 from safetrack.config import build, parse_scenario
 from safetrack.design import design_output_regulator, moving_equilibrium, sampled_error_bounds
 from safetrack.errors import DesignError, InvalidParameterError
@@ -215,6 +217,70 @@ def test_braking_along_the_committed_line_keeps_every_invariant():
     summary = result.summary()
     assert summary["fallback_fraction"] * summary["steps"] >= 10  # it did brake on the line
     assert summary["invariant_violations"] == 0 and summary["collisions"] == 0
+
+
+def _moved(scenario: dict, shift: tuple[float, float], angle: float) -> dict:
+    """The scenario turned by ``angle`` about the origin, then shifted by ``shift`` [m]."""
+    c, s = math.cos(angle), math.sin(angle)
+
+    def at(x: float, y: float) -> list[float]:
+        return [c * x - s * y + shift[0], s * x + c * y + shift[1]]
+
+    moved = copy.deepcopy(scenario)
+    moved["world"]["polygons"] = [[at(*q) for q in poly] for poly in scenario["world"]["polygons"]]
+    x, y, theta = scenario["start"]
+    moved["start"] = [*at(x, y), theta + angle]
+    moved["path"] = [[*at(x, y), theta + angle] for x, y, theta in scenario["path"]]
+    return moved
+
+
+def test_the_on_line_tolerance_is_relative_to_the_coordinates():
+    """A governor some ulps of its coordinates off its braking line is on it, with that
+    deviation charged to the error radius; a millimetre off is not. At 5.3·10⁶ m (a UTM
+    northing) 8 ulps are 7 nm, beyond the absolute 1 nm the layer had."""
+    for origin in ((1.0, 2.0), (6.9e5, 5.3e6)):
+        g, w = np.array(origin), np.array([1.2, 0.9])
+        points, lengths = stopping_trajectory(g, w, np.zeros(2), 0.01, 3.0, 2, 0.05, True)
+        middle = 0.5 * (points[5] + points[6])
+        ulp = np.spacing(np.abs(middle))
+        off = middle + 8.0 * ulp * np.array([0.6, -0.8])
+        piece, deviation = moving_layer._piece_index(points, lengths, 2, off, w)
+        assert piece == 5
+        assert 0.0 < deviation <= 16.0 * float(ulp.max())
+        miss = middle + np.array([0.0, 1e-3])
+        assert moving_layer._piece_index(points, lengths, 2, miss, w) == (-1, math.inf)
+
+
+def test_braking_keeps_its_certificate_at_map_coordinates(monkeypatch):
+    """The run braking in front of a wall, turned (both coordinates round) and moved to map
+    coordinates ((6.9e5, 5.3e6): UTM zone 32U): with half of the beams dropped it often brakes
+    along its committed line. At every such step the governor is found on it and keeps the
+    stored certificate (at 5.3·10⁶ m an absolute 1 nm lost it, and the fresh certificate from a
+    sparse scan failed), and the run brakes as often as at the origin (at 10⁵ m a push up a
+    clearance gradient that was rounding noise made it brake more)."""
+    scenario = _wall_ahead(True)
+    scenario["sensing"]["dropout"] = 0.5
+    on_line = moving_layer._piece_index
+    braking, lost = [], []
+
+    def counting(points, lengths, start, position, velocity):
+        found = on_line(points, lengths, start, position, velocity)
+        braking.append(bool(np.any(velocity)))
+        if found[0] < 0:
+            lost.append(position.copy())
+        return found
+
+    monkeypatch.setattr(moving_layer, "_piece_index", counting)
+    counts = []
+    for shift in ((0.0, 0.0), (1e5, 1e5), (6.9e5, 5.3e6)):
+        braking.clear()
+        loop, x0 = build(parse_scenario(_moved(scenario, shift, 0.5)))
+        summary = simulate(loop, x0).summary()
+        assert lost == [], shift
+        assert summary["invariant_violations"] == 0 and summary["collisions"] == 0, shift
+        counts.append(sum(braking))
+    assert counts[0] >= 50  # it braked along the line while moving
+    assert counts == [counts[0]] * 3
 
 
 def test_it_refuses_a_system_whose_input_is_not_the_acceleration():

@@ -181,7 +181,7 @@ def body_chains(
     substeps: int,
     error_velocity: float,
     error_input: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float, float]:
     """The differential drive's rear discs along a stopping trajectory of g (docs/diffdrive.md).
 
     The trajectory is one period under ``a`` (the robot's input ``u_first`` = Ke + a), then
@@ -191,8 +191,9 @@ def body_chains(
     Returns the rear chains' points (R, N, 2) and piece bounds (R, N−1) for the ``rear``
     offsets oₖ > 0 (a node is emitted whenever a piece bound reaches ``spacing``), the node
     times (N,), the least wheel speed margin and wheel acceleration margin over the nodes
-    (against 98 % of the limits, error terms included), and Δθ, the bound on the heading's
-    deviation caused by a tracking error ``error_velocity`` (Grönwall)."""
+    (against 98 % of the limits, error terms included), Δθ, the bound on the heading's
+    deviation caused by a tracking error ``error_velocity`` (Grönwall), and the least forward
+    speed h(θ)·ġ over the nodes (negative: the trajectory backs up)."""
     m1 = g.shape[0]
     n_rear = rear.shape[0]
     o_max = rear.max() if n_rear > 0 else 0.0
@@ -221,6 +222,7 @@ def body_chains(
     accumulated = 0.0
     speed_margin = math.inf
     accel_margin = math.inf
+    forward = math.inf
     c, s = math.cos(theta), math.sin(theta)
     for k in range(n_rear):
         points[k, 0, 0] = gp[0] - rear[k] * c
@@ -258,6 +260,7 @@ def body_chains(
                 accumulated += max(speed0, speed) * (1.0 + o_max / lookahead) * h
                 t += h
             v_r, v_l = wheel_speeds(theta, vx, vy, lookahead, wheel_base)
+            forward = min(forward, 0.5 * (v_r + v_l))
             speed_error = k1 * error_velocity + speed * dtheta * lateral
             speed_margin = min(
                 speed_margin, 0.98 * wheel_speed - max(abs(v_r), abs(v_l)) - speed_error
@@ -308,4 +311,5 @@ def body_chains(
         speed_margin,
         accel_margin,
         dtheta,
+        forward,
     )

@@ -10,6 +10,7 @@ from safetrack.config import build, parse_scenario
 from safetrack.errors import InvalidParameterError
 from safetrack.moving_governor import body_chains
 from safetrack.plant.diffdrive import (
+    HEADING,
     DiffDriveParams,
     DiffDrivePlant,
     diffdrive_dynamics,
@@ -78,7 +79,7 @@ def test_body_discs_cover_the_rectangle():
 
 def test_rear_chains_bound_the_motion_between_their_nodes():
     rear = PLANT.body.rear_offsets
-    points, lengths, times, speed_margin, accel_margin, dtheta = body_chains(
+    points, lengths, times, speed_margin, accel_margin, dtheta, forward = body_chains(
         0.4,
         np.zeros(2),
         np.array([1.0, 0.3]),
@@ -97,12 +98,17 @@ def test_rear_chains_bound_the_motion_between_their_nodes():
         0.0,
     )
     assert points.shape[0] == 2 and dtheta == 0.0 and speed_margin > 0 and accel_margin > 0
+    assert forward >= 0.0  # ahead of the heading, down to rest
     # Each piece bound is at least the distance between its ends (a path of that length joins
     # them) and at most about the spacing.
     steps = np.linalg.norm(np.diff(points, axis=1), axis=2)
     assert np.all(lengths >= steps - 1e-12)
     assert np.all(lengths <= 0.05 + 0.02)
     assert times[0] == 0.0 and np.all(np.diff(times) >= 0)
+    # Backing up (the output point moving behind the heading) is a negative forward speed.
+    args = (0.0, np.zeros(2), np.array([-1.0, 0.0]), np.zeros(2), np.zeros(2), 0.01, 1.9)
+    forward = body_chains(*args, ELL, rear, B, 2.0, 4.0, 0.05, 4, 0.0, 0.0)[-1]
+    assert forward == pytest.approx(-1.0)
 
 
 def _scenario(world: dict, start, goal, **extra) -> dict:
@@ -166,6 +172,24 @@ def test_rear_disc_certificate_keeps_the_swinging_tail_clear(monkeypatch):
     assert result.summary()["min_true_clearance"] < 0
     # Blind to the wheels too, it asks them for more than they give.
     assert result.summary()["wheel_clipping_max"] > 0
+
+
+def test_a_goal_behind_is_reached_turning_not_backing_up():
+    """Facing away from the goal, the robot turns toward it and drives there; it never backs
+    up (docs/diffdrive.md: the layer turns a wanted velocity behind the heading to the side and
+    refuses a motion whose predicted forward speed h(θ̂)·ġ goes below −10⁻⁹ v̄). The measured
+    forward speed h(θ)·ṗ may differ from the predicted one by rounding and by how the plant and
+    the prediction integrate the heading: 10⁻⁶ v̄ (2 µm/s) covers that, not a backing up."""
+    world = {"circles": [{"center": [1.2, 0.0], "radius": 0.3}], "bounds": [-8, -4, 4, 4]}
+    loop, x0 = build(parse_scenario(_scenario(world, [0.0, 0.0, 0.0], [-5.0, 0.0])))
+    result = simulate(loop, x0)
+    x = result.trajectory["x"]
+    forward = np.cos(x[:, HEADING]) * x[:, 1] + np.sin(x[:, HEADING]) * x[:, 3]
+    assert forward.min() >= -1e-6 * PLANT.params.max_wheel_speed
+    assert forward.max() > 1.5  # it drove there, forward
+    assert result.reached_goal and result.time_to_goal < 6.0
+    _every_invariant_holds(result)
+    assert result.summary()["wheel_clipping_max"] == 0.0
 
 
 def test_diffdrive_scenario_errors_name_the_field():

@@ -59,8 +59,21 @@ _LIMIT_MARGIN = 1e-9
 #: 0.3 ms, about 0.05 m/s² at the 150 m/s³ a tight turn at speed reaches, inside the 2 % (0.08
 #: m/s²) margin of the check (docs/diffdrive.md).
 _WHEEL_CHECKS_PER_PERIOD = 16
-#: How far [m] (rounding) a braking governor may sit off its committed straight line.
-_ON_LINE = 1e-9
+#: How far below zero [fraction of the wheel speed limit] a differential drive's predicted
+#: forward speed h(θ̂)·ġ may round before the motion counts as backing up: turning in place
+#: makes it 0 exactly in exact arithmetic, a few ε·v̄ in floating point; 10⁻⁹ is far above
+#: that and far below any motion (2 nm/s at 2 m/s).
+_FORWARD_SLACK = 1e-9
+_EPS = float(np.finfo(float).eps)
+#: Rounding allowance in ulps of the coordinates (ε·max(1 m, |coordinate|, line length)) for
+#: "the braking governor lies on its committed straight line": each period rounds the
+#: governor's coordinates about once per addition (g + w·dt + a·dt²/2), the line's points once
+#: or twice, so after N braking periods they differ by ~√N ulps, N at worst (roundings lined
+#: up); 256 covers the ~70 periods of a braking run at the defaults (2 m/s, 3 m/s², 10 ms)
+#: even then. An absolute tolerance fails at map coordinates (at 5·10⁶ m an ulp is 1 nm).
+#: The deviation found is charged to the error radius, so the constant decides only whether
+#: the stored certificate is kept, not whether it is sound.
+_ON_LINE_ULPS = 256.0
 
 
 @register_layer
@@ -243,6 +256,7 @@ class MovingGovernorRun:
         self._committed_step = 0
         self.steps = 0
         self._previous_v = math.nan
+        self._p_norm = float(np.linalg.eigvalsh(self.bounds.P)[-1])
 
     def _arc_lengths(self, path: np.ndarray) -> np.ndarray:
         """Planar arc lengths of the path in force, computed once per path."""
@@ -309,10 +323,12 @@ class MovingGovernorRun:
             wheel_speed, wheel_accel = self._wheel_margins(observation, v_robot, u)
             input_margin = min(input_margin, wheel_accel)
             speed_margin = min(speed_margin, wheel_speed)
-        # V_k <= V_{k-1} up to rounding (relative 1e-9, absolute 1e-15); at the first sample V
-        # is compared with itself.
+        # V_k <= V_{k-1} up to rounding (relative 1e-9, absolute 1e-15, or the V of an error of
+        # the coordinates' rounding allowance where that is more: x and g each round at their
+        # own ulps, 1 nm at 5·10⁶ m); at the first sample V is compared with itself.
         previous = V if math.isnan(self._previous_v) else self._previous_v
-        decrease = previous * (1.0 + 1e-9) + 1e-15 - V
+        floor = max(1e-15, self._p_norm * _rounding(float(np.max(np.abs(g)))) ** 2)
+        decrease = previous * (1.0 + 1e-9) + floor - V
         self._previous_v = V
         return SafetyCommand(
             setpoint,
@@ -360,7 +376,9 @@ class MovingGovernorRun:
         d = self._distances(observation, probes)
         grad = (d[0::2] - d[1::2]) / (2.0 * step)
         norm = math.sqrt(float(grad @ grad))
-        return grad / norm if norm > 1e-9 else np.zeros(m1)
+        # Flat below what rounding d̂ at these coordinates can make of the difference.
+        flat = max(1e-9, _rounding(float(np.max(np.abs(gp)))) / step)
+        return grad / norm if norm > flat else np.zeros(m1)
 
     def _search(
         self,
@@ -385,7 +403,9 @@ class MovingGovernorRun:
         distance = math.sqrt(float(heading @ heading))
         # Aim a little below the cap, so that rounding in w + a·dt never crosses it.
         wanted = min(speed_cap * (1.0 - 1e-6), math.sqrt(2.0 * self.decel * max(remaining, 0.0)))
-        unit = heading / distance if distance > 1e-12 else np.zeros(m1)
+        # No direction where the carrot is the governor's position to rounding.
+        scale = max(float(np.max(np.abs(gp))), float(np.max(np.abs(carrot[:m1]))))
+        unit = heading / distance if distance > max(1e-12, _rounding(scale)) else np.zeros(m1)
         # d̂ at g once: every candidate's chain starts there (its first point is g exactly).
         d_here = float(self._distances(observation, gp[None, :])[0])
         here = d_here - r
@@ -394,8 +414,14 @@ class MovingGovernorRun:
             push = p.repulsion_gain * (p.comfort_distance - here) * self._gradient(observation, gp)
         # Never below 0: the certificate itself needs slack >= 0 whatever the liveness rule says.
         keep = max(0.0, min(p.keep_margin, 0.5 * here))
+        ahead = None
+        if self.diffdrive is not None:
+            theta = self._heading(observation)
+            ahead = np.array([math.cos(theta), math.sin(theta)])
         for factor in SPEED_FACTORS:
             velocity = (factor * wanted) * unit + (push if factor > 0 else 0.0)
+            if ahead is not None:
+                velocity = _turned_ahead(velocity, ahead)
             a = tracking_acceleration(wp, velocity, dt, budget)
             w_end = wp + dt * a
             if float(w_end @ w_end) > speed_cap * speed_cap:
@@ -426,6 +452,18 @@ class MovingGovernorRun:
             return a, slack, float(dhat[0]), factor > 0
         return None
 
+    @staticmethod
+    def _heading(observation: Observation) -> float:
+        """The differential drive's measured heading θ."""
+        if observation.plant_state is None:
+            raise InvalidParameterError(
+                "observation.plant_state",
+                "the moving governor needs the differential drive's heading",
+                None,
+                "pass the plant state in the observation",
+            )
+        return float(observation.plant_state[HEADING])
+
     def _body_certificate(
         self,
         observation: Observation,
@@ -438,19 +476,11 @@ class MovingGovernorRun:
     ) -> tuple[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]] | None:
         """The rear discs' chains along the stopping trajectory from (gp, wp) under a, and the
         wheels along it (docs/diffdrive.md): (least rear chain slack, the certificate), or None
-        when a wheel would leave its limits."""
+        when a wheel would leave its limits or the robot would back up."""
         dd, body = self.diffdrive, self.body
         p = self.params
-        state = observation.plant_state
-        if state is None:
-            raise InvalidParameterError(
-                "observation.plant_state",
-                "the moving governor needs the differential drive's heading",
-                None,
-                "pass the plant state in the observation",
-            )
-        points, lengths, times, speed_margin, accel_margin, dtheta = body_chains(
-            float(state[HEADING]),
+        points, lengths, times, speed_margin, accel_margin, dtheta, forward = body_chains(
+            self._heading(observation),
             gp,
             wp,
             a,
@@ -467,7 +497,10 @@ class MovingGovernorRun:
             self.bounds.velocity * root_v,
             self.bounds.planar_input * root_v,
         )
-        if not (speed_margin >= 0.0 and accel_margin >= 0.0):
+        # Forward only: the certificate is argued for a robot that does not back up
+        # (docs/diffdrive.md).
+        backing = forward < -_FORWARD_SLACK * dd.max_wheel_speed
+        if not (speed_margin >= 0.0 and accel_margin >= 0.0) or backing:
             return None
         n_rear, n_nodes = points.shape[0], points.shape[1]
         dhat = self._distances(observation, points.reshape(-1, self.m1)).reshape(n_rear, n_nodes)
@@ -484,15 +517,17 @@ class MovingGovernorRun:
         Ke: np.ndarray,
         r: float,
         root_v: float,
+        off: float,
     ) -> float:
         """The rear discs' slack while braking along the committed trajectory: the rest of its
-        stored chains while it lasts (their heading bound Δθ holds up to its end); past its end,
-        without a stored certificate, or where the stored one fails, a fresh certificate from the
-        measured heading (−inf when a wheel would leave its limits)."""
+        stored chains while it lasts (their heading bound Δθ holds up to its end; the governor
+        ``off`` its line by rounding); past its end, without a stored certificate, or where the
+        stored one fails, a fresh certificate from the measured heading (−inf when a wheel would
+        leave its limits)."""
         if self.body_cert is not None:
             times = self.body_cert[2]
             if (observation.step - self._committed_step) * self.context.dt <= times[-1]:
-                stored = self._body_slack_committed(observation.step, r)
+                stored = self._body_slack_committed(observation.step, r + off)
                 if stored >= 0.0:
                     return stored
         body = self._body_certificate(observation, gp, wp, a, Ke + a, r, root_v)
@@ -517,7 +552,7 @@ class MovingGovernorRun:
     ) -> tuple[float, float]:
         """The wheels' speed and acceleration margins at this sample under the held input."""
         dd = self.diffdrive
-        theta = float(observation.plant_state[HEADING])
+        theta = self._heading(observation)
         ell = self.body.lookahead
         v_r, v_l = wheel_speeds(theta, float(v_robot[0]), float(v_robot[1]), ell, dd.wheel_base)
         a_r, a_l = wheel_accelerations(
@@ -552,12 +587,16 @@ class MovingGovernorRun:
         a = braking_acceleration(wp, self.decel, dt)
         if self.cert is not None:
             points, lengths, dhat = self.cert
-            piece = _piece_index(points, lengths, p.period_samples, gp, wp)
+            piece, off = _piece_index(points, lengths, p.period_samples, gp, wp)
             if piece >= 0:
-                slack = chain_slack(dhat, lengths, r, piece)
+                # Off the line by rounding: the governor's path runs along the committed one,
+                # `off` from it (to the next period's rounding), so the chain certifies it with
+                # the radius r + off.
+                slack = chain_slack(dhat, lengths, r + off, piece)
                 if self.diffdrive is not None:
                     slack = min(
-                        slack, self._body_slack_braking(observation, gp, wp, a, Ke, r, root_v)
+                        slack,
+                        self._body_slack_braking(observation, gp, wp, a, Ke, r, root_v, off),
                     )
                 return a, slack, math.nan
         points, lengths = stopping_trajectory(
@@ -582,22 +621,56 @@ class MovingGovernorRun:
         return {"fallback_fraction": self.fallbacks / self.steps if self.steps else 0.0}
 
 
+def _turned_ahead(velocity: np.ndarray, ahead: np.ndarray) -> np.ndarray:
+    """A differential drive's wanted velocity, turned to the side when it points behind the
+    heading ``ahead``: the same speed along the normal on its side (the left one straight
+    behind), so the output point swings round the axle and the robot turns toward it instead
+    of backing up (docs/diffdrive.md)."""
+    if float(velocity @ ahead) >= 0.0:
+        return velocity
+    left = np.array([-ahead[1], ahead[0]])
+    side = left if float(velocity @ left) >= 0.0 else -left
+    return math.sqrt(float(velocity @ velocity)) * side
+
+
+def _rounding(scale: float) -> float:
+    """The rounding allowance [m] for coordinates of magnitude ``scale`` [m]
+    (:data:`_ON_LINE_ULPS`)."""
+    return _ON_LINE_ULPS * _EPS * max(1.0, scale)
+
+
 def _piece_index(
     points: np.ndarray, lengths: np.ndarray, start: int, position: np.ndarray, velocity: np.ndarray
-) -> int:
+) -> tuple[int, float]:
     """The piece of the chain's braking part (from ``points[start]``, a straight line) that
-    holds ``position``, or -1 when the governor is not on it (a chain without a braking part
-    holds only a governor at rest on its last point)."""
+    holds ``position`` to rounding, and how far off the line it is; (-1, inf) when the
+    governor is not on it (a chain without a braking part holds only a governor at rest on its
+    last point)."""
     n = points.shape[0]
-    rel = position - points[start]
-    if n - 1 <= start:
-        at_rest = not np.any(velocity)
-        return start if at_rest and float(rel @ rel) <= _ON_LINE**2 else -1
-    direction = points[n - 1] - points[start]
+    first, last = points[start], points[n - 1]
+    rel = position - first
+    direction = last - first
     total = math.sqrt(float(direction @ direction))
+    scale = max(
+        float(np.max(np.abs(first))),
+        float(np.max(np.abs(last))),
+        float(np.max(np.abs(position))),
+        total,
+    )
+    tol = _rounding(scale)
+    if n - 1 <= start and np.any(velocity):
+        return -1, math.inf
+    if n - 1 <= start or total <= tol:
+        # No line left, or one that rounding cannot tell from a point: the governor's remaining
+        # travel is the line's length, so its path stays within distance + length of the line.
+        distance = math.sqrt(float(rel @ rel))
+        return (start, distance + total) if distance <= tol else (-1, math.inf)
     unit = direction / total
     along = float(rel @ unit)
     off = rel - along * unit
-    if float(off @ off) > _ON_LINE**2 or not -_ON_LINE <= along <= total + _ON_LINE:
-        return -1
-    return start + min(max(int(along / float(lengths[start])), 0), n - 2 - start)
+    across = float(off @ off)
+    if not (across <= tol * tol and -tol <= along <= total + tol):
+        return -1, math.inf
+    beyond = max(-along, along - total, 0.0)
+    piece = start + min(max(int(along / float(lengths[start])), 0), n - 2 - start)
+    return piece, math.sqrt(across + beyond * beyond)
