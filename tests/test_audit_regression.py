@@ -18,7 +18,9 @@ Stored again (issue 16) when the lidar's gap margin became the corner-aware one 
 docs/lidar_estimate.md (R·sin δ / sin(α − δ) under the audit's world assumption, 45° and 0.3 m;
 the earlier 2R·sin(δ/2) did not cover sharp tips between beams) and the polygon generator
 learnt to draw only stars that meet that assumption: every lidar distance and every polygon
-world moved. Rows 8 and 14 swapped outcomes (a maze the governor now finishes, one it does not).
+world moved; and again when the margin became range-dependent (κ·r for a missed point at range
+r, not κ·R; docs/lidar_estimate.md): near the governor it is a few millimetres, so most runs
+are faster. Row 14 now reaches the goal and row 8 times out (mazes).
 """
 
 import csv

@@ -345,6 +345,10 @@ class LoopRun:
         self._u_prev: np.ndarray | None = None
         self._last_scan: Any = None
         self._scan_every = int(getattr(self.loop.sensor, "scan_every", 1))
+        lidar = getattr(self.loop.sensor, "lidar", None)
+        self._turning_sensor = (
+            lidar is not None and not lidar.full_circle and hasattr(self.loop.plant, "heading")
+        )
         self.invariant_violations = 0
         self.wheel_clipping = 0.0
         self._started = time.perf_counter()
@@ -364,6 +368,12 @@ class LoopRun:
         self.observation = self._observe()
         return self.observation
 
+    def _heading(self) -> tuple[float, ...]:
+        """The robot's heading, for a sensor that turns with it (a partial field of view)."""
+        if not self._turning_sensor:
+            return ()
+        return (float(self.loop.plant.heading(self.x)),)
+
     def _observe(self) -> Observation:
         loop = self.loop
         t = self.k * loop.config.dt
@@ -373,7 +383,10 @@ class LoopRun:
         # A sensor may scan every few periods (the 3-D one): in between, the last scan stands
         # (a static world: it still bounds the distance from below) and the map is not fed.
         fresh = self._last_scan is None or self.k % self._scan_every == 0
-        scan = loop.sensor.sense(position, self.k, self.seed, t) if fresh else self._last_scan
+        if fresh:
+            scan = loop.sensor.sense(position, self.k, self.seed, t, *self._heading())
+        else:
+            scan = self._last_scan
         self._last_scan = scan
         if isinstance(scan, LaserScan) and self._scan_stride and self.k % self._scan_stride == 0:
             self.recorder.scans.append((self.k, scan))

@@ -248,10 +248,14 @@ def build_world(world: WorldConfig, base_dir: str | None = None) -> Obstacles | 
 
 
 def build_sensor(
-    scenario: Scenario, world: Obstacles, footprint: float | None = None
+    scenario: Scenario,
+    world: Obstacles,
+    footprint: float | None = None,
+    start: np.ndarray | None = None,
 ) -> DistanceSensor:
     """Exact d_s on a known world, or the lidar and its safe distance estimate, both less the
-    ``footprint`` (default the robot's)."""
+    ``footprint`` (default the robot's); ``start`` is the start output (default the scenario's
+    start), round which ``sensing.start_clearance`` is known free."""
     sensing = scenario.sensing
     if footprint is None:
         footprint = scenario.robot.footprint_radius
@@ -285,11 +289,23 @@ def build_sensor(
     if not isinstance(sensing, LidarSensingConfig):
         with fields_of("sensing"):
             return ExactDistanceSensor(world, sensing.sensing_range, footprint)
+    if not (math.isfinite(sensing.start_clearance) and sensing.start_clearance >= 0):
+        raise ScenarioError(
+            "sensing.start_clearance", "must be a finite number >= 0", sensing.start_clearance, ""
+        )
+    known_free = (0.0, 0.0, 0.0)
+    if sensing.start_clearance > 0:
+        centre = np.asarray(scenario.start if start is None else start, dtype=float)
+        known_free = (float(centre[0]), float(centre[1]), footprint + sensing.start_clearance)
     with fields_of("sensing", {"lidar.max_range": "sensing.sensing_range", "lidar.": "sensing."}):
         lidar = LidarParams(
             n_beams=sensing.n_beams,
             fov=math.radians(sensing.fov_deg),
-            angle_min=math.radians(sensing.angle_min_deg),
+            angle_min=math.radians(
+                sensing.angle_min_deg
+                if sensing.angle_min_deg is not None
+                else (-0.5 * sensing.fov_deg if sensing.fov_deg < 360.0 else 0.0)
+            ),
             max_range=sensing.sensing_range,
             noise_std=sensing.noise_std,
             dropout=sensing.dropout,
@@ -307,6 +323,7 @@ def build_sensor(
             sensing.noise_k,
             math.radians(sensing.min_corner_deg),
             sensing.min_obstacle_width,
+            known_free,
         )
 
 
@@ -475,11 +492,21 @@ def build_loop(
     if isinstance(plant, DiffDrivePlant) and not certifies_body:
         # A layer that certifies only the output point needs one disc that covers the body.
         footprint = plant.body.covering_radius
-    sensor = build_sensor(scenario, world, footprint)
+    sensor = build_sensor(scenario, world, footprint, start)
     certified = bool(safety.invariants) and check_certified_sensing(
         sensor, world, scenario.safety.certified
     )
     reference = build_reference(scenario, start, m, m1, world, sensor.nominal_margin)
+    clearance = getattr(scenario.sensing, "start_clearance", 0.0)
+    if clearance > 0 and not world.is_empty:
+        room = float(world.clearance(start[:m1], footprint))
+        if room < clearance:
+            raise ScenarioError(
+                "sensing.start_clearance",
+                f"an obstacle is {room:.3g} m from the start's footprint, closer than stated",
+                clearance,
+                f"state at most {max(room, 0.0):.3g} m",
+            )
     if pose is None:
         check_free(world, start, footprint, m1, "start")
     else:
@@ -499,9 +526,10 @@ def build_loop(
             )
         x0 = np.array(scenario.initial_state, dtype=float)
         check_initial_state(x0, start, design)
-    check_initial_margin(sensor, design, plant.model_state(x0), start, m1)
+    heading = float(plant.heading(x0)) if hasattr(plant, "heading") else 0.0
+    check_initial_margin(sensor, design, plant.model_state(x0), start, m1, heading)
     if pose is not None and certifies_body:
-        check_body_margin(sensor, centres, start)
+        check_body_margin(sensor, centres, start, heading)
     loop = ClosedLoop(plant, design, safety, sensor, reference, config, world, certified)
     with fields_of("safety"):
         safety.validate(loop.layer_context())

@@ -249,7 +249,9 @@ class LidarSensingConfig(_Strict):
     sensing_range: float = 25.0
     n_beams: int = 360
     fov_deg: float = 360.0
-    angle_min_deg: float = 0.0
+    #: The first beam's angle [deg]: from the robot's heading for a partial field of view
+    #: (default −fov/2, centred ahead), in the world frame for a full circle (default 0).
+    angle_min_deg: float | None = None
     noise_std: float = 0.0
     dropout: float = 0.0
     seed: int = Field(0, ge=0)
@@ -261,6 +263,9 @@ class LidarSensingConfig(_Strict):
     #: corner angle [deg] and width [m] of any obstacle.
     min_corner_deg: float = 45.0
     min_obstacle_width: float = 0.1
+    #: Free space round the start beyond the footprint [m], known before the first scan (a
+    #: partial field of view needs it to start; checked against a known world).
+    start_clearance: float = 0.0
 
 
 class Range3DSensingConfig(_Strict):

@@ -3,6 +3,8 @@ are collision-free, the path starts at the start (r(0) = y(t0)), and ΔE(x0, g0)
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from safetrack.barrier import constrained_coordinates, lyapunov_value, parameterized_barrier
@@ -55,11 +57,17 @@ def check_initial_state(x0: np.ndarray, start: np.ndarray, design: RegulatorDesi
 
 
 def check_initial_margin(
-    sensor: DistanceSensor, design: RegulatorDesign, x0: np.ndarray, start: np.ndarray, m1: int
+    sensor: DistanceSensor,
+    design: RegulatorDesign,
+    x0: np.ndarray,
+    start: np.ndarray,
+    m1: int,
+    heading: float = 0.0,
 ) -> float:
-    """ΔE(x0, g0) > 0 with g0 = start, measured as the run will measure it; returns ΔE."""
+    """ΔE(x0, g0) > 0 with g0 = start, measured as the run will measure it (the first scan,
+    turned by the robot's ``heading``); returns ΔE."""
     position = constrained_coordinates(start, m1)
-    observation = sensor.sense(position, 0)
+    observation = _first_scan(sensor, position, heading)
     d0 = sensor.distance(observation, position)
     shortfall = getattr(sensor, "shortfall", None)
     if not d0 > 0 and shortfall is not None:
@@ -83,11 +91,20 @@ def check_initial_margin(
     return de0
 
 
-def check_body_margin(sensor: DistanceSensor, centres: np.ndarray, start: np.ndarray) -> None:
+def _first_scan(sensor: DistanceSensor, position: np.ndarray, heading: float) -> Any:
+    if heading != 0.0 and not getattr(getattr(sensor, "lidar", None), "full_circle", True):
+        return sensor.sense(position, 0, None, 0.0, heading)  # type: ignore[call-arg]
+    return sensor.sense(position, 0)
+
+
+def check_body_margin(
+    sensor: DistanceSensor, centres: np.ndarray, start: np.ndarray, heading: float = 0.0
+) -> None:
     """Every disc of a differential drive's body starts with a certified clearance > 0, measured
     by the first scan from the start (its rear discs' chains start there)."""
     position = np.asarray(start, dtype=float)[:2]
-    d = sensor.distances(sensor.sense(position, 0), np.asarray(centres, dtype=float))
+    observation = _first_scan(sensor, position, heading)
+    d = sensor.distances(observation, np.asarray(centres, dtype=float))
     if not np.all(d > 0):
         k = int(np.argmin(d))
         raise ScenarioError(

@@ -122,6 +122,10 @@ class OmniRobotPlant:
         """The planar position (x, y) is constrained; θ is free (Remark 2, eq. 21)."""
         return output_maps(self.model, 2)
 
+    def heading(self, state: np.ndarray) -> float:
+        """θ of the state [x, ẋ, y, ẏ, θ, θ̇] (eq. 20): where a body-mounted sensor looks."""
+        return float(state[4])
+
     def model_state(self, state: np.ndarray) -> np.ndarray:
         """The robot's state is the LTI model's (24)."""
         return state

@@ -103,6 +103,8 @@ class MovingGovernor(SetsSetpoint):
     repulsion_gain: float = 4.0
     keep_margin: float = 0.02
     stopping: bool = True
+    scan_memory: int | None = None
+    memory_period: float = 0.25
     name: ClassVar[str] = "moving-governor"
     #: It certifies a differential drive's whole body, not only its output point.
     certifies_body: ClassVar[bool] = True
@@ -121,7 +123,13 @@ class MovingGovernor(SetsSetpoint):
             ("lookahead", "lookahead_time", "comfort_distance", "repulsion_gain", "keep_margin"),
             strictly_positive=False,
         )
-        check_finite(self, ("spacing", "free_gain"), strictly_positive=True)
+        check_finite(self, ("spacing", "free_gain", "memory_period"), strictly_positive=True)
+        if self.scan_memory is not None and not (
+            isinstance(self.scan_memory, int) and self.scan_memory >= 0
+        ):
+            raise InvalidParameterError(
+                "scan_memory", "must be a whole number >= 0", self.scan_memory, "e.g. 4"
+            )
         for key in ("deceleration", "max_speed"):
             if getattr(self, key) is not None:
                 check_finite(self, (key,), strictly_positive=True)
@@ -257,6 +265,12 @@ class MovingGovernorRun:
         self.steps = 0
         self._previous_v = math.nan
         self._p_norm = float(np.linalg.eigvalsh(self.bounds.P)[-1])
+        # Earlier scans that still certify (static world), the newest last.
+        lidar = getattr(context.sensor, "lidar", None)
+        partial = lidar is not None and not lidar.full_circle
+        self._memory_size = params.scan_memory if params.scan_memory is not None else 4 * partial
+        self._memory_every = max(1, round(params.memory_period / context.dt))
+        self._memory: list[tuple[int, Any]] = []
 
     def _arc_lengths(self, path: np.ndarray) -> np.ndarray:
         """Planar arc lengths of the path in force, computed once per path."""
@@ -330,6 +344,7 @@ class MovingGovernorRun:
         floor = max(1e-15, self._p_norm * _rounding(float(np.max(np.abs(g)))) ** 2)
         decrease = previous * (1.0 + 1e-9) + floor - V
         self._previous_v = V
+        self._remember(observation)
         return SafetyCommand(
             setpoint,
             setpoint=setpoint,
@@ -363,7 +378,21 @@ class MovingGovernorRun:
         return a
 
     def _distances(self, observation: Observation, points: np.ndarray) -> np.ndarray:
-        return self.context.sensor.distances(observation.scan, points)
+        sensor = self.context.sensor
+        d = sensor.distances(observation.scan, points)
+        for _, earlier in self._memory:
+            d = np.maximum(d, sensor.distances(earlier, points))
+        return d
+
+    def _remember(self, observation: Observation) -> None:
+        """Keep this sample's scan, if one is due, for later samples (after it has served)."""
+        scan = observation.scan
+        if self._memory_size == 0 or scan is None:
+            return
+        if self._memory and observation.step - self._memory[-1][0] < self._memory_every:
+            return
+        self._memory.append((observation.step, scan))
+        del self._memory[: -self._memory_size]
 
     def _gradient(self, observation: Observation, gp: np.ndarray) -> np.ndarray:
         """The certified clearance's gradient at gp (central differences, 1 cm), unit length

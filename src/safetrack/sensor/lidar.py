@@ -94,17 +94,23 @@ def scan(
     step: int = 0,
     seed: int | None = None,
     stamp: float = 0.0,
+    heading: float = 0.0,
 ) -> LaserScan:
     """Cast the beams from ``position``; add the seeded noise and dropouts of ``params``.
 
-    The scan is world-aligned (pose yaw 0; the beams' angles are world angles). Noise and
+    The scan is world-aligned (pose yaw 0; the beams' angles are world angles). A partial field
+    of view turns with the robot: its first beam is at ``angle_min`` + ``heading``; a full
+    circle stays world-aligned (its beams are the same set up to their phase). Noise and
     dropouts draw from a generator seeded by (``seed`` or ``params.seed``, ``step``); a dropped
     beam reads NaN (REP 117: invalid).
     """
     origin = np.asarray(position, dtype=float)[:2].copy()
-    ranges = world.raycast(
-        origin, params.angle_min, params.angle_step, params.n_beams, params.max_range
-    )
+    angle_min, angles, directions = params.angle_min, params.angles, params.directions
+    if not params.full_circle and heading != 0.0:
+        angle_min += heading
+        angles = angle_min + params.angle_step * np.arange(params.n_beams)
+        directions = np.ascontiguousarray(np.column_stack([np.cos(angles), np.sin(angles)]))
+    ranges = world.raycast(origin, angle_min, params.angle_step, params.n_beams, params.max_range)
     if params.noise_std > 0 or params.dropout > 0:
         rng = np.random.default_rng((params.seed if seed is None else seed, step))
         if params.noise_std > 0:
@@ -118,13 +124,13 @@ def scan(
             ranges = np.where(rng.random(params.n_beams) >= params.dropout, ranges, np.nan)
     return simulated_scan(
         ranges,
-        params.angle_min,
+        angle_min,
         params.angle_step,
         params.max_range,
         np.array([origin[0], origin[1], 0.0]),
         stamp,
-        params.angles,
-        params.directions,
+        angles,
+        directions,
         params.all_valid if params.dropout == 0 else None,
     )
 
@@ -173,6 +179,10 @@ def _visible_and_gap(scan: LaserScan, point: np.ndarray) -> tuple[float, float]:
     return _visible_distance_kernel(*scan_kernel_args(scan), np.asarray(point, dtype=float)[:2])
 
 
+#: Chords of the body's arc round a partial field of view's unseen sector.
+_ARC_VERTICES = 15
+
+
 @numba.njit(cache=True)
 def _scan_polygon(
     origin: np.ndarray,
@@ -182,10 +192,13 @@ def _scan_polygon(
     valid: np.ndarray,
     max_range: float,
     full_circle: bool,
+    body: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, int, float]:
     """The visibility polygon V of a scan (vertices relative to the origin: valid beam end
-    points in angular order, and the origin for a partial field of view; k of them) and the
-    widest angular gap between consecutive valid beams (dropouts widen it)."""
+    points in angular order, and for a partial field of view the origin or, with ``body`` > 0,
+    an arc of that radius round the unseen sector — the robot's own body, free of obstacles
+    while it is not in collision; k vertices) and the widest angular gap between consecutive
+    valid beams (dropouts widen it)."""
     n = angles.shape[0]
     gap = 0.0
     first, last = -1, -1
@@ -200,12 +213,21 @@ def _scan_polygon(
         gap = 2.0 * math.pi
     elif full_circle:
         gap = max(gap, angles[first] + 2.0 * math.pi - angles[last])
-    xs = np.empty(n + 2)
-    ys = np.empty(n + 2)
+    xs = np.empty(n + 2 + _ARC_VERTICES)
+    ys = np.empty(n + 2 + _ARC_VERTICES)
     k = 0
     if not full_circle:
-        xs[k], ys[k] = 0.0, 0.0
-        k += 1
+        if body > 0.0 and first >= 0:
+            # The arc's vertices lie on the body's circle, so its chords are inside the body.
+            start = angles[last]
+            sweep = angles[first] + 2.0 * math.pi - start
+            for i in range(_ARC_VERTICES + 1):
+                a = start + sweep * i / _ARC_VERTICES
+                xs[k], ys[k] = body * math.cos(a), body * math.sin(a)
+                k += 1
+        else:
+            xs[k], ys[k] = 0.0, 0.0
+            k += 1
     for j in range(n):
         if not valid[j]:
             continue
@@ -267,8 +289,11 @@ def _visible_distance_kernel(
     max_range: float,
     full_circle: bool,
     point: np.ndarray,
+    body: float = 0.0,
 ) -> tuple[float, float]:
-    xs, ys, k, gap = _scan_polygon(origin, angles, dirs, ranges, valid, max_range, full_circle)
+    xs, ys, k, gap = _scan_polygon(
+        origin, angles, dirs, ranges, valid, max_range, full_circle, body
+    )
     d = _polygon_visible_distance(xs, ys, k, point[0] - origin[0], point[1] - origin[1], max_range)
     return d, gap
 
@@ -352,6 +377,9 @@ class LidarDistanceSensor:
     noise_k: float = 0.0
     min_corner: float = math.radians(45.0)
     min_width: float = 0.1
+    #: A disc (x, y, radius) known to hold no obstacle before any scan — the start and its
+    #: stated clearance; radius 0: none.
+    known_free: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         if self.trusted_range is not None and not 0 < self.trusted_range <= self.lidar.max_range:
@@ -403,8 +431,14 @@ class LidarDistanceSensor:
         return self.lidar.max_range
 
     def sense(
-        self, position: np.ndarray, step: int = 0, seed: int | None = None, stamp: float = 0.0
+        self,
+        position: np.ndarray,
+        step: int = 0,
+        seed: int | None = None,
+        stamp: float = 0.0,
+        heading: float = 0.0,
     ) -> LaserScan:
+        """A scan from ``position``; a partial field of view is turned by ``heading``."""
         if self.world is None:
             raise InvalidParameterError(
                 "sensing.world",
@@ -412,7 +446,7 @@ class LidarDistanceSensor:
                 None,
                 "feed real LaserScan messages to distance(), or give a world",
             )
-        return scan(self.world, position, self.lidar, step, seed, stamp)
+        return scan(self.world, position, self.lidar, step, seed, stamp, heading)
 
     def subtracted(self, gap: float) -> float:
         """Everything taken off the visible distance when the widest beam gap is ``gap``."""
@@ -430,18 +464,24 @@ class LidarDistanceSensor:
     @cached_property
     def estimator_constants(self) -> np.ndarray:
         """[fixed margin, gap margin on (1/0), trusted range R, clip at R (1/0), β, α, sector
-        radius H] for :func:`scan_distance_kernel`."""
+        radius H, body radius, known-free disc x, y, radius] for :func:`scan_distance_kernel`."""
         trusted = self.trusted_range or self.lidar.max_range
         clip = self.trusted_range is not None or self.gap_margin
         fixed = self.footprint_radius + self.margin + self.noise_k * self.lidar.noise_std
         corner, width = self.world_assumption
         sector = sector_radius(corner, width)
-        gap_on, beta = float(self.gap_margin), self.lidar.max_range
-        return np.array([fixed, gap_on, trusted, float(clip), beta, corner, sector])
+        gap_on, beta, body = float(self.gap_margin), self.lidar.max_range, self.footprint_radius
+        return np.array(
+            [fixed, gap_on, trusted, float(clip), beta, corner, sector, body, *self.known_free]
+        )
 
     def shortfall(self, observation: LaserScan, point: np.ndarray) -> tuple[str, str, str]:
         """Why the estimate at ``point`` is <= 0: (the key to change, the reason, the fix)."""
-        visible, gap = _visible_and_gap(observation, point)
+        visible, gap = _visible_distance_kernel(
+            *scan_kernel_args(observation),
+            np.asarray(point, dtype=float)[:2],
+            _body(self.estimator_constants),
+        )
         trusted = float(self.estimator_constants[2])
         reach = self.certified_reach if self.gap_margin else trusted
         if self.gap_margin:
@@ -454,11 +494,13 @@ class LidarDistanceSensor:
             f"{float(self.estimator_constants[0]) - self.footprint_radius:.3g})"
         )
         offset = float(np.linalg.norm(np.asarray(point, dtype=float)[:2] - observation.origin))
-        if not self.lidar.full_circle and visible <= offset + 1e-12:
+        body = self.footprint_radius if self.gap_margin else 0.0
+        if not self.lidar.full_circle and visible <= offset + body + 1e-12:
             return (
                 "sensing.fov_deg",
                 f"a {math.degrees(self.lidar.fov):.4g}° field of view puts the robot on the edge "
                 "of what the scan shows free (the unseen sector is not free)",
+                "state the free space round the start (sensing.start_clearance, e.g. 0.5), or "
                 "use a 360° lidar",
             )
         if reach <= margin:
@@ -511,16 +553,38 @@ def scan_distance_kernel(
     the trusted range, minus the margins, truncated at β (``constants`` from
     :attr:`LidarDistanceSensor.estimator_constants`)."""
     d, gap = _visible_distance_kernel(
-        origin, angles, dirs, ranges, valid, max_range, full_circle, point
+        origin, angles, dirs, ranges, valid, max_range, full_circle, point, _body(constants)
     )
     return _estimate(d, gap, origin, point, constants)
+
+
+@numba.njit(cache=True)
+def _body(constants: np.ndarray) -> float:
+    """The body radius the polygon may take as free: only with the gap margin's argument."""
+    return constants[7] if constants[1] != 0.0 else 0.0
+
+
+@numba.njit(cache=True)
+def missed_point_bound(visible: float, offset: float, k: float, near: float, far: float) -> float:
+    """The least distance from q to an obstacle point the scan missed: such a point at range r
+    lies within k·r of ∂V (lemma 1) and r ∈ [near, far], so its distance is at least
+    min_r max(D − k·r, |r − offset|) (D = ``visible``, ``offset`` = ‖q − o‖); inf when no range
+    is left. Piecewise linear in r: the least value is at an end or a breakpoint."""
+    if near > far:
+        return math.inf
+    best = math.inf
+    for r in (near, far, offset, (visible + offset) / (1.0 + k), (offset - visible) / (1.0 - k)):
+        if near <= r <= far:
+            best = min(best, max(visible - k * r, abs(r - offset)))
+    return best
 
 
 @numba.njit(cache=True)
 def _estimate(
     d: float, gap: float, origin: np.ndarray, point: np.ndarray, constants: np.ndarray
 ) -> float:
-    """The visible distance capped at the trusted range, less the margins, truncated at β."""
+    """The visible distance capped at the trusted range and bounded for what the beams may have
+    missed (docs/lidar_estimate.md), less the fixed margins, truncated at β."""
     fixed, gap_on, trusted, clip, beta = (
         constants[0],
         constants[1],
@@ -528,19 +592,25 @@ def _estimate(
         constants[3],
         constants[4],
     )
-    margin = fixed
+    dx = point[0] - origin[0]
+    dy = point[1] - origin[1]
+    offset = math.sqrt(dx * dx + dy * dy)
     if gap_on != 0.0:
-        # Lemma 1 of docs/lidar_estimate.md holds out to the range where the margin still fits
-        # in the obstacles' sector; beyond it the scan certifies nothing.
-        corner, sector = constants[5], constants[6]
+        # Lemma 1 holds out to the range where the margin still fits in the obstacles' sector;
+        # beyond it the scan certifies nothing. No obstacle lies within the robot's own body.
+        corner, sector, body = constants[5], constants[6], constants[7]
         trusted = min(trusted, _certified_range_jit(gap, corner, sector))
         if trusted > 0.0:
-            margin += _corner_gap_margin_jit(gap, trusted, corner)
+            k = _corner_gap_margin_jit(gap, 1.0, corner)
+            d = min(d, missed_point_bound(d, offset, k, body, trusted))
     if clip != 0.0:
-        dx = point[0] - origin[0]
-        dy = point[1] - origin[1]
-        d = min(d, trusted - math.sqrt(dx * dx + dy * dy))
-    return min(d - margin, beta)
+        d = min(d, trusted - offset)
+    if constants[10] > 0.0:
+        # A disc known free bounds the clearance too (static world): the start's.
+        kx = point[0] - constants[8]
+        ky = point[1] - constants[9]
+        d = max(d, constants[10] - math.sqrt(kx * kx + ky * ky))
+    return min(d - fixed, beta)
 
 
 @numba.njit(cache=True)
@@ -556,7 +626,9 @@ def scan_distances_kernel(
     constants: np.ndarray,
 ) -> np.ndarray:
     """:func:`scan_distance_kernel` at each row of ``points``, the polygon built once."""
-    xs, ys, k, gap = _scan_polygon(origin, angles, dirs, ranges, valid, max_range, full_circle)
+    xs, ys, k, gap = _scan_polygon(
+        origin, angles, dirs, ranges, valid, max_range, full_circle, _body(constants)
+    )
     out = np.empty(points.shape[0])
     for i in range(points.shape[0]):
         q = points[i, :2]
