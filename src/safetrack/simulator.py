@@ -345,6 +345,11 @@ class LoopRun:
         self._u_prev: np.ndarray | None = None
         self._last_scan: Any = None
         self._scan_every = int(getattr(self.loop.sensor, "scan_every", 1))
+        # A lidar's own rate and latency: scans taken when due, used once they have arrived.
+        self._scan_period = 1.0 / float(getattr(self.loop.sensor, "scan_rate", 0.0) or math.inf)
+        self._latency = float(getattr(self.loop.sensor, "latency", 0.0))
+        self._next_scan = 0.0
+        self._in_flight: list[Any] = []
         lidar = getattr(self.loop.sensor, "lidar", None)
         self._turning_sensor = (
             lidar is not None and not lidar.full_circle and hasattr(self.loop.plant, "heading")
@@ -368,6 +373,25 @@ class LoopRun:
         self.observation = self._observe()
         return self.observation
 
+    def _timed_scan(self, position: np.ndarray, t: float) -> tuple[Any, bool]:
+        """The newest scan that has arrived by ``t`` (taken when due at ``scan_rate``, from the
+        pose of that sample, arriving ``latency`` later) and whether it is new. The run's clock
+        starts with the first scan in hand (a robot waits for it, at rest)."""
+        eps = 1e-9 * self.loop.config.dt
+        if t + eps >= self._next_scan:
+            scan = self.loop.sensor.sense(position, self.k, self.seed, t, *self._heading())
+            if self._last_scan is None:
+                self._next_scan = self._scan_period
+                return scan, True
+            self._in_flight.append(scan)
+            while self._next_scan <= t + eps:
+                self._next_scan += self._scan_period
+        arrived = [s for s in self._in_flight if s.stamp + self._latency <= t + eps]
+        if not arrived:
+            return self._last_scan, False
+        self._in_flight = [s for s in self._in_flight if s.stamp + self._latency > t + eps]
+        return arrived[-1], True
+
     def _heading(self) -> tuple[float, ...]:
         """The robot's heading, for a sensor that turns with it (a partial field of view)."""
         if not self._turning_sensor:
@@ -382,11 +406,14 @@ class LoopRun:
         position = constrained_coordinates(y, loop.n_constrained)
         # A sensor may scan every few periods (the 3-D one): in between, the last scan stands
         # (a static world: it still bounds the distance from below) and the map is not fed.
-        fresh = self._last_scan is None or self.k % self._scan_every == 0
-        if fresh:
-            scan = loop.sensor.sense(position, self.k, self.seed, t, *self._heading())
+        if self._scan_period > 0.0 or self._latency > 0.0:
+            scan, fresh = self._timed_scan(position, t)
         else:
-            scan = self._last_scan
+            fresh = self._last_scan is None or self.k % self._scan_every == 0
+            if fresh:
+                scan = loop.sensor.sense(position, self.k, self.seed, t, *self._heading())
+            else:
+                scan = self._last_scan
         self._last_scan = scan
         if isinstance(scan, LaserScan) and self._scan_stride and self.k % self._scan_stride == 0:
             self.recorder.scans.append((self.k, scan))

@@ -107,3 +107,49 @@ def test_it_never_backs_into_the_unseen_sector_beyond_what_it_knows():
     assert summary["collisions"] == 0 and summary["min_true_clearance"] >= 0
     assert summary["invariant_violations"] == 0
     assert result.trajectory["y"][:, 0].min() >= -0.3 - 1e-9
+
+
+def test_a_lidar_at_its_own_rate_and_latency_feeds_the_layer_old_scans_and_stays_safe():
+    """10 Hz and 0.15 s latency at a 100 Hz control rate: after the first scan (the run starts
+    with it in hand) the layer sees a scan taken every 0.1 s, 0.15-0.25 s old; the robot still
+    reaches the goal with every invariant and the true clearance >= 0."""
+    walls = [
+        [[-1.0, 1.0], [8.0, 1.0], [8.0, 1.5], [-1.0, 1.5]],
+        [[-1.0, -1.0], [8.0, -1.0], [8.0, -1.5], [-1.0, -1.5]],
+    ]
+    data = _straight(360.0, 0.0, polygons=walls)
+    data["sensing"].update(n_beams=360, scan_rate=10.0, latency=0.15)
+    loop, x0 = build(parse_scenario(data))
+    run = loop.begin(x0)
+    observation = run.reset()
+    ages, stamps = [], set()
+    while not run.done:
+        if observation.t >= 0.15 + 1e-9:
+            ages.append(observation.t - observation.scan.stamp)
+            stamps.add(round(observation.scan.stamp, 9))
+        observation = run.step().observation or observation
+    assert min(ages) >= 0.15 - 1e-9 and max(ages) <= 0.25 + 1e-9
+    assert all(abs(s * 10 - round(s * 10)) < 1e-6 for s in stamps)
+    result = run.result()
+    summary = result.summary()
+    assert result.outcome == Outcome.REACHED
+    assert summary["collisions"] == 0 and summary["min_true_clearance"] >= 0
+    assert summary["invariant_violations"] == 0
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "message"),
+    [
+        ("fov_deg", 0.0, r"sensing\.fov_deg: must be in \(0, 360\] degrees \(got 0\.0\)"),
+        ("fov_deg", 400.0, r"sensing\.fov_deg: must be in \(0, 360\] degrees \(got 400\.0\)"),
+        ("scan_rate", -5.0, r"sensing\.scan_rate: must be a finite number > 0 \[Hz\]"),
+        ("latency", -0.01, r"sensing\.latency: must be a finite number >= 0 \[s\]"),
+        ("start_clearance", -1.0, r"sensing\.start_clearance: must be a finite number >= 0"),
+    ],
+)
+def test_bad_sensing_terms_are_refused_by_name(key: str, value: float, message: str):
+    data = _straight(360.0, 0.0)
+    data["sensing"]["n_beams"] = 360
+    data["sensing"][key] = value
+    with pytest.raises(ScenarioError, match=message):
+        build(parse_scenario(data))

@@ -289,6 +289,13 @@ def build_sensor(
     if not isinstance(sensing, LidarSensingConfig):
         with fields_of("sensing"):
             return ExactDistanceSensor(world, sensing.sensing_range, footprint)
+    if not 0 < sensing.fov_deg <= 360:
+        raise ScenarioError(
+            "sensing.fov_deg",
+            "must be in (0, 360] degrees",
+            sensing.fov_deg,
+            "e.g. 270 for a Hokuyo UST-10LX, 360 for a full circle",
+        )
     if not (math.isfinite(sensing.start_clearance) and sensing.start_clearance >= 0):
         raise ScenarioError(
             "sensing.start_clearance", "must be a finite number >= 0", sensing.start_clearance, ""
@@ -324,6 +331,8 @@ def build_sensor(
             math.radians(sensing.min_corner_deg),
             sensing.min_obstacle_width,
             known_free,
+            sensing.scan_rate,
+            sensing.latency,
         )
 
 

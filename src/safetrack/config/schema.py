@@ -266,6 +266,10 @@ class LidarSensingConfig(_Strict):
     #: Free space round the start beyond the footprint [m], known before the first scan (a
     #: partial field of view needs it to start; checked against a known world).
     start_clearance: float = 0.0
+    #: Scans per second (null: one every control period) and the delay [s] from a scan's
+    #: stamp to its first use.
+    scan_rate: float | None = None
+    latency: float = 0.0
 
 
 class Range3DSensingConfig(_Strict):

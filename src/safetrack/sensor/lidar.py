@@ -380,6 +380,11 @@ class LidarDistanceSensor:
     #: A disc (x, y, radius) known to hold no obstacle before any scan — the start and its
     #: stated clearance; radius 0: none.
     known_free: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: Scans per second (None: one every control period) and the delay [s] from a scan's
+    #: stamp to its first use; in a static world with an exact pose an older scan still bounds
+    #: the clearance from below, so both cost liveness, not safety (docs/lidar_estimate.md).
+    scan_rate: float | None = None
+    latency: float = 0.0
 
     def __post_init__(self) -> None:
         if self.trusted_range is not None and not 0 < self.trusted_range <= self.lidar.max_range:
@@ -401,6 +406,16 @@ class LidarDistanceSensor:
                 "must be > 0",
                 self.min_width,
                 "the least width of any obstacle [m], e.g. 0.1",
+            )
+        if self.scan_rate is not None and not (
+            math.isfinite(self.scan_rate) and self.scan_rate > 0
+        ):
+            raise InvalidParameterError(
+                "sensing.scan_rate", "must be a finite number > 0 [Hz]", self.scan_rate, "e.g. 40"
+            )
+        if not (math.isfinite(self.latency) and self.latency >= 0):
+            raise InvalidParameterError(
+                "sensing.latency", "must be a finite number >= 0 [s]", self.latency, "e.g. 0.025"
             )
         step = self.lidar.angle_step
         if self.gap_margin and self.min_corner < 2.0 * step:
