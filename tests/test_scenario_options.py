@@ -23,7 +23,10 @@ def _loop(**patch):
 
 
 def test_model_mismatch_and_saturation_reach_the_plant():
-    loop, _ = _loop(robot={"mismatch": {"mass": 0.2, "inertia": -0.2}, "input_limit": 1.5})
+    loop, _ = _loop(
+        robot={"mismatch": {"mass": 0.2, "inertia": -0.2}, "input_limit": 1.5},
+        safety={"certified": False},  # pbf's argument needs the exact model
+    )
     assert loop.plant.params.mass == pytest.approx(12.0)
     assert loop.plant.params.inertia == pytest.approx(0.16)
     assert loop.plant.model_params.mass == pytest.approx(10.0)

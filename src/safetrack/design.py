@@ -372,6 +372,88 @@ def sampled_error_bounds(
     )
 
 
+@dataclass(frozen=True)
+class DisturbanceTube:
+    """What a bounded planar acceleration error ‖f(t)‖ <= D (a disturbance, or the input-gain
+    error (γ − 1)·u) can add to the moving governor's error e = x − x_r at any later time, per
+    unit D (docs/moving_governor.md, "robust tube"): the error's position part by at most
+    ``position``·D, its velocity part by ``velocity``·D, and the held input's error part
+    ‖K₁e_j‖ by ``input``·D — sums of the sampled loop's impulse responses, so the forced
+    response of every future disturbance together, beside the free response from e_k."""
+
+    position: float
+    velocity: float
+    input: float
+
+
+def disturbance_tube(
+    design: RegulatorDesign,
+    bounds: SampledErrorBounds,
+    position_map: np.ndarray,
+    velocity_map: np.ndarray,
+    channel: np.ndarray,
+    dt: float,
+) -> DisturbanceTube:
+    """:class:`DisturbanceTube` for a disturbance entering as ẋ += ``channel``·f(t).
+
+    A disturbance over period j reaches the next sample as Δ_j = ∫ e^{A(dt−s)}·channel·f(s) ds
+    and then evolves by M = M(dt); between samples by M(τ). So the position part at any time is
+    bounded by ∫₀^dt ‖P₁C e^{At}·channel‖ dt (the current period) plus
+    Σ_i ∫ sup_τ ‖P₁C M(τ) M^i e^{At}·channel‖ dt, likewise the velocity, and the input by
+    Σ_i ∫ ‖K₁ M^i e^{At}·channel‖ dt. Integrals by the trapezoid rule on 41 points, suprema on
+    9 τ and widened by 2 %; the sum runs until a term is 10⁻⁷ of it, its tail bounded by the
+    P-norm contraction."""
+    sys = design.system
+    n, p = sys.n_states, sys.n_inputs
+    A, K = sys.A, design.K
+    m1 = position_map.shape[0]
+
+    def hold_map(tau: float) -> np.ndarray:
+        aug = np.zeros((n + p, n + p))
+        aug[:n, :n] = A
+        aug[:n, n:] = sys.B
+        E = sla.expm(aug * tau)
+        return E[:n, :n] + E[:n, n:] @ K
+
+    times = np.linspace(0.0, dt, 41)
+    weights = np.full(times.shape, times[1] - times[0])
+    weights[[0, -1]] *= 0.5
+    kernels = np.stack([sla.expm(A * float(t)) @ channel for t in times])  # (q, n, c)
+    taus = [hold_map(float(t)) for t in np.linspace(0.0, dt, 9)]
+    M = hold_map(dt)
+
+    def norms(Z: np.ndarray, X: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(np.einsum("rn,qnc->qrc", Z, X), ord=2, axis=(1, 2))
+
+    def worst(Z: np.ndarray, X: np.ndarray) -> float:
+        """∫ sup_τ ‖Z M(τ) X(t)‖ dt."""
+        return float(weights @ np.max([norms(Z @ Mt, X) for Mt in taus], axis=0))
+
+    position = float(weights @ norms(position_map, kernels))
+    velocity = float(weights @ norms(velocity_map, kernels))
+    chol = np.linalg.cholesky(bounds.P)
+    growth = float(weights @ norms(chol.T, kernels))
+    K1 = K[:m1]
+    sums = np.zeros(3)
+    X = kernels
+    rho = bounds.contraction
+    for i in range(200_000):
+        term = np.array(
+            [worst(position_map, X), worst(velocity_map, X), float(weights @ norms(K1, X))]
+        )
+        sums += term
+        if np.all(term <= 1e-7 * sums) and i > 0:
+            break
+        X = np.einsum("nm,qmc->qnc", M, X)
+    # What the sum left out: ‖Z M^i Δ‖ <= c_Z·ρ^i·‖Δ‖_P for the rest, a geometric tail.
+    tail = growth * rho ** (i + 1) / (1.0 - rho) if rho < 1.0 else math.inf
+    return DisturbanceTube(
+        position=1.02 * (position + sums[0] + bounds.position * tail),
+        velocity=1.02 * (velocity + sums[1] + bounds.velocity * tail),
+        input=1.02 * (sums[2] + bounds.planar_input * tail),
+    )
+
+
 def speed_cost_design(
     system: LTISystem,
     n_constrained: int,

@@ -21,12 +21,11 @@ from safetrack.governor import governor_flow
 from safetrack.plant.base import LinearPlant, Plant
 from safetrack.regulator import output_regulator_input
 
-#: (x, g, ḡ, u_held or None) -> (x and g after one period, outputs (substeps, m) at sub-step
-#: ends). With ``u_held`` the input is that constant over the period instead of the law (5).
-PeriodIntegrator = Callable[
-    [np.ndarray, np.ndarray, np.ndarray, np.ndarray | None],
-    tuple[np.ndarray, np.ndarray, np.ndarray],
-]
+#: (x, g, ḡ, u_held or None[, disturbance]) -> (x and g after one period, outputs (substeps, m)
+#: at sub-step ends). With ``u_held`` the input is that constant over the period instead of
+#: the law (5); a ``disturbance`` (a planar acceleration held over the period) is taken by the
+#: plants that model one (the omni robot's compiled period).
+PeriodIntegrator = Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
 def period_integrator(
@@ -93,11 +92,16 @@ def compiled_rk4_period_integrator(
     no_hold = np.zeros(K.shape[0])
 
     def step(
-        x: np.ndarray, g: np.ndarray, g_bar: np.ndarray, u_held: np.ndarray | None = None
+        x: np.ndarray,
+        g: np.ndarray,
+        g_bar: np.ndarray,
+        u_held: np.ndarray | None = None,
+        disturbance: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         held = u_held is not None
         u = no_hold if u_held is None else np.asarray(u_held, dtype=float)
-        return period(params, x, g, g_bar, K, F, C, h, substeps, decay, held, u)
+        p = params if disturbance is None else np.concatenate([params, disturbance])
+        return period(p, x, g, g_bar, K, F, C, h, substeps, decay, held, u)
 
     return step
 

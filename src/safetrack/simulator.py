@@ -89,8 +89,17 @@ class SimulationConfig:
     stop_on_collision: bool = False
     control_delay_steps: int = 0
     scan_record_period: float = 0.1
+    disturbance_mode: str = "worst"
+    disturbance_seed: int = 0
 
     def __post_init__(self) -> None:
+        if self.disturbance_mode not in ("worst", "random"):
+            raise InvalidParameterError(
+                "simulation.disturbance_mode",
+                "must be 'worst' or 'random'",
+                self.disturbance_mode,
+                "",
+            )
         if not (math.isfinite(self.dt) and self.dt > 0):
             raise InvalidParameterError(
                 "simulation.dt", "control period must be > 0", self.dt, "use e.g. 0.01"
@@ -153,6 +162,8 @@ class ClosedLoop:
             self.plant.acceleration_limit,
             self.config.control_delay_steps,
             getattr(self.plant, "diffdrive_params", None),
+            float(getattr(self.plant, "disturbance", 0.0)),
+            tuple(getattr(self.plant, "input_gain", (1.0, 1.0))),
         )
 
     def begin(self, x0: np.ndarray, g0: np.ndarray | None = None) -> LoopRun:
@@ -373,6 +384,31 @@ class LoopRun:
         self.observation = self._observe()
         return self.observation
 
+    def _disturbance(self, position: np.ndarray, k: int) -> np.ndarray | None:
+        """The external planar acceleration held over period k (None without one): at the bound
+        toward the nearest obstacle ("worst"; along the velocity in an empty world), or a seeded
+        draw within the bound, renewed every 0.5 s ("random")."""
+        bound = float(getattr(self.loop.plant, "pushed_by", 0.0))
+        if bound <= 0.0:
+            return None
+        cfg = self.loop.config
+        if cfg.disturbance_mode == "random":
+            period = max(1, round(0.5 / cfg.dt))
+            rng = np.random.default_rng((cfg.disturbance_seed, k // period))
+            angle, size = rng.uniform(0.0, 2.0 * math.pi), rng.uniform(0.0, bound)
+            return np.array([size * math.cos(angle), size * math.sin(angle)])
+        world = self.loop.world
+        direction = np.zeros(2)
+        if world is not None and not world.is_empty:
+            h = 1e-4
+            probes = position[None, :2] + h * np.array([[1, 0], [-1, 0], [0, 1], [0, -1]])
+            sd = world.signed_distance(probes)
+            direction = -np.array([sd[0] - sd[1], sd[2] - sd[3]])
+        if not float(direction @ direction) > 0.0:
+            direction = self.loop.plant.maps.velocity @ self.x
+        norm = math.sqrt(float(direction @ direction))
+        return bound * direction / norm if norm > 0.0 else np.zeros(2)
+
     def _timed_scan(self, position: np.ndarray, t: float) -> tuple[Any, bool]:
         """The newest scan that has arrived by ``t`` (taken when due at ``scan_rate``, from the
         pose of that sample, arriving ``latency`` later) and whether it is new. The run's clock
@@ -465,7 +501,11 @@ class LoopRun:
                 # One-step delay: hold over this period the input computed at the last sample.
                 u_now = output_regulator_input(x, g, loop.design) if u is None else u
                 u, self._u_prev = (u_now if self._u_prev is None else self._u_prev), u_now
-            x_next, g_next, outputs = self._advance(self.x, g, command.g_bar, u)
+            push = self._disturbance(position, k)
+            if push is None:
+                x_next, g_next, outputs = self._advance(self.x, g, command.g_bar, u)
+            else:
+                x_next, g_next, outputs = self._advance(self.x, g, command.g_bar, u, push)
             subs = self._sub_positions
             subs[0] = position
             subs[1:] = outputs[:, : loop.n_constrained]

@@ -31,6 +31,7 @@ from safetrack.config.start_checks import (
     check_initial_margin,
     check_initial_state,
     check_path_start,
+    check_true_gain,
 )
 from safetrack.design import RegulatorDesign, design_output_regulator, speed_cost_design
 from safetrack.errors import InvalidParameterError, ScenarioError
@@ -104,6 +105,9 @@ def build_plant(robot: OmniRobotConfig | LtiRobotConfig | DiffDriveRobotConfig) 
                 input_limit=_limit(robot.input_limit),
                 speed_limit=_limit(robot.max_speed),
                 acceleration_limit=_limit(robot.max_acceleration),
+                disturbance=robot.disturbance,
+                input_gain=tuple(robot.input_gain),
+                applied_disturbance=robot.applied_disturbance,
             )
     with fields_of("robot"):
         system = LTISystem(
@@ -439,6 +443,8 @@ def build_simulation_config(scenario: Scenario, footprint: float | None = None) 
             stop_on_collision=sim.stop_on_collision,
             control_delay_steps=sim.control_delay_steps,
             scan_record_period=sim.scan_record_period,
+            disturbance_mode=sim.disturbance_mode,
+            disturbance_seed=sim.disturbance_seed,
         )
 
 
@@ -505,6 +511,27 @@ def build_loop(
     certified = bool(safety.invariants) and check_certified_sensing(
         sensor, world, scenario.safety.certified
     )
+    if certified:
+        check_true_gain(plant)
+        if getattr(plant, "pushed_by", 0.0) > getattr(plant, "disturbance", 0.0):
+            raise ScenarioError(
+                "robot.applied_disturbance",
+                "is more than the certificate is told (robot.disturbance)",
+                plant.pushed_by,  # type: ignore[attr-defined]
+                "raise robot.disturbance to it, or set safety.certified: false",
+            )
+        mismatch = float(getattr(plant, "disturbance", 0.0)) > 0 or tuple(
+            getattr(plant, "input_gain", (1.0, 1.0))
+        ) != (1.0, 1.0)
+        if mismatch and not getattr(safety, "absorbs_mismatch", False):
+            raise ScenarioError(
+                "robot.disturbance",
+                f"the {safety.name} layer's argument assumes the exact model; it cannot absorb "
+                "a disturbance or an input-gain range",
+                None,
+                "use safety.method: moving-governor (its robust tube), or set "
+                "safety.certified: false",
+            )
     reference = build_reference(scenario, start, m, m1, world, sensor.nominal_margin)
     clearance = getattr(scenario.sensing, "start_clearance", 0.0)
     if clearance > 0 and not world.is_empty:

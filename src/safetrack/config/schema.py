@@ -84,6 +84,14 @@ class OmniRobotConfig(_Strict):
     max_speed: float | None = None
     max_acceleration: float | None = None
     mismatch: MismatchConfig = MismatchConfig()
+    #: What the certificate absorbs (docs/moving_governor.md, robust tube): an external planar
+    #: acceleration ‖w‖ <= ``disturbance`` [m/s²] (applied by the simulator) and a true input
+    #: gain in ``input_gain`` [γ_min, γ_max] (the true one follows from ``mismatch.mass``).
+    disturbance: float = 0.0
+    input_gain: tuple[float, float] = (1.0, 1.0)
+    #: The push the simulator applies if it is not ``disturbance`` (an ablation: a certificate
+    #: told less than the truth; then set safety.certified: false).
+    applied_disturbance: float | None = None
 
 
 class LtiRobotConfig(_Strict):
@@ -340,6 +348,11 @@ class SimulationSettings(_Strict):
     stop_on_collision: bool = False
     control_delay_steps: int = 0
     scan_record_period: float = 0.1
+    #: How the simulator draws the robot's external acceleration within robot.disturbance:
+    #: "worst" pushes toward the nearest obstacle at the bound, "random" is a seeded piecewise
+    #: constant one (a new draw every 0.5 s).
+    disturbance_mode: Literal["worst", "random"] = "worst"
+    disturbance_seed: int = Field(0, ge=0)
 
 
 class Scenario(_Strict):

@@ -157,3 +157,19 @@ def check_certified_sensing(sensor: DistanceSensor, world: object, certified: bo
             f"{fix}, {opt_out}",
         )
     return True
+
+
+def check_true_gain(plant: object) -> None:
+    """A simulated robot whose true input gain (from ``robot.mismatch.mass``) lies outside the
+    range the certificate assumes (``robot.input_gain``) is refused: the run would test a
+    certificate against a robot it does not claim to cover."""
+    gain = getattr(plant, "true_input_gain", 1.0)
+    low, high = getattr(plant, "input_gain", (1.0, 1.0))
+    if not low * (1 - 1e-12) <= gain <= high * (1 + 1e-12):
+        raise ScenarioError(
+            "robot.input_gain",
+            f"the simulated robot's true input gain {gain:.4g} (robot.mismatch.mass) lies "
+            "outside the range the certificate assumes",
+            [low, high],
+            f"widen it to include {gain:.4g}, or set safety.certified: false",
+        )

@@ -103,7 +103,10 @@ class OmniRobotPlant:
     ``model_params`` are what the controller believes (used in (23)); ``params`` are the true
     ones (used in (20)). They differ only to study model mismatch. ``input_limit`` saturates
     each component of u (the commanded acceleration) at ±this; ``acceleration_limit`` and
-    ``speed_limit`` are the robot's planar limits (:func:`planar_limits`).
+    ``speed_limit`` are the robot's planar limits (:func:`planar_limits`). ``disturbance``
+    bounds an external planar acceleration (a slope, friction; the simulator applies one within
+    it) and ``input_gain`` the range [γ_min, γ_max] the true input gain is known to lie in: what
+    a certificate must absorb.
     """
 
     params: OmniRobotParams = field(default_factory=OmniRobotParams)
@@ -112,10 +115,45 @@ class OmniRobotPlant:
     input_limit: float = math.inf
     speed_limit: float = math.inf
     acceleration_limit: float = math.inf
+    disturbance: float = 0.0
+    input_gain: tuple[float, float] = (1.0, 1.0)
+    #: The bound of the push the simulator applies, when it differs from what the certificate
+    #: is told (``disturbance``): to show what an unaware certificate does.
+    applied_disturbance: float | None = None
 
     def __post_init__(self) -> None:
         check_input_limit(self.input_limit)
         check_motion_limits(self.speed_limit, self.acceleration_limit)
+        if not (math.isfinite(self.disturbance) and self.disturbance >= 0):
+            raise InvalidParameterError(
+                "robot.disturbance", "must be a finite number >= 0 [m/s²]", self.disturbance, ""
+            )
+        applied = self.applied_disturbance
+        if applied is not None and not (math.isfinite(applied) and applied >= 0):
+            raise InvalidParameterError(
+                "robot.applied_disturbance", "must be a finite number >= 0 [m/s²]", applied, ""
+            )
+        low, high = self.input_gain
+        if not (math.isfinite(low) and math.isfinite(high) and 0 < low <= high):
+            raise InvalidParameterError(
+                "robot.input_gain",
+                "must be [γ_min, γ_max] with 0 < γ_min <= γ_max",
+                list(self.input_gain),
+                "e.g. [0.83, 1.25] for a mass known to ±20 %",
+            )
+
+    @property
+    def pushed_by(self) -> float:
+        """The bound of the external acceleration the simulator applies."""
+        return self.disturbance if self.applied_disturbance is None else self.applied_disturbance
+
+    @property
+    def true_input_gain(self) -> float:
+        """The planar input gain the true robot has under the believed linearising input (23):
+        believed mass / true mass."""
+        if self.model_params is None:
+            return 1.0
+        return self.model_params.mass / self.params.mass
 
     @cached_property
     def maps(self) -> OutputMaps:
@@ -195,7 +233,8 @@ _planar_limits_jit = numba.njit(cache=True)(planar_limits)
 @numba.njit(cache=True)
 def omni_dynamics(x: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.ndarray:
     """ẋ of the robot (20) when the regulator asks for u (saturated, limited by
-    :func:`planar_limits`, then through (23))."""
+    :func:`planar_limits`, then through (23)), plus an external planar acceleration when
+    ``params`` carries one (entries 12, 13)."""
     W = params[:9].reshape(3, 3)
     sat = params[9]
     u = u.copy()
@@ -214,6 +253,10 @@ def omni_dynamics(x: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.ndarra
     out[3] = s * wb[0] + c * wb[1]
     out[4] = x[5]
     out[5] = wb[2]
+    if params.shape[0] > 12:
+        # An external planar acceleration (a slope, friction, a push), world frame: params[12:14].
+        out[1] += params[12]
+        out[3] += params[13]
     return out
 
 

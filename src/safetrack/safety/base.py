@@ -83,6 +83,10 @@ class LayerContext:
     #: The differential drive's geometry and wheel limits (None for other robots): layers that
     #: know it certify the whole body (docs/diffdrive.md).
     diffdrive: DiffDriveParams | None = None
+    #: The model mismatch the certificate must absorb: an external planar acceleration
+    #: ‖w‖ <= ``disturbance`` [m/s²] and a true input gain in ``input_gain`` [γ_min, γ_max].
+    disturbance: float = 0.0
+    input_gain: tuple[float, float] = (1.0, 1.0)
 
 
 class SafetyRun(Protocol):

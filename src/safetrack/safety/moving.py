@@ -24,6 +24,7 @@ from safetrack.design import (
     MovingEquilibrium,
     RegulatorDesign,
     SampledErrorBounds,
+    disturbance_tube,
     moving_equilibrium,
     sampled_error_bounds,
 )
@@ -108,6 +109,8 @@ class MovingGovernor(SetsSetpoint):
     name: ClassVar[str] = "moving-governor"
     #: It certifies a differential drive's whole body, not only its output point.
     certifies_body: ClassVar[bool] = True
+    #: Its error bound becomes a robust tube under a bounded disturbance and input-gain error.
+    absorbs_mismatch: ClassVar[bool] = True
     #: The committed stopping trajectory is certified (chain slack, ``delta_e``), the held input
     #: and the robot's speed are inside the limits, and V has not grown (docs/moving_governor.md).
     invariants: ClassVar[tuple[str, ...]] = (
@@ -210,7 +213,34 @@ class MovingGovernor(SetsSetpoint):
                 None,
                 "use pbf for this system",
             )
-        speed, decel, _ = self.limits_in(context)
+        speed, decel, accel = self.limits_in(context)
+        tube = robust_tube(context, accel)
+        if tube is not None:
+            if context.diffdrive is not None:
+                raise InvalidParameterError(
+                    "robot.disturbance",
+                    "the differential drive's certificate does not absorb a disturbance yet",
+                    context.disturbance,
+                    "leave it 0 for the diffdrive robot",
+                )
+            need = tube.input + decel
+            if not need < accel:
+                raise InvalidParameterError(
+                    "robot.disturbance",
+                    f"with a disturbance of {context.disturbance:g} m/s² and the input gain in "
+                    f"{list(context.input_gain)} the regulator may need {tube.input:.3g} m/s² to "
+                    f"hold the robot on its governor, and braking {decel:g} m/s²: {need:.3g} "
+                    f"of the {accel:g} m/s² the robot has",
+                    context.disturbance,
+                    "lower the braking (safety.deceleration) or narrow the bounds",
+                )
+            if not tube.velocity < speed:
+                raise InvalidParameterError(
+                    "robot.disturbance",
+                    "the error's tube leaves no speed inside robot.max_speed",
+                    context.disturbance,
+                    "narrow the bounds or stiffen the regulator (controller.K)",
+                )
         if speed / (decel * context.dt) > 1e5:
             raise InvalidParameterError(
                 "safety.deceleration",
@@ -233,6 +263,37 @@ def _design_terms(
     return moving_equilibrium(design), sampled_error_bounds(
         design, maps.position, maps.velocity, dt
     )
+
+
+@dataclass(frozen=True)
+class RobustTube:
+    """The moving governor's error bounds under a bounded planar acceleration error
+    ‖f‖ <= ``bound`` = w̄ + max|γ − 1|·ā (docs/moving_governor.md, "robust tube"): at any time
+    after sample k the position error is at most c_p·√V_k + ``position``, the velocity error
+    c_v·√V_k + ``velocity``, the held input's error part κ·√V_k + ``input`` (free response
+    from e_k plus the forced response of every later disturbance)."""
+
+    bound: float
+    position: float
+    velocity: float
+    input: float
+
+
+def robust_tube(context: LayerContext, accel: float) -> RobustTube | None:
+    """The tube for the context's disturbance and input-gain range (None for an exact model)."""
+    low, high = context.input_gain
+    bound = context.disturbance + max(abs(low - 1.0), abs(high - 1.0)) * accel
+    if bound <= 0.0:
+        return None
+    return _tube_terms(context.design, context.maps, context.dt, float(bound))
+
+
+@functools.lru_cache(maxsize=16)
+def _tube_terms(design: Any, maps: OutputMaps, dt: float, bound: float) -> RobustTube:
+    _, bounds = _design_terms(design, maps, dt)
+    channel = design.system.B @ maps.acceleration_input.T
+    unit = disturbance_tube(design, bounds, maps.position, maps.velocity, channel, dt)
+    return RobustTube(bound, unit.position * bound, unit.velocity * bound, unit.input * bound)
 
 
 class MovingGovernorRun:
@@ -265,6 +326,13 @@ class MovingGovernorRun:
         self.steps = 0
         self._previous_v = math.nan
         self._p_norm = float(np.linalg.eigvalsh(self.bounds.P)[-1])
+        self.tube = robust_tube(context, self.accel)
+        self._reach = (math.inf, math.inf, math.inf)
+        # Under a held input the robot's velocity is affine in time; a disturbance adds at most
+        # its bound × dt by the period's end.
+        self._v_end_cap = context.speed_limit - (
+            0.0 if self.tube is None else context.dt * self.tube.bound
+        )
         # Earlier scans that still certify (static world), the newest last.
         lidar = getattr(context.sensor, "lidar", None)
         partial = lidar is not None and not lidar.full_circle
@@ -292,6 +360,17 @@ class MovingGovernorRun:
         V = float(e @ self.bounds.P @ e)
         root_v = math.sqrt(max(V, 0.0))
         r = self.bounds.position * root_v
+        tube = self.tube
+        spread = self.bounds.velocity * root_v
+        kick = self.bounds.planar_input * root_v
+        if tube is not None:
+            # Every earlier bound still holds (it covered all later times): keep the least.
+            position_error = float(np.linalg.norm(ctx.maps.position @ e))
+            tube_margin = self._reach[0] - position_error
+            r = min(self._reach[0], r + tube.position)
+            spread = min(self._reach[1], spread + tube.velocity)
+            kick = min(self._reach[2], kick + tube.input)
+            self._reach = (r, spread, kick)
         Ke = self.K @ e
         gp, wp = np.ascontiguousarray(g[:m1]), np.ascontiguousarray(w[:m1])
         speed_now = math.sqrt(float(wp @ wp))
@@ -305,13 +384,13 @@ class MovingGovernorRun:
             budget = min(budget, ctx.input_limit - float(np.max(np.abs(Ke[:m1]))))
         budget *= 1.0 - _LIMIT_MARGIN  # so that rounding never meets the limit either
         # Braking later must fit the budget of every later period (V never grows).
-        brake_ok = self.bounds.planar_input * root_v + self.decel <= self.accel
+        brake_ok = kick + self.decel <= self.accel
         if math.isfinite(ctx.input_limit):
             # Each row's error part, plus braking on the planar rows, inside the box limit.
-            rows = self.bounds.input * root_v
+            rows = self.bounds.input * root_v + (0.0 if tube is None else tube.input)
             rows[:m1] += self.decel
             brake_ok = brake_ok and bool(np.all(rows <= ctx.input_limit))
-        speed_cap = (self.speed - self.bounds.velocity * root_v) * (1.0 - _LIMIT_MARGIN)
+        speed_cap = (self.speed - spread) * (1.0 - _LIMIT_MARGIN)
         v_robot = ctx.maps.velocity @ x
         accepted = None
         if brake_ok and budget > 0.0 and speed_cap > 0.0:
@@ -342,7 +421,9 @@ class MovingGovernorRun:
         # own ulps, 1 nm at 5·10⁶ m); at the first sample V is compared with itself.
         previous = V if math.isnan(self._previous_v) else self._previous_v
         floor = max(1e-15, self._p_norm * _rounding(float(np.max(np.abs(g)))) ** 2)
-        decrease = previous * (1.0 + 1e-9) + floor - V
+        # Under a disturbance V may grow: what must hold then is that the position error is
+        # inside the bound the last sample gave for all later times.
+        decrease = previous * (1.0 + 1e-9) + floor - V if tube is None else tube_margin
         self._previous_v = V
         self._remember(observation)
         return SafetyCommand(
@@ -457,7 +538,7 @@ class MovingGovernorRun:
                 continue
             # Under a held input the robot's velocity is affine in time: check the period's end.
             v_end = v_robot + dt * (Ke[:m1] + a)
-            if float(v_end @ v_end) > ctx.speed_limit * ctx.speed_limit:
+            if float(v_end @ v_end) > self._v_end_cap * self._v_end_cap:
                 continue
             points, lengths = stopping_trajectory(
                 gp, wp, a, dt, self.decel, p.period_samples, p.spacing, p.stopping
