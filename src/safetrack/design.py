@@ -393,8 +393,11 @@ def disturbance_tube(
     velocity_map: np.ndarray,
     channel: np.ndarray,
     dt: float,
+    delay: float = 0.0,
 ) -> DisturbanceTube:
-    """:class:`DisturbanceTube` for a disturbance entering as ẋ += ``channel``·f(t).
+    """:class:`DisturbanceTube` for a disturbance entering as ẋ += ``channel``·f(t), the
+    regulator acting on a state predicted over a control ``delay`` [s] from the inputs in
+    flight (so a push acts open-loop for up to dt + delay before the regulator answers it).
 
     A disturbance over period j reaches the next sample as Δ_j = ∫ e^{A(dt−s)}·channel·f(s) ds
     and then evolves by M = M(dt); between samples by M(τ). So the position part at any time is
@@ -415,9 +418,17 @@ def disturbance_tube(
         E = sla.expm(aug * tau)
         return E[:n, :n] + E[:n, n:] @ K
 
-    times = np.linspace(0.0, dt, 41)
-    weights = np.full(times.shape, times[1] - times[0])
-    weights[[0, -1]] *= 0.5
+    def trapezoid(start: float, stop: float, count: int) -> tuple[np.ndarray, np.ndarray]:
+        nodes = np.linspace(start, stop, count)
+        w = np.full(nodes.shape, (stop - start) / (count - 1))
+        w[[0, -1]] *= 0.5
+        return nodes, w
+
+    # Until the regulator answers (dt + delay at most): open loop.
+    open_times, open_weights = trapezoid(0.0, dt + delay, 41 + int(40 * delay / dt))
+    open_kernels = np.stack([sla.expm(A * float(t)) @ channel for t in open_times])
+    # What reaches the sample at which the answer is applied, pushed s before it: e^{As}.
+    times, weights = trapezoid(delay, delay + dt, 41)
     kernels = np.stack([sla.expm(A * float(t)) @ channel for t in times])  # (q, n, c)
     taus = [hold_map(float(t)) for t in np.linspace(0.0, dt, 9)]
     M = hold_map(dt)
@@ -429,8 +440,8 @@ def disturbance_tube(
         """∫ sup_τ ‖Z M(τ) X(t)‖ dt."""
         return float(weights @ np.max([norms(Z @ Mt, X) for Mt in taus], axis=0))
 
-    position = float(weights @ norms(position_map, kernels))
-    velocity = float(weights @ norms(velocity_map, kernels))
+    position = float(open_weights @ norms(position_map, open_kernels))
+    velocity = float(open_weights @ norms(velocity_map, open_kernels))
     chol = np.linalg.cholesky(bounds.P)
     growth = float(weights @ norms(chol.T, kernels))
     K1 = K[:m1]

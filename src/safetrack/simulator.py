@@ -91,8 +91,23 @@ class SimulationConfig:
     scan_record_period: float = 0.1
     disturbance_mode: str = "worst"
     disturbance_seed: int = 0
+    control_delay: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.control_delay) and self.control_delay >= 0):
+            raise InvalidParameterError(
+                "robot.control_delay",
+                "must be a finite number >= 0 [s]",
+                self.control_delay,
+                "e.g. 0.02",
+            )
+        if self.control_delay > 0 and self.control_delay_steps:
+            raise InvalidParameterError(
+                "simulation.control_delay_steps",
+                "cannot be combined with robot.control_delay",
+                self.control_delay_steps,
+                "give the delay once, in seconds, as robot.control_delay",
+            )
         if self.disturbance_mode not in ("worst", "random"):
             raise InvalidParameterError(
                 "simulation.disturbance_mode",
@@ -164,6 +179,7 @@ class ClosedLoop:
             getattr(self.plant, "diffdrive_params", None),
             float(getattr(self.plant, "disturbance", 0.0)),
             tuple(getattr(self.plant, "input_gain", (1.0, 1.0))),
+            self.config.control_delay,
         )
 
     def begin(self, x0: np.ndarray, g0: np.ndarray | None = None) -> LoopRun:
@@ -377,12 +393,62 @@ class LoopRun:
         self.reference = loop.reference.begin()
         self.layer = loop.safety.begin(loop.layer_context())
         self._sub_positions = np.empty((loop.config.substeps + 1, loop.n_constrained))
+        self._delayed = self._delay_integrators()
+        self._sent: list[np.ndarray] = []
         # A plant with a body (the differential drive) is checked over its covering discs.
         self._body = getattr(loop.plant, "body", None)
         self._certifies_body = bool(getattr(loop.safety, "certifies_body", False))
         self.done = False
         self.observation = self._observe()
         return self.observation
+
+    def _delay_integrators(self) -> tuple[int, float, Any, Any] | None:
+        """For ``control_delay`` = (n + φ)·dt: n, φ and the integrators of the period's two
+        parts, [0, φ·dt) under the input of n + 1 samples ago and the rest under that of n
+        samples ago (None without a delay)."""
+        cfg = self.loop.config
+        if cfg.control_delay <= 0.0:
+            return None
+        ratio = cfg.control_delay / cfg.dt
+        n = math.floor(ratio + 1e-9)
+        phi = ratio - n if ratio - n > 1e-9 else 0.0
+        loop = self.loop
+        gain = loop.safety.governor_gain
+
+        def part(length: float) -> Any:
+            steps = max(1, math.ceil(length / cfg.dt * cfg.substeps - 1e-9))
+            return period_integrator(loop.plant, loop.design, gain, length, steps)
+
+        first = part(phi * cfg.dt) if phi > 0.0 else None
+        return n, phi, first, part((1.0 - phi) * cfg.dt)
+
+    def _advance_delayed(
+        self, g: np.ndarray, g_bar: np.ndarray, u: np.ndarray | None, extra: tuple[Any, ...]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One period under the inputs computed ``control_delay`` ago (zero before the first)."""
+        if u is None:
+            raise InvalidParameterError(
+                "robot.control_delay",
+                f"needs a layer that holds its input over the period ({self.loop.safety.name} "
+                "does not)",
+                self.loop.config.control_delay,
+                "use safety.method: moving-governor",
+            )
+        assert self._delayed is not None
+        n, _, first, second = self._delayed
+        self._sent.append(np.asarray(u, dtype=float))
+        k = len(self._sent) - 1
+
+        def sent(i: int) -> np.ndarray:
+            return self._sent[i] if i >= 0 else np.zeros_like(self._sent[0])
+
+        x, outputs = self.x, []
+        if first is not None:
+            x, g, out = first(x, g, g_bar, sent(k - n - 1), *extra)
+            outputs.append(out)
+        x, g, out = second(x, g, g_bar, sent(k - n), *extra)
+        outputs.append(out)
+        return x, g, np.concatenate(outputs)
 
     def _disturbance(self, position: np.ndarray, k: int) -> np.ndarray | None:
         """The external planar acceleration held over period k (None without one): at the bound
@@ -502,11 +568,13 @@ class LoopRun:
                 u_now = output_regulator_input(x, g, loop.design) if u is None else u
                 u, self._u_prev = (u_now if self._u_prev is None else self._u_prev), u_now
             push = self._disturbance(position, k)
-            if push is None:
-                x_next, g_next, outputs = self._advance(self.x, g, command.g_bar, u)
+            extra = () if push is None else (push,)
+            if self._delayed is None:
+                x_next, g_next, outputs = self._advance(self.x, g, command.g_bar, u, *extra)
+                subs = self._sub_positions
             else:
-                x_next, g_next, outputs = self._advance(self.x, g, command.g_bar, u, push)
-            subs = self._sub_positions
+                x_next, g_next, outputs = self._advance_delayed(g, command.g_bar, u, extra)
+                subs = np.empty((outputs.shape[0] + 1, loop.n_constrained))
             subs[0] = position
             subs[1:] = outputs[:, : loop.n_constrained]
             if body is None:

@@ -445,6 +445,7 @@ def build_simulation_config(scenario: Scenario, footprint: float | None = None) 
             scan_record_period=sim.scan_record_period,
             disturbance_mode=sim.disturbance_mode,
             disturbance_seed=sim.disturbance_seed,
+            control_delay=float(getattr(scenario.robot, "control_delay", 0.0)),
         )
 
 
@@ -551,6 +552,14 @@ def build_loop(
             check_free(world, centre, plant.body.radius, m1, "start")
     check_free(world, reference.goal, footprint, m1, "goal")
     config = build_simulation_config(scenario, footprint)
+    if config.control_delay > 0 and not getattr(safety, "predicts_delay", False):
+        raise ScenarioError(
+            "robot.control_delay",
+            f"needs a layer that holds its input and predicts over the delay ({safety.name} "
+            "does not)",
+            config.control_delay,
+            "use safety.method: moving-governor",
+        )
     x0 = design.X @ start if pose is None else pose
     if scenario.initial_state is not None:
         if pose is not None:

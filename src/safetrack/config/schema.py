@@ -92,6 +92,8 @@ class OmniRobotConfig(_Strict):
     #: The push the simulator applies if it is not ``disturbance`` (an ablation: a certificate
     #: told less than the truth; then set safety.certified: false).
     applied_disturbance: float | None = None
+    #: The time [s] from a sample to the application of the input computed there (any value).
+    control_delay: float = 0.0
 
 
 class LtiRobotConfig(_Strict):

@@ -87,6 +87,8 @@ class LayerContext:
     #: ‖w‖ <= ``disturbance`` [m/s²] and a true input gain in ``input_gain`` [γ_min, γ_max].
     disturbance: float = 0.0
     input_gain: tuple[float, float] = (1.0, 1.0)
+    #: The time [s] from a sample to the application of the input computed there.
+    control_delay: float = 0.0
 
 
 class SafetyRun(Protocol):

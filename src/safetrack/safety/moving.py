@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
+import scipy.linalg as sla
 
 from safetrack.design import (
     MovingEquilibrium,
@@ -111,6 +112,8 @@ class MovingGovernor(SetsSetpoint):
     certifies_body: ClassVar[bool] = True
     #: Its error bound becomes a robust tube under a bounded disturbance and input-gain error.
     absorbs_mismatch: ClassVar[bool] = True
+    #: It decides for the state predicted over robot.control_delay from the inputs in flight.
+    predicts_delay: ClassVar[bool] = True
     #: The committed stopping trajectory is certified (chain slack, ``delta_e``), the held input
     #: and the robot's speed are inside the limits, and V has not grown (docs/moving_governor.md).
     invariants: ClassVar[tuple[str, ...]] = (
@@ -214,6 +217,13 @@ class MovingGovernor(SetsSetpoint):
                 "use pbf for this system",
             )
         speed, decel, accel = self.limits_in(context)
+        if context.control_delay > 0 and context.diffdrive is not None:
+            raise InvalidParameterError(
+                "robot.control_delay",
+                "the differential drive's certificate does not predict over a delay yet",
+                context.control_delay,
+                "leave it 0 for the diffdrive robot",
+            )
         tube = robust_tube(context, accel)
         if tube is not None:
             if context.diffdrive is not None:
@@ -266,6 +276,52 @@ def _design_terms(
 
 
 @dataclass(frozen=True)
+class DelayPredictor:
+    """The model state ``control_delay`` = (n + φ)·dt after a sample, from the inputs in flight:
+    each period holds the input of n + 1 samples before for its first φ·dt and that of n
+    samples before for the rest (zero before the first input), as the simulator applies them.
+    ``parts`` are the exact hold maps (Φ, Γ) of the lengths φ·dt and (1 − φ)·dt."""
+
+    n: int
+    phi: float
+    parts: tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+    def predict(self, x: np.ndarray, sent: list[np.ndarray]) -> np.ndarray:
+        (Pa, Ga), (Pb, Gb) = self.parts
+        k = len(sent)  # the input about to be computed is number k
+
+        def u(i: int) -> np.ndarray:
+            return sent[i] if i >= 0 else np.zeros(Ga.shape[1])
+
+        for j in range(k, k + self.n):
+            if self.phi > 0.0:
+                x = Pa @ x + Ga @ u(j - self.n - 1)
+            x = Pb @ x + Gb @ u(j - self.n)
+        if self.phi > 0.0:
+            x = Pa @ x + Ga @ u(k - 1)
+        return x
+
+
+def _delay_predictor(design: RegulatorDesign, dt: float, delay: float) -> DelayPredictor | None:
+    if delay <= 0.0:
+        return None
+    ratio = delay / dt
+    n = math.floor(ratio + 1e-9)
+    phi = ratio - n if ratio - n > 1e-9 else 0.0
+    A, B = design.system.A, design.system.B
+    size = A.shape[0] + B.shape[1]
+
+    def hold(length: float) -> tuple[np.ndarray, np.ndarray]:
+        aug = np.zeros((size, size))
+        aug[: A.shape[0], : A.shape[0]] = A
+        aug[: A.shape[0], A.shape[0] :] = B
+        E = sla.expm(aug * length)
+        return E[: A.shape[0], : A.shape[0]], E[: A.shape[0], A.shape[0] :]
+
+    return DelayPredictor(n, phi, (hold(phi * dt), hold((1.0 - phi) * dt)))
+
+
+@dataclass(frozen=True)
 class RobustTube:
     """The moving governor's error bounds under a bounded planar acceleration error
     ‖f‖ <= ``bound`` = w̄ + max|γ − 1|·ā (docs/moving_governor.md, "robust tube"): at any time
@@ -285,14 +341,16 @@ def robust_tube(context: LayerContext, accel: float) -> RobustTube | None:
     bound = context.disturbance + max(abs(low - 1.0), abs(high - 1.0)) * accel
     if bound <= 0.0:
         return None
-    return _tube_terms(context.design, context.maps, context.dt, float(bound))
+    return _tube_terms(
+        context.design, context.maps, context.dt, float(bound), context.control_delay
+    )
 
 
 @functools.lru_cache(maxsize=16)
-def _tube_terms(design: Any, maps: OutputMaps, dt: float, bound: float) -> RobustTube:
+def _tube_terms(design: Any, maps: OutputMaps, dt: float, bound: float, delay: float) -> RobustTube:
     _, bounds = _design_terms(design, maps, dt)
     channel = design.system.B @ maps.acceleration_input.T
-    unit = disturbance_tube(design, bounds, maps.position, maps.velocity, channel, dt)
+    unit = disturbance_tube(design, bounds, maps.position, maps.velocity, channel, dt, delay)
     return RobustTube(bound, unit.position * bound, unit.velocity * bound, unit.input * bound)
 
 
@@ -328,6 +386,8 @@ class MovingGovernorRun:
         self._p_norm = float(np.linalg.eigvalsh(self.bounds.P)[-1])
         self.tube = robust_tube(context, self.accel)
         self._reach = (math.inf, math.inf, math.inf)
+        self._predictor = _delay_predictor(design, context.dt, context.control_delay)
+        self._sent: list[np.ndarray] = []
         # Under a held input the robot's velocity is affine in time; a disturbance adds at most
         # its bound × dt by the period's end.
         self._v_end_cap = context.speed_limit - (
@@ -351,6 +411,10 @@ class MovingGovernorRun:
         p, ctx, m1 = self.params, self.context, self.m1
         dt = ctx.dt
         x = observation.x
+        if self._predictor is not None:
+            # The input computed now acts only after the delay: decide for the state then,
+            # predicted from the inputs already in flight (the simulator's convention).
+            x = self._predictor.predict(x, self._sent)
         if self.g is None:
             # Start on the robot: e = 0 when the state is its position and velocity.
             self.g = np.array(observation.y, dtype=float)
@@ -426,6 +490,8 @@ class MovingGovernorRun:
         decrease = previous * (1.0 + 1e-9) + floor - V if tube is None else tube_margin
         self._previous_v = V
         self._remember(observation)
+        if self._predictor is not None:
+            self._sent.append(u)
         return SafetyCommand(
             setpoint,
             setpoint=setpoint,
