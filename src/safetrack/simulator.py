@@ -30,6 +30,7 @@ from safetrack.design import RegulatorDesign
 from safetrack.errors import InvalidParameterError
 from safetrack.governor import Status
 from safetrack.integrators import period_integrator
+from safetrack.localization import LocalizationParams, next_error, placed_scan
 from safetrack.planner.reference import ReferenceSource
 from safetrack.plant.base import Plant
 from safetrack.regulator import output_regulator_input
@@ -92,6 +93,7 @@ class SimulationConfig:
     disturbance_mode: str = "worst"
     disturbance_seed: int = 0
     control_delay: float = 0.0
+    localization: LocalizationParams = field(default_factory=LocalizationParams)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.control_delay) and self.control_delay >= 0):
@@ -180,6 +182,7 @@ class ClosedLoop:
             float(getattr(self.plant, "disturbance", 0.0)),
             tuple(getattr(self.plant, "input_gain", (1.0, 1.0))),
             self.config.control_delay,
+            self.config.localization.position_error,
         )
 
     def begin(self, x0: np.ndarray, g0: np.ndarray | None = None) -> LoopRun:
@@ -377,6 +380,9 @@ class LoopRun:
         self._latency = float(getattr(self.loop.sensor, "latency", 0.0))
         self._next_scan = 0.0
         self._in_flight: list[Any] = []
+        self._localization = self.loop.config.localization
+        self._pose_error = np.zeros(3) if self._localization.active else None
+        self._truth: tuple[np.ndarray, np.ndarray] | None = None
         lidar = getattr(self.loop.sensor, "lidar", None)
         self._turning_sensor = (
             lidar is not None and not lidar.full_circle and hasattr(self.loop.plant, "heading")
@@ -463,14 +469,8 @@ class LoopRun:
             rng = np.random.default_rng((cfg.disturbance_seed, k // period))
             angle, size = rng.uniform(0.0, 2.0 * math.pi), rng.uniform(0.0, bound)
             return np.array([size * math.cos(angle), size * math.sin(angle)])
-        world = self.loop.world
-        direction = np.zeros(2)
-        if world is not None and not world.is_empty:
-            h = 1e-4
-            probes = position[None, :2] + h * np.array([[1, 0], [-1, 0], [0, 1], [0, -1]])
-            sd = world.signed_distance(probes)
-            direction = -np.array([sd[0] - sd[1], sd[2] - sd[3]])
-        if not float(direction @ direction) > 0.0:
+        direction = self._toward_obstacle(position)
+        if direction is None:
             direction = self.loop.plant.maps.velocity @ self.x
         norm = math.sqrt(float(direction @ direction))
         return bound * direction / norm if norm > 0.0 else np.zeros(2)
@@ -481,7 +481,7 @@ class LoopRun:
         starts with the first scan in hand (a robot waits for it, at rest)."""
         eps = 1e-9 * self.loop.config.dt
         if t + eps >= self._next_scan:
-            scan = self.loop.sensor.sense(position, self.k, self.seed, t, *self._heading())
+            scan = self._sense(position, t)
             if self._last_scan is None:
                 self._next_scan = self._scan_period
                 return scan, True
@@ -493,6 +493,25 @@ class LoopRun:
             return self._last_scan, False
         self._in_flight = [s for s in self._in_flight if s.stamp + self._latency > t + eps]
         return arrived[-1], True
+
+    def _sense(self, position: np.ndarray, t: float) -> Any:
+        """A scan from the true pose, placed in the world by the estimate when there is one."""
+        scan = self.loop.sensor.sense(position, self.k, self.seed, t, *self._heading())
+        if self._pose_error is None or not isinstance(scan, LaserScan):
+            return scan
+        believed = position[:2] + self._pose_error[:2]
+        return placed_scan(scan, believed, float(self._pose_error[2]))
+
+    def _toward_obstacle(self, position: np.ndarray) -> np.ndarray | None:
+        """The direction from ``position`` toward the nearest obstacle (None in an empty world)."""
+        world = self.loop.world
+        if world is None or world.is_empty:
+            return None
+        h = 1e-4
+        probes = position[None, :2] + h * np.array([[1, 0], [-1, 0], [0, 1], [0, -1]])
+        sd = world.signed_distance(probes)
+        direction = -np.array([sd[0] - sd[1], sd[2] - sd[3]])
+        return direction if float(direction @ direction) > 0.0 else None
 
     def _heading(self) -> tuple[float, ...]:
         """The robot's heading, for a sensor that turns with it (a partial field of view)."""
@@ -506,21 +525,30 @@ class LoopRun:
         x = loop.plant.model_state(self.x)
         y = loop.design.system.C @ x
         position = constrained_coordinates(y, loop.n_constrained)
+        if self._pose_error is not None:
+            toward = self._toward_obstacle(position)
+            self._pose_error = next_error(
+                self._localization, self._pose_error, self.k, loop.config.dt, toward
+            )
         # A sensor may scan every few periods (the 3-D one): in between, the last scan stands
         # (a static world: it still bounds the distance from below) and the map is not fed.
         if self._scan_period > 0.0 or self._latency > 0.0:
             scan, fresh = self._timed_scan(position, t)
         else:
             fresh = self._last_scan is None or self.k % self._scan_every == 0
-            if fresh:
-                scan = loop.sensor.sense(position, self.k, self.seed, t, *self._heading())
-            else:
-                scan = self._last_scan
+            scan = self._sense(position, t) if fresh else self._last_scan
         self._last_scan = scan
         if isinstance(scan, LaserScan) and self._scan_stride and self.k % self._scan_stride == 0:
             self.recorder.scans.append((self.k, scan))
         path = self.reference.update(t, self.g, scan if fresh else None)
-        return Observation(t, self.k, x, y, self.g, path, self.reference.goal, scan, self.x)
+        if self._pose_error is None:
+            return Observation(t, self.k, x, y, self.g, path, self.reference.goal, scan, self.x)
+        # The layer sees the estimate; the step checks and records the truth.
+        self._truth = (x, y)
+        seen = x.copy()
+        seen[list(self.loop.plant.pose_indices)] += self._pose_error
+        seen_y = loop.design.system.C @ seen
+        return Observation(t, self.k, seen, seen_y, self.g, path, self.reference.goal, scan, seen)
 
     def step(self, target: np.ndarray | None = None) -> StepResult:
         """Advance one control period.
@@ -536,6 +564,8 @@ class LoopRun:
         if target is not None:
             obs = self._with_target(obs, target)
         x, g, y, t, k = obs.x, obs.g, obs.y, obs.t, obs.step
+        if self._truth is not None:
+            x, y = self._truth  # what the layer saw was the estimate
         goal = obs.goal
         dy, dg = y - goal, g - goal
         tol2 = cfg.goal_tolerance**2
@@ -584,7 +614,12 @@ class LoopRun:
                 headings = np.concatenate([[loop.plant.heading(obs.plant_state)], outputs[:, m1]])
                 clearance = _body_clearance(loop, body, subs, headings)
                 self._check_wheels(float(outputs[:, m1 + 1].max()), t)
-        self.recorder.add((t, self.x, y, g, command.g_bar, clearance, int(status)), command.record)
+        record = command.record
+        if self._pose_error is not None:
+            e = self._pose_error
+            estimate = {"pose_error_x": e[0], "pose_error_y": e[1], "pose_error_heading": e[2]}
+            record = {**record, **estimate}
+        self.recorder.add((t, self.x, y, g, command.g_bar, clearance, int(status)), record)
         if last:
             if at_goal:
                 self.stop, self.time_to_goal = Outcome.REACHED, t
@@ -687,6 +722,11 @@ class LoopRun:
     def result(self) -> SimulationResult:
         """The record so far and how the run ended (or stands)."""
         tr = self.recorder.arrays()
+        keys = [f"layer_pose_error_{a}" for a in ("x", "y", "heading")]
+        if keys[0] in tr:
+            # What the layer believed has its own key: the estimated pose (x, y, θ).
+            error = np.column_stack([tr.pop(k) for k in keys])
+            tr["pose_estimate"] = tr["x"][:, list(self.loop.plant.pose_indices)] + error
         outcome = run_outcome(self.stop, tr["status"], tr["true_clearance"], self.loop.config.dt)
         wall = self._wall if self.done else time.perf_counter() - self._started
         result = SimulationResult(

@@ -35,6 +35,7 @@ from safetrack.config.start_checks import (
 )
 from safetrack.design import RegulatorDesign, design_output_regulator, speed_cost_design
 from safetrack.errors import InvalidParameterError, ScenarioError
+from safetrack.localization import LocalizationParams
 from safetrack.mapping.formats import load_world_file
 from safetrack.mapping.occupancy import GridParams
 from safetrack.planner.grid_planner import GridPlanner, GridPlannerParams
@@ -290,6 +291,16 @@ def build_sensor(
             sensing.type,
             "use type: range3d",
         )
+    located = scenario.localization
+    if (located.position_error > 0 or located.heading_error > 0) and not isinstance(
+        sensing, LidarSensingConfig
+    ):
+        raise ScenarioError(
+            "localization.position_error",
+            "a pose estimate's error is modelled for the 2-D lidar only",
+            located.position_error,
+            "use sensing.type: lidar, or leave the localization errors 0",
+        )
     if not isinstance(sensing, LidarSensingConfig):
         with fields_of("sensing"):
             return ExactDistanceSensor(world, sensing.sensing_range, footprint)
@@ -337,6 +348,7 @@ def build_sensor(
             known_free,
             sensing.scan_rate,
             sensing.latency,
+            (scenario.localization.position_error, scenario.localization.heading_error),
         )
 
 
@@ -446,6 +458,12 @@ def build_simulation_config(scenario: Scenario, footprint: float | None = None) 
             disturbance_mode=sim.disturbance_mode,
             disturbance_seed=sim.disturbance_seed,
             control_delay=float(getattr(scenario.robot, "control_delay", 0.0)),
+            localization=LocalizationParams(
+                scenario.localization.position_error,
+                scenario.localization.heading_error,
+                scenario.localization.mode,
+                scenario.localization.seed,
+            ),
         )
 
 
@@ -552,6 +570,22 @@ def build_loop(
             check_free(world, centre, plant.body.radius, m1, "start")
     check_free(world, reference.goal, footprint, m1, "goal")
     config = build_simulation_config(scenario, footprint)
+    if config.localization.active:
+        if not hasattr(plant, "pose_indices"):
+            raise ScenarioError(
+                "localization.position_error",
+                "a pose estimate's error is modelled for the omni robot only (not "
+                f"{scenario.robot.model})",
+                config.localization.position_error,
+                "leave the localization errors 0",
+            )
+        if certified and not getattr(safety, "absorbs_mismatch", False):
+            raise ScenarioError(
+                "localization.position_error",
+                f"the {safety.name} layer's argument assumes the exact state",
+                config.localization.position_error,
+                "use safety.method: moving-governor, or set safety.certified: false",
+            )
     if config.control_delay > 0 and not getattr(safety, "predicts_delay", False):
         raise ScenarioError(
             "robot.control_delay",

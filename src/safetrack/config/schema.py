@@ -357,6 +357,17 @@ class SimulationSettings(_Strict):
     disturbance_seed: int = Field(0, ge=0)
 
 
+class LocalizationConfig(_Strict):
+    """The pose estimate the layer sees (:mod:`safetrack.localization`): its error bounds
+    [m, rad] and how the simulator draws the error ("random": drift and jumps, seeded;
+    "worst": the estimate pushed away from the nearest obstacle)."""
+
+    position_error: float = 0.0
+    heading_error: float = 0.0
+    mode: Literal["random", "worst"] = "random"
+    seed: int = Field(0, ge=0)
+
+
 class Scenario(_Strict):
     """A whole experiment: robot, controller, safety layer, sensing, map, planner, world,
     start, reference and timing."""
@@ -369,6 +380,7 @@ class Scenario(_Strict):
     world: WorldConfig = WorldConfig()
     sensing: SensingConfig = ExactSensingConfig()
     mapping: MappingConfig = MappingConfig()
+    localization: LocalizationConfig = LocalizationConfig()
     planner: PlannerConfig = FixedPlannerConfig()
     start: list[float]
     initial_state: list[float] | None = None

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import ClassVar
 
 import numba
 import numpy as np
@@ -159,6 +160,9 @@ class OmniRobotPlant:
     def maps(self) -> OutputMaps:
         """The planar position (x, y) is constrained; θ is free (Remark 2, eq. 21)."""
         return output_maps(self.model, 2)
+
+    #: Where the pose (x, y, θ) sits in the state: what a pose estimate's error shifts.
+    pose_indices: ClassVar[tuple[int, int, int]] = (0, 2, 4)
 
     def heading(self, state: np.ndarray) -> float:
         """θ of the state [x, ẋ, y, ẏ, θ, θ̇] (eq. 20): where a body-mounted sensor looks."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -333,17 +333,30 @@ class RobustTube:
     position: float
     velocity: float
     input: float
+    #: What the seen √V may understate the true one by (a position estimate's error in P-norm).
+    offset: float = 0.0
 
 
 def robust_tube(context: LayerContext, accel: float) -> RobustTube | None:
-    """The tube for the context's disturbance and input-gain range (None for an exact model)."""
+    """The tube for the context's disturbance, input-gain range and pose error (None for an
+    exact model and state). A position estimate off by ε acts on the true error as the force
+    K₁·ε (the regulator answers the error it sees) and offsets the seen √V by ‖ε‖_P."""
     low, high = context.input_gain
     bound = context.disturbance + max(abs(low - 1.0), abs(high - 1.0)) * accel
+    offset = 0.0
+    if context.position_error > 0:
+        _, bounds = _design_terms(context.design, context.maps, context.dt)
+        shift = context.maps.position.T  # a planar position error, in the state
+        force = context.design.K[: context.maps.n_constrained] @ shift
+        bound += float(np.linalg.norm(force, 2)) * context.position_error
+        chol = np.linalg.cholesky(bounds.P)
+        offset = float(np.linalg.norm(chol.T @ shift, 2)) * context.position_error
     if bound <= 0.0:
         return None
-    return _tube_terms(
+    tube = _tube_terms(
         context.design, context.maps, context.dt, float(bound), context.control_delay
     )
+    return replace(tube, offset=offset)
 
 
 @functools.lru_cache(maxsize=16)
@@ -428,12 +441,15 @@ class MovingGovernorRun:
         spread = self.bounds.velocity * root_v
         kick = self.bounds.planar_input * root_v
         if tube is not None:
-            # Every earlier bound still holds (it covered all later times): keep the least.
+            # Every earlier bound still holds (it covered all later times): keep the least. The
+            # true √V may exceed the seen one by the estimate's offset.
             position_error = float(np.linalg.norm(ctx.maps.position @ e))
-            tube_margin = self._reach[0] - position_error
-            r = min(self._reach[0], r + tube.position)
-            spread = min(self._reach[1], spread + tube.velocity)
-            kick = min(self._reach[2], kick + tube.input)
+            # (the error seen may exceed the true one by the estimate's error)
+            tube_margin = self._reach[0] + ctx.position_error - position_error
+            hidden = tube.offset
+            r = min(self._reach[0], r + self.bounds.position * hidden + tube.position)
+            spread = min(self._reach[1], spread + self.bounds.velocity * hidden + tube.velocity)
+            kick = min(self._reach[2], kick + self.bounds.planar_input * hidden + tube.input)
             self._reach = (r, spread, kick)
         Ke = self.K @ e
         gp, wp = np.ascontiguousarray(g[:m1]), np.ascontiguousarray(w[:m1])

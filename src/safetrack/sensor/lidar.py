@@ -385,6 +385,10 @@ class LidarDistanceSensor:
     #: the clearance from below, so both cost liveness, not safety (docs/lidar_estimate.md).
     scan_rate: float | None = None
     latency: float = 0.0
+    #: The pose estimate's error bounds (position [m], heading [rad]): the scan is placed in the
+    #: world by the estimate, so each point of it may be off by ε_p + ε_θ·(its range) —
+    #: subtracted out to the scan's reach (docs/moving_governor.md, "pose error").
+    pose_error: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         if self.trusted_range is not None and not 0 < self.trusted_range <= self.lidar.max_range:
@@ -485,6 +489,11 @@ class LidarDistanceSensor:
         fixed = self.footprint_radius + self.margin + self.noise_k * self.lidar.noise_std
         corner, width = self.world_assumption
         sector = sector_radius(corner, width)
+        if self.pose_error != (0.0, 0.0):
+            reach = trusted
+            if self.gap_margin:
+                reach = min(trusted, certified_range(self.lidar.angle_step, corner, sector))
+            fixed += self.pose_error[0] + self.pose_error[1] * reach
         gap_on, beta, body = float(self.gap_margin), self.lidar.max_range, self.footprint_radius
         return np.array(
             [fixed, gap_on, trusted, float(clip), beta, corner, sector, body, *self.known_free]
