@@ -15,7 +15,7 @@ from safetrack.audit import AuditSettings, run_audit
 from safetrack.design import design_output_regulator, saturation_distance_cap
 from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV, omni_lti_system
 
-NO_GAP = (("sensing.gap_margin", False),)
+NO_GAP = (("sensing.gap_margin", False), ("safety.certified", False))
 #: The study is of the paper's governor on the robot it was written for (no speed or
 #: acceleration limit), as when docs/robustness_results.md was measured.
 PAPER = (("robot.max_speed", None), ("robot.max_acceleration", None))

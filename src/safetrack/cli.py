@@ -55,6 +55,11 @@ def _build_parser() -> argparse.ArgumentParser:
         "(diffdrive: Jackal-like, docs/diffdrive.md)",
     )
     run.add_argument(
+        "--realistic",
+        action="store_true",
+        help="apply the real-robot profile (docs/realistic.md); the scenario's keys are replaced",
+    )
+    run.add_argument(
         "--record",
         metavar="FILE.mcap",
         help="also write the run as MCAP for Foxglove (extra 'record')",
@@ -83,6 +88,9 @@ def _build_parser() -> argparse.ArgumentParser:
         "--kinds",
         default="circles,polygons,maze",
         help="world generators, comma-separated (circles, polygons, maze)",
+    )
+    audit.add_argument(
+        "--realistic", action="store_true", help="the real-robot profile (docs/realistic.md)"
     )
     audit.add_argument(
         "--set",
@@ -118,6 +126,9 @@ def _build_parser() -> argparse.ArgumentParser:
         help="generated world kinds (with --worlds, 'barn' is added)",
     )
     bench.add_argument("--worlds", help="folder of BARN .world files to include")
+    bench.add_argument(
+        "--realistic", action="store_true", help="the real-robot profile (docs/realistic.md)"
+    )
     bench.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     _executor_options(bench)
     barn = sub.add_parser("barn", help="run every world_N.world of a folder under BARN's rules")
@@ -132,6 +143,9 @@ def _build_parser() -> argparse.ArgumentParser:
     barn.add_argument("--footprint", type=float, default=0.2, help="robot radius [m] (default 0.2)")
     barn.add_argument(
         "--robot", choices=["omni", "diffdrive"], default="omni", help="the robot (default omni)"
+    )
+    barn.add_argument(
+        "--realistic", action="store_true", help="the real-robot profile (docs/realistic.md)"
     )
     barn.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     return parser
@@ -220,6 +234,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = _out_folder(args.out)
     record = _record_file(args.record)
     scenario = _resolve_scenario(args)
+    if args.realistic:
+        from safetrack.config import parse_scenario
+        from safetrack.config.realistic import with_realistic
+
+        data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
+        data = {**with_realistic(data, keep_given=False), "realistic": True}
+        scenario = parse_scenario(data, scenario.source or "--realistic", scenario.base_dir)
     loop, x0 = build(scenario, method=args.method)
     steps = int(loop.config.t_max / loop.config.dt)
     bar, on_step = _progress(steps)
@@ -330,6 +351,15 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def _realistic(args: argparse.Namespace) -> tuple[tuple[str, Any], ...]:
+    """The real-robot profile's overrides when ``--realistic`` is given (before any --set)."""
+    if not getattr(args, "realistic", False):
+        return ()
+    from safetrack.config.realistic import realistic_overrides
+
+    return realistic_overrides(getattr(args, "robot", "omni") or "omni")
+
+
 def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = ()) -> Any:
     """The validated AuditSettings of an audit or bench command line."""
     from safetrack.audit import AuditSettings, parse_override
@@ -373,7 +403,7 @@ def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = 
         runs=args.runs,
         seed=args.seed,
         kinds=kinds + (("barn",) if barn_worlds else ()),
-        overrides=tuple(parse_override(o) for o in args.set),
+        overrides=_realistic(args) + tuple(parse_override(o) for o in args.set),
         barn_worlds=barn_worlds,
         scen_file=str(Path(scen).resolve()) if scen is not None else None,
         scen_resolution=getattr(args, "scen_resolution", 1.0),
@@ -474,6 +504,10 @@ def cmd_barn(args: argparse.Namespace) -> int:
     worlds = barn_worlds(args.folder)
     _check_worlds_load(worlds, "DIR")
     overrides = tuple(parse_override(o) for o in args.set)
+    if args.realistic:
+        from safetrack.config.realistic import realistic_overrides
+
+        overrides = (*realistic_overrides(args.robot), *overrides)
     out = _out_folder(args.out)
     done = _with_progress(
         len(worlds) * len(methods),

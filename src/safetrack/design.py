@@ -384,6 +384,74 @@ class DisturbanceTube:
     position: float
     velocity: float
     input: float
+    #: The free response of a unit planar position offset (a pose estimate's error in the
+    #: error the regulator sees): sup over later times of its position, velocity and input parts.
+    offset_position: float = 0.0
+    offset_velocity: float = 0.0
+    offset_input: float = 0.0
+
+
+@dataclass(frozen=True)
+class FreeResponse:
+    """The exact free response of the sampled error loop, for bounds on a given e_k:
+    ``stack`` holds Z·M(τ)·M^j for j < J and 9 τ in [0, dt] (rows: position, velocity of the
+    constrained outputs, then K₁ at τ = 0 only) and ``tail`` (c_p, c_v, κ)·ρ^J, so that
+    sup over later times of ‖Z e‖ <= max over the stack's blocks of ‖block·e_k‖ + tail·√V_k."""
+
+    stack: np.ndarray  # (J·9, 2·m₁, n) position and velocity rows, then (J, m₁, n) input rows
+    inputs: np.ndarray
+    m1: int
+    tail: np.ndarray
+
+    def bounds(self, e: np.ndarray, root_v: float) -> tuple[float, float, float]:
+        """(sup position error, sup velocity error, sup ‖K₁e_j‖) over every later time."""
+        m1 = self.m1
+        rows = self.stack @ e  # (J·9, 2·m₁)
+        pos = float(np.sqrt(np.max(np.sum(rows[:, :m1] ** 2, axis=1))))
+        vel = float(np.sqrt(np.max(np.sum(rows[:, m1:] ** 2, axis=1))))
+        inp = float(np.sqrt(np.max(np.sum((self.inputs @ e) ** 2, axis=1))))
+        return (
+            pos * 1.0 + float(self.tail[0]) * root_v,
+            vel + float(self.tail[1]) * root_v,
+            inp + float(self.tail[2]) * root_v,
+        )
+
+
+def free_response(
+    design: RegulatorDesign,
+    bounds: SampledErrorBounds,
+    position_map: np.ndarray,
+    velocity_map: np.ndarray,
+    dt: float,
+    horizon: int = 1000,
+) -> FreeResponse:
+    """:class:`FreeResponse` over ``horizon`` periods (its tail by the P-norm contraction).
+    Suprema over τ on 9 points, widened by 1 % as :func:`sampled_error_bounds`."""
+    sys = design.system
+    n, p = sys.n_states, sys.n_inputs
+    K = design.K
+    m1 = position_map.shape[0]
+
+    def hold_map(tau: float) -> np.ndarray:
+        aug = np.zeros((n + p, n + p))
+        aug[:n, :n] = sys.A
+        aug[:n, n:] = sys.B
+        E = sla.expm(aug * tau)
+        return E[:n, :n] + E[:n, n:] @ K
+
+    M = hold_map(dt)
+    Z = np.vstack([position_map, velocity_map])
+    ZM = np.stack([Z @ hold_map(float(t)) for t in np.linspace(0.0, dt, 9)])  # (9, 2m1, n)
+    blocks, inputs = [], []
+    power = np.eye(n)
+    for _ in range(horizon):
+        blocks.append(ZM @ power)
+        inputs.append(K[:m1] @ power)
+        power = M @ power
+    stack = 1.01 * np.concatenate(blocks)
+    rho = bounds.contraction
+    tail = np.array([bounds.position, bounds.velocity, bounds.planar_input]) * rho**horizon
+    return FreeResponse(stack, 1.01 * np.stack(inputs), m1, tail)
 
 
 def disturbance_tube(
@@ -404,8 +472,8 @@ def disturbance_tube(
     bounded by ∫₀^dt ‖P₁C e^{At}·channel‖ dt (the current period) plus
     Σ_i ∫ sup_τ ‖P₁C M(τ) M^i e^{At}·channel‖ dt, likewise the velocity, and the input by
     Σ_i ∫ ‖K₁ M^i e^{At}·channel‖ dt. Integrals by the trapezoid rule on 41 points, suprema on
-    9 τ and widened by 2 %; the sum runs until a term is 10⁻⁷ of it, its tail bounded by the
-    P-norm contraction."""
+    9 τ and widened by 2 %; the sum runs until its tail, bounded by the P-norm contraction, is
+    below 10⁻³ of it, and the tail is added."""
     sys = design.system
     n, p = sys.n_states, sys.n_inputs
     A, K = sys.A, design.K
@@ -433,12 +501,21 @@ def disturbance_tube(
     taus = [hold_map(float(t)) for t in np.linspace(0.0, dt, 9)]
     M = hold_map(dt)
 
+    taus_stack = np.stack(taus)  # (t, n, n)
+
     def norms(Z: np.ndarray, X: np.ndarray) -> np.ndarray:
         return np.linalg.norm(np.einsum("rn,qnc->qrc", Z, X), ord=2, axis=(1, 2))
 
     def worst(Z: np.ndarray, X: np.ndarray) -> float:
         """∫ sup_τ ‖Z M(τ) X(t)‖ dt."""
-        return float(weights @ np.max([norms(Z @ Mt, X) for Mt in taus], axis=0))
+        ZM = np.einsum("rn,tnm->trm", Z, taus_stack)
+        values = np.linalg.norm(np.einsum("trm,qmc->tqrc", ZM, X), ord=2, axis=(2, 3))
+        return float(weights @ values.max(axis=0))
+
+    def worst_at(Z: np.ndarray, X: np.ndarray) -> float:
+        """sup_τ ‖Z M(τ) X‖ for one matrix X (shaped (1, n, c))."""
+        ZM = np.einsum("rn,tnm->trm", Z, taus_stack)
+        return float(np.linalg.norm(np.einsum("trm,qmc->tqrc", ZM, X), ord=2, axis=(2, 3)).max())
 
     position = float(open_weights @ norms(position_map, open_kernels))
     velocity = float(open_weights @ norms(velocity_map, open_kernels))
@@ -448,20 +525,37 @@ def disturbance_tube(
     sums = np.zeros(3)
     X = kernels
     rho = bounds.contraction
-    for i in range(200_000):
-        term = np.array(
-            [worst(position_map, X), worst(velocity_map, X), float(weights @ norms(K1, X))]
-        )
-        sums += term
-        if np.all(term <= 1e-7 * sums) and i > 0:
-            break
+    scale = np.array([bounds.position, bounds.velocity, bounds.planar_input])
+    tail = math.inf
+    for i in range(1, 200_001):
+        inputs = float(weights @ norms(K1, X))
+        sums += [worst(position_map, X), worst(velocity_map, X), inputs]
         X = np.einsum("nm,qmc->qnc", M, X)
-    # What the sum left out: ‖Z M^i Δ‖ <= c_Z·ρ^i·‖Δ‖_P for the rest, a geometric tail.
-    tail = growth * rho ** (i + 1) / (1.0 - rho) if rho < 1.0 else math.inf
+        # What the sum leaves out: ‖Z M^j Δ‖ <= c_Z·ρ^j·‖Δ‖_P for j >= i, a geometric tail.
+        tail = growth * rho**i / (1.0 - rho) if rho < 1.0 else math.inf
+        if np.all(scale * tail <= 1e-3 * sums):
+            break
+    # A unit position offset δ (columns of P₁ᵀ): sup_j of Z M(τ) M^j δ, j to where the P-norm
+    # bound of the rest, c_Z·ρ^j·‖δ‖_P, is below what is found.
+    offset = position_map.T[None, :, :]
+    offset_norm = float(np.linalg.norm(chol.T @ position_map.T, 2))
+    sups = np.zeros(3)
+    for j in range(200_001):
+        sups = np.maximum(
+            sups, [worst_at(position_map, offset), worst_at(velocity_map, offset), 0.0]
+        )
+        sups[2] = max(sups[2], float(np.linalg.norm(K1 @ offset[0], 2)))
+        offset = np.einsum("nm,qmc->qnc", M, offset)
+        rest = scale * offset_norm * rho ** (j + 1)
+        if np.all(rest <= sups):
+            break
     return DisturbanceTube(
         position=1.02 * (position + sums[0] + bounds.position * tail),
         velocity=1.02 * (velocity + sums[1] + bounds.velocity * tail),
         input=1.02 * (sums[2] + bounds.planar_input * tail),
+        offset_position=1.02 * float(sups[0]),
+        offset_velocity=1.02 * float(sups[1]),
+        offset_input=1.02 * float(sups[2]),
     )
 
 

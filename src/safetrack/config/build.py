@@ -32,6 +32,7 @@ from safetrack.config.start_checks import (
     check_initial_state,
     check_path_start,
     check_true_gain,
+    check_tube_at_start,
 )
 from safetrack.design import RegulatorDesign, design_output_regulator, speed_cost_design
 from safetrack.errors import InvalidParameterError, ScenarioError
@@ -612,4 +613,7 @@ def build_loop(
     loop = ClosedLoop(plant, design, safety, sensor, reference, config, world, certified)
     with fields_of("safety"):
         safety.validate(loop.layer_context())
+    start_radius = getattr(safety, "start_radius", None)
+    if start_radius is not None:
+        check_tube_at_start(sensor, start, m1, heading, start_radius(loop.layer_context()))
     return loop, x0

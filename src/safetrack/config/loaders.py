@@ -65,6 +65,10 @@ def parse_scenario(data: Any, source: str = "scenario", base_dir: str | None = N
             raise ScenarioError(
                 f"{source}: {key}", "unknown key", None, "it is set by safetrack; remove it"
             )
+    if data.get("realistic") is True:
+        from safetrack.config.realistic import with_realistic
+
+        data = {**with_realistic(data, keep_given=True), "realistic": True}
     data = {**data, "source": source, "base_dir": base_dir}
     try:
         return Scenario.model_validate(data)

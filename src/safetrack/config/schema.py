@@ -387,6 +387,8 @@ class Scenario(_Strict):
     path: list[list[float]] | None = None
     goal: list[float] | None = None
     simulation: SimulationSettings = SimulationSettings()
+    #: The real-robot profile (safetrack.config.realistic), applied under the keys given here.
+    realistic: bool = False
     #: Folder that relative file names in the scenario are resolved against.
     base_dir: str | None = Field(None, exclude=True)
     #: Where the scenario came from (a file name), to prefix error messages.

@@ -173,3 +173,25 @@ def check_true_gain(plant: object) -> None:
             [low, high],
             f"widen it to include {gain:.4g}, or set safety.certified: false",
         )
+
+
+def check_tube_at_start(
+    sensor: DistanceSensor, start: np.ndarray, m1: int, heading: float, radius: float
+) -> None:
+    """The first scan certifies more than the error tube's radius at the start, else no motion
+    is ever certified: say so by name (the model-mismatch and pose bounds), not as a negative
+    chain slack at t = 0."""
+    if radius <= 0.0:
+        return
+    position = constrained_coordinates(start, m1)
+    distance = float(sensor.distance(_first_scan(sensor, position, heading), position))
+    if not distance > radius:
+        raise ScenarioError(
+            "robot.disturbance",
+            f"no certified motion at the start: the certified distance there, {distance:.3g} m, "
+            f"is within the error tube's {radius:.3g} m (robot.disturbance, robot.input_gain, "
+            "localization.position_error, robot.control_delay)",
+            None,
+            "narrow those bounds, stiffen the regulator (controller.K), or state more free "
+            "space round the start (sensing.start_clearance)",
+        )

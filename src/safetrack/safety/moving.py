@@ -15,17 +15,19 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 import scipy.linalg as sla
 
 from safetrack.design import (
+    FreeResponse,
     MovingEquilibrium,
     RegulatorDesign,
     SampledErrorBounds,
     disturbance_tube,
+    free_response,
     moving_equilibrium,
     sampled_error_bounds,
 )
@@ -81,8 +83,9 @@ _ON_LINE_ULPS = 256.0
 @register_layer
 @dataclass(frozen=True)
 class MovingGovernor(SetsSetpoint):
-    """Parameters: braking ``deceleration`` [m/s²] (default ¾ of robot.max_acceleration; the
-    rest is the regulator's headroom), the governor's ``max_speed`` (default robot.max_speed),
+    """Parameters: braking ``deceleration`` [m/s²] (default ¾ of robot.max_acceleration, or of
+    what the robust tube leaves of it; the rest is the regulator's headroom), the governor's
+    ``max_speed`` (default robot.max_speed),
     the carrot ``lookahead`` [m] plus ``lookahead_time`` × speed, the chain's ``spacing`` [m]
     and ``period_samples``, the rate ``free_gain`` [1/s] at which outputs that obstacles do not
     constrain (the heading) follow the path, and ``stopping`` (False drops the braking from the
@@ -106,7 +109,7 @@ class MovingGovernor(SetsSetpoint):
     keep_margin: float = 0.02
     stopping: bool = True
     scan_memory: int | None = None
-    memory_period: float = 0.25
+    memory_spacing: float = 0.25
     name: ClassVar[str] = "moving-governor"
     #: It certifies a differential drive's whole body, not only its output point.
     certifies_body: ClassVar[bool] = True
@@ -129,7 +132,7 @@ class MovingGovernor(SetsSetpoint):
             ("lookahead", "lookahead_time", "comfort_distance", "repulsion_gain", "keep_margin"),
             strictly_positive=False,
         )
-        check_finite(self, ("spacing", "free_gain", "memory_period"), strictly_positive=True)
+        check_finite(self, ("spacing", "free_gain", "memory_spacing"), strictly_positive=True)
         if self.scan_memory is not None and not (
             isinstance(self.scan_memory, int) and self.scan_memory >= 0
         ):
@@ -172,6 +175,12 @@ class MovingGovernor(SetsSetpoint):
                     "set robot.max_acceleration (e.g. 4.0) or safety.deceleration",
                 )
             decel = 0.75 * accel
+            tube = robust_tube(context, accel)
+            held = 0.0 if tube is None else tube.offset_input + tube.input
+            if tube is not None and held < accel:
+                # What the regulator may need to hold the robot on its governor comes first.
+                # Half of the rest, so that the regulator's answer to the error it sees fits too.
+                decel = min(decel, 0.5 * (accel - held))
         else:
             decel = self.deceleration
         if not decel < accel:
@@ -233,7 +242,7 @@ class MovingGovernor(SetsSetpoint):
                     context.disturbance,
                     "leave it 0 for the diffdrive robot",
                 )
-            need = tube.input + decel
+            need = tube.offset_input + tube.input + decel
             if not need < accel:
                 raise InvalidParameterError(
                     "robot.disturbance",
@@ -258,6 +267,15 @@ class MovingGovernor(SetsSetpoint):
                 decel,
                 "raise it (e.g. ¾ of robot.max_acceleration)",
             )
+
+    def start_radius(self, context: LayerContext) -> float:
+        """The error radius r at rest at the start (e = 0 seen): what the robust tube and the
+        pose estimate's offset leave; the start needs a certified distance above it."""
+        _, accel = self.limits_in(context)[1:]
+        tube = robust_tube(context, accel)
+        if tube is None:
+            return 0.0
+        return tube.offset_position + tube.position
 
     def begin(self, context: LayerContext) -> MovingGovernorRun:
         return MovingGovernorRun(self, context)
@@ -333,38 +351,58 @@ class RobustTube:
     position: float
     velocity: float
     input: float
-    #: What the seen √V may understate the true one by (a position estimate's error in P-norm).
-    offset: float = 0.0
+    #: What a position estimate's error (seen in e, not in the truth) may add to the free
+    #: response's position, velocity and input parts.
+    offset_position: float = 0.0
+    offset_velocity: float = 0.0
+    offset_input: float = 0.0
 
 
 def robust_tube(context: LayerContext, accel: float) -> RobustTube | None:
     """The tube for the context's disturbance, input-gain range and pose error (None for an
     exact model and state). A position estimate off by ε acts on the true error as the force
-    K₁·ε (the regulator answers the error it sees) and offsets the seen √V by ‖ε‖_P."""
+    K₁·ε (the regulator answers the error it sees), and the error seen differs from the true
+    one by ε: its free response is the tube's offset."""
     low, high = context.input_gain
     bound = context.disturbance + max(abs(low - 1.0), abs(high - 1.0)) * accel
-    offset = 0.0
     if context.position_error > 0:
-        _, bounds = _design_terms(context.design, context.maps, context.dt)
         shift = context.maps.position.T  # a planar position error, in the state
         force = context.design.K[: context.maps.n_constrained] @ shift
         bound += float(np.linalg.norm(force, 2)) * context.position_error
-        chol = np.linalg.cholesky(bounds.P)
-        offset = float(np.linalg.norm(chol.T @ shift, 2)) * context.position_error
     if bound <= 0.0:
         return None
-    tube = _tube_terms(
-        context.design, context.maps, context.dt, float(bound), context.control_delay
+    return _tube_terms(
+        context.design,
+        context.maps,
+        context.dt,
+        float(bound),
+        context.control_delay,
+        context.position_error,
     )
-    return replace(tube, offset=offset)
 
 
 @functools.lru_cache(maxsize=16)
-def _tube_terms(design: Any, maps: OutputMaps, dt: float, bound: float, delay: float) -> RobustTube:
+def _free_terms(design: Any, maps: OutputMaps, dt: float) -> FreeResponse:
+    _, bounds = _design_terms(design, maps, dt)
+    return free_response(design, bounds, maps.position, maps.velocity, dt)
+
+
+@functools.lru_cache(maxsize=16)
+def _tube_terms(
+    design: Any, maps: OutputMaps, dt: float, bound: float, delay: float, pose: float
+) -> RobustTube:
     _, bounds = _design_terms(design, maps, dt)
     channel = design.system.B @ maps.acceleration_input.T
     unit = disturbance_tube(design, bounds, maps.position, maps.velocity, channel, dt, delay)
-    return RobustTube(bound, unit.position * bound, unit.velocity * bound, unit.input * bound)
+    return RobustTube(
+        bound,
+        unit.position * bound,
+        unit.velocity * bound,
+        unit.input * bound,
+        unit.offset_position * pose,
+        unit.offset_velocity * pose,
+        unit.offset_input * pose,
+    )
 
 
 class MovingGovernorRun:
@@ -399,6 +437,7 @@ class MovingGovernorRun:
         self._p_norm = float(np.linalg.eigvalsh(self.bounds.P)[-1])
         self.tube = robust_tube(context, self.accel)
         self._reach = (math.inf, math.inf, math.inf)
+        self._free = None if self.tube is None else _free_terms(design, maps, context.dt)
         self._predictor = _delay_predictor(design, context.dt, context.control_delay)
         self._sent: list[np.ndarray] = []
         # Under a held input the robot's velocity is affine in time; a disturbance adds at most
@@ -410,7 +449,6 @@ class MovingGovernorRun:
         lidar = getattr(context.sensor, "lidar", None)
         partial = lidar is not None and not lidar.full_circle
         self._memory_size = params.scan_memory if params.scan_memory is not None else 4 * partial
-        self._memory_every = max(1, round(params.memory_period / context.dt))
         self._memory: list[tuple[int, Any]] = []
 
     def _arc_lengths(self, path: np.ndarray) -> np.ndarray:
@@ -442,14 +480,16 @@ class MovingGovernorRun:
         kick = self.bounds.planar_input * root_v
         if tube is not None:
             # Every earlier bound still holds (it covered all later times): keep the least. The
-            # true √V may exceed the seen one by the estimate's offset.
+            # true error differs from the seen one by the estimate's error: its free response.
             position_error = float(np.linalg.norm(ctx.maps.position @ e))
             # (the error seen may exceed the true one by the estimate's error)
             tube_margin = self._reach[0] + ctx.position_error - position_error
-            hidden = tube.offset
-            r = min(self._reach[0], r + self.bounds.position * hidden + tube.position)
-            spread = min(self._reach[1], spread + self.bounds.velocity * hidden + tube.velocity)
-            kick = min(self._reach[2], kick + self.bounds.planar_input * hidden + tube.input)
+            # The free response from this e exactly (its P-norm bounds are loose for a stiff
+            # regulator), plus the estimate's offset and every later push.
+            free_r, free_v, free_u = self._free.bounds(e, root_v)
+            r = min(self._reach[0], free_r + tube.offset_position + tube.position)
+            spread = min(self._reach[1], free_v + tube.offset_velocity + tube.velocity)
+            kick = min(self._reach[2], free_u + tube.offset_input + tube.input)
             self._reach = (r, spread, kick)
         Ke = self.K @ e
         gp, wp = np.ascontiguousarray(g[:m1]), np.ascontiguousarray(w[:m1])
@@ -552,8 +592,10 @@ class MovingGovernorRun:
         scan = observation.scan
         if self._memory_size == 0 or scan is None:
             return
-        if self._memory and observation.step - self._memory[-1][0] < self._memory_every:
-            return
+        if self._memory:
+            moved = scan.origin - self._memory[-1][1].origin
+            if float(moved @ moved) < self.params.memory_spacing**2:
+                return
         self._memory.append((observation.step, scan))
         del self._memory[: -self._memory_size]
 

@@ -483,21 +483,19 @@ class LidarDistanceSensor:
     @cached_property
     def estimator_constants(self) -> np.ndarray:
         """[fixed margin, gap margin on (1/0), trusted range R, clip at R (1/0), β, α, sector
-        radius H, body radius, known-free disc x, y, radius] for :func:`scan_distance_kernel`."""
+        radius H, body radius, known-free disc x, y, radius, pose error ε_p, ε_θ, noise margin]
+        for :func:`scan_distance_kernel`."""
         trusted = self.trusted_range or self.lidar.max_range
         clip = self.trusted_range is not None or self.gap_margin
         fixed = self.footprint_radius + self.margin + self.noise_k * self.lidar.noise_std
         corner, width = self.world_assumption
         sector = sector_radius(corner, width)
-        if self.pose_error != (0.0, 0.0):
-            reach = trusted
-            if self.gap_margin:
-                reach = min(trusted, certified_range(self.lidar.angle_step, corner, sector))
-            fixed += self.pose_error[0] + self.pose_error[1] * reach
+        noise = self.noise_k * self.lidar.noise_std
         gap_on, beta, body = float(self.gap_margin), self.lidar.max_range, self.footprint_radius
-        return np.array(
-            [fixed, gap_on, trusted, float(clip), beta, corner, sector, body, *self.known_free]
-        )
+        kx, ky, kr = self.known_free
+        pose_p, pose_h = self.pose_error
+        row = [fixed, gap_on, trusted, float(clip), beta, corner, sector, body, kx, ky, kr]
+        return np.array([*row, pose_p, pose_h, noise])
 
     def shortfall(self, observation: LaserScan, point: np.ndarray) -> tuple[str, str, str]:
         """Why the estimate at ``point`` is <= 0: (the key to change, the reason, the fix)."""
@@ -629,8 +627,16 @@ def _estimate(
             d = min(d, missed_point_bound(d, offset, k, body, trusted))
     if clip != 0.0:
         d = min(d, trusted - offset)
+    pose_p, pose_h = constants[11], constants[12]
+    if pose_p > 0.0 or pose_h > 0.0:
+        # The scan was placed by an estimate off by (ε_p, ε_θ): an obstacle point at distance ρ
+        # from the scan's origin is shown up to ε_p + ε_θ·ρ from where it is, and ρ is at most
+        # its distance from q plus ‖q − o‖ + ε_p (docs/moving_governor.md, pose error).
+        d = (d - constants[13] - pose_p - pose_h * (offset + pose_p)) / (1.0 + pose_h)
+        fixed = fixed - constants[13]
     if constants[10] > 0.0:
-        # A disc known free bounds the clearance too (static world): the start's.
+        # A disc known free bounds the clearance too (static world): the start's, a statement
+        # about the true world, so no estimate's error enters it.
         kx = point[0] - constants[8]
         ky = point[1] - constants[9]
         d = max(d, constants[10] - math.sqrt(kx * kx + ky * ky))
