@@ -450,6 +450,8 @@ class MovingGovernorRun:
         partial = lidar is not None and not lidar.full_circle
         self._memory_size = params.scan_memory if params.scan_memory is not None else 4 * partial
         self._memory: list[tuple[int, Any]] = []
+        # A heading output to turn the lidar with (the omni robot's θ; not the diff-drive's).
+        self._face_travel = partial and self.diffdrive is None and design.system.n_outputs > self.m1
 
     def _arc_lengths(self, path: np.ndarray) -> np.ndarray:
         """Planar arc lengths of the path in force, computed once per path."""
@@ -498,7 +500,7 @@ class MovingGovernorRun:
         carrot, remaining = path_carrot(
             path, self._arc_lengths(path), g, p.lookahead + p.lookahead_time * speed_now, m1
         )
-        a_free = self._free_acceleration(carrot, g, w, Ke)
+        a_free = self._free_acceleration(self._faced(carrot, g, remaining), g, w, Ke)
         budget = self.accel - math.sqrt(float(Ke[:m1] @ Ke[:m1]))
         if math.isfinite(ctx.input_limit):
             budget = min(budget, ctx.input_limit - float(np.max(np.abs(Ke[:m1]))))
@@ -565,6 +567,24 @@ class MovingGovernorRun:
                 "lyapunov_decrease": decrease,
             },
         )
+
+    def _faced(self, carrot: np.ndarray, g: np.ndarray, remaining: float) -> np.ndarray:
+        """A lidar with a partial field of view turns with the robot: so that it looks where
+        the robot goes, the heading (the first free output) aims along the way to the carrot
+        until the last metre, where it turns to the path's own heading (liveness, not safety:
+        the certificate holds whatever the heading does)."""
+        if not self._face_travel or remaining < 1.0:
+            return carrot
+        m1 = self.m1
+        way = carrot[:m1] - g[:m1]
+        if float(way @ way) < 1e-6:
+            return carrot
+        aim = math.atan2(float(way[1]), float(way[0]))
+        # The same angle, unwrapped to within π of the current heading.
+        aim = g[m1] + math.remainder(aim - g[m1], 2.0 * math.pi)
+        out = carrot.copy()
+        out[m1] = aim
+        return out
 
     def _free_acceleration(
         self, carrot: np.ndarray, g: np.ndarray, w: np.ndarray, Ke: np.ndarray

@@ -1,0 +1,77 @@
+"""The price of each real-robot term (issue 16): the moving governor on the shared BARN worlds
+with each term of the real-robot profile alone (the paper's regulator), the profile's stiffer
+regulator alone, and the whole profile — the challenge's score, time, success and collisions,
+and whether every run was certified. Prints a Markdown table (README, "The price of each term").
+
+Run: python benchmarks/price_of_terms.py --worlds ../shared/data/barn --jobs 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import tempfile
+import time
+from pathlib import Path
+
+from safetrack.barn import barn_worlds, run_barn
+from safetrack.config.realistic import ROBOT, SENSING, realistic_overrides
+
+
+def _pick(keys: tuple[str, ...]) -> tuple[tuple[str, object], ...]:
+    table = dict(SENSING + ROBOT)
+    return tuple((k, table[k]) for k in keys)
+
+
+TERMS: dict[str, tuple[tuple[str, object], ...]] = {
+    "ideal (360°, 100 Hz, exact model and pose)": (),
+    "270° field of view (1081 beams, 1 m known at the start)": _pick(
+        ("sensing.fov_deg", "sensing.n_beams", "sensing.start_clearance")
+    ),
+    "40 Hz, 25 ms latency": _pick(("sensing.scan_rate", "sensing.latency")),
+    "range noise σ = 1 cm (3σ margin)": _pick(("sensing.noise_std", "sensing.noise_k")),
+    "pose error 5 cm / 1°": _pick(("localization.position_error", "localization.heading_error")),
+    "control delay 20 ms": _pick(("robot.control_delay",)),
+    "input gain [0.83, 1.25], robot 20 % heavier": _pick(
+        ("robot.input_gain", "robot.mismatch.mass")
+    ),
+    "disturbance 0.2 m/s² toward the nearest obstacle": _pick(("robot.disturbance",)),
+    "the profile's regulator (k_p = 9, k_d = 5)": _pick(
+        ("controller.K", "controller.P", "controller.Q")
+    ),
+    "all together (--realistic)": realistic_overrides("omni"),
+}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--worlds", default="../shared/data/barn")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--limit", type=int, default=0, help="first N worlds only (0: all)")
+    args = ap.parse_args()
+    worlds = barn_worlds(args.worlds)
+    if args.limit:
+        worlds = worlds[: args.limit]
+    print(f"moving governor, omni robot, {len(worlds)} BARN worlds, {args.jobs} jobs")
+    print()
+    print("| term | BARN score | avg time [s] | success | collisions | certified runs | wall [s] |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, (name, overrides) in enumerate(TERMS.items()):
+            start = time.perf_counter()
+            out = Path(tmp) / f"{i:02d}"
+            agg = run_barn(worlds, ["moving-governor"], out, args.jobs, 0.2, overrides)
+            a = agg["moving-governor"]
+            with (out / "runs.csv").open(newline="") as fh:
+                rows = list(csv.DictReader(fh))
+            certified = sum(r["certified"] == "True" for r in rows)
+            print(
+                f"| {name} | {a['avg_metric']:.3f} | {a['avg_time']:.2f} | "
+                f"{a['avg_success']:.2f} | {a['avg_collision']:.2f} | {certified}/{len(rows)} | "
+                f"{time.perf_counter() - start:.0f} |",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()
