@@ -82,3 +82,18 @@ def test_free_space_clearing_marks_unknown_only():
 def test_grid_params_validated():
     with pytest.raises(InvalidParameterError, match="mapping.resolution: must be > 0"):
         GridParams(resolution=0.0)
+
+
+def test_noisy_hits_are_binned_where_the_surface_can_be_furthest():
+    """Hits up to 3 cm short of a wall at x = 3.0 (bounded noise): binned 3 cm further, none
+    lands in the free column in front of the wall (x in [2.9, 3.0) at 0.1 m cells); without the
+    offset, some do."""
+    w = World.from_shapes(polygons=[[(3, -1), (4, -1), (4, 1), (3, 1)]])
+    params = LidarParams(n_beams=360, noise_std=0.01, noise_bound=0.03, seed=2)
+    s = scan(w, np.zeros(2), params)
+    columns = {}
+    for offset in (0.0, 0.03):
+        grid = OccupancyGrid(GridParams(0.1, 0.0, 0.0, False, offset), (-5, -5, 5, 5))
+        columns[offset] = set(grid.integrate(s)[:, 0])
+    assert 79 in columns[0.0]  # x in [2.9, 3.0): in front of the wall
+    assert min(columns[0.03]) >= 80

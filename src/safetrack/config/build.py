@@ -354,9 +354,16 @@ def build_sensor(
 
 
 def build_reference(
-    scenario: Scenario, start: np.ndarray, m: int, m1: int, world: Obstacles, margin: float
+    scenario: Scenario,
+    start: np.ndarray,
+    m: int,
+    m1: int,
+    world: Obstacles,
+    margin: float,
+    hit_offset: float = 0.0,
 ) -> FixedReference | GridPlanner:
-    """The fixed path, or the planner; ``margin`` is what the sensor subtracts from distances."""
+    """The fixed path, or the planner; ``margin`` is what the sensor subtracts from distances,
+    ``hit_offset`` its worst range error (hits are binned that much further)."""
     planner = scenario.planner
     if not isinstance(planner, AstarPlannerConfig):
         if scenario.path is None:
@@ -407,7 +414,7 @@ def build_reference(
         # the soft zone beyond that.
         lethal = margin + mapping.resolution * math.sqrt(0.5)
         grid = GridParams(
-            mapping.resolution, lethal + mapping.inflation, lethal, mapping.clear_free
+            mapping.resolution, lethal + mapping.inflation, lethal, mapping.clear_free, hit_offset
         )
         params = GridPlannerParams(
             planner.replan_period,
@@ -552,7 +559,10 @@ def build_loop(
                 "use safety.method: moving-governor (its robust tube), or set "
                 "safety.certified: false",
             )
-    reference = build_reference(scenario, start, m, m1, world, sensor.nominal_margin)
+    noise = getattr(sensor, "noise_k", 0.0) * getattr(
+        getattr(sensor, "lidar", None), "noise_std", 0.0
+    )
+    reference = build_reference(scenario, start, m, m1, world, sensor.nominal_margin, noise)
     clearance = getattr(scenario.sensing, "start_clearance", 0.0)
     if clearance > 0 and not world.is_empty:
         room = float(world.clearance(start[:m1], footprint))

@@ -28,12 +28,17 @@ UNKNOWN, FREE, OCCUPIED = -1, 0, 1
 class GridParams:
     """Grid resolution [m/cell], the inflation radius [m] (cells within it of a hit cost more),
     the lethal radius [m] (cells within it are impassable: the robot centre may not go there),
-    and whether beams clear unknown cells. Radii are measured between cell centres."""
+    and whether beams clear unknown cells. Radii are measured between cell centres.
+    ``hit_offset`` [m] bins each hit that much further along its beam: a lidar whose range error
+    is at most that shows the surface at most that far in front of where it is, so the hit is
+    binned where the surface can be furthest (noisy hits do not grow obstacles toward the robot;
+    the certificate, not the map, accounts for the error)."""
 
     resolution: float = 0.5
     inflation: float = 0.5
     lethal_radius: float = 0.0
     clear_free: bool = False
+    hit_offset: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.resolution) and self.resolution > 0):
@@ -42,6 +47,8 @@ class GridParams:
             raise InvalidParameterError("mapping.inflation", "must be >= 0", self.inflation, "")
         if not self.lethal_radius >= 0:
             raise InvalidParameterError("mapping.lethal_radius", "must be >= 0", None, "")
+        if not (math.isfinite(self.hit_offset) and self.hit_offset >= 0):
+            raise InvalidParameterError("mapping.hit_offset", "must be >= 0", self.hit_offset, "")
 
 
 def disk(radius_cells: float) -> np.ndarray:
@@ -127,6 +134,7 @@ class OccupancyGrid:
             scan.valid,
             self.origin,
             self.resolution,
+            self.params.hit_offset,
         )
         if len(new):
             self._dilate_around(new)
@@ -192,6 +200,7 @@ def _mark_hits(
     valid: np.ndarray,
     grid_origin: np.ndarray,
     res: float,
+    offset: float = 0.0,
 ) -> np.ndarray:
     """Mark the cells of valid finite returns occupied; return the cells that were not yet.
 
@@ -200,7 +209,7 @@ def _mark_hits(
     the beam entered (the obstacle's), not by rounding in the free cell in front of it."""
     nx, ny = state.shape
     new = np.empty((angles.shape[0], 2), dtype=np.int64)
-    beyond = HIT_BIN_DEPTH * res
+    beyond = HIT_BIN_DEPTH * res + offset
     k = 0
     for j in range(angles.shape[0]):
         r = ranges[j]
