@@ -318,6 +318,23 @@ class SampledErrorBounds:
     contraction: float
 
 
+def zero_order_hold(system: LTISystem, tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """(e^{Aτ}, ∫₀^τ e^{As} ds·B): the exact maps of the state and of an input held over τ."""
+    n, p = system.n_states, system.n_inputs
+    aug = np.zeros((n + p, n + p))
+    aug[:n, :n] = system.A
+    aug[:n, n:] = system.B
+    E = sla.expm(aug * tau)
+    return E[:n, :n], E[:n, n:]
+
+
+def error_hold_map(design: RegulatorDesign, tau: float) -> np.ndarray:
+    """M(τ) = e^{Aτ} + ∫₀^τ e^{As} ds·B·K: the moving governor's error τ after a sample, under
+    the input held from it."""
+    Phi, Gamma = zero_order_hold(design.system, tau)
+    return Phi + Gamma @ design.K
+
+
 def sampled_error_bounds(
     design: RegulatorDesign, position_map: np.ndarray, velocity_map: np.ndarray, dt: float
 ) -> SampledErrorBounds:
@@ -326,16 +343,10 @@ def sampled_error_bounds(
     The suprema over τ are taken on a grid of 200 points and widened by 1 % (M(τ) is smooth and
     changes by far less than 1 % between grid points for dt well below the closed-loop time
     constants; the check is that M(dt) contracts in the P-norm)."""
-    sys = design.system
-    n, p = sys.n_states, sys.n_inputs
     K = design.K
 
     def hold_map(tau: float) -> np.ndarray:
-        aug = np.zeros((n + p, n + p))
-        aug[:n, :n] = sys.A
-        aug[:n, n:] = sys.B
-        E = sla.expm(aug * tau)
-        return E[:n, :n] + E[:n, n:] @ K
+        return error_hold_map(design, tau)
 
     M = hold_map(dt)
     radius = float(np.max(np.abs(np.linalg.eigvals(M))))
@@ -428,16 +439,12 @@ def free_response(
     """:class:`FreeResponse` over ``horizon`` periods (its tail by the P-norm contraction).
     Suprema over τ on 9 points, widened by 1 % as :func:`sampled_error_bounds`."""
     sys = design.system
-    n, p = sys.n_states, sys.n_inputs
+    n = sys.n_states
     K = design.K
     m1 = position_map.shape[0]
 
     def hold_map(tau: float) -> np.ndarray:
-        aug = np.zeros((n + p, n + p))
-        aug[:n, :n] = sys.A
-        aug[:n, n:] = sys.B
-        E = sla.expm(aug * tau)
-        return E[:n, :n] + E[:n, n:] @ K
+        return error_hold_map(design, tau)
 
     M = hold_map(dt)
     Z = np.vstack([position_map, velocity_map])
@@ -475,16 +482,11 @@ def disturbance_tube(
     9 τ and widened by 2 %; the sum runs until its tail, bounded by the P-norm contraction, is
     below 10⁻³ of it, and the tail is added."""
     sys = design.system
-    n, p = sys.n_states, sys.n_inputs
     A, K = sys.A, design.K
     m1 = position_map.shape[0]
 
     def hold_map(tau: float) -> np.ndarray:
-        aug = np.zeros((n + p, n + p))
-        aug[:n, :n] = A
-        aug[:n, n:] = sys.B
-        E = sla.expm(aug * tau)
-        return E[:n, :n] + E[:n, n:] @ K
+        return error_hold_map(design, tau)
 
     def trapezoid(start: float, stop: float, count: int) -> tuple[np.ndarray, np.ndarray]:
         nodes = np.linspace(start, stop, count)

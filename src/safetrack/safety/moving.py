@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
-import scipy.linalg as sla
 
 from safetrack.design import (
     FreeResponse,
@@ -30,6 +29,7 @@ from safetrack.design import (
     free_response,
     moving_equilibrium,
     sampled_error_bounds,
+    zero_order_hold,
 )
 from safetrack.errors import InvalidParameterError
 from safetrack.governor import Status, path_arc_lengths
@@ -326,17 +326,11 @@ def _delay_predictor(design: RegulatorDesign, dt: float, delay: float) -> DelayP
     ratio = delay / dt
     n = math.floor(ratio + 1e-9)
     phi = ratio - n if ratio - n > 1e-9 else 0.0
-    A, B = design.system.A, design.system.B
-    size = A.shape[0] + B.shape[1]
-
-    def hold(length: float) -> tuple[np.ndarray, np.ndarray]:
-        aug = np.zeros((size, size))
-        aug[: A.shape[0], : A.shape[0]] = A
-        aug[: A.shape[0], A.shape[0] :] = B
-        E = sla.expm(aug * length)
-        return E[: A.shape[0], : A.shape[0]], E[: A.shape[0], A.shape[0] :]
-
-    return DelayPredictor(n, phi, (hold(phi * dt), hold((1.0 - phi) * dt)))
+    parts = (
+        zero_order_hold(design.system, phi * dt),
+        zero_order_hold(design.system, (1.0 - phi) * dt),
+    )
+    return DelayPredictor(n, phi, parts)
 
 
 @dataclass(frozen=True)
