@@ -21,6 +21,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from safetrack.design import (
+    DisturbanceTube,
     FreeResponse,
     MovingEquilibrium,
     RegulatorDesign,
@@ -334,22 +335,15 @@ def _delay_predictor(design: RegulatorDesign, dt: float, delay: float) -> DelayP
 
 
 @dataclass(frozen=True)
-class RobustTube:
+class RobustTube(DisturbanceTube):
     """The moving governor's error bounds under a bounded planar acceleration error
     ‖f‖ <= ``bound`` = w̄ + max|γ − 1|·ā (docs/moving_governor.md, "robust tube"): at any time
     after sample k the position error is at most c_p·√V_k + ``position``, the velocity error
     c_v·√V_k + ``velocity``, the held input's error part κ·√V_k + ``input`` (free response
     from e_k plus the forced response of every later disturbance)."""
 
-    bound: float
-    position: float
-    velocity: float
-    input: float
-    #: What a position estimate's error (seen in e, not in the truth) may add to the free
-    #: response's position, velocity and input parts.
-    offset_position: float = 0.0
-    offset_velocity: float = 0.0
-    offset_input: float = 0.0
+    #: The planar acceleration error's bound D the terms are scaled by.
+    bound: float = 0.0
 
 
 def robust_tube(context: LayerContext, accel: float) -> RobustTube | None:
@@ -389,13 +383,13 @@ def _tube_terms(
     channel = design.system.B @ maps.acceleration_input.T
     unit = disturbance_tube(design, bounds, maps.position, maps.velocity, channel, dt, delay)
     return RobustTube(
-        bound,
-        unit.position * bound,
-        unit.velocity * bound,
-        unit.input * bound,
-        unit.offset_position * pose,
-        unit.offset_velocity * pose,
-        unit.offset_input * pose,
+        position=unit.position * bound,
+        velocity=unit.velocity * bound,
+        input=unit.input * bound,
+        offset_position=unit.offset_position * pose,
+        offset_velocity=unit.offset_velocity * pose,
+        offset_input=unit.offset_input * pose,
+        bound=bound,
     )
 
 
