@@ -183,6 +183,7 @@ class ClosedLoop:
             tuple(getattr(self.plant, "input_gain", (1.0, 1.0))),
             self.config.control_delay,
             self.config.localization.position_error,
+            self.config.localization.heading_error,
         )
 
     def begin(self, x0: np.ndarray, g0: np.ndarray | None = None) -> LoopRun:
@@ -378,6 +379,8 @@ class LoopRun:
         # A lidar's own rate and latency: scans taken when due, used once they have arrived.
         self._scan_period = 1.0 / float(getattr(self.loop.sensor, "scan_rate", 0.0) or math.inf)
         self._latency = float(getattr(self.loop.sensor, "latency", 0.0))
+        if self._latency > 0.0 and self._scan_period == 0.0:
+            self._scan_period = self.loop.config.dt  # no rate given: one scan a period
         self._next_scan = 0.0
         self._in_flight: list[Any] = []
         self._localization = self.loop.config.localization

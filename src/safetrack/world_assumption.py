@@ -20,8 +20,9 @@ from shapely.geometry.polygon import orient
 
 from safetrack.world import RasterWorld, World
 
-#: Relative slack of the comparisons (a world drawn at exactly the assumed angle passes).
-_REL = 1e-9
+#: Relative slack of the angle comparisons: rounding only (a world drawn at exactly the assumed
+#: angle passes).
+_REL = 1e-12
 #: Segments per quarter circle of the polygonised discs.
 _QUAD = 64
 #: The check's resolution, relative to the width: shapely's arcs are chords, off the true
@@ -66,7 +67,11 @@ def _disc(center: np.ndarray, radius: float, outside: bool) -> shapely.Polygon:
 def polygon_violation(
     polygon: shapely.Polygon, min_corner: float, min_width: float
 ) -> tuple[str, str, float] | None:
-    """(key, problem, value) when ``polygon`` breaks the assumption (α, w), else None."""
+    """(key, problem, value) when ``polygon`` breaks the assumption (α, w), else None. The
+    width check runs for a width 3·10⁻⁴ larger than asked, so that what passes meets w itself
+    despite the check's polygonised circles; corner angles are exact up to rounding."""
+    asked = min_width
+    min_width *= 1 + 3 * _TOL
     for angle, v in corner_angles(polygon):
         if angle < min_corner * (1 - _REL):
             return (
@@ -80,7 +85,7 @@ def polygon_violation(
     # Centres of the discs of radius w/2 inside.
     inner = polygon.buffer(-half, quad_segs=_QUAD)
     if inner.is_empty:
-        return "sensing.min_obstacle_width", f"is thinner than {min_width:.4g} m", min_width
+        return "sensing.min_obstacle_width", f"is thinner than {asked:.4g} m", asked
     covers = [inner.buffer(half, quad_segs=_QUAD)]
     reach = half / math.sin(0.5 * min_corner)
     fits = polygon.buffer(_TOL * min_width + 1e-9 * scale)
@@ -90,16 +95,16 @@ def polygon_violation(
         if math.dist(v, centre) > reach * (1 + _REL):
             return (
                 "sensing.min_obstacle_width",
-                f"is thinner than {min_width:.4g} m near its corner at ({v[0]:.4g}, {v[1]:.4g})",
-                min_width,
+                f"is thinner than {asked:.4g} m near its corner at ({v[0]:.4g}, {v[1]:.4g})",
+                asked,
             )
         hull_out = shapely.MultiPoint([v]).union(_disc(centre, half, True)).convex_hull
         if not fits.contains(hull_out):
             return (
                 "sensing.min_obstacle_width",
                 f"is too thin near its corner at ({v[0]:.4g}, {v[1]:.4g}) for a disc of "
-                f"{min_width:.4g} m",
-                min_width,
+                f"{asked:.4g} m",
+                asked,
             )
         covers.append(shapely.MultiPoint([v]).union(_disc(centre, half, False)).convex_hull)
     cover = shapely.union_all(covers).buffer(_TOL * min_width + 1e-9 * scale)
@@ -108,8 +113,8 @@ def polygon_violation(
         x, y = np.asarray(left.representative_point().coords[0])
         return (
             "sensing.min_obstacle_width",
-            f"is thinner than {min_width:.4g} m at ({x:.4g}, {y:.4g})",
-            min_width,
+            f"is thinner than {asked:.4g} m at ({x:.4g}, {y:.4g})",
+            asked,
         )
     return None
 
@@ -130,7 +135,7 @@ def world_violation(
                 f"the map's cells have corners of 90°, below the assumed {deg:.4g}°",
                 deg,
             )
-        if res < min_width * (1 - _REL):
+        if res < min_width:
             return AssumptionViolation(
                 "sensing.min_obstacle_width",
                 f"the map's cells ({res:.4g} m) are narrower than the assumed {min_width:.4g} m",
@@ -140,7 +145,7 @@ def world_violation(
     if not isinstance(world, World):
         return None
     for i, r in enumerate(world.circle_radii):
-        if 2.0 * r < min_width * (1 - _REL):
+        if 2.0 * r < min_width:
             return AssumptionViolation(
                 "sensing.min_obstacle_width",
                 f"circle {i} (radius {r:.4g} m) is narrower than the assumed {min_width:.4g} m",

@@ -89,8 +89,9 @@ class LayerContext:
     input_gain: tuple[float, float] = (1.0, 1.0)
     #: The time [s] from a sample to the application of the input computed there.
     control_delay: float = 0.0
-    #: The bound [m] of the pose estimate's position error (the state the layer sees).
+    #: The bounds of the pose estimate's position [m] and heading [rad] errors.
     position_error: float = 0.0
+    heading_error: float = 0.0
 
 
 class SafetyRun(Protocol):

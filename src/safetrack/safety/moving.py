@@ -353,10 +353,16 @@ def robust_tube(context: LayerContext, accel: float) -> RobustTube | None:
     one by ε: its free response is the tube's offset."""
     low, high = context.input_gain
     bound = context.disturbance + max(abs(low - 1.0), abs(high - 1.0)) * accel
+    m1 = context.maps.n_constrained
+    force = 0.0
     if context.position_error > 0:
         shift = context.maps.position.T  # a planar position error, in the state
-        force = context.design.K[: context.maps.n_constrained] @ shift
-        bound += float(np.linalg.norm(force, 2)) * context.position_error
+        force = float(np.linalg.norm(context.design.K[:m1] @ shift, 2)) * context.position_error
+        bound += force
+    if context.heading_error > 0:
+        # The linearising input (23) turns u by the heading it believes: the true planar
+        # acceleration is R(−ε_θ)·u, off by 2·sin(ε_θ/2)·‖u‖ (odometry's velocity taken exact).
+        bound += 2.0 * math.sin(0.5 * context.heading_error) * accel
     if bound <= 0.0:
         return None
     return _tube_terms(
@@ -366,6 +372,7 @@ def robust_tube(context: LayerContext, accel: float) -> RobustTube | None:
         float(bound),
         context.control_delay,
         context.position_error,
+        force,
     )
 
 
@@ -377,8 +384,16 @@ def _free_terms(design: Any, maps: OutputMaps, dt: float) -> FreeResponse:
 
 @functools.lru_cache(maxsize=16)
 def _tube_terms(
-    design: Any, maps: OutputMaps, dt: float, bound: float, delay: float, pose: float
+    design: Any,
+    maps: OutputMaps,
+    dt: float,
+    bound: float,
+    delay: float,
+    pose: float,
+    force: float = 0.0,
 ) -> RobustTube:
+    """The tube's terms for the bound D; the pose error's free response, and (``force``) the
+    K₁·ε̃ it adds to every later input the layer holds (the error it sees includes ε̃)."""
     _, bounds = _design_terms(design, maps, dt)
     channel = design.system.B @ maps.acceleration_input.T
     unit = disturbance_tube(design, bounds, maps.position, maps.velocity, channel, dt, delay)
@@ -388,7 +403,7 @@ def _tube_terms(
         input=unit.input * bound,
         offset_position=unit.offset_position * pose,
         offset_velocity=unit.offset_velocity * pose,
-        offset_input=unit.offset_input * pose,
+        offset_input=unit.offset_input * pose + force,
         bound=bound,
     )
 
@@ -431,7 +446,7 @@ class MovingGovernorRun:
         # Under a held input the robot's velocity is affine in time; a disturbance adds at most
         # its bound × dt by the period's end.
         self._v_end_cap = context.speed_limit - (
-            0.0 if self.tube is None else context.dt * self.tube.bound
+            0.0 if self.tube is None else (context.dt + context.control_delay) * self.tube.bound
         )
         # Earlier scans that still certify (static world), the newest last.
         lidar = getattr(context.sensor, "lidar", None)
@@ -472,8 +487,12 @@ class MovingGovernorRun:
             # Every earlier bound still holds (it covered all later times): keep the least. The
             # true error differs from the seen one by the estimate's error: its free response.
             position_error = float(np.linalg.norm(ctx.maps.position @ e))
-            # (the error seen may exceed the true one by the estimate's error)
-            tube_margin = self._reach[0] + ctx.position_error - position_error
+            # (the error seen may exceed the true one by the estimate's error, and a predicted
+            # one misses the push over the delay)
+            missed = (
+                0.5 * tube.bound * (ctx.dt + ctx.control_delay) ** 2 if ctx.control_delay else 0.0
+            )
+            tube_margin = self._reach[0] + ctx.position_error + missed - position_error
             # The free response from this e exactly (its P-norm bounds are loose for a stiff
             # regulator), plus the estimate's offset and every later push.
             free_r, free_v, free_u = self._free.bounds(e, root_v)
@@ -497,7 +516,9 @@ class MovingGovernorRun:
         brake_ok = kick + self.decel <= self.accel
         if math.isfinite(ctx.input_limit):
             # Each row's error part, plus braking on the planar rows, inside the box limit.
-            rows = self.bounds.input * root_v + (0.0 if tube is None else tube.input)
+            rows = self.bounds.input * root_v
+            if tube is not None:
+                rows = rows + tube.input + tube.offset_input
             rows[:m1] += self.decel
             brake_ok = brake_ok and bool(np.all(rows <= ctx.input_limit))
         speed_cap = (self.speed - spread) * (1.0 - _LIMIT_MARGIN)

@@ -595,7 +595,12 @@ def missed_point_bound(visible: float, offset: float, k: float, near: float, far
     if near > far:
         return math.inf
     best = math.inf
-    for r in (near, far, offset, (visible + offset) / (1.0 + k), (offset - visible) / (1.0 - k)):
+    ends = (near, far, offset, (visible + offset) / (1.0 + k))
+    for r in ends:
+        if near <= r <= far:
+            best = min(best, max(visible - k * r, abs(r - offset)))
+    if k < 1.0:  # where D − k·r meets offset − r (no such point when k >= 1)
+        r = (offset - visible) / (1.0 - k)
         if near <= r <= far:
             best = min(best, max(visible - k * r, abs(r - offset)))
     return best
