@@ -20,7 +20,9 @@ the earlier 2R·sin(δ/2) did not cover sharp tips between beams) and the polygo
 learnt to draw only stars that meet that assumption: every lidar distance and every polygon
 world moved; and again when the margin became range-dependent (κ·r for a missed point at range
 r, not κ·R; docs/lidar_estimate.md): near the governor it is a few millimetres, so most runs
-are faster. Row 14 now reaches the goal and row 8 times out (mazes).
+are faster. Stored once more from a fresh compilation: numba's cache does not see that a
+cached kernel's callee in another module changed (pbf's step kernel inlines the lidar estimate),
+so the rows stored before had been computed with a stale estimate; a clean clone computes these.
 """
 
 import csv
