@@ -2,8 +2,6 @@
 the worst-case push toward the wall and seeded random ones, on a robot whose mass is 20 % off;
 the tube's terms against a hand-computed case; bad bounds refused by name."""
 
-import math
-
 import numpy as np
 import pytest
 
@@ -128,4 +126,3 @@ def test_without_mismatch_the_layer_is_unchanged():
         *build(parse_scenario(_wall(disturbance=0.0, input_gain=[1.0, 1.0])))
     ).trajectory["x"]
     assert np.array_equal(plain, stated)
-    assert math.isfinite(float(plain[-1, 0]))

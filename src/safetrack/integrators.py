@@ -11,6 +11,7 @@ plain RK4 for any other plant.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -26,6 +27,15 @@ from safetrack.regulator import output_regulator_input
 #: the law (5); a ``disturbance`` (a planar acceleration held over the period) is taken by the
 #: plants that model one (the omni robot's compiled period).
 PeriodIntegrator = Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+def delay_split(delay: float, dt: float) -> tuple[int, float]:
+    """A control delay as (n, φ) with delay = (n + φ)·dt, 0 <= φ < 1: each period then holds the
+    input of n + 1 samples before for its first φ·dt and that of n samples before for the rest
+    (the simulator's convention, which the moving governor's predictor follows)."""
+    ratio = delay / dt
+    n = math.floor(ratio + 1e-9)
+    return n, (ratio - n if ratio - n > 1e-9 else 0.0)
 
 
 def period_integrator(

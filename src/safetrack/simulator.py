@@ -29,7 +29,7 @@ from safetrack.barrier import constrained_coordinates
 from safetrack.design import RegulatorDesign
 from safetrack.errors import InvalidParameterError
 from safetrack.governor import Status
-from safetrack.integrators import period_integrator
+from safetrack.integrators import delay_split, period_integrator
 from safetrack.localization import LocalizationParams, next_error, placed_scan
 from safetrack.planner.reference import ReferenceSource
 from safetrack.plant.base import Plant
@@ -418,9 +418,7 @@ class LoopRun:
         cfg = self.loop.config
         if cfg.control_delay <= 0.0:
             return None
-        ratio = cfg.control_delay / cfg.dt
-        n = math.floor(ratio + 1e-9)
-        phi = ratio - n if ratio - n > 1e-9 else 0.0
+        n, phi = delay_split(cfg.control_delay, cfg.dt)
         loop = self.loop
         gain = loop.safety.governor_gain
 
@@ -529,7 +527,8 @@ class LoopRun:
         y = loop.design.system.C @ x
         position = constrained_coordinates(y, loop.n_constrained)
         if self._pose_error is not None:
-            toward = self._toward_obstacle(position)
+            worst = self._localization.mode == "worst"
+            toward = self._toward_obstacle(position) if worst else None
             self._pose_error = next_error(
                 self._localization, self._pose_error, self.k, loop.config.dt, toward
             )

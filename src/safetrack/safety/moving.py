@@ -34,6 +34,7 @@ from safetrack.design import (
 )
 from safetrack.errors import InvalidParameterError
 from safetrack.governor import Status, path_arc_lengths
+from safetrack.integrators import delay_split
 from safetrack.moving_governor import (
     advance,
     body_chains,
@@ -324,9 +325,7 @@ class DelayPredictor:
 def _delay_predictor(design: RegulatorDesign, dt: float, delay: float) -> DelayPredictor | None:
     if delay <= 0.0:
         return None
-    ratio = delay / dt
-    n = math.floor(ratio + 1e-9)
-    phi = ratio - n if ratio - n > 1e-9 else 0.0
+    n, phi = delay_split(delay, dt)
     parts = (
         zero_order_hold(design.system, phi * dt),
         zero_order_hold(design.system, (1.0 - phi) * dt),
@@ -452,7 +451,7 @@ class MovingGovernorRun:
         lidar = getattr(context.sensor, "lidar", None)
         partial = lidar is not None and not lidar.full_circle
         self._memory_size = params.scan_memory if params.scan_memory is not None else 4 * partial
-        self._memory: list[tuple[int, Any]] = []
+        self._memory: list[Any] = []
         # A heading output to turn the lidar with (the omni robot's θ; not the diff-drive's).
         self._face_travel = partial and self.diffdrive is None and design.system.n_outputs > self.m1
 
@@ -612,7 +611,7 @@ class MovingGovernorRun:
     def _distances(self, observation: Observation, points: np.ndarray) -> np.ndarray:
         sensor = self.context.sensor
         d = sensor.distances(observation.scan, points)
-        for _, earlier in self._memory:
+        for earlier in self._memory:
             d = np.maximum(d, sensor.distances(earlier, points))
         return d
 
@@ -622,10 +621,10 @@ class MovingGovernorRun:
         if self._memory_size == 0 or scan is None:
             return
         if self._memory:
-            moved = scan.origin - self._memory[-1][1].origin
+            moved = scan.origin - self._memory[-1].origin
             if float(moved @ moved) < self.params.memory_spacing**2:
                 return
-        self._memory.append((observation.step, scan))
+        self._memory.append(scan)
         del self._memory[: -self._memory_size]
 
     def _gradient(self, observation: Observation, gp: np.ndarray) -> np.ndarray:
