@@ -440,10 +440,17 @@ class LidarDistanceSensor:
 
     @property
     def certified_reach(self) -> float:
-        """How far the scan is trusted at the nominal beam spacing: the trusted range, or less
-        when the world assumption's sector is too short for it (:func:`certified_range`)."""
+        """How far the scan is trusted at the nominal beam spacing (:meth:`reach`)."""
+        return self.reach(self.lidar.angle_step)
+
+    def reach(self, gap: float) -> float:
+        """How far a scan whose widest beam gap is ``gap`` is trusted: the trusted range, or
+        less when the world assumption's sector is too short for it (:func:`certified_range`);
+        the trusted range itself without the gap margin."""
         c = self.estimator_constants
-        return min(float(c[2]), certified_range(self.lidar.angle_step, float(c[5]), float(c[6])))
+        if not self.gap_margin:
+            return float(c[2])
+        return min(float(c[2]), certified_range(gap, float(c[5]), float(c[6])))
 
     @property
     def sensing_range(self) -> float:
@@ -472,7 +479,7 @@ class LidarDistanceSensor:
         c = self.estimator_constants
         if not self.gap_margin:
             return float(c[0])
-        reach = min(float(c[2]), certified_range(gap, float(c[5]), float(c[6])))
+        reach = self.reach(gap)
         return float(c[0] + (corner_gap_margin(gap, reach, float(c[5])) if reach > 0 else 0.0))
 
     @property
@@ -505,10 +512,7 @@ class LidarDistanceSensor:
             _body(self.estimator_constants),
         )
         trusted = float(self.estimator_constants[2])
-        reach = self.certified_reach if self.gap_margin else trusted
-        if self.gap_margin:
-            c = self.estimator_constants
-            reach = min(trusted, certified_range(gap, float(c[5]), float(c[6])))
+        reach = self.reach(gap)
         margin = self.subtracted(gap)
         taken = (
             f"the margins take {margin:.3g} m (footprint {self.footprint_radius:.3g}, gap "
