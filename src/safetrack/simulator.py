@@ -390,6 +390,10 @@ class LoopRun:
         self._turning_sensor = (
             lidar is not None and not lidar.full_circle and hasattr(self.loop.plant, "heading")
         )
+        # A lidar that sweeps while the robot moves: the true poses of the last sweep_time
+        # (rows t, x, y, θ at every integrator sub-step), each beam cast from its own.
+        self._sweep_time = float(getattr(lidar, "sweep_time", 0.0))
+        self._pose_history = np.zeros((0, 4))
         self.invariant_violations = 0
         self.wheel_clipping = 0.0
         self._started = time.perf_counter()
@@ -408,6 +412,7 @@ class LoopRun:
         self._body = getattr(loop.plant, "body", None)
         self._certifies_body = bool(getattr(loop.safety, "certifies_body", False))
         self.done = False
+        self._remember_poses(0.0, None)
         self.observation = self._observe()
         return self.observation
 
@@ -424,7 +429,10 @@ class LoopRun:
 
         def part(length: float) -> Any:
             steps = max(1, math.ceil(length / cfg.dt * cfg.substeps - 1e-9))
+            self._delay_substeps.append((length, steps))
             return period_integrator(loop.plant, loop.design, gain, length, steps)
+
+        self._delay_substeps: list[tuple[float, int]] = []
 
         first = part(phi * cfg.dt) if phi > 0.0 else None
         return n, phi, first, part((1.0 - phi) * cfg.dt)
@@ -496,12 +504,58 @@ class LoopRun:
         return arrived[-1], True
 
     def _sense(self, position: np.ndarray, t: float) -> Any:
-        """A scan from the true pose, placed in the world by the estimate when there is one."""
-        scan = self.loop.sensor.sense(position, self.k, self.seed, t, *self._heading())
+        """A scan from the true pose (each beam from its own over a moving sweep), placed in the
+        world by the estimate when there is one."""
+        if self._sweep_time > 0.0:
+            scan = self.loop.sensor.sense(
+                position, self.k, self.seed, t, *self._heading(), beam_poses=self._beam_poses(t)
+            )
+        else:
+            scan = self.loop.sensor.sense(position, self.k, self.seed, t, *self._heading())
         if self._pose_error is None or not isinstance(scan, LaserScan):
             return scan
         believed = position[:2] + self._pose_error[:2]
         return placed_scan(scan, believed, float(self._pose_error[2]))
+
+    def _remember_poses(self, t: float, outputs: np.ndarray | None) -> None:
+        """Add the true poses of the period from ``t`` (its sub-steps' outputs; None: the
+        start's, held since before the first scan) to the sweep's history."""
+        if self._sweep_time <= 0.0:
+            return
+        m1, dt = self.loop.n_constrained, self.loop.config.dt
+        if outputs is None:
+            y = self.loop.design.system.C @ self.loop.plant.model_state(self.x)
+            yaw = self._heading()[0] if self._turning_sensor else 0.0
+            rows = np.array([[-math.inf, y[0], y[1], yaw]])
+        else:
+            yaw = outputs[:, m1] if self._turning_sensor else np.zeros(outputs.shape[0])
+            times = t + self._substep_times(outputs.shape[0], dt)
+            rows = np.column_stack([times, outputs[:, :2], yaw])
+        history = np.concatenate([self._pose_history, rows])
+        # Keep the sweep's window and the newest pose before it (it stands for the window's
+        # first beams).
+        inside = np.flatnonzero(history[:, 0] >= t + dt - self._sweep_time - 1e-9 * dt)
+        first = max(int(inside[0]) - 1, 0) if inside.size else history.shape[0] - 1
+        self._pose_history = history[first:]
+
+    def _substep_times(self, rows: int, dt: float) -> np.ndarray:
+        """The times after the sample of the integrator's output rows."""
+        if self._delayed is None:
+            return dt * np.arange(1, rows + 1) / rows
+        times, start = [], 0.0
+        for length, steps in self._delay_substeps:
+            times.append(start + length * np.arange(1, steps + 1) / steps)
+            start += length
+        return np.concatenate(times)
+
+    def _beam_poses(self, t: float) -> np.ndarray:
+        """The true pose of each beam of a scan stamped at ``t``: beam j at t − T·(1 − j/(n−1))
+        (the sweep ends with the newest beam), from the latest sub-step at or before it."""
+        n = self.loop.sensor.lidar.n_beams
+        times = t - self._sweep_time * (1.0 - np.arange(n) / max(n - 1, 1))
+        history = self._pose_history
+        index = np.searchsorted(history[:, 0], times + 1e-9 * self.loop.config.dt, side="right")
+        return history[np.maximum(index - 1, 0), 1:]
 
     def _toward_obstacle(self, position: np.ndarray) -> np.ndarray | None:
         """The direction from ``position`` toward the nearest obstacle (None in an empty world)."""
@@ -609,6 +663,7 @@ class LoopRun:
                 subs = np.empty((outputs.shape[0] + 1, loop.n_constrained))
             subs[0] = position
             subs[1:] = outputs[:, : loop.n_constrained]
+            self._remember_poses(t, outputs)
             if body is None:
                 clearance = _clearance(loop, subs)
             else:

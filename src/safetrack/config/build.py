@@ -316,6 +316,14 @@ def build_sensor(
         raise ScenarioError(
             "sensing.start_clearance", "must be a finite number >= 0", sensing.start_clearance, ""
         )
+    rate = sensing.scan_rate
+    if rate is not None and rate > 0 and sensing.sweep_time > 1.0 / rate + 1e-12:
+        raise ScenarioError(
+            "sensing.sweep_time",
+            f"is longer than the scan period 1/scan_rate = {1.0 / sensing.scan_rate:.4g} s",
+            sensing.sweep_time,
+            "a lidar sweeps at most once per scan: use at most 1/sensing.scan_rate",
+        )
     known_free = (0.0, 0.0, 0.0)
     if sensing.start_clearance > 0:
         centre = np.asarray(scenario.start if start is None else start, dtype=float)
@@ -335,6 +343,7 @@ def build_sensor(
             seed=sensing.seed,
             # The estimate's noise margin is the lidar's worst-case error: simulate within it.
             noise_bound=sensing.noise_k * sensing.noise_std if sensing.noise_k > 0 else math.inf,
+            sweep_time=sensing.sweep_time,
         )
         return LidarDistanceSensor(
             world,

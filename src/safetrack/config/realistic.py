@@ -11,14 +11,15 @@ import math
 from typing import Any
 
 #: A 2-D safety lidar like the BARN Jackal's Hokuyo UST-10LX: 270° at 0.25° (1081 beams),
-#: 40 Hz, 25 ms from stamp to use, σ = 1 cm of range noise bounded at 3σ, and 1 m of free space
-#: round the start (its unseen sector is not free: the robot must know where it stands; BARN's
-#: start has 1.9 m, the audit's 1.3 m).
+#: 40 Hz sweeping for its whole period, 25 ms from stamp to use, σ = 1 cm of range noise
+#: bounded at 3σ, and 1 m of free space round the start (its unseen sector is not free: the
+#: robot must know where it stands; BARN's start has 1.9 m, the audit's 1.3 m).
 SENSING: tuple[tuple[str, Any], ...] = (
     ("sensing.fov_deg", 270.0),
     ("sensing.n_beams", 1081),
     ("sensing.scan_rate", 40.0),
     ("sensing.latency", 0.025),
+    ("sensing.sweep_time", 0.025),
     ("sensing.noise_std", 0.01),
     ("sensing.noise_k", 3.0),
     ("sensing.start_clearance", 1.0),

@@ -280,6 +280,9 @@ class LidarSensingConfig(_Strict):
     #: stamp to its first use.
     scan_rate: float | None = None
     latency: float = 0.0
+    #: How long one scan's beams take, first to last [s] (0: cast at once; a spinning lidar
+    #: sweeps for its whole period, 1/scan_rate): each beam from the pose at its own time.
+    sweep_time: float = 0.0
 
 
 class Range3DSensingConfig(_Strict):

@@ -110,8 +110,9 @@ class PbfRun:
         self._path: np.ndarray | None = None
         self._arc = np.zeros(0)
         sensor = context.sensor
-        self._compiled = isinstance(sensor, LidarDistanceSensor) and self.m1 == 2
-        self._sensor_constants = sensor.estimator_constants if self._compiled else None
+        # A planar lidar: one step is one compiled call.
+        compiled = isinstance(sensor, LidarDistanceSensor) and self.m1 == 2
+        self._sensor: LidarDistanceSensor | None = sensor if compiled else None
 
     def _arc_lengths(self, path: np.ndarray) -> np.ndarray:
         """Arc lengths of the path in force, computed once per path."""
@@ -125,10 +126,10 @@ class PbfRun:
         g = observation.g
         scan = observation.scan
         d = self.design
-        if self._compiled and scan is not None:
+        if self._sensor is not None and scan is not None:
             out = _pbf_scan_step(
                 *scan_kernel_args(scan),
-                self._sensor_constants,
+                self._sensor.scan_constants(scan),
                 observation.x,
                 g,
                 d.X,

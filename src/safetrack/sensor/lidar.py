@@ -4,6 +4,7 @@ built from one scan (eq. 22, made safe against what the scan does not show).
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from functools import cached_property
@@ -13,7 +14,7 @@ import numba
 import numpy as np
 
 from safetrack.errors import InvalidParameterError
-from safetrack.sensor.scan import LaserScan, simulated_scan
+from safetrack.sensor.scan import LaserScan, simulated_scan, sweep_motion
 
 
 class RayCastable(Protocol):
@@ -30,6 +31,8 @@ class LidarParams:
     specified worst-case error; the estimate's noise margin rests on it); ``dropout`` the
     probability that a beam returns nothing valid; both draw from a generator seeded by
     (seed, step), so a scan is a pure function of the position, the step index and the seed.
+    ``sweep_time`` [s] is how long the beams of one scan take, first to last (0: all at once);
+    a lidar that spins once per scan sweeps for its whole period.
     """
 
     n_beams: int = 360
@@ -40,6 +43,7 @@ class LidarParams:
     dropout: float = 0.0
     seed: int = 0
     noise_bound: float = math.inf
+    sweep_time: float = 0.0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.n_beams, int) and self.n_beams >= 1):
@@ -56,6 +60,13 @@ class LidarParams:
             raise InvalidParameterError("lidar.noise_bound", "must be > 0", self.noise_bound, "")
         if not 0 <= self.dropout < 1:
             raise InvalidParameterError("lidar.dropout", "must be in [0, 1)", self.dropout, "")
+        if not (math.isfinite(self.sweep_time) and self.sweep_time >= 0):
+            raise InvalidParameterError(
+                "lidar.sweep_time",
+                "must be a finite number >= 0 [s]",
+                self.sweep_time,
+                "e.g. 0.025 for a 40 Hz lidar, or 0 for beams cast at once",
+            )
 
     @property
     def full_circle(self) -> bool:
@@ -95,6 +106,7 @@ def scan(
     seed: int | None = None,
     stamp: float = 0.0,
     heading: float = 0.0,
+    beam_poses: np.ndarray | None = None,
 ) -> LaserScan:
     """Cast the beams from ``position``; add the seeded noise and dropouts of ``params``.
 
@@ -103,6 +115,10 @@ def scan(
     circle stays world-aligned (its beams are the same set up to their phase). Noise and
     dropouts draw from a generator seeded by (``seed`` or ``params.seed``, ``step``); a dropped
     beam reads NaN (REP 117: invalid).
+
+    ``beam_poses`` (n, 3) = (x, y, yaw): the true pose each beam is cast from, for a lidar
+    that moves during its sweep; the scan is stamped at ``position`` and ``heading`` (the
+    newest beam's pose) and carries the motion's bound (:func:`sweep_motion`).
     """
     origin = np.asarray(position, dtype=float)[:2].copy()
     angle_min, angles, directions = params.angle_min, params.angles, params.directions
@@ -110,7 +126,13 @@ def scan(
         angle_min += heading
         angles = angle_min + params.angle_step * np.arange(params.n_beams)
         directions = np.ascontiguousarray(np.column_stack([np.cos(angles), np.sin(angles)]))
-    ranges = world.raycast(origin, angle_min, params.angle_step, params.n_beams, params.max_range)
+    sweep = (0.0, 0.0, 0.0, 0.0)
+    if beam_poses is None:
+        ranges = world.raycast(
+            origin, angle_min, params.angle_step, params.n_beams, params.max_range
+        )
+    else:
+        ranges, sweep = _swept_ranges(world, beam_poses, params, origin, heading)
     if params.noise_std > 0 or params.dropout > 0:
         rng = np.random.default_rng((params.seed if seed is None else seed, step))
         if params.noise_std > 0:
@@ -132,7 +154,37 @@ def scan(
         angles,
         directions,
         params.all_valid if params.dropout == 0 else None,
+        sweep,
     )
+
+
+def _swept_ranges(
+    world: RayCastable,
+    beam_poses: np.ndarray,
+    params: LidarParams,
+    origin: np.ndarray,
+    heading: float,
+) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+    """The ranges of beams each cast from its own pose (neighbours that share a pose in one
+    call), and the bound of the motion from the stamp's pose."""
+    beam_poses = np.asarray(beam_poses, dtype=float)
+    n = params.n_beams
+    if beam_poses.shape != (n, 3):
+        raise InvalidParameterError(
+            "beam_poses", f"must be ({n}, 3): one pose per beam", beam_poses.shape, ""
+        )
+    turns = not params.full_circle
+    moved = np.flatnonzero(np.any(beam_poses[1:] != beam_poses[:-1], axis=1)) + 1
+    bounds = [0, *moved.tolist(), n]
+    ranges = np.empty(n)
+    for lo, hi in itertools.pairwise(bounds):
+        yaw = float(beam_poses[lo, 2]) if turns else 0.0
+        start = params.angle_min + yaw + params.angle_step * lo
+        ranges[lo:hi] = world.raycast(
+            beam_poses[lo, :2], start, params.angle_step, hi - lo, params.max_range
+        )
+    pose = np.array([origin[0], origin[1], heading])
+    return ranges, sweep_motion(beam_poses, pose, turns)
 
 
 def nearest_hit_distance(scan: LaserScan, point: np.ndarray) -> float:
@@ -447,7 +499,9 @@ class LidarDistanceSensor:
         """How far a scan whose widest beam gap is ``gap`` is trusted: the trusted range, or
         less when the world assumption's sector is too short for it (:func:`certified_range`);
         the trusted range itself without the gap margin."""
-        c = self.estimator_constants
+        return self._reach(gap, self.estimator_constants)
+
+    def _reach(self, gap: float, c: np.ndarray) -> float:
         if not self.gap_margin:
             return float(c[2])
         return min(float(c[2]), certified_range(gap, float(c[5]), float(c[6])))
@@ -463,8 +517,10 @@ class LidarDistanceSensor:
         seed: int | None = None,
         stamp: float = 0.0,
         heading: float = 0.0,
+        beam_poses: np.ndarray | None = None,
     ) -> LaserScan:
-        """A scan from ``position``; a partial field of view is turned by ``heading``."""
+        """A scan from ``position``; a partial field of view is turned by ``heading``;
+        ``beam_poses``: each beam's own pose over a moving sweep (:func:`scan`)."""
         if self.world is None:
             raise InvalidParameterError(
                 "sensing.world",
@@ -472,7 +528,7 @@ class LidarDistanceSensor:
                 None,
                 "feed real LaserScan messages to distance(), or give a world",
             )
-        return scan(self.world, position, self.lidar, step, seed, stamp, heading)
+        return scan(self.world, position, self.lidar, step, seed, stamp, heading, beam_poses)
 
     def subtracted(self, gap: float) -> float:
         """Everything taken off the visible distance when the widest beam gap is ``gap``."""
@@ -490,8 +546,9 @@ class LidarDistanceSensor:
     @cached_property
     def estimator_constants(self) -> np.ndarray:
         """[fixed margin, gap margin on (1/0), trusted range R, clip at R (1/0), β, α, sector
-        radius H, body radius, known-free disc x, y, radius, pose error ε_p, ε_θ, noise margin]
-        for :func:`scan_distance_kernel`."""
+        radius H, body radius, known-free disc x, y, radius, pose error ε_p, ε_θ, noise margin,
+        sweep inset] for :func:`scan_distance_kernel`; :meth:`scan_constants` adds a scan's
+        sweep."""
         trusted = self.trusted_range or self.lidar.max_range
         clip = self.trusted_range is not None or self.gap_margin
         fixed = self.footprint_radius + self.margin + self.noise_k * self.lidar.noise_std
@@ -502,7 +559,29 @@ class LidarDistanceSensor:
         kx, ky, kr = self.known_free
         pose_p, pose_h = self.pose_error
         row = [fixed, gap_on, trusted, float(clip), beta, corner, sector, body, kx, ky, kr]
-        return np.array([*row, pose_p, pose_h, noise])
+        return np.array([*row, pose_p, pose_h, noise, 0.0])
+
+    def scan_constants(self, scan: LaserScan) -> np.ndarray:
+        """:attr:`estimator_constants` for one scan: a lidar that moved over its sweep
+        (``scan.sweep_motion`` = (s, φ, s₁, φ₁)) cast each beam from a pose within (s, φ) of
+        the scan's, so the scan is displaced as by a pose error (ε_p + s, ε_θ + φ); between
+        neighbouring beams the motion (s₁, φ₁) moves a beam by at most η = s₁ + φ₁·R within the
+        trusted range R, which lemma 1 takes on the obstacles' sector inset by η: the missed
+        point lies η·(1 + 1/sin(α/2)) further and the sector is that much shorter
+        (docs/lidar_estimate.md, "sweep")."""
+        constants = self.estimator_constants
+        s, turn, step, step_turn = scan.sweep_motion
+        if s == 0.0 and turn == 0.0 and step == 0.0 and step_turn == 0.0:
+            return constants
+        constants = constants.copy()
+        constants[11] += s
+        constants[12] += turn
+        if self.gap_margin:
+            corner = float(constants[5])
+            inset = (step + step_turn * float(constants[2])) * (1.0 + 1.0 / math.sin(0.5 * corner))
+            constants[14] = inset
+            constants[6] = max(float(constants[6]) - inset, 0.0)
+        return constants
 
     def shortfall(self, observation: LaserScan, point: np.ndarray) -> tuple[str, str, str]:
         """Why the estimate at ``point`` is <= 0: (the key to change, the reason, the fix)."""
@@ -547,7 +626,7 @@ class LidarDistanceSensor:
         return scan_distance_kernel(
             *scan_kernel_args(observation),
             np.asarray(point, dtype=float)[:2],
-            self.estimator_constants,
+            self.scan_constants(observation),
         )
 
     def distances(self, observation: LaserScan, points: np.ndarray) -> np.ndarray:
@@ -555,7 +634,7 @@ class LidarDistanceSensor:
         return scan_distances_kernel(
             *scan_kernel_args(observation),
             np.ascontiguousarray(points, dtype=float),
-            self.estimator_constants,
+            self.scan_constants(observation),
         )
 
 
@@ -636,6 +715,7 @@ def _estimate(
             d = min(d, missed_point_bound(d, offset, k, body, trusted))
     if clip != 0.0:
         d = min(d, trusted - offset)
+    d -= constants[14]  # a moving sweep's neighbouring beams (LidarDistanceSensor.scan_constants)
     pose_p, pose_h = constants[11], constants[12]
     if pose_p > 0.0 or pose_h > 0.0:
         # The scan was placed by an estimate off by (ε_p, ε_θ): an obstacle point at distance ρ

@@ -21,7 +21,13 @@ from safetrack.errors import InvalidParameterError
 @dataclass(frozen=True, eq=False)
 class LaserScan:
     """One planar scan: beam i points at ``angle_min + i·angle_increment`` in the sensor frame,
-    whose pose in the world is ``pose`` = (x, y, yaw); ``stamp`` is the sample time [s]."""
+    whose pose in the world is ``pose`` = (x, y, yaw); ``stamp`` is the sample time [s].
+
+    ``sweep_motion`` bounds how far the beams were cast from ``pose`` when the lidar moved
+    during its sweep (each beam at its own time): (the largest distance of a beam's origin from
+    the pose's [m], the largest turn from its yaw [rad], the same two between neighbouring
+    beams), from the robot's odometry (:func:`sweep_motion`); zeros for beams cast at once.
+    The estimate takes it as a displacement of the scan (docs/lidar_estimate.md, "sweep")."""
 
     ranges: np.ndarray
     angle_min: float
@@ -30,6 +36,7 @@ class LaserScan:
     range_max: float
     pose: np.ndarray = field(default_factory=lambda: np.zeros(3))
     stamp: float = 0.0
+    sweep_motion: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         ranges = np.asarray(self.ranges, dtype=float)
@@ -55,8 +62,17 @@ class LaserScan:
                 self.angle_increment,
                 "reverse a clockwise scan's ranges and negate its angles",
             )
+        motion = tuple(float(v) for v in self.sweep_motion)
+        if len(motion) != 4 or not all(math.isfinite(v) and v >= 0 for v in motion):
+            raise InvalidParameterError(
+                "scan.sweep_motion",
+                "must be four finite numbers >= 0",
+                self.sweep_motion,
+                "bound the lidar's motion over its sweep with sweep_motion(), or give zeros",
+            )
         object.__setattr__(self, "ranges", ranges)
         object.__setattr__(self, "pose", pose)
+        object.__setattr__(self, "sweep_motion", motion)
 
     @property
     def n_beams(self) -> int:
@@ -118,6 +134,7 @@ def simulated_scan(
     angles: np.ndarray,
     directions: np.ndarray,
     valid: np.ndarray | None,
+    sweep: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0),
 ) -> LaserScan:
     """A scan from the simulated sensor, which guarantees the checks of
     :meth:`LaserScan.__post_init__` and passes the world angles, directions and (when nothing
@@ -132,6 +149,7 @@ def simulated_scan(
         ("range_max", range_max),
         ("pose", pose),
         ("stamp", stamp),
+        ("sweep_motion", sweep),
     ):
         object.__setattr__(scan, key, value)
     scan.__dict__["angles"] = angles
@@ -140,3 +158,24 @@ def simulated_scan(
     if valid is not None:
         scan.__dict__["valid"] = valid
     return scan
+
+
+def sweep_motion(
+    beam_poses: np.ndarray, pose: np.ndarray, turns: bool = True
+) -> tuple[float, float, float, float]:
+    """The bound :attr:`LaserScan.sweep_motion` from the poses (n, 3) = (x, y, yaw) the beams
+    were cast from, in beam order, and the scan's ``pose``: the largest offset and turn of a
+    beam from the pose and between neighbouring beams. ``turns``: False for a lidar whose
+    beams keep their world directions whatever the robot's yaw (the simulated full circle)."""
+    beam_poses = np.asarray(beam_poses, dtype=float)
+    if beam_poses.ndim != 2 or beam_poses.shape[1] != 3 or not np.all(np.isfinite(beam_poses)):
+        raise InvalidParameterError(
+            "beam_poses", "must be finite (n, 3) rows (x, y, yaw)", np.shape(beam_poses), ""
+        )
+    offsets = np.hypot(*(beam_poses[:, :2] - np.asarray(pose, dtype=float)[:2]).T)
+    steps = np.hypot(*np.diff(beam_poses[:, :2], axis=0).T) if len(beam_poses) > 1 else [0.0]
+    if not turns:
+        return float(np.max(offsets)), 0.0, float(np.max(steps)), 0.0
+    turn = np.abs(np.remainder(beam_poses[:, 2] - float(pose[2]) + math.pi, 2 * math.pi) - math.pi)
+    dturn = np.abs(np.diff(np.unwrap(beam_poses[:, 2]))) if len(beam_poses) > 1 else [0.0]
+    return float(np.max(offsets)), float(np.max(turn)), float(np.max(steps)), float(np.max(dturn))
