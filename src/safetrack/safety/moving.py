@@ -283,13 +283,39 @@ class MovingGovernor(SetsSetpoint):
         return MovingGovernorRun(self, context)
 
 
-@functools.lru_cache(maxsize=16)
+class _ByValue:
+    """A design and its output maps, hashed and compared by their numbers: the terms below
+    are pure functions of them, so the runs of one robot (an audit's, a campaign's, each
+    building its own design) compute them once per process."""
+
+    __slots__ = ("_key", "design", "maps")
+
+    def __init__(self, design: RegulatorDesign, maps: OutputMaps) -> None:
+        self.design, self.maps = design, maps
+        s = design.system
+        arrays = (s.A, s.B, s.C, design.K, design.X, design.U, design.P, design.Q)
+        arrays += (maps.position, maps.velocity, maps.acceleration_state, maps.acceleration_input)
+        numbers = tuple((a.shape, a.dtype.str, a.tobytes()) for a in map(np.asarray, arrays))
+        self._key = (numbers, design.lipschitz, design.x_gain)
+
+    def __hash__(self) -> int:
+        return hash(self._key)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _ByValue) and self._key == other._key
+
+
 def _design_terms(
     design: RegulatorDesign, maps: OutputMaps, dt: float
 ) -> tuple[MovingEquilibrium, SampledErrorBounds]:
     """The design's moving equilibrium and sampled error bounds (200 matrix exponentials),
-    computed once for a loop: validate() at build time and begin() for its run share them
-    (design and maps are frozen and hashed by identity)."""
+    computed once per design: validate() at build time and begin() for its run share them."""
+    return _design_terms_of(_ByValue(design, maps), dt)
+
+
+@functools.lru_cache(maxsize=16)
+def _design_terms_of(robot: _ByValue, dt: float) -> tuple[MovingEquilibrium, SampledErrorBounds]:
+    design, maps = robot.design, robot.maps
     return moving_equilibrium(design), sampled_error_bounds(
         design, maps.position, maps.velocity, dt
     )
@@ -375,15 +401,18 @@ def robust_tube(context: LayerContext, accel: float) -> RobustTube | None:
     )
 
 
-@functools.lru_cache(maxsize=16)
-def _free_terms(design: Any, maps: OutputMaps, dt: float) -> FreeResponse:
-    _, bounds = _design_terms(design, maps, dt)
-    return free_response(design, bounds, maps.position, maps.velocity, dt)
+def _free_terms(design: RegulatorDesign, maps: OutputMaps, dt: float) -> FreeResponse:
+    return _free_terms_of(_ByValue(design, maps), dt)
 
 
 @functools.lru_cache(maxsize=16)
+def _free_terms_of(robot: _ByValue, dt: float) -> FreeResponse:
+    _, bounds = _design_terms_of(robot, dt)
+    return free_response(robot.design, bounds, robot.maps.position, robot.maps.velocity, dt)
+
+
 def _tube_terms(
-    design: Any,
+    design: RegulatorDesign,
     maps: OutputMaps,
     dt: float,
     bound: float,
@@ -393,9 +422,7 @@ def _tube_terms(
 ) -> RobustTube:
     """The tube's terms for the bound D; the pose error's free response, and (``force``) the
     K₁·ε̃ it adds to every later input the layer holds (the error it sees includes ε̃)."""
-    _, bounds = _design_terms(design, maps, dt)
-    channel = design.system.B @ maps.acceleration_input.T
-    unit = disturbance_tube(design, bounds, maps.position, maps.velocity, channel, dt, delay)
+    unit = _unit_tube(_ByValue(design, maps), dt, delay)
     return RobustTube(
         position=unit.position * bound,
         velocity=unit.velocity * bound,
@@ -405,6 +432,15 @@ def _tube_terms(
         offset_input=unit.offset_input * pose + force,
         bound=bound,
     )
+
+
+@functools.lru_cache(maxsize=16)
+def _unit_tube(robot: _ByValue, dt: float, delay: float) -> DisturbanceTube:
+    """The tube per unit D (2 s of numerics for the realistic profile: once per robot)."""
+    design, maps = robot.design, robot.maps
+    _, bounds = _design_terms_of(robot, dt)
+    channel = design.system.B @ maps.acceleration_input.T
+    return disturbance_tube(design, bounds, maps.position, maps.velocity, channel, dt, delay)
 
 
 class MovingGovernorRun:
