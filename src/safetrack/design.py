@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 from functools import cached_property
 
+import numba
 import numpy as np
 import scipy.linalg as sla
 
@@ -416,16 +417,42 @@ class FreeResponse:
 
     def bounds(self, e: np.ndarray, root_v: float) -> tuple[float, float, float]:
         """(sup position error, sup velocity error, sup ‖K₁e_j‖) over every later time."""
-        m1 = self.m1
-        rows = self.stack @ e  # (J·9, 2·m₁)
-        pos = float(np.sqrt(np.max(np.sum(rows[:, :m1] ** 2, axis=1))))
-        vel = float(np.sqrt(np.max(np.sum(rows[:, m1:] ** 2, axis=1))))
-        inp = float(np.sqrt(np.max(np.sum((self.inputs @ e) ** 2, axis=1))))
+        pos, vel, inp = _largest_rows(self.stack, self.inputs, np.asarray(e, dtype=float), self.m1)
         return (
             pos * 1.0 + float(self.tail[0]) * root_v,
             vel + float(self.tail[1]) * root_v,
             inp + float(self.tail[2]) * root_v,
         )
+
+
+@numba.njit(cache=True)
+def _largest_rows(
+    stack: np.ndarray, inputs: np.ndarray, e: np.ndarray, m1: int
+) -> tuple[float, float, float]:
+    """max over blocks of ‖block[:m₁]·e‖, ‖block[m₁:]·e‖ and of ‖input block·e‖, in one pass
+    (per step, the free response's 9000 blocks; no temporaries)."""
+    pos = vel = inp = 0.0
+    n = e.shape[0]
+    for b in range(stack.shape[0]):
+        p = v = 0.0
+        for r in range(stack.shape[1]):
+            x = 0.0
+            for c in range(n):
+                x += stack[b, r, c] * e[c]
+            if r < m1:
+                p += x * x
+            else:
+                v += x * x
+        pos, vel = max(pos, p), max(vel, v)
+    for b in range(inputs.shape[0]):
+        u = 0.0
+        for r in range(inputs.shape[1]):
+            x = 0.0
+            for c in range(n):
+                x += inputs[b, r, c] * e[c]
+            u += x * x
+        inp = max(inp, u)
+    return math.sqrt(pos), math.sqrt(vel), math.sqrt(inp)
 
 
 def free_response(
