@@ -15,30 +15,12 @@ import time
 from pathlib import Path
 
 from safetrack.barn import barn_worlds, run_barn
-from safetrack.config.realistic import ROBOT, SENSING, realistic_overrides
+from safetrack.config.realistic import TERMS as PROFILE_TERMS
+from safetrack.config.realistic import realistic_overrides
 
-
-def _pick(keys: tuple[str, ...]) -> tuple[tuple[str, object], ...]:
-    table = dict(SENSING + ROBOT)
-    return tuple((k, table[k]) for k in keys)
-
-
-TERMS: dict[str, tuple[tuple[str, object], ...]] = {
+TERMS = {
     "ideal (360°, 100 Hz, exact model and pose)": (),
-    "270° field of view (1081 beams, 1 m known at the start)": _pick(
-        ("sensing.fov_deg", "sensing.n_beams", "sensing.start_clearance")
-    ),
-    "40 Hz, 25 ms latency": _pick(("sensing.scan_rate", "sensing.latency")),
-    "range noise σ = 1 cm (3σ margin)": _pick(("sensing.noise_std", "sensing.noise_k")),
-    "pose error 5 cm / 1°": _pick(("localization.position_error", "localization.heading_error")),
-    "control delay 20 ms": _pick(("robot.control_delay",)),
-    "input gain [0.83, 1.25], robot 20 % heavier": _pick(
-        ("robot.input_gain", "robot.mismatch.mass")
-    ),
-    "disturbance 0.2 m/s² toward the nearest obstacle": _pick(("robot.disturbance",)),
-    "the profile's regulator (k_p = 9, k_d = 5)": _pick(
-        ("controller.K", "controller.P", "controller.Q")
-    ),
+    **PROFILE_TERMS,
     "all together (--realistic)": realistic_overrides("omni"),
 }
 

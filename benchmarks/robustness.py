@@ -1,7 +1,11 @@
-"""Robustness study: the audit under imperfect sensing and actuation, with and without the
-margin that restores safety. Writes docs/robustness_results.md (and the audit folders).
+"""Robustness study: the audit under imperfect sensing and actuation.
 
-Run: python benchmarks/robustness.py --runs 90 --jobs 2
+``--method pbf`` (the paper's governor): each perturbation with and without the margin that
+restores safety; writes docs/robustness_results.md. ``--method moving-governor``: each
+real-robot term alone and all together, the layer told each bound and nothing else (only
+derived margins), checked against the true geometry; writes docs/robustness_moving.md.
+
+Run: python benchmarks/robustness.py --runs 60 --jobs 2 [--method moving-governor]
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from safetrack.audit import AuditSettings, run_audit
+from safetrack.config.realistic import TERMS, realistic_overrides
 from safetrack.design import design_output_regulator, saturation_distance_cap
 from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV, omni_lti_system
 
@@ -38,6 +43,46 @@ STUDIES: dict[str, tuple[tuple[tuple[str, object], ...], tuple[tuple[str, object
 }
 
 
+#: The moving governor's study: perturbations beyond the profile's, then the profile's terms.
+MOVING_STUDIES: dict[str, tuple[tuple[str, object], ...]] = {
+    "nominal (360 beams)": (),
+    "range noise σ = 5 cm (3σ margin)": (("sensing.noise_std", 0.05), ("sensing.noise_k", 3.0)),
+    "dropouts 20 %": (("sensing.dropout", 0.2),),
+    "36 beams": (("sensing.n_beams", 36), ("sensing.trusted_range", 2.5)),
+    **TERMS,
+    "all together (--realistic)": realistic_overrides("omni"),
+}
+
+
+def moving_governor_study(args: argparse.Namespace) -> list[str]:
+    """The moving governor under each term alone and all together (certified runs only)."""
+    lines = [
+        f"Audit of {args.runs} runs per row (seed {args.seed}, circles / polygons / mazes; "
+        "the moving governor, omni robot at 2 m/s and 4 m/s², 360-beam lidar unless stated, "
+        "footprint 0.2 m); the layer is told each bound and subtracts only the derived margins. "
+        "Produced by `python benchmarks/robustness.py --method moving-governor`.",
+        "",
+        "| perturbation | certified runs | reached | timeouts | map-blocked | runs with "
+        "collision | min true clearance [m] | min invariant | invariant violations |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for number, (name, overrides) in enumerate(MOVING_STUDIES.items()):
+        settings = AuditSettings(
+            runs=args.runs, seed=args.seed, method="moving-governor", overrides=overrides
+        )
+        slug = f"mg{number:02d}-" + "".join(c if c.isalnum() else "-" for c in name)
+        rows, t = run_audit(settings, Path(args.out) / slug, args.jobs)
+        certified = sum(str(r.get("certified")) == "True" for r in rows)
+        lines.append(
+            f"| {name} | {certified}/{t['runs']} | {t['reached_goal']}/{t['runs']} | "
+            f"{t['timeouts']} | {t['map_blocked']} | {t['runs_with_collision']} | "
+            f"{t['min_true_clearance']:.4f} | {t['min_invariant']:.3g} | "
+            f"{t['invariant_violations']} |"
+        )
+        print(lines[-1], flush=True)
+    return lines
+
+
 def lyapunov_margin_under_gain_error(gamma: float) -> float:
     """min eigenvalue of Q(γ) = -(A+γBK)ᵀP - P(A+γBK): > 0 means P still certifies (8)."""
     d = design_output_regulator(omni_lti_system(), K=PAPER_GAIN, P=PAPER_LYAPUNOV)
@@ -52,8 +97,16 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", default="robustness-runs")
-    ap.add_argument("--doc", default="docs/robustness_results.md")
+    ap.add_argument("--doc", default=None)
+    ap.add_argument("--method", choices=("pbf", "moving-governor"), default="pbf")
     args = ap.parse_args()
+    if args.method == "moving-governor":
+        doc = Path(args.doc or "docs/robustness_moving.md")
+        lines = moving_governor_study(args)
+        doc.parent.mkdir(parents=True, exist_ok=True)
+        doc.write_text("\n".join(lines) + "\n")
+        return
+    args.doc = args.doc or "docs/robustness_results.md"
     lines = [
         f"Audit of {args.runs} runs per row (seed {args.seed}, circles / polygons / mazes), "
         "360-beam lidar unless stated, footprint 0.2 m; produced by `python "

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numba
@@ -414,10 +414,21 @@ class FreeResponse:
     inputs: np.ndarray
     m1: int
     tail: np.ndarray
+    #: The largest spectral norm of the blocks from each one on (the blocks decay as M^j):
+    #: once it times ‖e‖ is below what is found, no later block can be larger.
+    stack_rest: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    inputs_rest: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def bounds(self, e: np.ndarray, root_v: float) -> tuple[float, float, float]:
         """(sup position error, sup velocity error, sup ‖K₁e_j‖) over every later time."""
-        pos, vel, inp = _largest_rows(self.stack, self.inputs, np.asarray(e, dtype=float), self.m1)
+        pos, vel, inp = _largest_rows(
+            self.stack,
+            self.inputs,
+            np.asarray(e, dtype=float),
+            self.m1,
+            self.stack_rest,
+            self.inputs_rest,
+        )
         return (
             pos * 1.0 + float(self.tail[0]) * root_v,
             vel + float(self.tail[1]) * root_v,
@@ -427,13 +438,26 @@ class FreeResponse:
 
 @numba.njit(cache=True)
 def _largest_rows(
-    stack: np.ndarray, inputs: np.ndarray, e: np.ndarray, m1: int
+    stack: np.ndarray,
+    inputs: np.ndarray,
+    e: np.ndarray,
+    m1: int,
+    stack_rest: np.ndarray,
+    inputs_rest: np.ndarray,
 ) -> tuple[float, float, float]:
     """max over blocks of ‖block[:m₁]·e‖, ‖block[m₁:]·e‖ and of ‖input block·e‖, in one pass
-    (per step, the free response's 9000 blocks; no temporaries)."""
+    (per step, the free response's 9000 blocks; no temporaries), stopping where the rest's
+    norm bound (``*_rest``, empty: none) cannot reach the largest found (so the same maxima)."""
     pos = vel = inp = 0.0
     n = e.shape[0]
+    e2 = 0.0
+    for c in range(n):
+        e2 += e[c] * e[c]
+    # Squared bounds widened by 10⁻⁹ so that rounding in a skipped block cannot matter.
+    scale = e2 * (1.0 + 1e-9)
     for b in range(stack.shape[0]):
+        if stack_rest.shape[0] > 0 and stack_rest[b] * stack_rest[b] * scale < min(pos, vel):
+            break
         p = v = 0.0
         for r in range(stack.shape[1]):
             x = 0.0
@@ -445,6 +469,8 @@ def _largest_rows(
                 v += x * x
         pos, vel = max(pos, p), max(vel, v)
     for b in range(inputs.shape[0]):
+        if inputs_rest.shape[0] > 0 and inputs_rest[b] * inputs_rest[b] * scale < inp:
+            break
         u = 0.0
         for r in range(inputs.shape[1]):
             x = 0.0
@@ -483,9 +509,16 @@ def free_response(
         inputs.append(K[:m1] @ power)
         power = M @ power
     stack = 1.01 * np.concatenate(blocks)
+    input_stack = 1.01 * np.stack(inputs)
     rho = bounds.contraction
     tail = np.array([bounds.position, bounds.velocity, bounds.planar_input]) * rho**horizon
-    return FreeResponse(stack, 1.01 * np.stack(inputs), m1, tail)
+    return FreeResponse(stack, input_stack, m1, tail, _rest_norms(stack), _rest_norms(input_stack))
+
+
+def _rest_norms(blocks: np.ndarray) -> np.ndarray:
+    """For each block, the largest spectral norm of it and every later one (widened by 10⁻⁹)."""
+    norms = np.linalg.norm(blocks, ord=2, axis=(1, 2)) * (1.0 + 1e-9)
+    return np.maximum.accumulate(norms[::-1])[::-1].copy()
 
 
 def disturbance_tube(

@@ -53,6 +53,30 @@ def realistic_overrides(robot: str = "omni") -> tuple[tuple[str, Any], ...]:
     return SENSING + (ROBOT if robot == "omni" else ())
 
 
+def _pick(*keys: str) -> tuple[tuple[str, Any], ...]:
+    table = dict(SENSING + ROBOT)
+    return tuple((k, table[k]) for k in keys)
+
+
+#: The profile's terms one at a time (name -> overrides), for the benchmarks that price them
+#: (benchmarks/price_of_terms.py, benchmarks/robustness.py --method moving-governor).
+TERMS: dict[str, tuple[tuple[str, Any], ...]] = {
+    "270° field of view (1081 beams, 1 m known at the start)": _pick(
+        "sensing.fov_deg", "sensing.n_beams", "sensing.start_clearance"
+    ),
+    "40 Hz, 25 ms latency": _pick("sensing.scan_rate", "sensing.latency"),
+    "40 Hz, beams swept over the 25 ms period": _pick("sensing.scan_rate", "sensing.sweep_time"),
+    "range noise σ = 1 cm (3σ margin)": _pick("sensing.noise_std", "sensing.noise_k"),
+    "pose error 5 cm / 1°": _pick("localization.position_error", "localization.heading_error"),
+    "control delay 20 ms": _pick("robot.control_delay"),
+    "input gain [0.83, 1.25], robot 20 % heavier": _pick("robot.input_gain", "robot.mismatch.mass"),
+    "disturbance 0.2 m/s² toward the nearest obstacle": _pick("robot.disturbance"),
+    "the profile's regulator (k_p = 9, k_d = 5)": _pick(
+        "controller.K", "controller.P", "controller.Q"
+    ),
+}
+
+
 def _set(data: dict[str, Any], key: str, value: Any, keep: bool) -> None:
     node = data
     parts = key.split(".")
