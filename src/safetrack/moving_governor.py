@@ -164,6 +164,92 @@ def path_carrot(
 
 
 @numba.njit(cache=True)
+def _heading_rk4(
+    theta: float, v0x: float, v0y: float, vx: float, vy: float, h: float, lookahead: float
+) -> float:
+    """One RK4 step of θ̇ = n(θ)·ġ/ℓ = (−sin θ ġₓ + cos θ ġ_y)/ℓ, ġ affine over the step."""
+    vmx, vmy = 0.5 * (v0x + vx), 0.5 * (v0y + vy)
+    r1 = (-math.sin(theta) * v0x + math.cos(theta) * v0y) / lookahead
+    th = theta + 0.5 * h * r1
+    r2 = (-math.sin(th) * vmx + math.cos(th) * vmy) / lookahead
+    th = theta + 0.5 * h * r2
+    r3 = (-math.sin(th) * vmx + math.cos(th) * vmy) / lookahead
+    th = theta + h * r3
+    r4 = (-math.sin(th) * vx + math.cos(th) * vy) / lookahead
+    return theta + (h / 6.0) * (r1 + 2.0 * r2 + 2.0 * r3 + r4)
+
+
+@numba.njit(cache=True)
+def heading_deviation_bound(
+    theta0: float,
+    w: np.ndarray,
+    a: np.ndarray,
+    dt: float,
+    deceleration: float,
+    lookahead: float,
+    substeps: int,
+    error_velocity: float,
+    n_periods: int,
+) -> np.ndarray:
+    """Δθ(t) >= |θ − θ̂| at the end of each sub-step of the stopping trajectory (one period
+    under ``a``, then braking) when the robot's point moves within ε_v = ``error_velocity`` of
+    the governor's (docs/diffdrive.md, "the heading's deviation"). With δ = θ − θ̂ and v̂ = h(θ̂)·ġ the
+    predicted forward speed, d|δ|/dt <= (ε_v − (v̂ − ‖ġ‖·|δ|)·|δ|)/ℓ: going forward the heading
+    turns toward the velocity, so the deviation contracts. On each sub-step, for |δ| <= Z, that
+    is the linear bound (ε_v − λ|δ|)/ℓ with λ = v_lo − G·Z (v_lo the least forward speed on the
+    step, G the largest ‖ġ‖), solved exactly; Z is doubled until the solution stays below it
+    (π at most). Monotone on each step, so the larger end bounds it in between."""
+    h = dt / substeps
+    cap = (n_periods + 2) * substeps
+    lows = np.empty(cap)
+    fast = np.empty(cap)
+    n = 0
+    theta = theta0
+    wp = w.copy()
+    period = 0
+    while True:
+        acc = a.copy() if period == 0 else braking_acceleration(wp, deceleration, dt)
+        acc_norm = math.sqrt(np.dot(acc, acc))
+        for i in range(1, substeps + 1):
+            v0x, v0y = wp[0] + acc[0] * ((i - 1) * h), wp[1] + acc[1] * ((i - 1) * h)
+            vx, vy = wp[0] + acc[0] * (i * h), wp[1] + acc[1] * (i * h)
+            f0 = math.cos(theta) * v0x + math.sin(theta) * v0y
+            theta = _heading_rk4(theta, v0x, v0y, vx, vy, h, lookahead)
+            f1 = math.cos(theta) * vx + math.sin(theta) * vy
+            top = max(math.hypot(v0x, v0y), math.hypot(vx, vy))
+            # |d/dt h(θ̂)·ġ| <= ‖ġ‖²/ℓ + ‖g̈‖: the least value between the ends.
+            lows[n] = 0.5 * (f0 + f1) - 0.5 * h * (top * top / lookahead + acc_norm)
+            fast[n] = top
+            n += 1
+        wp = wp + dt * acc
+        period += 1
+        if np.dot(wp, wp) == 0.0 or period >= n_periods + 2 or n + substeps > cap:
+            break
+    out = np.zeros(n)
+    if error_velocity <= 0.0:
+        return out
+    bound = max(error_velocity * h / lookahead, 1e-9)
+    while bound < math.pi:
+        z, largest = 0.0, 0.0
+        for j in range(n):
+            rate = (lows[j] - fast[j] * bound) / lookahead
+            if abs(rate * h) < 1e-12:
+                z += h * error_velocity / lookahead
+            else:
+                steady = error_velocity / (rate * lookahead)
+                z = steady + (z - steady) * math.exp(-rate * h)
+            out[j] = z
+            largest = max(largest, z)
+            if largest >= bound:
+                break
+        if largest < bound:
+            return out
+        bound *= 2.0
+    out[:] = math.pi
+    return out
+
+
+@numba.njit(cache=True)
 def body_chains(
     theta0: float,
     g: np.ndarray,
@@ -203,12 +289,23 @@ def body_chains(
     speed_end = math.sqrt(np.dot(w_end, w_end))
     horizon = dt + speed_end / deceleration + dt
     travel = top * dt + braking_distance(speed_end, deceleration, dt)
+    n_periods = 1 + int(math.ceil(speed_end / (deceleration * dt))) + 1
     dtheta = 0.0
+    deviation = np.zeros(1)
     if error_velocity > 0.0:
-        dtheta = min(error_velocity * horizon / lookahead * math.exp(travel / lookahead), math.pi)
+        # Two bounds, both sound: Grönwall's over the whole horizon, and the forward motion's
+        # contraction at each sub-step (small at speed, where the wheels' terms weigh most).
+        gronwall = min(error_velocity * horizon / lookahead * math.exp(travel / lookahead), math.pi)
+        deviation = np.minimum(
+            heading_deviation_bound(
+                theta0, w, a, dt, deceleration, lookahead, substeps, error_velocity, n_periods
+            ),
+            gronwall,
+        )
+        dtheta = float(deviation.max()) if deviation.shape[0] > 0 else gronwall
+    step_index = 0
     k1 = math.sqrt(1.0 + (0.5 * wheel_base / lookahead) ** 2)
     lateral = 1.0 + 0.5 * wheel_base / lookahead
-    n_periods = 1 + int(math.ceil(speed_end / (deceleration * dt))) + 1
     cap = (n_periods + 2) * substeps + 2
     points = np.empty((n_rear, cap, m1))
     lengths = np.zeros((n_rear, cap))
@@ -247,21 +344,21 @@ def body_chains(
             if i > 0:
                 # RK4 on θ̇ = (−sin θ vₓ + cos θ v_y)/ℓ with ġ affine over the step.
                 v0x, v0y = wp[0] + acc[0] * ((i - 1) * h), wp[1] + acc[1] * ((i - 1) * h)
-                vmx, vmy = 0.5 * (v0x + vx), 0.5 * (v0y + vy)
-                r1 = (-math.sin(theta) * v0x + math.cos(theta) * v0y) / lookahead
-                th = theta + 0.5 * h * r1
-                r2 = (-math.sin(th) * vmx + math.cos(th) * vmy) / lookahead
-                th = theta + 0.5 * h * r2
-                r3 = (-math.sin(th) * vmx + math.cos(th) * vmy) / lookahead
-                th = theta + h * r3
-                r4 = (-math.sin(th) * vx + math.cos(th) * vy) / lookahead
-                theta = theta + (h / 6.0) * (r1 + 2.0 * r2 + 2.0 * r3 + r4)
+                theta = _heading_rk4(theta, v0x, v0y, vx, vy, h, lookahead)
+                step_index += 1
                 speed0 = math.hypot(v0x, v0y)
                 accumulated += max(speed0, speed) * (1.0 + o_max / lookahead) * h
                 t += h
             v_r, v_l = wheel_speeds(theta, vx, vy, lookahead, wheel_base)
             forward = min(forward, 0.5 * (v_r + v_l))
-            speed_error = k1 * error_velocity + speed * dtheta * lateral
+            # The deviation at this node (the end of the sub-steps so far; 0 at the start, where
+            # the heading is measured), and the larger of its neighbours' (grid checks).
+            last = deviation.shape[0] - 1
+            here = 0.0
+            if error_velocity > 0.0:
+                j = min(max(step_index - 1, 0), last)
+                here = max(deviation[j], deviation[min(j + 1, last)])
+            speed_error = k1 * error_velocity + speed * here * lateral
             speed_margin = min(
                 speed_margin, 0.98 * wheel_speed - max(abs(v_r), abs(v_l)) - speed_error
             )
@@ -270,7 +367,7 @@ def body_chains(
             # quadratic in the velocity (ṗᵀMṗ/ℓ with ‖M‖ <= (1 + k)/2).
             accel_error = (
                 k1 * u_error
-                + (u_norm + 2.0 * speed * speed / lookahead) * dtheta * lateral
+                + (u_norm + 2.0 * speed * speed / lookahead) * here * lateral
                 + (1.0 + k1) * (speed * error_velocity + 0.5 * error_velocity**2) / lookahead
             )
             accel_margin = min(

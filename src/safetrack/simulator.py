@@ -480,7 +480,7 @@ class LoopRun:
             return np.array([size * math.cos(angle), size * math.sin(angle)])
         direction = self._toward_obstacle(position)
         if direction is None:
-            direction = self.loop.plant.maps.velocity @ self.x
+            direction = self.loop.plant.maps.velocity @ self.loop.plant.model_state(self.x)
         norm = math.sqrt(float(direction @ direction))
         return bound * direction / norm if norm > 0.0 else np.zeros(2)
 

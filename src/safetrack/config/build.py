@@ -89,7 +89,11 @@ def build_plant(robot: OmniRobotConfig | LtiRobotConfig | DiffDriveRobotConfig) 
     point, or the LTI system (1)."""
     if isinstance(robot, DiffDriveRobotConfig):
         with fields_of("robot"):
-            return DiffDrivePlant(robot.params())
+            return DiffDrivePlant(
+                robot.params(),
+                disturbance=robot.disturbance,
+                applied_disturbance=robot.applied_disturbance,
+            )
     if isinstance(robot, OmniRobotConfig):
         with fields_of("robot"):
             nominal = OmniRobotParams(

@@ -122,6 +122,11 @@ class DiffDriveRobotConfig(_Strict):
     body_discs: int = 3
     max_wheel_speed: float = 2.0
     max_wheel_acceleration: float = 4.0
+    #: An external planar acceleration of the output point the certificate absorbs [m/s²]
+    #: (a slope, a wheel's friction; docs/diffdrive.md), and the one the simulator applies if
+    #: it is not that (an ablation; then set safety.certified: false).
+    disturbance: float = 0.0
+    applied_disturbance: float | None = None
 
     def params(self) -> Any:
         """The robot's :class:`~safetrack.plant.diffdrive.DiffDriveParams` (checked there)."""

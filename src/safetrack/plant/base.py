@@ -113,6 +113,18 @@ def check_motion_limits(speed_limit: float, acceleration_limit: float) -> None:
     _check_limit("robot.max_acceleration", acceleration_limit, "4.0")
 
 
+def check_disturbance(disturbance: float, applied: float | None) -> None:
+    """The push the certificate is told of and the one applied are finite numbers >= 0."""
+    if not (math.isfinite(disturbance) and disturbance >= 0):
+        raise InvalidParameterError(
+            "robot.disturbance", "must be a finite number >= 0 [m/s²]", disturbance, ""
+        )
+    if applied is not None and not (math.isfinite(applied) and applied >= 0):
+        raise InvalidParameterError(
+            "robot.applied_disturbance", "must be a finite number >= 0 [m/s²]", applied, ""
+        )
+
+
 @dataclass(frozen=True, eq=False)
 class LinearPlant:
     """The LTI system (1) itself: ẋ = Ax + Bu with each uⱼ saturated at ±``input_limit``.

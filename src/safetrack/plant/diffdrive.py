@@ -33,7 +33,7 @@ import numba
 import numpy as np
 
 from safetrack.errors import InvalidParameterError
-from safetrack.plant.base import CompiledPeriod, OutputMaps, output_maps
+from safetrack.plant.base import CompiledPeriod, OutputMaps, check_disturbance, output_maps
 from safetrack.regulator import regulator_law_jit
 from safetrack.system import LTISystem
 
@@ -177,7 +177,9 @@ def _motors(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> tuple[float, fl
 def diffdrive_dynamics(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.ndarray:
     """ż of the robot when the regulator asks for p̈ = u: the feedback law, the motors
     (:func:`_motors`), then the unicycle. params = [ℓ, b, wheel speed limit, wheel
-    acceleration limit]."""
+    acceleration limit], then (entries 4, 5) an external planar acceleration of the output
+    point, world frame, when it carries one (a slope or a wheel's friction: the decoupling
+    matrix is invertible, so any error of the wheels' accelerations is one)."""
     lookahead, wheel_base = params[0], params[1]
     theta = z[4]
     c, s = math.cos(theta), math.sin(theta)
@@ -193,6 +195,9 @@ def diffdrive_dynamics(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.n
     out[2] = z[3]
     out[3] = s * along + c * across
     out[4] = omega
+    if params.shape[0] > 4:
+        out[1] += params[4]
+        out[3] += params[5]
     return out
 
 
@@ -269,8 +274,13 @@ class DiffDrivePlant:
     params: DiffDriveParams = field(default_factory=DiffDriveParams)
     model: LTISystem = field(default_factory=diffdrive_lti_system)
     input_limit: float = math.inf
+    #: An external planar acceleration of the output point the certificate absorbs [m/s²]
+    #: (docs/diffdrive.md, disturbance), and the one the simulator applies if it differs.
+    disturbance: float = 0.0
+    applied_disturbance: float | None = None
 
     def __post_init__(self) -> None:
+        check_disturbance(self.disturbance, self.applied_disturbance)
         body = self.params.body
         if body.lookahead > 0.5 * self.params.wheel_base:
             raise InvalidParameterError(
@@ -280,6 +290,11 @@ class DiffDrivePlant:
                 self.params.body_length,
                 "use more body_discs or a wider wheel_base",
             )
+
+    @property
+    def pushed_by(self) -> float:
+        """The bound of the external acceleration the simulator applies."""
+        return self.disturbance if self.applied_disturbance is None else self.applied_disturbance
 
     @property
     def speed_limit(self) -> float:

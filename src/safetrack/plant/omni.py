@@ -17,6 +17,7 @@ from safetrack.errors import InvalidParameterError
 from safetrack.plant.base import (
     CompiledPeriod,
     OutputMaps,
+    check_disturbance,
     check_input_limit,
     check_motion_limits,
     output_maps,
@@ -125,15 +126,7 @@ class OmniRobotPlant:
     def __post_init__(self) -> None:
         check_input_limit(self.input_limit)
         check_motion_limits(self.speed_limit, self.acceleration_limit)
-        if not (math.isfinite(self.disturbance) and self.disturbance >= 0):
-            raise InvalidParameterError(
-                "robot.disturbance", "must be a finite number >= 0 [m/s²]", self.disturbance, ""
-            )
-        applied = self.applied_disturbance
-        if applied is not None and not (math.isfinite(applied) and applied >= 0):
-            raise InvalidParameterError(
-                "robot.applied_disturbance", "must be a finite number >= 0 [m/s²]", applied, ""
-            )
+        check_disturbance(self.disturbance, self.applied_disturbance)
         low, high = self.input_gain
         if not (math.isfinite(low) and math.isfinite(high) and 0 < low <= high):
             raise InvalidParameterError(

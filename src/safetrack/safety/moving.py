@@ -237,12 +237,13 @@ class MovingGovernor(SetsSetpoint):
             )
         tube = robust_tube(context, accel)
         if tube is not None:
-            if context.diffdrive is not None:
+            if context.diffdrive is not None and tuple(context.input_gain) != (1.0, 1.0):
+                # (23)'s centripetal terms scale with the gain too: not in the tube yet.
                 raise InvalidParameterError(
-                    "robot.disturbance",
-                    "the differential drive's certificate does not absorb a disturbance yet",
-                    context.disturbance,
-                    "leave it 0 for the diffdrive robot",
+                    "robot.input_gain",
+                    "the differential drive's certificate does not take an input-gain range yet",
+                    list(context.input_gain),
+                    "leave it [1, 1] for the diffdrive robot",
                 )
             need = tube.offset_input + tube.input + decel
             if not need < accel:
@@ -561,13 +562,23 @@ class MovingGovernorRun:
         accepted = None
         if brake_ok and budget > 0.0 and speed_cap > 0.0:
             accepted = self._search(
-                observation, v_robot, gp, wp, carrot, remaining, r, Ke, budget, speed_cap, root_v
+                observation,
+                v_robot,
+                gp,
+                wp,
+                carrot,
+                remaining,
+                r,
+                Ke,
+                budget,
+                speed_cap,
+                (spread, kick),
             )
         if accepted is not None:
             a, slack, dhat0, heading_on = accepted
             status = Status.TRACKING if heading_on else Status.HOLDING
         else:
-            a, slack, dhat0 = self._fallback(observation, gp, wp, r, Ke, root_v)
+            a, slack, dhat0 = self._fallback(observation, gp, wp, r, Ke, (spread, kick))
             status = Status.HOLDING
             self.fallbacks += 1
         self.steps += 1
@@ -690,7 +701,7 @@ class MovingGovernorRun:
         Ke: np.ndarray,
         budget: float,
         speed_cap: float,
-        root_v: float,
+        errors: tuple[float, float],
     ) -> tuple[np.ndarray, float, float, bool] | None:
         """The first candidate acceleration whose stopping trajectory the scan certifies and
         that keeps the input and the robot's speed inside the limits; stores its certificate.
@@ -740,7 +751,7 @@ class MovingGovernorRun:
                 continue
             body = None
             if self.diffdrive is not None:
-                body = self._body_certificate(observation, gp, wp, a, Ke + a, r, root_v)
+                body = self._body_certificate(observation, gp, wp, a, Ke + a, r, errors)
                 if body is None or not body[0] >= needed:
                     continue
                 slack = min(slack, body[0])
@@ -770,7 +781,7 @@ class MovingGovernorRun:
         a: np.ndarray,
         u_first: np.ndarray,
         r: float,
-        root_v: float,
+        errors: tuple[float, float],
     ) -> tuple[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]] | None:
         """The rear discs' chains along the stopping trajectory from (gp, wp) under a, and the
         wheels along it (docs/diffdrive.md): (least rear chain slack, the certificate), or None
@@ -792,8 +803,8 @@ class MovingGovernorRun:
             dd.max_wheel_acceleration,
             p.spacing,
             _WHEEL_CHECKS_PER_PERIOD,
-            self.bounds.velocity * root_v,
-            self.bounds.planar_input * root_v,
+            errors[0],
+            errors[1],
         )
         # Forward only: the certificate is argued for a robot that does not back up
         # (docs/diffdrive.md).
@@ -814,7 +825,7 @@ class MovingGovernorRun:
         a: np.ndarray,
         Ke: np.ndarray,
         r: float,
-        root_v: float,
+        errors: tuple[float, float],
         off: float,
     ) -> float:
         """The rear discs' slack while braking along the committed trajectory: the rest of its
@@ -828,7 +839,7 @@ class MovingGovernorRun:
                 stored = self._body_slack_committed(observation.step, r + off)
                 if stored >= 0.0:
                     return stored
-        body = self._body_certificate(observation, gp, wp, a, Ke + a, r, root_v)
+        body = self._body_certificate(observation, gp, wp, a, Ke + a, r, errors)
         if body is None:
             self.body_cert = None
             return -math.inf
@@ -874,7 +885,7 @@ class MovingGovernorRun:
         wp: np.ndarray,
         r: float,
         Ke: np.ndarray,
-        root_v: float,
+        errors: tuple[float, float],
     ) -> tuple[np.ndarray, float, float]:
         """Brake along the committed trajectory. The invariant is re-checked: the rest of the
         committed chain against its stored certificate with the current error bound r. Off
@@ -894,7 +905,7 @@ class MovingGovernorRun:
                 if self.diffdrive is not None:
                     slack = min(
                         slack,
-                        self._body_slack_braking(observation, gp, wp, a, Ke, r, root_v, off),
+                        self._body_slack_braking(observation, gp, wp, a, Ke, r, errors, off),
                     )
                 return a, slack, math.nan
         points, lengths = stopping_trajectory(
@@ -906,7 +917,7 @@ class MovingGovernorRun:
         if self.diffdrive is not None:
             # Braking afresh: its rear chains and wheels certified now (a wheel that would leave
             # its limits reports the invariant failing: −inf).
-            body = self._body_certificate(observation, gp, wp, a, Ke + a, r, root_v)
+            body = self._body_certificate(observation, gp, wp, a, Ke + a, r, errors)
             if body is None:
                 self.body_cert = None
                 slack = -math.inf

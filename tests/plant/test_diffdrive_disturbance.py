@@ -1,0 +1,112 @@
+"""The differential drive under a disturbance (issue 16, item 5): a planar push on its output
+point (a slope, a wheel's friction) absorbed by the robust tube, the wheels' limits holding the
+regulator's answer to it, and the heading's deviation bounded by the forward motion's
+contraction (docs/diffdrive.md). Checked against the true geometry and the motors' own cuts; a
+certificate told nothing of the push breaks its own invariant."""
+
+import math
+
+import numpy as np
+import pytest
+
+from safetrack.config import build, parse_scenario
+from safetrack.errors import ScenarioError
+from safetrack.moving_governor import _heading_rk4, braking_acceleration, heading_deviation_bound
+from safetrack.simulator import simulate
+
+STIFF = {
+    "K": [[-9.0, -5.0, 0, 0], [0, 0, -9.0, -5.0]],
+    "P": "lyapunov",
+    "Q": np.eye(4).tolist(),
+}
+
+
+def _wall(mode: str = "worst", **robot) -> dict:
+    """Straight at a wall 6 m ahead: only the certificate keeps the body off it."""
+    return {
+        "robot": {"model": "diffdrive", **robot},
+        "controller": STIFF,
+        "safety": {"method": "moving-governor"},
+        "sensing": {"type": "lidar", "n_beams": 360, "gap_margin": True, "trusted_range": 8.0},
+        "world": {"polygons": [[[6.0, -3.0], [6.5, -3.0], [6.5, 3.0], [6.0, 3.0]]]},
+        "start": [0.0, 0.0, 0.0],
+        "path": [[0.17, 0.0], [12.0, 0.0]],
+        "simulation": {"t_max": 7.0, "disturbance_mode": mode, "disturbance_seed": 3},
+    }
+
+
+def _deviation(theta0, w, a, dt, decel, ell, substeps, eps, rng, kind):
+    """The largest |θ − θ̂| at the sub-step ends when ṗ = ġ + e(t), ‖e‖ <= eps (fine RK4)."""
+    fine = 8
+    h = dt / substeps / fine
+    theta_true, theta_hat = theta0, theta0
+    wp = w.copy()
+    worst = []
+    period = 0
+    while True:
+        acc = a.copy() if period == 0 else braking_acceleration(wp, decel, dt)
+        for i in range(substeps * fine):
+            v0 = wp + acc * (i * h)
+            v1 = wp + acc * ((i + 1) * h)
+            theta_hat = _heading_rk4(theta_hat, v0[0], v0[1], v1[0], v1[1], h, ell)
+            if kind == "left":
+                e = eps * np.array([-math.sin(theta_true), math.cos(theta_true)])
+            elif kind == "away":
+                side = math.copysign(1.0, theta_true - theta_hat) if theta_true != theta_hat else 1
+                e = side * eps * np.array([-math.sin(theta_true), math.cos(theta_true)])
+            else:
+                angle = rng.uniform(0, 2 * math.pi)
+                e = eps * np.array([math.cos(angle), math.sin(angle)])
+            q0, q1 = v0 + e, v1 + e
+            theta_true = _heading_rk4(theta_true, q0[0], q0[1], q1[0], q1[1], h, ell)
+            if (i + 1) % fine == 0:
+                worst.append(abs(theta_true - theta_hat))
+        wp = wp + dt * acc
+        period += 1
+        if float(wp @ wp) == 0.0:
+            return np.array(worst)
+
+
+@pytest.mark.parametrize("speed", [0.3, 1.0, 2.0])
+def test_the_heading_deviation_bound_holds_against_pushed_headings(speed: float):
+    """The true heading driven by a velocity error at its bound (always to the left, always away
+    from the prediction, random) stays within the bound at every sub-step, and the bound is
+    not loose by orders of magnitude."""
+    rng = np.random.default_rng(0)
+    dt, decel, ell, substeps, eps = 0.01, 1.2, 0.17, 16, 0.06
+    w, a = np.array([speed, 0.0]), np.array([0.0, 0.3])
+    n_periods = 1 + math.ceil(speed / (decel * dt)) + 1
+    bound = heading_deviation_bound(0.0, w, a, dt, decel, ell, substeps, eps, n_periods)
+    tightest = math.inf
+    for kind in ("left", "away", "random"):
+        truth = _deviation(0.0, w, a, dt, decel, ell, substeps, eps, rng, kind)
+        n = min(len(truth), len(bound))
+        assert np.all(truth[:n] <= bound[:n] + 1e-12), kind
+        tightest = min(tightest, float(bound.max() / truth.max()))
+    assert tightest < 5.0
+
+
+@pytest.mark.parametrize("mode", ["worst", "random"])
+def test_a_pushed_diffdrive_stops_short_of_the_wall(mode: str):
+    summary = simulate(*build(parse_scenario(_wall(mode, disturbance=0.2)))).summary()
+    assert summary["collisions"] == 0 and summary["min_true_clearance"] >= 0
+    assert summary["invariant_violations"] == 0
+    assert summary["wheel_clipping_max"] == 0.0
+    # It drove up to the wall.
+    assert summary["min_true_clearance"] < 0.3
+
+
+def test_a_certificate_told_nothing_of_the_push_breaks_its_own_invariant():
+    """Pushed at 0.6 m/s² while told of none, the layer's error grows past what it bounded:
+    the simulator and the audit see it (the run is not certified)."""
+    data = _wall("worst", applied_disturbance=0.6)
+    data["safety"]["certified"] = False
+    summary = simulate(*build(parse_scenario(data))).summary()
+    assert summary["invariant_violations"] > 0
+
+
+def test_diffdrive_disturbance_refusals_name_the_key():
+    with pytest.raises(ScenarioError, match=r"robot\.disturbance: must be a finite number >= 0"):
+        build(parse_scenario(_wall(disturbance=-1.0)))
+    with pytest.raises(ScenarioError, match=r"robot\.applied_disturbance: is more than"):
+        build(parse_scenario(_wall(disturbance=0.1, applied_disturbance=0.3)))
