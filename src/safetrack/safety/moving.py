@@ -54,6 +54,7 @@ from safetrack.safety.base import (
     check_finite,
 )
 from safetrack.safety.registry import register_layer
+from safetrack.sensor.lidar import LidarDistanceSensor, ScanPolygons, scan_polygons
 
 #: Fractions of the wanted speed tried in turn; 0 brakes as hard as the budget allows.
 SPEED_FACTORS = (1.0, 0.7, 0.5, 0.35, 0.25, 0.15, 0.08, 0.0)
@@ -489,6 +490,7 @@ class MovingGovernorRun:
         partial = lidar is not None and not lidar.full_circle
         self._memory_size = params.scan_memory if params.scan_memory is not None else 4 * partial
         self._memory: list[Any] = []
+        self._polygons: ScanPolygons | None = None
         # A heading output to turn the lidar with (the omni robot's θ; not the diff-drive's).
         self._face_travel = partial and self.diffdrive is None and design.system.n_outputs > self.m1
 
@@ -656,11 +658,25 @@ class MovingGovernorRun:
         return a
 
     def _distances(self, observation: Observation, points: np.ndarray) -> np.ndarray:
+        """d̂ at each point: the largest of the newest scan's and the remembered scans'."""
         sensor = self.context.sensor
-        d = sensor.distances(observation.scan, points)
-        for earlier in self._memory:
-            d = np.maximum(d, sensor.distances(earlier, points))
-        return d
+        if not self._memory:
+            return sensor.distances(observation.scan, points)
+        if not isinstance(sensor, LidarDistanceSensor):
+            d = sensor.distances(observation.scan, points)
+            for earlier in self._memory:
+                d = np.maximum(d, sensor.distances(earlier, points))
+            return d
+        scans = (observation.scan, *self._memory)
+        held = self._polygons
+        if (
+            held is None
+            or len(held.scans) != len(scans)
+            or any(a is not b for a, b in zip(held.scans, scans, strict=True))
+        ):
+            # Built once per new scan, queried many times (each candidate, each chain).
+            held = self._polygons = scan_polygons(sensor, scans)
+        return held.distances(points)
 
     def _remember(self, observation: Observation) -> None:
         """Keep this sample's scan, if one is due, for later samples (after it has served)."""

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, Protocol
@@ -638,6 +639,58 @@ class LidarDistanceSensor:
         )
 
 
+@dataclass(frozen=True, eq=False)
+class ScanPolygons:
+    """Several scans' visibility polygons, built once for many queries: the largest of their
+    estimates at each point (:meth:`LidarDistanceSensor.distances` of each, then the maximum,
+    bit for bit) in one compiled call. The moving governor keeps its scan memory so."""
+
+    scans: tuple[LaserScan, ...]
+    xs: np.ndarray  # (S, L) vertices relative to each scan's origin
+    ys: np.ndarray
+    counts: np.ndarray  # (S,) vertices in use
+    gaps: np.ndarray  # (S,) widest beam gap
+    origins: np.ndarray  # (S, 2)
+    max_ranges: np.ndarray  # (S,)
+    constants: np.ndarray  # (S, C) :meth:`LidarDistanceSensor.scan_constants`
+
+    def distances(self, points: np.ndarray) -> np.ndarray:
+        return _polygons_distances_kernel(
+            self.xs,
+            self.ys,
+            self.counts,
+            self.gaps,
+            self.origins,
+            self.max_ranges,
+            self.constants,
+            np.ascontiguousarray(points, dtype=float),
+        )
+
+
+def scan_polygons(sensor: LidarDistanceSensor, scans: Sequence[LaserScan]) -> ScanPolygons:
+    """:class:`ScanPolygons` of ``scans`` (at least one) for ``sensor``'s estimate."""
+    built, constants = [], []
+    for scan_ in scans:
+        c = sensor.scan_constants(scan_)
+        built.append(_scan_polygon(*scan_kernel_args(scan_), _body(c)))
+        constants.append(c)
+    width = max(len(xs) for xs, _, _, _ in built)
+    xs = np.zeros((len(built), width))
+    ys = np.zeros((len(built), width))
+    for i, (x, y, _, _) in enumerate(built):
+        xs[i, : len(x)], ys[i, : len(y)] = x, y
+    return ScanPolygons(
+        tuple(scans),
+        xs,
+        ys,
+        np.array([k for _, _, k, _ in built], dtype=np.int64),
+        np.array([gap for _, _, _, gap in built]),
+        np.array([s.origin for s in scans], dtype=float).reshape(-1, 2),
+        np.array([s.range_max for s in scans], dtype=float),
+        np.array(constants),
+    )
+
+
 _corner_gap_margin_jit = numba.njit(cache=True)(corner_gap_margin)
 _certified_range_jit = numba.njit(cache=True)(certified_range)
 
@@ -730,6 +783,32 @@ def _estimate(
         ky = point[1] - constants[9]
         d = max(d, constants[10] - math.sqrt(kx * kx + ky * ky))
     return min(d - fixed, beta)
+
+
+@numba.njit(cache=True)
+def _polygons_distances_kernel(
+    xs: np.ndarray,
+    ys: np.ndarray,
+    counts: np.ndarray,
+    gaps: np.ndarray,
+    origins: np.ndarray,
+    max_ranges: np.ndarray,
+    constants: np.ndarray,
+    points: np.ndarray,
+) -> np.ndarray:
+    """The largest estimate over the scans at each point (:class:`ScanPolygons`)."""
+    out = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        q = points[i, :2]
+        best = -math.inf
+        for s in range(counts.shape[0]):
+            o = origins[s]
+            d = _polygon_visible_distance(
+                xs[s], ys[s], counts[s], q[0] - o[0], q[1] - o[1], max_ranges[s]
+            )
+            best = max(best, _estimate(d, gaps[s], o, q, constants[s]))
+        out[i] = best
+    return out
 
 
 @numba.njit(cache=True)
