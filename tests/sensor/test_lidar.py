@@ -202,3 +202,25 @@ def test_widest_gap_counts_dropouts_and_wrap():
     assert _visible_and_gap(s, np.zeros(2))[1] == pytest.approx(gap)
     full = scan(w, np.zeros(2), LidarParams(n_beams=36))
     assert max_beam_gap(full) == pytest.approx(2 * math.pi / 36)
+
+
+def test_scan_polygons_give_the_largest_estimate_of_their_scans():
+    """The moving governor's memory in one call equals the maximum of the scans' estimates, bit
+    for bit (partial and full views, a swept scan among them)."""
+    from safetrack.sensor.lidar import scan_polygons
+
+    world = World.from_shapes(
+        circles=[((3.0, 1.0), 0.5)], polygons=[[[-2.0, -3.0], [2.0, -3.0], [2.0, -2.0]]]
+    )
+    params = LidarParams(n_beams=271, fov=math.radians(270), angle_min=math.radians(-135))
+    sensor = LidarDistanceSensor(world, params, 0.2, gap_margin=True, trusted_range=5.0)
+    poses = np.column_stack([np.linspace(-0.1, 0.0, 271), np.zeros(271), np.linspace(0, 0.1, 271)])
+    scans = [
+        scan(world, np.array([0.0, 0.0]), params, heading=0.1, beam_poses=poses),
+        scan(world, np.array([0.5, 0.5]), params, heading=1.0),
+        scan(world, np.array([-0.5, 0.2]), params, heading=-2.0),
+    ]
+    points = np.random.default_rng(2).uniform(-3.0, 3.0, (200, 2))
+    each = np.max([sensor.distances(s, points) for s in scans], axis=0)
+    assert np.array_equal(scan_polygons(sensor, scans).distances(points), each)
+    assert np.isfinite(each).all() and (each > 0).any()
