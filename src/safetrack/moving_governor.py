@@ -164,7 +164,7 @@ def path_carrot(
 
 
 @numba.njit(cache=True)
-def _heading_rk4(
+def heading_rk4_step(
     theta: float, v0x: float, v0y: float, vx: float, vy: float, h: float, lookahead: float
 ) -> float:
     """One RK4 step of θ̇ = n(θ)·ġ/ℓ = (−sin θ ġₓ + cos θ ġ_y)/ℓ, ġ affine over the step."""
@@ -190,6 +190,7 @@ def heading_deviation_bound(
     substeps: int,
     error_velocity: float,
     n_periods: int,
+    initial: float = 0.0,
 ) -> np.ndarray:
     """Δθ(t) >= |θ − θ̂| at the end of each sub-step of the stopping trajectory (one period
     under ``a``, then braking) when the robot's point moves within ε_v = ``error_velocity`` of
@@ -198,7 +199,8 @@ def heading_deviation_bound(
     turns toward the velocity, so the deviation contracts. On each sub-step, for |δ| <= Z, that
     is the linear bound (ε_v − λ|δ|)/ℓ with λ = v_lo − G·Z (v_lo the least forward speed on the
     step, G the largest ‖ġ‖), solved exactly; Z is doubled until the solution stays below it
-    (π at most). Monotone on each step, so the larger end bounds it in between."""
+    (π at most). Monotone on each step, so the larger end bounds it in between. ``initial``:
+    |δ| at the start (a heading predicted over a control delay)."""
     h = dt / substeps
     cap = (n_periods + 2) * substeps
     lows = np.empty(cap)
@@ -214,7 +216,7 @@ def heading_deviation_bound(
             v0x, v0y = wp[0] + acc[0] * ((i - 1) * h), wp[1] + acc[1] * ((i - 1) * h)
             vx, vy = wp[0] + acc[0] * (i * h), wp[1] + acc[1] * (i * h)
             f0 = math.cos(theta) * v0x + math.sin(theta) * v0y
-            theta = _heading_rk4(theta, v0x, v0y, vx, vy, h, lookahead)
+            theta = heading_rk4_step(theta, v0x, v0y, vx, vy, h, lookahead)
             f1 = math.cos(theta) * vx + math.sin(theta) * vy
             top = max(math.hypot(v0x, v0y), math.hypot(vx, vy))
             # |d/dt h(θ̂)·ġ| <= ‖ġ‖²/ℓ + ‖g̈‖: the least value between the ends.
@@ -226,11 +228,11 @@ def heading_deviation_bound(
         if np.dot(wp, wp) == 0.0 or period >= n_periods + 2 or n + substeps > cap:
             break
     out = np.zeros(n)
-    if error_velocity <= 0.0:
+    if error_velocity <= 0.0 and initial <= 0.0:
         return out
-    bound = max(error_velocity * h / lookahead, 1e-9)
+    bound = max(error_velocity * h / lookahead, 2.0 * initial, 1e-9)
     while bound < math.pi:
-        z, largest = 0.0, 0.0
+        z, largest = initial, initial
         for j in range(n):
             rate = (lows[j] - fast[j] * bound) / lookahead
             if abs(rate * h) < 1e-12:
@@ -267,6 +269,7 @@ def body_chains(
     substeps: int,
     error_velocity: float,
     error_input: float,
+    initial_deviation: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float, float]:
     """The differential drive's rear discs along a stopping trajectory of g (docs/diffdrive.md).
 
@@ -292,17 +295,28 @@ def body_chains(
     n_periods = 1 + int(math.ceil(speed_end / (deceleration * dt))) + 1
     dtheta = 0.0
     deviation = np.zeros(1)
-    if error_velocity > 0.0:
+    deviating = error_velocity > 0.0 or initial_deviation > 0.0
+    if deviating:
         # Two bounds, both sound: Grönwall's over the whole horizon, and the forward motion's
         # contraction at each sub-step (small at speed, where the wheels' terms weigh most).
-        gronwall = min(error_velocity * horizon / lookahead * math.exp(travel / lookahead), math.pi)
+        growth = math.exp(travel / lookahead)
+        gronwall = min((error_velocity * horizon / lookahead + initial_deviation) * growth, math.pi)
         deviation = np.minimum(
             heading_deviation_bound(
-                theta0, w, a, dt, deceleration, lookahead, substeps, error_velocity, n_periods
+                theta0,
+                w,
+                a,
+                dt,
+                deceleration,
+                lookahead,
+                substeps,
+                error_velocity,
+                n_periods,
+                initial_deviation,
             ),
             gronwall,
         )
-        dtheta = float(deviation.max()) if deviation.shape[0] > 0 else gronwall
+        dtheta = max(float(deviation.max()), initial_deviation)
     step_index = 0
     k1 = math.sqrt(1.0 + (0.5 * wheel_base / lookahead) ** 2)
     lateral = 1.0 + 0.5 * wheel_base / lookahead
@@ -344,7 +358,7 @@ def body_chains(
             if i > 0:
                 # RK4 on θ̇ = (−sin θ vₓ + cos θ v_y)/ℓ with ġ affine over the step.
                 v0x, v0y = wp[0] + acc[0] * ((i - 1) * h), wp[1] + acc[1] * ((i - 1) * h)
-                theta = _heading_rk4(theta, v0x, v0y, vx, vy, h, lookahead)
+                theta = heading_rk4_step(theta, v0x, v0y, vx, vy, h, lookahead)
                 step_index += 1
                 speed0 = math.hypot(v0x, v0y)
                 accumulated += max(speed0, speed) * (1.0 + o_max / lookahead) * h
@@ -355,9 +369,11 @@ def body_chains(
             # the heading is measured), and the larger of its neighbours' (grid checks).
             last = deviation.shape[0] - 1
             here = 0.0
-            if error_velocity > 0.0:
+            if deviating:
                 j = min(max(step_index - 1, 0), last)
                 here = max(deviation[j], deviation[min(j + 1, last)])
+                if step_index == 0:
+                    here = max(here, initial_deviation)
             speed_error = k1 * error_velocity + speed * here * lateral
             speed_margin = min(
                 speed_margin, 0.98 * wheel_speed - max(abs(v_r), abs(v_l)) - speed_error

@@ -11,7 +11,11 @@ import pytest
 
 from safetrack.config import build, parse_scenario
 from safetrack.errors import ScenarioError
-from safetrack.moving_governor import _heading_rk4, braking_acceleration, heading_deviation_bound
+from safetrack.moving_governor import (
+    braking_acceleration,
+    heading_deviation_bound,
+    heading_rk4_step,
+)
 from safetrack.simulator import simulate
 
 STIFF = {
@@ -48,7 +52,7 @@ def _deviation(theta0, w, a, dt, decel, ell, substeps, eps, rng, kind):
         for i in range(substeps * fine):
             v0 = wp + acc * (i * h)
             v1 = wp + acc * ((i + 1) * h)
-            theta_hat = _heading_rk4(theta_hat, v0[0], v0[1], v1[0], v1[1], h, ell)
+            theta_hat = heading_rk4_step(theta_hat, v0[0], v0[1], v1[0], v1[1], h, ell)
             if kind == "left":
                 e = eps * np.array([-math.sin(theta_true), math.cos(theta_true)])
             elif kind == "away":
@@ -58,7 +62,7 @@ def _deviation(theta0, w, a, dt, decel, ell, substeps, eps, rng, kind):
                 angle = rng.uniform(0, 2 * math.pi)
                 e = eps * np.array([math.cos(angle), math.sin(angle)])
             q0, q1 = v0 + e, v1 + e
-            theta_true = _heading_rk4(theta_true, q0[0], q0[1], q1[0], q1[1], h, ell)
+            theta_true = heading_rk4_step(theta_true, q0[0], q0[1], q1[0], q1[1], h, ell)
             if (i + 1) % fine == 0:
                 worst.append(abs(theta_true - theta_hat))
         wp = wp + dt * acc
@@ -110,3 +114,53 @@ def test_diffdrive_disturbance_refusals_name_the_key():
         build(parse_scenario(_wall(disturbance=-1.0)))
     with pytest.raises(ScenarioError, match=r"robot\.applied_disturbance: is more than"):
         build(parse_scenario(_wall(disturbance=0.1, applied_disturbance=0.3)))
+
+
+@pytest.mark.parametrize("delay", [0.02, 0.035])
+def test_a_delayed_pushed_diffdrive_stops_short_of_the_wall(delay: float):
+    """A control delay of two and of three and a half periods, with the push: the layer predicts
+    the state and the heading over the delay and still never touches, nor cuts a wheel."""
+    summary = simulate(
+        *build(parse_scenario(_wall(disturbance=0.2, control_delay=delay)))
+    ).summary()
+    assert summary["collisions"] == 0 and summary["min_true_clearance"] >= 0
+    assert summary["invariant_violations"] == 0 and summary["wheel_clipping_max"] == 0.0
+    assert summary["min_true_clearance"] < 0.3
+
+
+def test_the_heading_predicted_over_the_delay_follows_the_inputs_in_flight():
+    """Inputs in flight that turn the velocity: the predicted heading equals a fine
+    integration of θ̇ = n(θ)·ṗ/ℓ; with no push its error bound is 0."""
+    from safetrack.safety.moving import _delay_predictor
+
+    data = _wall(control_delay=0.025)
+    loop, _ = build(parse_scenario(data))
+    predictor = _delay_predictor(loop.design, 0.01, 0.025)
+    sent = [np.array([0.0, 2.0]), np.array([1.0, 1.0]), np.array([0.5, -1.0])]
+    theta, error = predictor.heading(0.1, np.array([1.0, 0.0]), sent, 0.17, 0.0)
+    assert error == 0.0
+    reference, v = 0.1, np.array([1.0, 0.0])
+    for length, u in predictor.holds(sent):
+        h = length / 400
+        for _ in range(400):
+            end = v + h * u
+            reference = heading_rk4_step(reference, v[0], v[1], end[0], end[1], h, 0.17)
+            v = end
+    assert theta == pytest.approx(reference, abs=1e-9)
+    assert abs(theta - 0.1) > 0.01  # it did turn
+    assert sum(length for length, _ in predictor.holds(sent)) == pytest.approx(0.025)
+
+
+def test_a_diffdrive_layer_blind_to_its_delay_breaks_its_invariant(
+    monkeypatch: pytest.MonkeyPatch,
+):
+    """A 0.1 s delay: the predicting layer holds every invariant; the same layer deciding for
+    the measured state (no prediction) sees its error grow past its bound."""
+    import safetrack.safety.moving as moving
+
+    data = _wall(control_delay=0.1)
+    told = simulate(*build(parse_scenario(data))).summary()
+    assert told["invariant_violations"] == 0 and told["min_true_clearance"] >= 0
+    monkeypatch.setattr(moving, "_delay_predictor", lambda *args: None)
+    blind = simulate(*build(parse_scenario(data))).summary()
+    assert blind["invariant_violations"] > 0

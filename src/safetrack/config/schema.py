@@ -127,6 +127,9 @@ class DiffDriveRobotConfig(_Strict):
     #: it is not that (an ablation; then set safety.certified: false).
     disturbance: float = 0.0
     applied_disturbance: float | None = None
+    #: The time [s] from a sample to the application of the input computed there (any value;
+    #: the moving governor predicts the state and the heading over it).
+    control_delay: float = 0.0
 
     def params(self) -> Any:
         """The robot's :class:`~safetrack.plant.diffdrive.DiffDriveParams` (checked there)."""

@@ -40,6 +40,7 @@ from safetrack.moving_governor import (
     body_chains,
     braking_acceleration,
     chain_slack,
+    heading_rk4_step,
     path_carrot,
     stopping_trajectory,
     tracking_acceleration,
@@ -229,13 +230,6 @@ class MovingGovernor(SetsSetpoint):
                 "use pbf for this system",
             )
         speed, decel, accel = self.limits_in(context)
-        if context.control_delay > 0 and context.diffdrive is not None:
-            raise InvalidParameterError(
-                "robot.control_delay",
-                "the differential drive's certificate does not predict over a delay yet",
-                context.control_delay,
-                "leave it 0 for the diffdrive robot",
-            )
         tube = robust_tube(context, accel)
         if tube is not None:
             if context.diffdrive is not None and tuple(context.input_gain) != (1.0, 1.0):
@@ -334,6 +328,25 @@ class DelayPredictor:
     phi: float
     parts: tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
+    dt: float = 0.0
+
+    def holds(self, sent: list[np.ndarray]) -> list[tuple[float, np.ndarray]]:
+        """The inputs in flight as (length [s], input) in the order they act over the delay."""
+        k = len(sent)  # the input about to be computed is number k
+        width = self.parts[0][1].shape[1]
+
+        def u(i: int) -> np.ndarray:
+            return sent[i] if i >= 0 else np.zeros(width)
+
+        out = []
+        for j in range(k, k + self.n):
+            if self.phi > 0.0:
+                out.append((self.phi * self.dt, u(j - self.n - 1)))
+            out.append(((1.0 - self.phi) * self.dt, u(j - self.n)))
+        if self.phi > 0.0:
+            out.append((self.phi * self.dt, u(k - 1)))
+        return out
+
     def predict(self, x: np.ndarray, sent: list[np.ndarray]) -> np.ndarray:
         (Pa, Ga), (Pb, Gb) = self.parts
         k = len(sent)  # the input about to be computed is number k
@@ -349,6 +362,32 @@ class DelayPredictor:
             x = Pa @ x + Ga @ u(k - 1)
         return x
 
+    def heading(
+        self,
+        theta: float,
+        velocity: np.ndarray,
+        sent: list[np.ndarray],
+        lookahead: float,
+        push: float,
+        substeps: int = 16,
+    ) -> tuple[float, float]:
+        """The differential drive's heading after the delay, θ̇ = n(θ)·ṗ/ℓ along the velocity
+        the inputs in flight give (p̈ = u), and a bound on its error when a push of up to
+        ``push`` acts meanwhile: ṗ is then off by at most push·τ after τ, so by Grönwall
+        |δ| <= push·T²/(2ℓ)·e^{S/ℓ} over the delay T and the distance S (docs/diffdrive.md)."""
+        v = np.asarray(velocity, dtype=float)[:2].copy()
+        total, travel = 0.0, 0.0
+        for length, u in self.holds(sent):
+            h = length / substeps
+            for _ in range(substeps):
+                end = v + h * u[:2]
+                theta = heading_rk4_step(theta, v[0], v[1], end[0], end[1], h, lookahead)
+                travel += h * max(math.hypot(v[0], v[1]), math.hypot(end[0], end[1]))
+                v = end
+            total += length
+        error = push * total * total / (2.0 * lookahead) * math.exp(travel / lookahead)
+        return theta, min(error, math.pi)
+
 
 def _delay_predictor(design: RegulatorDesign, dt: float, delay: float) -> DelayPredictor | None:
     if delay <= 0.0:
@@ -358,7 +397,7 @@ def _delay_predictor(design: RegulatorDesign, dt: float, delay: float) -> DelayP
         zero_order_hold(design.system, phi * dt),
         zero_order_hold(design.system, (1.0 - phi) * dt),
     )
-    return DelayPredictor(n, phi, parts)
+    return DelayPredictor(n, phi, parts, dt)
 
 
 @dataclass(frozen=True)
@@ -480,6 +519,8 @@ class MovingGovernorRun:
         self._free = None if self.tube is None else _free_terms(design, maps, context.dt)
         self._predictor = _delay_predictor(design, context.dt, context.control_delay)
         self._sent: list[np.ndarray] = []
+        # The differential drive's heading predicted over the delay and its error bound.
+        self._predicted_heading: tuple[float, float] | None = None
         # Under a held input the robot's velocity is affine in time; a disturbance adds at most
         # its bound × dt by the period's end.
         self._v_end_cap = context.speed_limit - (
@@ -505,9 +546,20 @@ class MovingGovernorRun:
         p, ctx, m1 = self.params, self.context, self.m1
         dt = ctx.dt
         x = observation.x
+        self._predicted_heading = None
         if self._predictor is not None:
             # The input computed now acts only after the delay: decide for the state then,
-            # predicted from the inputs already in flight (the simulator's convention).
+            # predicted from the inputs already in flight (the simulator's convention); the
+            # differential drive's heading too, with the bound of its error.
+            if self.diffdrive is not None:
+                push = 0.0 if self.tube is None else self.tube.bound
+                self._predicted_heading = self._predictor.heading(
+                    self._measured_heading(observation),
+                    ctx.maps.velocity @ x,
+                    self._sent,
+                    self.body.lookahead,
+                    push,
+                )
             x = self._predictor.predict(x, self._sent)
         if self.g is None:
             # Start on the robot: e = 0 when the state is its position and velocity.
@@ -777,8 +829,15 @@ class MovingGovernorRun:
             return a, slack, float(dhat[0]), factor > 0
         return None
 
+    def _heading(self, observation: Observation) -> float:
+        """The differential drive's heading when the input computed now acts: measured, or
+        predicted over a control delay."""
+        if self._predicted_heading is not None:
+            return self._predicted_heading[0]
+        return self._measured_heading(observation)
+
     @staticmethod
-    def _heading(observation: Observation) -> float:
+    def _measured_heading(observation: Observation) -> float:
         """The differential drive's measured heading θ."""
         if observation.plant_state is None:
             raise InvalidParameterError(
@@ -821,6 +880,7 @@ class MovingGovernorRun:
             _WHEEL_CHECKS_PER_PERIOD,
             errors[0],
             errors[1],
+            0.0 if self._predicted_heading is None else self._predicted_heading[1],
         )
         # Forward only: the certificate is argued for a robot that does not back up
         # (docs/diffdrive.md).
