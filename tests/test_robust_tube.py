@@ -100,7 +100,8 @@ def test_random_disturbances_are_seeded():
         (
             {"disturbance": 1.5},
             {},
-            r"robot\.disturbance: with a disturbance of 1\.5 m/s² .* of the 4 m/s² the robot has",
+            r"robot\.disturbance: the tube must absorb 1\.5 m/s² of acceleration error "
+            r"\(robot\.disturbance 1\.5\): .* of the 4 m/s² the robot has \(got 1\.5\)",
         ),
         (
             {"mismatch": {"mass": 0.3}, "input_gain": [0.83, 1.25]},

@@ -514,8 +514,9 @@ class LoopRun:
             scan = self.loop.sensor.sense(position, self.k, self.seed, t, *self._heading())
         if self._pose_error is None or not isinstance(scan, LaserScan):
             return scan
-        believed = position[:2] + self._pose_error[:2]
-        return placed_scan(scan, believed, float(self._pose_error[2]))
+        seen = self.loop.plant.estimated_state(self.x, self._pose_error)
+        believed = self.loop.design.system.C @ self.loop.plant.model_state(seen)
+        return placed_scan(scan, believed[:2], float(self._pose_error[2]))
 
     def _remember_poses(self, t: float, outputs: np.ndarray | None) -> None:
         """Add the true poses of the period from ``t`` (its sub-steps' outputs; None: the
@@ -601,10 +602,12 @@ class LoopRun:
             return Observation(t, self.k, x, y, self.g, path, self.reference.goal, scan, self.x)
         # The layer sees the estimate; the step checks and records the truth.
         self._truth = (x, y)
-        seen = x.copy()
-        seen[list(self.loop.plant.pose_indices)] += self._pose_error
+        seen_state = loop.plant.estimated_state(self.x, self._pose_error)
+        seen = loop.plant.model_state(seen_state)
         seen_y = loop.design.system.C @ seen
-        return Observation(t, self.k, seen, seen_y, self.g, path, self.reference.goal, scan, seen)
+        return Observation(
+            t, self.k, seen, seen_y, self.g, path, self.reference.goal, scan, seen_state
+        )
 
     def step(self, target: np.ndarray | None = None) -> StepResult:
         """Advance one control period.
@@ -783,7 +786,7 @@ class LoopRun:
         if keys[0] in tr:
             # What the layer believed has its own key: the estimated pose (x, y, θ).
             error = np.column_stack([tr.pop(k) for k in keys])
-            tr["pose_estimate"] = tr["x"][:, list(self.loop.plant.pose_indices)] + error
+            tr["pose_estimate"] = self.loop.plant.poses(tr["x"]) + error
         outcome = run_outcome(self.stop, tr["status"], tr["true_clearance"], self.loop.config.dt)
         wall = self._wall if self.done else time.perf_counter() - self._started
         result = SimulationResult(

@@ -164,3 +164,34 @@ def test_a_diffdrive_layer_blind_to_its_delay_breaks_its_invariant(
     monkeypatch.setattr(moving, "_delay_predictor", lambda *args: None)
     blind = simulate(*build(parse_scenario(data))).summary()
     assert blind["invariant_violations"] > 0
+
+
+@pytest.mark.parametrize("mode", ["random", "worst"])
+def test_a_diffdrive_that_knows_its_pose_error_drives_and_stops_short_of_the_wall(mode: str):
+    """1 cm / 0.11° of pose error with the push: the scan is placed by the estimate, the layer
+    sees the estimated look-ahead point and heading, the truth is checked; it drives at the
+    wall (over 2 m) and never touches it."""
+    data = _wall(mode, disturbance=0.2)
+    data["localization"] = {"position_error": 0.01, "heading_error": 0.002, "seed": 1}
+    data["localization"]["mode"] = mode
+    result = simulate(*build(parse_scenario(data)))
+    summary = result.summary()
+    assert summary["collisions"] == 0 and summary["min_true_clearance"] >= 0
+    assert summary["invariant_violations"] == 0 and summary["wheel_clipping_max"] == 0.0
+    assert summary["path_length"] > 2.0
+    # The estimate is the axle's pose, within its bounds of the true one.
+    from safetrack.plant.diffdrive import DiffDrivePlant
+
+    truth = DiffDrivePlant().poses(result.trajectory["x"])
+    error = result.trajectory["pose_estimate"] - truth
+    assert np.linalg.norm(error[:, :2], axis=1).max() <= 0.01 + 1e-12
+    assert np.abs(error[:, 2]).max() <= 0.002 + 1e-12
+
+
+def test_a_pose_error_the_diffdrive_cannot_absorb_is_refused_naming_the_largest_term():
+    """5 cm / 1° at 2 m/s: the look-ahead law's rates from a wrong heading alone are 1.2 m/s²
+    of error, more than the wheels leave: refused at build time by the heading's key."""
+    data = _wall(disturbance=0.2)
+    data["localization"] = {"position_error": 0.05, "heading_error": math.radians(1.0)}
+    with pytest.raises(ScenarioError, match=r"localization\.heading_error: the tube must absorb"):
+        build(parse_scenario(data))

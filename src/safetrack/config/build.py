@@ -595,11 +595,11 @@ def build_loop(
     check_free(world, reference.goal, footprint, m1, "goal")
     config = build_simulation_config(scenario, footprint)
     if config.localization.active:
-        if not hasattr(plant, "pose_indices"):
+        if not hasattr(plant, "estimated_state"):
             raise ScenarioError(
                 "localization.position_error",
-                "a pose estimate's error is modelled for the omni robot only (not "
-                f"{scenario.robot.model})",
+                "a pose estimate's error is modelled for the omni robot and the differential "
+                f"drive only (not {scenario.robot.model})",
                 config.localization.position_error,
                 "leave the localization errors 0",
             )

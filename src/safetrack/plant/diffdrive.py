@@ -330,6 +330,28 @@ class DiffDrivePlant:
         """θ of the simulated state z."""
         return float(z[HEADING])
 
+    def estimated_state(self, z: np.ndarray, error: np.ndarray) -> np.ndarray:
+        """z as a pose estimate off by ``error`` = (Δx, Δy, Δθ) of the axle's pose shows it:
+        the output point at ĉ + ℓ·h(θ̂), so off by up to ε_p + 2ℓ·sin(ε_θ/2); the velocity
+        ṗ (world frame, from odometry) exact."""
+        ell = self.body.lookahead
+        theta = float(z[HEADING])
+        seen = np.array(z, dtype=float)
+        turned = theta + float(error[2])
+        seen[0] += float(error[0]) + ell * (math.cos(turned) - math.cos(theta))
+        seen[2] += float(error[1]) + ell * (math.sin(turned) - math.sin(theta))
+        seen[HEADING] = turned
+        return seen
+
+    def poses(self, states: np.ndarray) -> np.ndarray:
+        """The axle's pose (x, y, θ) of each state z (rows)."""
+        z = np.asarray(states, dtype=float)
+        ell = self.body.lookahead
+        theta = z[:, HEADING]
+        return np.column_stack(
+            [z[:, 0] - ell * np.cos(theta), z[:, 2] - ell * np.sin(theta), theta]
+        )
+
     def _params(self) -> np.ndarray:
         p = self.params
         return np.array(

@@ -157,6 +157,17 @@ class OmniRobotPlant:
     #: Where the pose (x, y, θ) sits in the state: what a pose estimate's error shifts.
     pose_indices: ClassVar[tuple[int, int, int]] = (0, 2, 4)
 
+    def estimated_state(self, state: np.ndarray, error: np.ndarray) -> np.ndarray:
+        """The state as a pose estimate off by ``error`` = (Δx, Δy, Δθ) shows it (the
+        velocities from odometry, exact)."""
+        seen = np.array(state, dtype=float)
+        seen[list(self.pose_indices)] += error
+        return seen
+
+    def poses(self, states: np.ndarray) -> np.ndarray:
+        """The pose (x, y, θ) of each state (rows)."""
+        return np.asarray(states)[:, list(self.pose_indices)]
+
     def heading(self, state: np.ndarray) -> float:
         """θ of the state [x, ẋ, y, ẏ, θ, θ̇] (eq. 20): where a body-mounted sensor looks."""
         return float(state[4])

@@ -242,14 +242,23 @@ class MovingGovernor(SetsSetpoint):
                 )
             need = tube.offset_input + tube.input + decel
             if not need < accel:
+                terms = tube_error_terms(context, accel)
+                key, _ = max(terms, key=lambda term: term[1])
+                parts = ", ".join(f"{k} {v:.3g}" for k, v in terms if v > 0)
                 raise InvalidParameterError(
-                    "robot.disturbance",
-                    f"with a disturbance of {context.disturbance:g} m/s² and the input gain in "
-                    f"{list(context.input_gain)} the regulator may need {tube.input:.3g} m/s² to "
-                    f"hold the robot on its governor, and braking {decel:g} m/s²: {need:.3g} "
-                    f"of the {accel:g} m/s² the robot has",
-                    context.disturbance,
-                    "lower the braking (safety.deceleration) or narrow the bounds",
+                    key,
+                    f"the tube must absorb {tube.bound:.3g} m/s² of acceleration error ({parts}): "
+                    f"the regulator may need {tube.offset_input + tube.input:.3g} m/s² to hold the "
+                    f"robot on its governor, and braking {decel:g} m/s², {need:.3g} of the "
+                    f"{accel:g} m/s² the robot has",
+                    {
+                        "robot.disturbance": context.disturbance,
+                        "robot.input_gain": list(context.input_gain),
+                        "localization.position_error": context.position_error,
+                        "localization.heading_error": context.heading_error,
+                    }[key],
+                    f"narrow {key} (the largest term), lower the braking (safety.deceleration) "
+                    "or stiffen the regulator",
                 )
             if not tube.velocity < speed:
                 raise InvalidParameterError(
@@ -369,12 +378,14 @@ class DelayPredictor:
         sent: list[np.ndarray],
         lookahead: float,
         push: float,
+        initial: float = 0.0,
         substeps: int = 16,
     ) -> tuple[float, float]:
         """The differential drive's heading after the delay, θ̇ = n(θ)·ṗ/ℓ along the velocity
         the inputs in flight give (p̈ = u), and a bound on its error when a push of up to
         ``push`` acts meanwhile: ṗ is then off by at most push·τ after τ, so by Grönwall
-        |δ| <= push·T²/(2ℓ)·e^{S/ℓ} over the delay T and the distance S (docs/diffdrive.md)."""
+        |δ| <= (``initial`` + push·T²/(2ℓ))·e^{S/ℓ} over the delay T and the distance S, with
+        ``initial`` the measured heading's error (docs/diffdrive.md)."""
         v = np.asarray(velocity, dtype=float)[:2].copy()
         total, travel = 0.0, 0.0
         for length, u in self.holds(sent):
@@ -385,7 +396,7 @@ class DelayPredictor:
                 travel += h * max(math.hypot(v[0], v[1]), math.hypot(end[0], end[1]))
                 v = end
             total += length
-        error = push * total * total / (2.0 * lookahead) * math.exp(travel / lookahead)
+        error = (initial + push * total * total / (2.0 * lookahead)) * math.exp(travel / lookahead)
         return theta, min(error, math.pi)
 
 
@@ -417,29 +428,60 @@ def robust_tube(context: LayerContext, accel: float) -> RobustTube | None:
     exact model and state). A position estimate off by ε acts on the true error as the force
     K₁·ε (the regulator answers the error it sees), and the error seen differs from the true
     one by ε: its free response is the tube's offset."""
-    low, high = context.input_gain
-    bound = context.disturbance + max(abs(low - 1.0), abs(high - 1.0)) * accel
-    m1 = context.maps.n_constrained
-    force = 0.0
-    if context.position_error > 0:
-        shift = context.maps.position.T  # a planar position error, in the state
-        force = float(np.linalg.norm(context.design.K[:m1] @ shift, 2)) * context.position_error
-        bound += force
-    if context.heading_error > 0:
-        # The linearising input (23) turns u by the heading it believes: the true planar
-        # acceleration is R(−ε_θ)·u, off by 2·sin(ε_θ/2)·‖u‖ (odometry's velocity taken exact).
-        bound += 2.0 * math.sin(0.5 * context.heading_error) * accel
+    terms = dict(tube_error_terms(context, accel))
+    bound = sum(terms.values())
     if bound <= 0.0:
         return None
+    force = terms["localization.position_error"]
+    point = point_error(context)
     return _tube_terms(
         context.design,
         context.maps,
         context.dt,
         float(bound),
         context.control_delay,
-        context.position_error,
+        point,
         force,
     )
+
+
+def tube_error_terms(context: LayerContext, accel: float) -> list[tuple[str, float]]:
+    """The planar acceleration error D the tube absorbs, term by term [m/s²], named by the key
+    that sets each: the push, the input-gain range, the force K₁·ε of the position estimate's
+    error (the regulator answers the error it sees), and the heading estimate's error."""
+    low, high = context.input_gain
+    m1 = context.maps.n_constrained
+    force = 0.0
+    point = point_error(context)
+    if point > 0:
+        shift = context.maps.position.T  # a planar position error, in the state
+        force = float(np.linalg.norm(context.design.K[:m1] @ shift, 2)) * point
+    heading = 0.0
+    if context.heading_error > 0:
+        # The linearising input (23) turns u by the heading it believes: the true planar
+        # acceleration is R(−ε_θ)·u, off by 2·sin(ε_θ/2)·‖u‖ (odometry's velocity taken exact).
+        turn = 2.0 * math.sin(0.5 * context.heading_error)
+        heading = turn * accel
+        if context.diffdrive is not None:
+            # The look-ahead feedback law's ℓω² and vω, from rates computed with the believed
+            # heading: each off by up to 2·turn·‖ṗ‖²/ℓ, at right angles (docs/diffdrive.md).
+            ell = context.diffdrive.body.lookahead
+            heading += 2.0 * math.sqrt(2.0) * turn * context.speed_limit**2 / ell
+    return [
+        ("robot.disturbance", float(context.disturbance)),
+        ("robot.input_gain", max(abs(low - 1.0), abs(high - 1.0)) * accel),
+        ("localization.position_error", force),
+        ("localization.heading_error", heading),
+    ]
+
+
+def point_error(context: LayerContext) -> float:
+    """How far the estimate may put the constrained point: the position error, and for the
+    differential drive's look-ahead point ℓ ahead of the axle also 2ℓ·sin(ε_θ/2)."""
+    error = context.position_error
+    if context.diffdrive is not None and context.heading_error > 0:
+        error += 2.0 * context.diffdrive.body.lookahead * math.sin(0.5 * context.heading_error)
+    return error
 
 
 def _free_terms(design: RegulatorDesign, maps: OutputMaps, dt: float) -> FreeResponse:
@@ -559,6 +601,7 @@ class MovingGovernorRun:
                     self._sent,
                     self.body.lookahead,
                     push,
+                    ctx.heading_error,
                 )
             x = self._predictor.predict(x, self._sent)
         if self.g is None:
@@ -582,7 +625,7 @@ class MovingGovernorRun:
             missed = (
                 0.5 * tube.bound * (ctx.dt + ctx.control_delay) ** 2 if ctx.control_delay else 0.0
             )
-            tube_margin = self._reach[0] + ctx.position_error + missed - position_error
+            tube_margin = self._reach[0] + point_error(ctx) + missed - position_error
             # The free response from this e exactly (its P-norm bounds are loose for a stiff
             # regulator), plus the estimate's offset and every later push.
             free_r, free_v, free_u = self._free.bounds(e, root_v)
@@ -880,7 +923,9 @@ class MovingGovernorRun:
             _WHEEL_CHECKS_PER_PERIOD,
             errors[0],
             errors[1],
-            0.0 if self._predicted_heading is None else self._predicted_heading[1],
+            self.context.heading_error
+            if self._predicted_heading is None
+            else self._predicted_heading[1],
         )
         # Forward only: the certificate is argued for a robot that does not back up
         # (docs/diffdrive.md).
