@@ -26,13 +26,9 @@ def test_the_profile_sets_every_documented_term():
     assert (loc["position_error"], loc["heading_error"]) == (0.05, math.radians(1.0))
     assert (r["control_delay"], r["input_gain"], r["disturbance"]) == (0.02, [0.83, 1.25], 0.2)
     assert r["mismatch"]["mass"] == 0.2  # the simulated robot is 20 % heavier than believed
-    # The differential drive gets the sensing terms, the push, the delay and the stiff regulator
-    # (its certificate takes no more yet).
-    diffdrive = dict(realistic_overrides("diffdrive"))
-    assert diffdrive.items() >= dict(SENSING).items()
-    assert diffdrive["robot.disturbance"] == 0.2 and diffdrive["robot.control_delay"] == 0.02
-    assert "localization.position_error" not in diffdrive and "robot.input_gain" not in diffdrive
-    assert diffdrive["controller.K"] == [[-9.0, -5.0, 0, 0], [0, 0, -9.0, -5.0]]
+    # The differential drive gets the sensing terms and the delay (docs/realistic.md: why not
+    # the rest).
+    assert realistic_overrides("diffdrive") == (*SENSING, ("robot.control_delay", 0.02))
 
 
 def test_a_scenarios_own_keys_win_over_the_profile():

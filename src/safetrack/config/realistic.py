@@ -46,22 +46,17 @@ ROBOT: tuple[tuple[str, Any], ...] = (
 )
 
 
-#: The differential drive's share of the robot terms: the push (at its output point; its
-#: certificate absorbs it, docs/diffdrive.md), the control delay and the same stiff regulator
-#: on its 4-state model. Pose error and the input-gain range it does not take yet.
-DIFFDRIVE_ROBOT: tuple[tuple[str, Any], ...] = (
-    ("controller.K", [[-9.0, -5.0, 0, 0], [0, 0, -9.0, -5.0]]),
-    ("controller.P", "lyapunov"),
-    ("controller.Q", [[1.0 if i == j else 0.0 for j in range(4)] for i in range(4)]),
-    ("robot.disturbance", 0.2),
-    ("robot.control_delay", 0.02),
-)
+#: The differential drive's share of the robot terms: the control delay. Its certificate takes
+#: a push too, but a push that keeps turning can swing the resting body about its held output
+#: point past what the scans have seen (2 of the 50 BARN worlds: docs/diffdrive.md), and pose
+#: error at 5 cm / 1° costs more than its wheels have; the input-gain range it refuses.
+DIFFDRIVE_ROBOT: tuple[tuple[str, Any], ...] = (("robot.control_delay", 0.02),)
 
 
 def realistic_overrides(robot: str = "omni") -> tuple[tuple[str, Any], ...]:
     """The profile's settings for a robot model: all of them for the omni robot; for the
-    differential drive the sensing terms, the push, the delay and the stiff regulator (its
-    certificate does not take pose error or the input-gain range yet: docs/realistic.md)."""
+    differential drive the sensing terms and the control delay (docs/realistic.md says why not
+    the rest)."""
     return SENSING + (ROBOT if robot == "omni" else DIFFDRIVE_ROBOT)
 
 
