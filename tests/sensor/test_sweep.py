@@ -60,6 +60,26 @@ def test_each_beam_is_cast_from_its_own_pose():
     assert swept.sweep_motion[2] == pytest.approx(0.2 / 359)
 
 
+def test_a_deskewed_turn_in_place_costs_nothing():
+    """A robot turning in place at 3 rad/s during a 50 ms sweep: the de-skewed beams point where
+    they were cast, so the hits are the true surface points and the scan is as good as one cast
+    at once (no turn left in its bound); without the de-skew the turn is bounded instead."""
+    world = World.from_shapes(circles=[((2.0, 0.5), 0.4)], polygons=[[[-1, 2], [1, 2], [0, 3]]])
+    params = LidarParams(n_beams=541, fov=math.radians(270), angle_min=math.radians(-135))
+    yaw = 0.3 - 3.0 * 0.05 * (1.0 - np.arange(541) / 540)
+    poses = np.column_stack([np.zeros(541), np.zeros(541), yaw])
+    swept = scan(world, np.zeros(2), params, heading=0.3, beam_poses=poses)
+    assert swept.sweep_motion == (0.0, 0.0, 0.0, 0.0)
+    assert np.allclose(world.signed_distance(swept.hits), 0.0, atol=1e-9)
+    sensor = LidarDistanceSensor(world, params, gap_margin=True, trusted_range=5.0)
+    assert sensor.scan_constants(swept) is sensor.estimator_constants
+    raw = LidarParams(
+        n_beams=541, fov=math.radians(270), angle_min=math.radians(-135), deskew=False
+    )
+    skewed = scan(world, np.zeros(2), raw, heading=0.3, beam_poses=poses)
+    assert skewed.beam_yaw is None and skewed.sweep_motion[1] == pytest.approx(0.15)
+
+
 def _random_world(rng: np.random.Generator) -> World:
     """A wedge of 50–120° pointing at the origin's side and a circle, 1.5–4 m out."""
     tip_range, tip_angle = rng.uniform(1.5, 4.0), rng.uniform(-math.pi, math.pi)
@@ -86,9 +106,12 @@ def test_the_estimate_of_a_swept_scan_is_a_lower_bound_of_the_true_clearance():
     at up to 3 rad/s: the estimate never exceeds the true clearance at points round the robot.
     The same scans read as if cast at once overestimate it somewhere."""
     rng = np.random.default_rng(3)
-    params = LidarParams(n_beams=541, fov=math.radians(270), angle_min=math.radians(-135))
     worst_certified, worst_blind = -math.inf, -math.inf
-    for _ in range(150):
+    for i in range(150):
+        # Half the scans de-skewed (the turn undone), half with the turn bounded.
+        params = LidarParams(
+            n_beams=541, fov=math.radians(270), angle_min=math.radians(-135), deskew=i % 2 == 0
+        )
         world = _random_world(rng)
         heading = rng.uniform(-math.pi, math.pi)
         velocity = 2.0 * np.array([math.cos(heading), math.sin(heading)])

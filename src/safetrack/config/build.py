@@ -348,6 +348,7 @@ def build_sensor(
             # The estimate's noise margin is the lidar's worst-case error: simulate within it.
             noise_bound=sensing.noise_k * sensing.noise_std if sensing.noise_k > 0 else math.inf,
             sweep_time=sensing.sweep_time,
+            deskew=sensing.deskew,
         )
         return LidarDistanceSensor(
             world,

@@ -291,6 +291,9 @@ class LidarSensingConfig(_Strict):
     #: How long one scan's beams take, first to last [s] (0: cast at once; a spinning lidar
     #: sweeps for its whole period, 1/scan_rate): each beam from the pose at its own time.
     sweep_time: float = 0.0
+    #: Turn a moving sweep's beams back by the robot's own turn (odometry), as lidar drivers
+    #: do; false: the estimate bounds the turn as well (docs/lidar_estimate.md, sweep).
+    deskew: bool = True
 
 
 class Range3DSensingConfig(_Strict):

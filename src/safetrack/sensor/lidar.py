@@ -33,7 +33,9 @@ class LidarParams:
     probability that a beam returns nothing valid; both draw from a generator seeded by
     (seed, step), so a scan is a pure function of the position, the step index and the seed.
     ``sweep_time`` [s] is how long the beams of one scan take, first to last (0: all at once);
-    a lidar that spins once per scan sweeps for its whole period.
+    a lidar that spins once per scan sweeps for its whole period. ``deskew``: a moving sweep's
+    beams are turned back by the robot's own turn (odometry), as lidar drivers do, so only the
+    sweep's translation is left for the estimate to bound.
     """
 
     n_beams: int = 360
@@ -45,6 +47,7 @@ class LidarParams:
     seed: int = 0
     noise_bound: float = math.inf
     sweep_time: float = 0.0
+    deskew: bool = True
 
     def __post_init__(self) -> None:
         if not (isinstance(self.n_beams, int) and self.n_beams >= 1):
@@ -128,12 +131,16 @@ def scan(
         angles = angle_min + params.angle_step * np.arange(params.n_beams)
         directions = np.ascontiguousarray(np.column_stack([np.cos(angles), np.sin(angles)]))
     sweep = (0.0, 0.0, 0.0, 0.0)
+    beam_yaw = None
     if beam_poses is None:
         ranges = world.raycast(
             origin, angle_min, params.angle_step, params.n_beams, params.max_range
         )
     else:
-        ranges, sweep = _swept_ranges(world, beam_poses, params, origin, heading)
+        ranges, sweep, beam_yaw = _swept_ranges(world, beam_poses, params, origin, heading)
+        if beam_yaw is not None:
+            angles = angles + beam_yaw
+            directions = np.ascontiguousarray(np.column_stack([np.cos(angles), np.sin(angles)]))
     if params.noise_std > 0 or params.dropout > 0:
         rng = np.random.default_rng((params.seed if seed is None else seed, step))
         if params.noise_std > 0:
@@ -156,6 +163,7 @@ def scan(
         directions,
         params.all_valid if params.dropout == 0 else None,
         sweep,
+        beam_yaw,
     )
 
 
@@ -165,9 +173,11 @@ def _swept_ranges(
     params: LidarParams,
     origin: np.ndarray,
     heading: float,
-) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+) -> tuple[np.ndarray, tuple[float, float, float, float], np.ndarray | None]:
     """The ranges of beams each cast from its own pose (neighbours that share a pose in one
-    call), and the bound of the motion from the stamp's pose."""
+    call), the bound of the motion from the stamp's pose, and (``deskew``, for a lidar that
+    turns with the robot) each beam's turn from the stamp's yaw: the de-skew that leaves only
+    the translation in the bound."""
     beam_poses = np.asarray(beam_poses, dtype=float)
     n = params.n_beams
     if beam_poses.shape != (n, 3):
@@ -185,7 +195,10 @@ def _swept_ranges(
             beam_poses[lo, :2], start, params.angle_step, hi - lo, params.max_range
         )
     pose = np.array([origin[0], origin[1], heading])
-    return ranges, sweep_motion(beam_poses, pose, turns)
+    if turns and params.deskew:
+        turn = np.remainder(beam_poses[:, 2] - heading + math.pi, 2.0 * math.pi) - math.pi
+        return ranges, sweep_motion(beam_poses, pose, turns=False), turn
+    return ranges, sweep_motion(beam_poses, pose, turns), None
 
 
 def nearest_hit_distance(scan: LaserScan, point: np.ndarray) -> float:

@@ -27,7 +27,10 @@ class LaserScan:
     during its sweep (each beam at its own time): (the largest distance of a beam's origin from
     the pose's [m], the largest turn from its yaw [rad], the same two between neighbouring
     beams), from the robot's odometry (:func:`sweep_motion`); zeros for beams cast at once.
-    The estimate takes it as a displacement of the scan (docs/lidar_estimate.md, "sweep")."""
+    The estimate takes it as a displacement of the scan (docs/lidar_estimate.md, "sweep").
+    ``beam_yaw``: a de-skewed scan's per-beam turn [rad], from odometry: beam i points at
+    ``angle_min + i·angle_increment + beam_yaw[i]`` (the robot had turned that much from the
+    stamp's yaw when it was cast); None: no correction."""
 
     ranges: np.ndarray
     angle_min: float
@@ -37,6 +40,7 @@ class LaserScan:
     pose: np.ndarray = field(default_factory=lambda: np.zeros(3))
     stamp: float = 0.0
     sweep_motion: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    beam_yaw: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         ranges = np.asarray(self.ranges, dtype=float)
@@ -73,6 +77,17 @@ class LaserScan:
         object.__setattr__(self, "ranges", ranges)
         object.__setattr__(self, "pose", pose)
         object.__setattr__(self, "sweep_motion", motion)
+        if self.beam_yaw is not None:
+            yaw = np.asarray(self.beam_yaw, dtype=float)
+            steps = np.diff(yaw) + self.angle_increment
+            if yaw.shape != ranges.shape or not np.all(np.isfinite(yaw)) or np.any(steps <= 0):
+                raise InvalidParameterError(
+                    "scan.beam_yaw",
+                    "must be one finite turn per beam that keeps the beams in order",
+                    yaw.shape,
+                    "give the robot's turn at each beam's time from odometry, or None",
+                )
+            object.__setattr__(self, "beam_yaw", yaw)
 
     @property
     def n_beams(self) -> int:
@@ -92,7 +107,8 @@ class LaserScan:
     def angles(self) -> np.ndarray:
         """World-frame beam angles (yaw + angle_min + i·angle_increment)."""
         start = self.pose[2] + self.angle_min
-        return start + self.angle_increment * np.arange(self.n_beams)
+        angles = start + self.angle_increment * np.arange(self.n_beams)
+        return angles if self.beam_yaw is None else angles + self.beam_yaw
 
     @cached_property
     def directions(self) -> np.ndarray:
@@ -135,6 +151,7 @@ def simulated_scan(
     directions: np.ndarray,
     valid: np.ndarray | None,
     sweep: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0),
+    beam_yaw: np.ndarray | None = None,
 ) -> LaserScan:
     """A scan from the simulated sensor, which guarantees the checks of
     :meth:`LaserScan.__post_init__` and passes the world angles, directions and (when nothing
@@ -150,6 +167,7 @@ def simulated_scan(
         ("pose", pose),
         ("stamp", stamp),
         ("sweep_motion", sweep),
+        ("beam_yaw", beam_yaw),
     ):
         object.__setattr__(scan, key, value)
     scan.__dict__["angles"] = angles
