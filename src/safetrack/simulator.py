@@ -551,12 +551,18 @@ class LoopRun:
 
     def _beam_poses(self, t: float) -> np.ndarray:
         """The true pose of each beam of a scan stamped at ``t``: beam j at t − T·(1 − j/(n−1))
-        (the sweep ends with the newest beam), from the latest sub-step at or before it."""
+        (the sweep ends with the newest beam), its origin from the latest sub-step at or before
+        it and its heading interpolated between the sub-steps (a lidar's beams turn smoothly with
+        the robot)."""
         n = self.loop.sensor.lidar.n_beams
         times = t - self._sweep_time * (1.0 - np.arange(n) / max(n - 1, 1))
         history = self._pose_history
         index = np.searchsorted(history[:, 0], times + 1e-9 * self.loop.config.dt, side="right")
-        return history[np.maximum(index - 1, 0), 1:]
+        poses = history[np.maximum(index - 1, 0), 1:].copy()
+        # The first row stands for the start, at rest until time 0.
+        known = np.where(np.isfinite(history[:, 0]), history[:, 0], 0.0)
+        poses[:, 2] = np.interp(times, known, history[:, 3])
+        return poses
 
     def _toward_obstacle(self, position: np.ndarray) -> np.ndarray | None:
         """The direction from ``position`` toward the nearest obstacle (None in an empty world)."""

@@ -187,3 +187,14 @@ def test_bad_sweeps_are_refused_by_name():
         build(parse_scenario(_wall(-0.01)))
     with pytest.raises(ScenarioError, match=r"sensing\.sweep_time: is longer than the scan period"):
         build(parse_scenario(_wall(0.2, rate=10.0)))
+
+
+def test_a_turn_faster_than_the_beams_is_bounded_not_deskewed():
+    """Beams 0.5° apart and a turn of 1° a beam against their order: de-skewed they would go
+    out of order, so the turn stays in the bound instead."""
+    world = World.from_shapes(circles=[((2.0, 0.5), 0.4)])
+    params = LidarParams(n_beams=91, fov=math.radians(45), angle_min=math.radians(-22.5))
+    poses = np.column_stack([np.zeros(91), np.zeros(91), -np.radians(np.arange(91.0))])
+    swept = scan(world, np.zeros(2), params, heading=float(poses[-1, 2]), beam_poses=poses)
+    assert swept.beam_yaw is None
+    assert swept.sweep_motion[1] == pytest.approx(math.radians(90.0))

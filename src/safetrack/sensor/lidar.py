@@ -185,19 +185,26 @@ def _swept_ranges(
             "beam_poses", f"must be ({n}, 3): one pose per beam", beam_poses.shape, ""
         )
     turns = not params.full_circle
-    moved = np.flatnonzero(np.any(beam_poses[1:] != beam_poses[:-1], axis=1)) + 1
+    # Neighbours cast from one origin go in one call; their headings may turn linearly along
+    # it (the beams' spacing then includes the turn).
+    moved = np.flatnonzero(np.any(beam_poses[1:, :2] != beam_poses[:-1, :2], axis=1)) + 1
     bounds = [0, *moved.tolist(), n]
     ranges = np.empty(n)
     for lo, hi in itertools.pairwise(bounds):
-        yaw = float(beam_poses[lo, 2]) if turns else 0.0
+        step = params.angle_step
+        yaw = 0.0
+        if turns:
+            yaw = float(beam_poses[lo, 2])
+            if hi - lo > 1:
+                step += (float(beam_poses[hi - 1, 2]) - yaw) / (hi - 1 - lo)
         start = params.angle_min + yaw + params.angle_step * lo
-        ranges[lo:hi] = world.raycast(
-            beam_poses[lo, :2], start, params.angle_step, hi - lo, params.max_range
-        )
+        ranges[lo:hi] = world.raycast(beam_poses[lo, :2], start, step, hi - lo, params.max_range)
     pose = np.array([origin[0], origin[1], heading])
     if turns and params.deskew:
         turn = np.remainder(beam_poses[:, 2] - heading + math.pi, 2.0 * math.pi) - math.pi
-        return ranges, sweep_motion(beam_poses, pose, turns=False), turn
+        if np.all(np.diff(turn) + params.angle_step > 0):
+            return ranges, sweep_motion(beam_poses, pose, turns=False), turn
+        # A turn faster than the beams sweep: not de-skewed, the turn bounded instead.
     return ranges, sweep_motion(beam_poses, pose, turns), None
 
 
