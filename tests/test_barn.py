@@ -55,6 +55,14 @@ def test_barn_aggregates_as_the_challenge_reports_them():
         "m: Avg Time: 28.5000, Avg Metric: 0.1250, Avg Success: 0.2500, "
         "Avg Collision: 0.2500, Avg Timeout: 0.5000 (4 worlds)"
     )
+    # A run that failed with an error counts as a timeout in the challenge's means, and the
+    # line says it failed.
+    rows[2] = {"outcome": "error", "run_time": "", "barn_score": ""}
+    agg = barn_aggregates(rows)
+    assert agg["errors"] == 1 and agg["avg_timeout"] == 0.5
+    assert format_barn_aggregates("m", agg).endswith(
+        "(4 worlds); 1 runs FAILED with an error (runs.csv)"
+    )
 
 
 @requires_shared

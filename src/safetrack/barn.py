@@ -172,6 +172,8 @@ def barn_aggregates(rows: list[dict[str, Any]]) -> dict[str, float | int]:
         "avg_success": sum(success) / n,
         "avg_collision": sum(collision) / n,
         "avg_timeout": sum(not s and not c for s, c in zip(success, collision, strict=True)) / n,
+        # Not the challenge's: runs that failed with an error count as timeouts there; say so.
+        "errors": sum(r["outcome"] == "error" for r in rows),
     }
 
 
@@ -181,6 +183,11 @@ def format_barn_aggregates(method: str, agg: dict[str, float | int]) -> str:
         f"{method}: Avg Time: {agg['avg_time']:.4f}, Avg Metric: {agg['avg_metric']:.4f}, "
         f"Avg Success: {agg['avg_success']:.4f}, Avg Collision: {agg['avg_collision']:.4f}, "
         f"Avg Timeout: {agg['avg_timeout']:.4f} ({agg['runs']} worlds)"
+        + (
+            f"; {agg['errors']} runs FAILED with an error (see runs.csv)"
+            if agg.get("errors")
+            else ""
+        )
     )
 
 
