@@ -61,7 +61,7 @@ def test_barn_aggregates_as_the_challenge_reports_them():
     agg = barn_aggregates(rows)
     assert agg["errors"] == 1 and agg["avg_timeout"] == 0.5
     assert format_barn_aggregates("m", agg).endswith(
-        "(4 worlds); 1 runs FAILED with an error (runs.csv)"
+        "(4 worlds); 1 runs FAILED with an error (see runs.csv)"
     )
 
 
