@@ -213,3 +213,19 @@ def test_audit_runs_the_diffdrive(tmp_path):
         assert row["outcome"] in ("reached", "timeout", "map-blocked"), row
         assert row["collisions"] == 0 and row["invariant_violations"] == 0
     assert sum(r["outcome"] == "reached" for r in rows) >= 2
+
+
+def test_a_goal_behind_under_the_realistic_profile_turns_with_a_deskewed_sweep():
+    """The same turn toward a goal behind with --realistic's diffdrive share: a 270° lidar at
+    40 Hz whose beams sweep over its period while the body turns in place fast, de-skewed
+    beam by beam (a turn between sub-steps once put them out of order and ended runs with an
+    error), and the 20 ms delay. It gets there, certified, with every invariant."""
+    from safetrack.config.realistic import with_realistic
+
+    # The profile states 1 m known free round the start (the unseen sector is not free).
+    world = {"circles": [{"center": [2.5, 0.0], "radius": 0.3}], "bounds": [-8, -4, 4, 4]}
+    data = with_realistic(_scenario(world, [0.0, 0.0, 0.0], [-5.0, 0.0]), keep_given=False)
+    result = simulate(*build(parse_scenario(data)))
+    assert result.reached_goal and result.summary()["certified"] is True
+    _every_invariant_holds(result)
+    assert result.summary()["wheel_clipping_max"] == 0.0

@@ -198,3 +198,21 @@ def test_a_turn_faster_than_the_beams_is_bounded_not_deskewed():
     swept = scan(world, np.zeros(2), params, heading=float(poses[-1, 2]), beam_poses=poses)
     assert swept.beam_yaw is None
     assert swept.sweep_motion[1] == pytest.approx(math.radians(90.0))
+
+
+def test_the_simulated_beams_turn_smoothly_between_sub_steps():
+    """A body turning at 10 rad/s over the sweep: each beam's heading is interpolated between
+    the recorded sub-steps, so neighbouring beams differ by the turn over one beam's time (not
+    by a sub-step's jump, which de-skewed would put 0.25° beams out of order)."""
+    loop, x0 = build(parse_scenario(_wall(0.025, rate=40.0)))
+    run = loop.begin(x0)
+    run.reset()
+    times = np.arange(0.0, 0.0251, 0.0025)
+    rows = np.column_stack([times, np.zeros_like(times), np.zeros_like(times), 10.0 * times])
+    run._pose_history = np.vstack([[-math.inf, 0.0, 0.0, 0.0], rows])
+    poses = run._beam_poses(0.025)
+    n = loop.sensor.lidar.n_beams
+    steps = np.diff(poses[:, 2])
+    assert np.allclose(steps, 10.0 * 0.025 / (n - 1), rtol=1e-6)
+    swept = loop.sensor.sense(poses[-1, :2], 0, None, 0.025, float(poses[-1, 2]), beam_poses=poses)
+    assert swept.beam_yaw is not None and swept.sweep_motion[1] == 0.0
