@@ -15,7 +15,7 @@ import numpy as np
 
 from safetrack.config.loaders import parse_scenario
 from safetrack.config.schema import Scenario
-from safetrack.errors import ScenarioError
+from safetrack.errors import ScenarioError, check_nonnegative
 from safetrack.safety import DEFAULT_LAYER
 
 BARN_START = (-2.25, 3.0)
@@ -34,8 +34,7 @@ BARN_METHOD = DEFAULT_LAYER
 
 def check_footprint(footprint_radius: float) -> None:
     """The robot radius of a BARN run is a finite number >= 0."""
-    if not (math.isfinite(footprint_radius) and footprint_radius >= 0):
-        raise ScenarioError("--footprint", "must be a finite number >= 0", footprint_radius, "")
+    check_nonnegative("--footprint", footprint_radius, error=ScenarioError)
 
 
 def barn_scenario(

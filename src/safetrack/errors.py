@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 
 class SafetrackError(Exception):
     """Base class of all errors raised by safetrack on bad input or impossible requests."""
@@ -53,3 +55,17 @@ class MapFormatError(InvalidParameterError):
 def _short(value: object, limit: int = 60) -> str:
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def check_nonnegative(
+    key: str,
+    value: float,
+    unit: str = "",
+    fix: str = "",
+    error: type[InvalidParameterError] = InvalidParameterError,
+) -> None:
+    """Raise ``error`` naming ``key`` unless ``value`` is a finite number >= 0 (``unit``, e.g.
+    "s", shown in the message)."""
+    if not (math.isfinite(value) and value >= 0):
+        message = "must be a finite number >= 0" + (f" [{unit}]" if unit else "")
+        raise error(key, message, value, fix)

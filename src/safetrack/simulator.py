@@ -27,7 +27,7 @@ import numpy as np
 
 from safetrack.barrier import constrained_coordinates
 from safetrack.design import RegulatorDesign
-from safetrack.errors import InvalidParameterError
+from safetrack.errors import InvalidParameterError, check_nonnegative
 from safetrack.governor import Status
 from safetrack.integrators import delay_split, period_integrator
 from safetrack.localization import LocalizationParams, next_error, placed_scan
@@ -96,13 +96,7 @@ class SimulationConfig:
     localization: LocalizationParams = field(default_factory=LocalizationParams)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.control_delay) and self.control_delay >= 0):
-            raise InvalidParameterError(
-                "robot.control_delay",
-                "must be a finite number >= 0 [s]",
-                self.control_delay,
-                "e.g. 0.02",
-            )
+        check_nonnegative("robot.control_delay", self.control_delay, "s", "e.g. 0.02")
         if self.control_delay > 0 and self.control_delay_steps:
             raise InvalidParameterError(
                 "simulation.control_delay_steps",
@@ -386,6 +380,7 @@ class LoopRun:
         self._localization = self.loop.config.localization
         self._pose_error = np.zeros(3) if self._localization.active else None
         self._truth: tuple[np.ndarray, np.ndarray] | None = None
+        self._seen: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.zeros(0),) * 3
         lidar = getattr(self.loop.sensor, "lidar", None)
         self._turning_sensor = (
             lidar is not None and not lidar.full_circle and hasattr(self.loop.plant, "heading")
@@ -514,8 +509,7 @@ class LoopRun:
             scan = self.loop.sensor.sense(position, self.k, self.seed, t, *self._heading())
         if self._pose_error is None or not isinstance(scan, LaserScan):
             return scan
-        seen = self.loop.plant.estimated_state(self.x, self._pose_error)
-        believed = self.loop.design.system.C @ self.loop.plant.model_state(seen)
+        believed = self._seen[2]
         return placed_scan(scan, believed[:2], float(self._pose_error[2]))
 
     def _remember_poses(self, t: float, outputs: np.ndarray | None) -> None:
@@ -593,6 +587,10 @@ class LoopRun:
             self._pose_error = next_error(
                 self._localization, self._pose_error, self.k, loop.config.dt, toward
             )
+            # What the layer sees (and what places the scans): the state as the estimate has it.
+            seen_state = loop.plant.estimated_state(self.x, self._pose_error)
+            seen = loop.plant.model_state(seen_state)
+            self._seen = (seen_state, seen, loop.design.system.C @ seen)
         # A sensor may scan every few periods (the 3-D one): in between, the last scan stands
         # (a static world: it still bounds the distance from below) and the map is not fed.
         if self._scan_period > 0.0 or self._latency > 0.0:
@@ -608,9 +606,7 @@ class LoopRun:
             return Observation(t, self.k, x, y, self.g, path, self.reference.goal, scan, self.x)
         # The layer sees the estimate; the step checks and records the truth.
         self._truth = (x, y)
-        seen_state = loop.plant.estimated_state(self.x, self._pose_error)
-        seen = loop.plant.model_state(seen_state)
-        seen_y = loop.design.system.C @ seen
+        seen_state, seen, seen_y = self._seen
         return Observation(
             t, self.k, seen, seen_y, self.g, path, self.reference.goal, scan, seen_state
         )

@@ -12,7 +12,7 @@ from safetrack.config.schema import (
     Range3DSensingConfig,
     Scenario,
 )
-from safetrack.errors import ScenarioError
+from safetrack.errors import ScenarioError, check_nonnegative
 
 #: The limits: generous for a workstation, far below what would hang or crash one.
 MAX_STEPS = 50_000_000
@@ -66,13 +66,12 @@ def check_ranges(scenario: Scenario) -> None:
             res,
             "give the cell size in metres, e.g. 0.5",
         )
-    if not (math.isfinite(mapping.inflation) and mapping.inflation >= 0):
-        raise ScenarioError(
-            "mapping.inflation",
-            "must be a finite number >= 0",
-            mapping.inflation,
-            "give the radius in metres, e.g. 0.5 (0 for none)",
-        )
+    check_nonnegative(
+        "mapping.inflation",
+        mapping.inflation,
+        fix="give the radius in metres, e.g. 0.5 (0 for none)",
+        error=ScenarioError,
+    )
     _check_box("mapping.bounds", mapping.bounds)
     _check_box("world.bounds", scenario.world.bounds)
 

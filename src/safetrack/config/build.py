@@ -35,7 +35,7 @@ from safetrack.config.start_checks import (
     check_tube_at_start,
 )
 from safetrack.design import RegulatorDesign, design_output_regulator, speed_cost_design
-from safetrack.errors import InvalidParameterError, ScenarioError
+from safetrack.errors import InvalidParameterError, ScenarioError, check_nonnegative
 from safetrack.localization import LocalizationParams
 from safetrack.mapping.formats import load_world_file
 from safetrack.mapping.occupancy import GridParams
@@ -316,10 +316,7 @@ def build_sensor(
             sensing.fov_deg,
             "e.g. 270 for a Hokuyo UST-10LX, 360 for a full circle",
         )
-    if not (math.isfinite(sensing.start_clearance) and sensing.start_clearance >= 0):
-        raise ScenarioError(
-            "sensing.start_clearance", "must be a finite number >= 0", sensing.start_clearance, ""
-        )
+    check_nonnegative("sensing.start_clearance", sensing.start_clearance, error=ScenarioError)
     rate = sensing.scan_rate
     if rate is not None and rate > 0 and sensing.sweep_time > 1.0 / rate + 1e-12:
         raise ScenarioError(

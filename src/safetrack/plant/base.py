@@ -14,7 +14,7 @@ from typing import ClassVar, Protocol
 
 import numpy as np
 
-from safetrack.errors import InvalidParameterError
+from safetrack.errors import InvalidParameterError, check_nonnegative
 from safetrack.system import LTISystem
 
 #: A compiled plant: its RK4 period function (see :func:`safetrack.plant.omni.omni_period`)
@@ -115,14 +115,9 @@ def check_motion_limits(speed_limit: float, acceleration_limit: float) -> None:
 
 def check_disturbance(disturbance: float, applied: float | None) -> None:
     """The push the certificate is told of and the one applied are finite numbers >= 0."""
-    if not (math.isfinite(disturbance) and disturbance >= 0):
-        raise InvalidParameterError(
-            "robot.disturbance", "must be a finite number >= 0 [m/s²]", disturbance, ""
-        )
-    if applied is not None and not (math.isfinite(applied) and applied >= 0):
-        raise InvalidParameterError(
-            "robot.applied_disturbance", "must be a finite number >= 0 [m/s²]", applied, ""
-        )
+    check_nonnegative("robot.disturbance", disturbance, "m/s²")
+    if applied is not None:
+        check_nonnegative("robot.applied_disturbance", applied, "m/s²")
 
 
 @dataclass(frozen=True, eq=False)

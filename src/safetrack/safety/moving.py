@@ -339,8 +339,9 @@ class DelayPredictor:
 
     dt: float = 0.0
 
-    def holds(self, sent: list[np.ndarray]) -> list[tuple[float, np.ndarray]]:
-        """The inputs in flight as (length [s], input) in the order they act over the delay."""
+    def _schedule(self, sent: list[np.ndarray]) -> list[tuple[int, np.ndarray]]:
+        """The inputs in flight in the order they act over the delay, each with its part
+        (0: φ·dt, 1: (1 − φ)·dt)."""
         k = len(sent)  # the input about to be computed is number k
         width = self.parts[0][1].shape[1]
 
@@ -350,25 +351,21 @@ class DelayPredictor:
         out = []
         for j in range(k, k + self.n):
             if self.phi > 0.0:
-                out.append((self.phi * self.dt, u(j - self.n - 1)))
-            out.append(((1.0 - self.phi) * self.dt, u(j - self.n)))
+                out.append((0, u(j - self.n - 1)))
+            out.append((1, u(j - self.n)))
         if self.phi > 0.0:
-            out.append((self.phi * self.dt, u(k - 1)))
+            out.append((0, u(k - 1)))
         return out
 
+    def holds(self, sent: list[np.ndarray]) -> list[tuple[float, np.ndarray]]:
+        """The inputs in flight as (length [s], input) in the order they act over the delay."""
+        lengths = (self.phi * self.dt, (1.0 - self.phi) * self.dt)
+        return [(lengths[part], u) for part, u in self._schedule(sent)]
+
     def predict(self, x: np.ndarray, sent: list[np.ndarray]) -> np.ndarray:
-        (Pa, Ga), (Pb, Gb) = self.parts
-        k = len(sent)  # the input about to be computed is number k
-
-        def u(i: int) -> np.ndarray:
-            return sent[i] if i >= 0 else np.zeros(Ga.shape[1])
-
-        for j in range(k, k + self.n):
-            if self.phi > 0.0:
-                x = Pa @ x + Ga @ u(j - self.n - 1)
-            x = Pb @ x + Gb @ u(j - self.n)
-        if self.phi > 0.0:
-            x = Pa @ x + Ga @ u(k - 1)
+        for part, u in self._schedule(sent):
+            Phi, Gamma = self.parts[part]
+            x = Phi @ x + Gamma @ u
         return x
 
     def heading(

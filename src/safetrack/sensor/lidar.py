@@ -14,7 +14,7 @@ from typing import Any, Protocol
 import numba
 import numpy as np
 
-from safetrack.errors import InvalidParameterError
+from safetrack.errors import InvalidParameterError, check_nonnegative
 from safetrack.sensor.scan import LaserScan, simulated_scan, sweep_motion
 
 
@@ -64,13 +64,12 @@ class LidarParams:
             raise InvalidParameterError("lidar.noise_bound", "must be > 0", self.noise_bound, "")
         if not 0 <= self.dropout < 1:
             raise InvalidParameterError("lidar.dropout", "must be in [0, 1)", self.dropout, "")
-        if not (math.isfinite(self.sweep_time) and self.sweep_time >= 0):
-            raise InvalidParameterError(
-                "lidar.sweep_time",
-                "must be a finite number >= 0 [s]",
-                self.sweep_time,
-                "e.g. 0.025 for a 40 Hz lidar, or 0 for beams cast at once",
-            )
+        check_nonnegative(
+            "lidar.sweep_time",
+            self.sweep_time,
+            "s",
+            "e.g. 0.025 for a 40 Hz lidar, or 0 for beams cast at once",
+        )
 
     @property
     def full_circle(self) -> bool:
@@ -490,10 +489,7 @@ class LidarDistanceSensor:
             raise InvalidParameterError(
                 "sensing.scan_rate", "must be a finite number > 0 [Hz]", self.scan_rate, "e.g. 40"
             )
-        if not (math.isfinite(self.latency) and self.latency >= 0):
-            raise InvalidParameterError(
-                "sensing.latency", "must be a finite number >= 0 [s]", self.latency, "e.g. 0.025"
-            )
+        check_nonnegative("sensing.latency", self.latency, "s", "e.g. 0.025")
         step = self.lidar.angle_step
         if self.gap_margin and self.min_corner < 2.0 * step:
             raise InvalidParameterError(
@@ -520,9 +516,7 @@ class LidarDistanceSensor:
         """How far a scan whose widest beam gap is ``gap`` is trusted: the trusted range, or
         less when the world assumption's sector is too short for it (:func:`certified_range`);
         the trusted range itself without the gap margin."""
-        return self._reach(gap, self.estimator_constants)
-
-    def _reach(self, gap: float, c: np.ndarray) -> float:
+        c = self.estimator_constants
         if not self.gap_margin:
             return float(c[2])
         return min(float(c[2]), certified_range(gap, float(c[5]), float(c[6])))
