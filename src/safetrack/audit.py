@@ -27,6 +27,7 @@ import yaml
 from safetrack.errors import SafetrackError, ScenarioError
 from safetrack.generate import GOAL, KINDS, KINDS_3D, START, generate
 from safetrack.governor import Status
+from safetrack.mapping.formats import is_dynabarn_world
 from safetrack.output import write_summary
 from safetrack.safety import DEFAULT_LAYER
 from safetrack.safety.registry import layer_class, make_layer
@@ -96,6 +97,7 @@ CSV_FIELDS = [
     "invariant_violations",
     "certified",
     "collisions",
+    "at_fault_collisions",
     "steps",
     "replans",
     "blocked_plans",
@@ -206,7 +208,14 @@ def _kind_scenario(
         template = barn_scenario(world_file, settings.barn_footprint, settings.robot).model_dump(
             exclude={"base_dir"}
         )
-        return parse_scenario(apply_overrides(template, settings.scenario_overrides), "--set")
+        overrides = settings.scenario_overrides
+        if is_dynabarn_world(world_file) and not getattr(
+            layer_class(settings.method, "--method"), "handles_movers", False
+        ):
+            # The challenge compares every layer; one without an argument for movers runs
+            # uncertified, and its rows say so ("certified": false).
+            overrides = (overrides[0], ("safety.certified", False), *overrides[1:])
+        return parse_scenario(apply_overrides(template, overrides), "--set")
     if kind == "scen":
         pairs = _scen_pairs(settings.scen_file or "", settings.scen_resolution)
         map_file, start, goal = pairs[slot % len(pairs)]
@@ -319,6 +328,7 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
         "invariant_violations": summary.get("invariant_violations", 0),
         "certified": summary.get("certified", False),
         "collisions": summary["collisions"],
+        "at_fault_collisions": summary.get("at_fault_collisions", 0),
         "steps": summary["steps"],
         "replans": summary.get("replans", 0),
         "blocked_plans": summary.get("blocked_plans", 0),
@@ -422,6 +432,7 @@ def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "map_blocked": outcomes.get("map-blocked", 0),
         "collisions": sum(int(float(r["collisions"])) for r in rows),
         "runs_with_collision": outcomes.get("collision", 0),
+        "at_fault_collisions": sum(int(num(r, "at_fault_collisions") or 0) for r in rows),
         "errors": outcomes.get("error", 0),
         "invalid_start": outcomes.get("invalid-start", 0),
         "min_true_clearance": min(clear) if clear else None,
@@ -440,6 +451,7 @@ def format_table(table: dict[str, Any]) -> str:
         ("timeouts", table["timeouts"]),
         ("map-blocked", table["map_blocked"]),
         ("collisions", table["collisions"]),
+        ("at-fault collisions (robot moving)", table.get("at_fault_collisions", 0)),
         ("errors", table["errors"]),
         ("invalid start (eq. 17)", table["invalid_start"]),
         ("min true clearance [m]", _fmt(table["min_true_clearance"])),

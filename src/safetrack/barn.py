@@ -16,6 +16,7 @@ import numpy as np
 from safetrack.config.loaders import parse_scenario
 from safetrack.config.schema import Scenario
 from safetrack.errors import ScenarioError, check_nonnegative
+from safetrack.mapping.formats import is_dynabarn_world
 from safetrack.safety import DEFAULT_LAYER
 
 BARN_START = (-2.25, 3.0)
@@ -30,6 +31,13 @@ BARN_SPEED = 2.0
 BARN_ACCELERATION = 4.0
 #: The layer a BARN run uses unless told otherwise.
 BARN_METHOD = DEFAULT_LAYER
+#: DynaBARN (the challenge's run.py for worlds 300-359): start, heading, goal 20 m ahead. The
+#: straight start-goal distance is the path length (run.py's GOAL_POSITION[0] -
+#: INIT_POSITION[0] = -31 m is a sign slip: a relative goal minus an absolute start).
+DYNABARN_START = (11.0, 0.0)
+DYNABARN_HEADING = math.pi
+DYNABARN_GOAL = (-9.0, 0.0)
+DYNABARN_PATH_LENGTH = 20.0
 
 
 def check_footprint(footprint_radius: float) -> None:
@@ -49,7 +57,13 @@ def barn_scenario(
 
     check_footprint(footprint_radius)
     path = Path(world_file)
-    start = [BARN_START[0], BARN_START[1], BARN_HEADING]
+    dynamic = is_dynabarn_world(path)
+    origin, heading, goal = (
+        (DYNABARN_START, DYNABARN_HEADING, DYNABARN_GOAL)
+        if dynamic
+        else (BARN_START, BARN_HEADING, BARN_GOAL)
+    )
+    start = [origin[0], origin[1], heading]
     if robot == "diffdrive":
         # Its body's covering discs, for the planner's inflation.
         footprint_radius = DiffDriveRobotConfig(model="diffdrive").footprint_radius
@@ -70,15 +84,17 @@ def barn_scenario(
                 "n_beams": 360,
                 "gap_margin": True,
                 "trusted_range": 3.0,
-                # BARN's obstacles are cylinders of 0.075 m radius: no corners, 0.15 m wide.
+                # BARN's obstacles are cylinders of 0.075 m radius: no corners, 0.15 m wide;
+                # DynaBARN's are 0.5 m walls (right-angled corners; 0.45 m below it, as the
+                # check measures the polygons to rounding) and 1 m wide movers.
                 "min_corner_deg": 90.0,
-                "min_obstacle_width": 0.15,
+                "min_obstacle_width": 0.45 if dynamic else 0.15,
             },
             "mapping": {"resolution": 0.1, "inflation": footprint_radius + 0.15},
             "planner": {"type": "astar", "replan_period": 0.5},
             "world": {"file": str(path.resolve())},
             "start": start,
-            "goal": [BARN_GOAL[0], BARN_GOAL[1], BARN_HEADING],
+            "goal": [goal[0], goal[1], heading],
             "simulation": {
                 "t_max": BARN_TIME_LIMIT,
                 "goal_tolerance": BARN_SUCCESS_RADIUS,
@@ -126,9 +142,25 @@ def barn_score(success: bool, time_s: float | None, path_xy: np.ndarray | None) 
     }
 
 
+def dynabarn_score(success: bool, time_s: float | None) -> dict[str, Any]:
+    """The score on a DynaBARN world: as BARN's with L the straight 20 m to the goal."""
+    t_star = DYNABARN_PATH_LENGTH / BARN_SPEED
+    score = 0.0
+    if success and time_s is not None:
+        score = t_star / float(np.clip(time_s, 2 * t_star, 8 * t_star))
+    return {
+        "path_length": DYNABARN_PATH_LENGTH,
+        "optimal_time": t_star,
+        "score": score,
+        "reference_path": "straight-line",
+    }
+
+
 def barn_verdict(world_file: str | Path, summary: dict[str, Any]) -> dict[str, Any]:
     """The run's outcome and the challenge's score for a finished run (summary.json)."""
     outcome = summary["outcome"]
+    if is_dynabarn_world(world_file):
+        return {"outcome": outcome, **dynabarn_score(outcome == "reached", summary["time_to_goal"])}
     ref = barn_reference_path(world_file)
     score = barn_score(outcome == "reached", summary["time_to_goal"], ref)
     return {"outcome": outcome, **score}
@@ -171,6 +203,8 @@ def barn_aggregates(rows: list[dict[str, Any]]) -> dict[str, float | int]:
         "avg_success": sum(success) / n,
         "avg_collision": sum(collision) / n,
         "avg_timeout": sum(not s and not c for s, c in zip(success, collision, strict=True)) / n,
+        # Not the challenge's either: contacts while the robot moved (> 1 cm/s).
+        "at_fault_collisions": sum(int(value(r, "at_fault_collisions") > 0) for r in rows),
         # Not the challenge's: runs that failed with an error count as timeouts there; say so.
         "errors": sum(r["outcome"] == "error" for r in rows),
     }
@@ -181,7 +215,8 @@ def format_barn_aggregates(method: str, agg: dict[str, float | int]) -> str:
     return (
         f"{method}: Avg Time: {agg['avg_time']:.4f}, Avg Metric: {agg['avg_metric']:.4f}, "
         f"Avg Success: {agg['avg_success']:.4f}, Avg Collision: {agg['avg_collision']:.4f}, "
-        f"Avg Timeout: {agg['avg_timeout']:.4f} ({agg['runs']} worlds)"
+        f"Avg Timeout: {agg['avg_timeout']:.4f} ({agg['runs']} worlds"
+        f", {agg.get('at_fault_collisions', 0)} with an at-fault collision)"
         + (
             f"; {agg['errors']} runs FAILED with an error (see runs.csv)"
             if agg.get("errors")

@@ -363,7 +363,7 @@ def _realistic(args: argparse.Namespace) -> tuple[tuple[str, Any], ...]:
 def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = ()) -> Any:
     """The validated AuditSettings of an audit or bench command line."""
     from safetrack.audit import AuditSettings, parse_override
-    from safetrack.generate import KINDS, KINDS_3D
+    from safetrack.generate import KINDS, KINDS_3D, KINDS_DYNAMIC
 
     if args.runs < 1:
         raise SafetrackError(f"--runs: must be >= 1 (got {args.runs})")
@@ -379,11 +379,10 @@ def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = 
     if args.jobs < 1:
         raise SafetrackError(f"--jobs: must be >= 1 (got {args.jobs})")
     kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
-    unknown = [k for k in kinds if k not in KINDS + KINDS_3D]
+    known = KINDS + KINDS_DYNAMIC + KINDS_3D
+    unknown = [k for k in kinds if k not in known]
     if unknown or not kinds:
-        raise SafetrackError(
-            f"--kinds: unknown kind(s) {unknown}; choose from {', '.join(KINDS + KINDS_3D)}"
-        )
+        raise SafetrackError(f"--kinds: unknown kind(s) {unknown}; choose from {', '.join(known)}")
     if getattr(args, "robot", "omni") != "omni" and any(k in KINDS_3D for k in kinds):
         raise SafetrackError(
             f"--robot: {args.robot} is a ground robot; the 3-D kinds fly forest3d's double "
@@ -484,11 +483,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def _check_worlds_load(worlds: Sequence[str], option: str) -> None:
     """Every world of a campaign loads, before the first run (else: which one, and why)."""
-    from safetrack.mapping.formats import load_barn_world
+    from safetrack.mapping.formats import load_world_file
 
     for world in worlds:
         try:
-            load_barn_world(world)
+            load_world_file(world)
         except SafetrackError as exc:
             raise SafetrackError(f"{option}: {Path(world).name} does not load: {exc}") from None
 

@@ -20,6 +20,8 @@ START = (2.0, 8.0)
 GOAL = (22.0, 8.0)
 KEEP_CLEAR = 1.5  # no obstacle within this distance of the start and the goal
 KINDS = ("circles", "polygons", "maze")
+#: Kinds an audit runs only when asked (``--kinds dynamic``): worlds with movers.
+KINDS_DYNAMIC = ("dynamic",)
 
 
 @dataclass(frozen=True)
@@ -152,10 +154,47 @@ def random_forest_3d(rng: np.random.Generator) -> GeneratedWorld:
     return GeneratedWorld("forest3d", world, f"{n_trees} trees, {n_boxes} boxes")
 
 
+#: The speed bound of the movers of a "dynamic" world [m/s] (DynaBARN's medium movers).
+DYNAMIC_MAX_SPEED = 1.5
+
+
+def random_dynamic(rng: np.random.Generator) -> GeneratedWorld:
+    """A world with movers: 6-14 static circles (as :func:`random_circles`, fewer) and 3-8
+    discs of radius 0.25-0.5 m on seeded bounded random walks (legs of 1 s, speeds up to a
+    bound drawn in [0.5, 1]·:data:`DYNAMIC_MAX_SPEED`, the bound the certificate is told),
+    starting 2 m or more from the start and crossing the arena."""
+    from safetrack.movers import Mover, MovingWorld, random_walk
+
+    n = int(rng.integers(6, 15))
+    centers, radii = [], []
+    while len(radii) < n:
+        c = rng.uniform(ARENA[:2], ARENA[2:])
+        r = float(rng.uniform(0.3, 1.2))
+        if _clear_of_endpoints(c, r):
+            centers.append(c)
+            radii.append(r)
+    static = World(np.array(centers), np.array(radii), bounds=ARENA)
+    bound = float(rng.uniform(0.5, 1.0)) * DYNAMIC_MAX_SPEED
+    movers = []
+    k = int(rng.integers(3, 9))
+    while len(movers) < k:
+        start = rng.uniform((6.0, 1.0), (ARENA[2] - 1.0, ARENA[3] - 1.0))
+        r = float(rng.uniform(0.25, 0.5))
+        if math.dist(start, START) < 2.0 + r:
+            continue
+        walk = random_walk(
+            start, bound, ARENA, int(rng.integers(2**31)), 200.0, 1.0, f"mover_{len(movers)}"
+        )
+        movers.append(Mover(r, walk, f"mover_{len(movers)}"))
+    world = MovingWorld(static, tuple(movers), bound, ARENA, "dynamic")
+    return GeneratedWorld("dynamic", world, f"{n} circles, {k} movers up to {bound:.2f} m/s")
+
+
 GENERATORS = {
     "circles": random_circles,
     "polygons": random_polygons,
     "maze": cellular_automaton_maze,
+    "dynamic": random_dynamic,
     "forest3d": random_forest_3d,
 }
 #: World kinds in 3-D (their runs use the forest3d scenario, not the planar template).

@@ -57,6 +57,56 @@ def braking_distance(speed: float, deceleration: float, dt: float) -> float:
 
 
 @numba.njit(cache=True)
+def chain_times(
+    speed_end: float, deceleration: float, dt: float, period_samples: int, n_points: int
+) -> np.ndarray:
+    """An upper bound on when the governor reaches each point of a :func:`stopping_trajectory`
+    chain of ``n_points`` [s from its start]: the period's samples at their times, each braking
+    point at the end of the braking period in which the governor gets there (the last: when
+    it rests)."""
+    times = np.empty(n_points)
+    for i in range(min(period_samples + 1, n_points)):
+        times[i] = dt * i / period_samples
+    n_brake = n_points - period_samples - 1
+    if n_brake <= 0:
+        return times
+    stop = braking_distance(speed_end, deceleration, dt)
+    piece = stop / n_brake
+    speed, covered, t = speed_end, 0.0, dt
+    j = 1
+    while j <= n_brake:
+        if speed <= 0.0:
+            times[period_samples + j] = t
+            j += 1
+            continue
+        dv = min(deceleration * dt, speed)
+        covered += (speed - 0.5 * dv) * dt
+        speed -= dv
+        t += dt
+        # Rounding may leave the last point a hair beyond the sum: it is reached at rest.
+        while j <= n_brake and (j * piece <= covered * (1.0 + 1e-12) or speed <= 0.0):
+            times[period_samples + j] = t
+            j += 1
+    return times
+
+
+@numba.njit(cache=True)
+def moved_obstacle_distances(
+    dhat: np.ndarray, times: np.ndarray, age: float, obstacle_speed: float
+) -> np.ndarray:
+    """d̂ along a chain less what movers at ``obstacle_speed`` v̄_o can close by the time the
+    governor leaves each point's piece (docs/moving_obstacles.md): point i is used by the
+    pieces before and after it, so it loses v̄_o·(age + t_{i+1}) (the last point: its own
+    time, when the governor rests); ``age`` is the scan's age at the chain's start."""
+    n = dhat.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        later = times[min(i + 1, n - 1)]
+        out[i] = dhat[i] - obstacle_speed * (age + later)
+    return out
+
+
+@numba.njit(cache=True)
 def stopping_trajectory(
     g: np.ndarray,
     w: np.ndarray,

@@ -15,6 +15,7 @@ from matplotlib.axes import Axes
 from matplotlib.collections import PatchCollection
 from matplotlib.patches import Circle, Polygon
 
+from safetrack.movers import MovingWorld
 from safetrack.planner.reference import FixedReference
 from safetrack.simulator import recorded_scan
 from safetrack.world import Obstacles, RasterWorld
@@ -22,7 +23,12 @@ from safetrack.world3d import World3D
 
 
 def draw_world(ax: Axes, world: Obstacles, color: str = "0.55") -> None:
-    """True obstacles: circles and polygons, or the occupied cells of a raster."""
+    """True obstacles: circles and polygons, or the occupied cells of a raster (a moving
+    world's static part: :func:`draw_movers` draws the movers)."""
+    if isinstance(world, MovingWorld):
+        if world.static is not None:
+            draw_world(ax, world.static, color)
+        return
     if isinstance(world, RasterWorld):
         x0, y0, x1, y1 = world.bounds
         ax.imshow(
@@ -46,6 +52,38 @@ def draw_world(ax: Axes, world: Obstacles, color: str = "0.55") -> None:
         ax.add_collection(PatchCollection(shapes, facecolor=color, edgecolor="none", zorder=1))
     if holes:
         ax.add_collection(PatchCollection(holes, facecolor="white", edgecolor="none", zorder=1))
+
+
+def draw_movers(
+    ax: Axes, positions: np.ndarray, radii: np.ndarray, k: int, trails: bool = False
+) -> list[Circle]:
+    """The movers at sample k (``positions`` (samples, movers, 2), trajectory.npz's
+    ``obstacle_positions``), and with ``trails`` the way each came; returns the discs."""
+    if positions.shape[0] == 0:
+        return []
+    discs = []
+    for j, r in enumerate(radii):
+        if trails:
+            ax.plot(
+                positions[: k + 1, j, 0],
+                positions[: k + 1, j, 1],
+                color="tab:red",
+                lw=0.6,
+                alpha=0.35,
+                zorder=1,
+            )
+        disc = Circle(
+            positions[k, j],
+            r,
+            facecolor="tab:red",
+            edgecolor="none",
+            alpha=0.55,
+            zorder=2,
+            label="mover" if j == 0 else None,
+        )
+        ax.add_patch(disc)
+        discs.append(disc)
+    return discs
 
 
 def snapshot_index(t: np.ndarray, snapshot_time: float | None) -> int:
@@ -163,8 +201,11 @@ def figure_run(
     hits: np.ndarray | None = None,
     grid: dict[str, Any] | None = None,
     snapshot_path: np.ndarray | None = None,
+    movers: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> None:
-    """Fig. 3 / Fig. 4 style figure: paths, a snapshot, (the occupancy grid), ΔE against time."""
+    """Fig. 3 / Fig. 4 style figure: paths, a snapshot, (the occupancy grid), ΔE against time;
+    ``movers`` (positions per sample, radii): moving obstacles, with their trails on the paths
+    panel and where they are in the snapshot."""
     k = snapshot_index(tr["t"], snapshot_time)
     ncols = 3 if grid is not None else 2
     fig = plt.figure(figsize=(6 * ncols, 9))
@@ -175,13 +216,18 @@ def figure_run(
     ax0.plot(tr["y"][:, 0], tr["y"][:, 1], color="green", lw=1.5, label="system output y")
     ax0.plot(tr["g"][:, 0], tr["g"][:, 1], color="blue", lw=1, alpha=0.7, label="governor g")
     ax0.plot(*path[-1, :2], "*", color="green", ms=12, label="goal")
-    region = run_region(world, tr["y"], tr["g"], path, snapshot_path)
+    if movers is not None:
+        draw_movers(ax0, movers[0], movers[1], len(tr["t"]) - 1, trails=True)
+    seen = None if movers is None or not movers[0].size else movers[0].reshape(-1, 2)
+    region = run_region(world, tr["y"], tr["g"], path, snapshot_path, seen)
     _frame(ax0, world, title or "paths", region)
     # "best": matplotlib places the legend where it covers the fewest drawn points.
     ax0.legend(loc="best", fontsize=7)
     ax1 = fig.add_subplot(gs[0, 1])
     draw_world(ax1, world)
     draw_snapshot(ax1, tr, k, snapshot_path if snapshot_path is not None else path, hits)
+    if movers is not None:
+        draw_movers(ax1, movers[0], movers[1], k)
     _frame(
         ax1,
         world,
@@ -364,7 +410,15 @@ def figure_for_result(
         hits=hits,
         grid=grid,
         snapshot_path=snapshot_path,
+        movers=_movers_of(arrays),
     )
+
+
+def _movers_of(arrays: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray] | None:
+    """The recorded movers (positions per sample, radii), or None in a static world."""
+    if "obstacle_positions" not in arrays:
+        return None
+    return arrays["obstacle_positions"], arrays["obstacle_radii"]
 
 
 def animate_run(
@@ -394,6 +448,8 @@ def animate_run(
     (robot,) = ax.plot([], [], "o", color="green", ms=6, zorder=5)
     (gov,) = ax.plot([], [], "o", color="blue", ms=5, zorder=5)
     (goal,) = ax.plot([], [], "o", color="purple", ms=5, zorder=5)
+    movers = _movers_of(result.arrays)
+    discs = [] if movers is None else draw_movers(ax, movers[0], movers[1], 0)
     fixed_path = loop.reference.path if isinstance(loop.reference, FixedReference) else None
 
     def draw(i: int) -> None:
@@ -412,6 +468,8 @@ def animate_run(
         if scan is not None:
             hits = scan.hits
             hit_dots.set_data(hits[:, 0], hits[:, 1])
+        for j, disc in enumerate(discs):
+            disc.set_center(movers[0][k, j])
         robot.set_data([y[0]], [y[1]])
         gov.set_data([g[0]], [g[1]])
         goal.set_data([gb[0]], [gb[1]])

@@ -198,3 +198,38 @@ def _boundary_time(o: float, x0: float, res: float, i: int, d: float) -> float:
     if d < 0.0:
         return (x0 + i * res - o) / d
     return np.inf
+
+
+@numba.njit(cache=True)
+def cast_discs_per_beam(
+    origins: np.ndarray,
+    angles: np.ndarray,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    max_range: float,
+) -> np.ndarray:
+    """Ranges of beams j (from ``origins[j]`` at world angle ``angles[j]``) to discs whose
+    centres are ``centres[j]`` (n, m, 2) at that beam's own time; inf: no hit within range.
+    A beam from inside a disc reads 0."""
+    n = angles.shape[0]
+    ranges = np.full(n, np.inf)
+    for j in range(n):
+        dx, dy = math.cos(angles[j]), math.sin(angles[j])
+        for k in range(radii.shape[0]):
+            cx = centres[j, k, 0] - origins[j, 0]
+            cy = centres[j, k, 1] - origins[j, 1]
+            r = radii[k]
+            c = cx * cx + cy * cy - r * r
+            if c <= 0.0:
+                ranges[j] = 0.0
+                break
+            b = dx * cx + dy * cy
+            disc = b * b - c
+            if disc < 0.0 or b <= 0.0:
+                continue
+            t = b - math.sqrt(disc)
+            if t < ranges[j]:
+                ranges[j] = t
+        if ranges[j] > max_range:
+            ranges[j] = np.inf
+    return ranges

@@ -31,6 +31,7 @@ from safetrack.errors import InvalidParameterError, check_nonnegative
 from safetrack.governor import Status
 from safetrack.integrators import delay_split, period_integrator
 from safetrack.localization import LocalizationParams, next_error, placed_scan
+from safetrack.movers import MovingWorld
 from safetrack.planner.reference import ReferenceSource
 from safetrack.plant.base import Plant
 from safetrack.regulator import output_regulator_input
@@ -63,6 +64,11 @@ LAYER_FIELDS = ("sigma", "delta_e", "distance", "lyapunov", "radius")
 def record_column(key: str) -> str:
     """The trajectory column of a layer's record key (its own keys get a ``layer_`` prefix)."""
     return key if key in LAYER_FIELDS else f"layer_{key}"
+
+
+#: A contact while the robot moves faster than this [m/s] is the robot's fault (DynaBARN's
+#: at-fault collisions; docs/moving_obstacles.md).
+AT_FAULT_SPEED = 0.01
 
 
 class Outcome(StrEnum):
@@ -178,6 +184,7 @@ class ClosedLoop:
             self.config.control_delay,
             self.config.localization.position_error,
             self.config.localization.heading_error,
+            float(getattr(self.sensor, "obstacle_speed", 0.0)),
         )
 
     def begin(self, x0: np.ndarray, g0: np.ndarray | None = None) -> LoopRun:
@@ -391,6 +398,14 @@ class LoopRun:
         self._pose_history = np.zeros((0, 4))
         self.invariant_violations = 0
         self.wheel_clipping = 0.0
+        # Moving obstacles: their centres at every sample, contacts while the robot moves, and
+        # samples where a mover broke its speed bound (docs/moving_obstacles.md).
+        world = self.loop.world
+        self._moving = world if isinstance(world, MovingWorld) else None
+        self._mover_rows: list[np.ndarray] = []
+        self._contact_moving: list[bool] = []
+        self.obstacle_speed_violations = 0
+        self.obstacle_speed_seen = 0.0
         self._started = time.perf_counter()
         self._wall = 0.0
 
@@ -558,9 +573,15 @@ class LoopRun:
         poses[:, 2] = np.interp(times, known, history[:, 3])
         return poses
 
+    def _world_now(self) -> Any:
+        """The true world at this sample (a moving one frozen at its time)."""
+        if self._moving is not None:
+            return self._moving.at(self.k * self.loop.config.dt)
+        return self.loop.world
+
     def _toward_obstacle(self, position: np.ndarray) -> np.ndarray | None:
         """The direction from ``position`` toward the nearest obstacle (None in an empty world)."""
-        world = self.loop.world
+        world = self._world_now()
         if world is None or world.is_empty:
             return None
         h = 1e-4
@@ -645,13 +666,15 @@ class LoopRun:
         body = self._body
         if last:
             # The final sample: nothing is integrated, only the output there is checked.
+            now = np.array([t])
             clearance = (
-                _clearance(loop, position[None, :])
+                _clearance(loop, position[None, :], now)
                 if body is None
                 else _body_clearance(
-                    loop, body, position[None, :], [loop.plant.heading(obs.plant_state)]
+                    loop, body, position[None, :], [loop.plant.heading(obs.plant_state)], now
                 )
             )
+            moved = 0.0
         else:
             u = command.u_held
             if cfg.control_delay_steps:
@@ -669,19 +692,23 @@ class LoopRun:
             subs[0] = position
             subs[1:] = outputs[:, : loop.n_constrained]
             self._remember_poses(t, outputs)
+            times = t + np.concatenate([[0.0], self._substep_times(outputs.shape[0], cfg.dt)])
             if body is None:
-                clearance = _clearance(loop, subs)
+                clearance = _clearance(loop, subs, times)
             else:
                 m1 = loop.n_constrained
                 headings = np.concatenate([[loop.plant.heading(obs.plant_state)], outputs[:, m1]])
-                clearance = _body_clearance(loop, body, subs, headings)
+                clearance = _body_clearance(loop, body, subs, headings, times)
                 self._check_wheels(float(outputs[:, m1 + 1].max()), t)
+            steps = np.diff(subs, axis=0)
+            moved = float(np.max(np.hypot(steps[:, 0], steps[:, 1]) / np.diff(times)))
         record = command.record
         if self._pose_error is not None:
             e = self._pose_error
             estimate = {"pose_error_x": e[0], "pose_error_y": e[1], "pose_error_heading": e[2]}
             record = {**record, **estimate}
         self.recorder.add((t, self.x, y, g, command.g_bar, clearance, int(status)), record)
+        self._record_movers(t, clearance, max(moved, self._speed_now(obs)))
         if last:
             if at_goal:
                 self.stop, self.time_to_goal = Outcome.REACHED, t
@@ -695,6 +722,37 @@ class LoopRun:
             raise FloatingPointError(f"the plant state diverged at t = {t:.3f} s")
         self.observation = self._observe()
         return StepResult(command, status, clearance, False, self.observation)
+
+    def _speed_now(self, obs: Observation) -> float:
+        """The robot's true planar speed at this sample."""
+        x = self.loop.plant.model_state(self.x)
+        v = self.loop.plant.maps.velocity @ x
+        return math.sqrt(float(v @ v))
+
+    def _record_movers(self, t: float, clearance: float, speed: float) -> None:
+        """A contact while the robot moves (> :data:`AT_FAULT_SPEED`) is at fault; in a moving
+        world, the movers' centres at this sample, and whether one broke its speed bound since
+        the last sample (a violated assumption, reported)."""
+        self._contact_moving.append(bool(clearance < 0 and speed > AT_FAULT_SPEED))
+        world = self._moving
+        if world is None:
+            return
+        centres = world.positions(t)
+        if self._mover_rows and centres.shape[0]:
+            dt = self.loop.config.dt
+            step = np.hypot(*(centres - self._mover_rows[-1]).T) / dt
+            fastest = float(step.max())
+            self.obstacle_speed_seen = max(self.obstacle_speed_seen, fastest)
+            if fastest > world.speed_bound * (1.0 + 1e-9) + 1e-12:
+                if self.obstacle_speed_violations == 0:
+                    log.warning(
+                        "a mover moved at %.3g m/s > the bound %.3g m/s at t = %.3f s",
+                        fastest,
+                        world.speed_bound,
+                        t,
+                    )
+                self.obstacle_speed_violations += 1
+        self._mover_rows.append(centres)
 
     def _check_invariants(self, command: SafetyCommand, t: float) -> None:
         """Every invariant the layer's guarantee rests on is >= 0 at this sample (a missing or
@@ -821,6 +879,20 @@ class LoopRun:
             result.extras["step_time_median_us"] = float(np.median(times))
             result.extras["step_time_p99_us"] = float(np.percentile(times, 99))
         result.arrays.update(self.recorder.scan_arrays())
+        result.extras["at_fault_collisions"] = int(np.count_nonzero(self._contact_moving))
+        if self._moving is not None:
+            movers = len(self._moving.movers)
+            rows = self._mover_rows
+            result.arrays["obstacle_positions"] = (
+                np.stack(rows) if rows else np.zeros((0, movers, 2))
+            )
+            result.arrays["obstacle_radii"] = self._moving.radii.copy()
+            result.extras["moving_obstacles"] = {
+                "movers": movers,
+                "speed_bound": self._moving.speed_bound,
+                "fastest_seen": self.obstacle_speed_seen,
+                "speed_violations": self.obstacle_speed_violations,
+            }
         return result
 
 
@@ -862,15 +934,28 @@ def _nanmin(values: np.ndarray) -> float | None:
     return float(finite.min()) if finite.size else None
 
 
-def _body_clearance(loop: ClosedLoop, body: Any, positions: np.ndarray, headings: Any) -> float:
+def _signed_distance(loop: ClosedLoop, points: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """The true signed distance of each point at its time (a static world ignores the time)."""
+    world = loop.world
+    if isinstance(world, MovingWorld):
+        return world.signed_distance_at(points, times)
+    return world.signed_distance(points)
+
+
+def _body_clearance(
+    loop: ClosedLoop, body: Any, positions: np.ndarray, headings: Any, times: np.ndarray
+) -> float:
     """The least true clearance of the discs that cover a body (a lower bound on the body's)."""
     if loop.world is None or loop.world.is_empty:
         return math.inf
     centres = body.centres(positions, np.asarray(headings, dtype=float))
-    return float(loop.world.signed_distance(centres).min()) - body.radius
+    # The centres come per disc, per position: each disc at its position's time.
+    per_disc = centres.shape[0] // max(positions.shape[0], 1)
+    return float(_signed_distance(loop, centres, np.repeat(times, per_disc)).min()) - body.radius
 
 
-def _clearance(loop: ClosedLoop, positions: np.ndarray) -> float:
+def _clearance(loop: ClosedLoop, positions: np.ndarray, times: np.ndarray) -> float:
     if loop.world is None or loop.world.is_empty:
         return math.inf
-    return float(loop.world.signed_distance(positions).min()) - loop.config.footprint_radius
+    d = _signed_distance(loop, positions, times)
+    return float(d.min()) - loop.config.footprint_radius

@@ -18,6 +18,7 @@ import shapely
 import shapely.ops
 from shapely.geometry.polygon import orient
 
+from safetrack.movers import MovingWorld
 from safetrack.world import RasterWorld, World
 
 #: Relative slack of the angle comparisons: rounding only (a world drawn at exactly the assumed
@@ -125,6 +126,18 @@ def world_violation(
     """The first obstacle of a known planar world that breaks (α, w), or None; worlds of
     other kinds (3-D) are not checked here."""
     deg = math.degrees(min_corner)
+    if isinstance(world, MovingWorld):
+        for m in world.movers:
+            if 2.0 * m.radius < min_width:
+                return AssumptionViolation(
+                    "sensing.min_obstacle_width",
+                    f"mover {m.name} (radius {m.radius:.4g} m) is narrower than the assumed "
+                    f"{min_width:.4g} m",
+                    min_width,
+                )
+        return (
+            None if world.static is None else world_violation(world.static, min_corner, min_width)
+        )
     if isinstance(world, RasterWorld):
         if not world.occupied.any():
             return None

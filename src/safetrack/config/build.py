@@ -30,6 +30,7 @@ from safetrack.config.start_checks import (
     check_free,
     check_initial_margin,
     check_initial_state,
+    check_movers_clear,
     check_path_start,
     check_true_gain,
     check_tube_at_start,
@@ -37,8 +38,16 @@ from safetrack.config.start_checks import (
 from safetrack.design import RegulatorDesign, design_output_regulator, speed_cost_design
 from safetrack.errors import InvalidParameterError, ScenarioError, check_nonnegative
 from safetrack.localization import LocalizationParams
-from safetrack.mapping.formats import load_world_file
+from safetrack.mapping.formats import is_dynabarn_world, load_dynabarn_world, load_world_file
 from safetrack.mapping.occupancy import GridParams
+from safetrack.movers import (
+    KeyframeTrajectory,
+    Mover,
+    MovingWorld,
+    constant_velocity,
+    random_walk,
+    static_part,
+)
 from safetrack.planner.grid_planner import GridPlanner, GridPlannerParams
 from safetrack.planner.reference import FixedReference, validate_path
 from safetrack.planner.voxel_planner import VoxelPlanner
@@ -225,6 +234,10 @@ def build_world_3d(world: WorldConfig, base_dir: str | None = None) -> World3D:
         )
 
 
+#: Scans through an occupied cell without a hit before a map of a moving world frees it.
+FORGET_AFTER = 3
+
+
 def build_world(world: WorldConfig, base_dir: str | None = None) -> Obstacles | World3D:
     """The true obstacles: shapes, or the map file (shapes given too are an error); 3-D shapes
     or a mesh file make a :class:`~safetrack.world3d.World3D`."""
@@ -246,15 +259,58 @@ def build_world(world: WorldConfig, base_dir: str | None = None) -> Obstacles | 
         if not path.is_absolute() and base_dir is not None:
             path = Path(base_dir) / path
         with fields_of("world"):
-            return load_world_file(
+            if path.suffix.lower() == ".world" and is_dynabarn_world(path):
+                loaded = load_dynabarn_world(path, world.max_obstacle_speed, world.interpolation)
+                if not world.movers:
+                    return loaded
+                return _with_movers(loaded.static, world, loaded.movers)
+            static = load_world_file(
                 path, world.resolution, world.unknown_is_free, world.boundary_wall
             )
+    else:
+        with fields_of("world"):
+            static = World.from_shapes(
+                circles=[(c.center, c.radius) for c in world.circles],
+                polygons=world.polygons,
+                bounds=world.bounds,
+            )
+    if world.movers or world.max_obstacle_speed is not None:
+        return _with_movers(static, world, ())
+    return static
+
+
+def _with_movers(static: Obstacles, world: WorldConfig, loaded: tuple[Mover, ...]) -> MovingWorld:
+    """The static obstacles and the movers of ``world.movers`` (after ``loaded`` ones)."""
+    bounds = tuple(world.bounds) if world.bounds is not None else tuple(static.bounds)
+    horizon = 3600.0
+    movers = list(loaded)
+    for i, m in enumerate(world.movers):
+        key = f"world.movers.{i}"
+        name = m.name or f"mover_{i}"
+        given = [m.keyframes is not None, m.velocity is not None, m.random_walk is not None]
+        if sum(given) != 1:
+            raise ScenarioError(
+                key, "needs exactly one of keyframes, velocity, random_walk", None, ""
+            )
+        if m.keyframes is None and m.start is None:
+            raise ScenarioError(f"{key}.start", "is needed with velocity or random_walk", None, "")
+        with fields_of(key):
+            if m.keyframes is not None:
+                keys = np.asarray(m.keyframes, dtype=float).reshape(-1, 3)
+                trajectory = KeyframeTrajectory(
+                    keys[:, 0], keys[:, 1:], m.duration, m.loop, world.interpolation, key
+                )
+            elif m.velocity is not None:
+                trajectory = constant_velocity(m.start, m.velocity, horizon, key)
+            else:
+                walk = m.random_walk
+                region = walk.region if walk.region is not None else bounds
+                trajectory = random_walk(
+                    m.start, walk.speed, region, walk.seed, horizon, walk.leg_time, key
+                )
+            movers.append(Mover(m.radius, trajectory, name))
     with fields_of("world"):
-        return World.from_shapes(
-            circles=[(c.center, c.radius) for c in world.circles],
-            polygons=world.polygons,
-            bounds=world.bounds,
-        )
+        return MovingWorld(static, tuple(movers), world.max_obstacle_speed, bounds)
 
 
 def build_sensor(
@@ -307,6 +363,13 @@ def build_sensor(
             "use sensing.type: lidar, or leave the localization errors 0",
         )
     if not isinstance(sensing, LidarSensingConfig):
+        if isinstance(world, MovingWorld):
+            raise ScenarioError(
+                "sensing.type",
+                "exact sensing knows a static world only; this one has movers",
+                sensing.type,
+                "use sensing.type: lidar (it sees the movers where they are)",
+            )
         with fields_of("sensing"):
             return ExactDistanceSensor(world, sensing.sensing_range, footprint)
     if not 0 < sensing.fov_deg <= 360:
@@ -361,6 +424,7 @@ def build_sensor(
             sensing.scan_rate,
             sensing.latency,
             (scenario.localization.position_error, scenario.localization.heading_error),
+            world.speed_bound if isinstance(world, MovingWorld) else 0.0,
         )
 
 
@@ -424,8 +488,16 @@ def build_reference(
         # (a hit lies anywhere in its cell: add half a cell diagonal); the paper's inflation is
         # the soft zone beyond that.
         lethal = margin + mapping.resolution * math.sqrt(0.5)
+        forget = mapping.forget_after
+        if forget is None:
+            forget = FORGET_AFTER if isinstance(world, MovingWorld) else 0
         grid = GridParams(
-            mapping.resolution, lethal + mapping.inflation, lethal, mapping.clear_free, hit_offset
+            mapping.resolution,
+            lethal + mapping.inflation,
+            lethal,
+            mapping.clear_free,
+            hit_offset,
+            forget,
         )
         params = GridPlannerParams(
             planner.replan_period,
@@ -535,6 +607,7 @@ def build_loop(
         raise ScenarioError("start", f"must have {m} finite coordinates", scenario.start, "")
     if world is None:
         world = build_world(scenario.world, scenario.base_dir)
+    moving = world if isinstance(world, MovingWorld) else None
     check_budget(scenario, _map_bounds(scenario, world, start))
     if method is None or method == scenario.safety.method:
         safety = make_layer(scenario.safety.method, scenario.safety.params)
@@ -549,6 +622,14 @@ def build_loop(
     certified = bool(safety.invariants) and check_certified_sensing(
         sensor, world, scenario.safety.certified
     )
+    moves = moving is not None and moving.speed_bound > 0
+    if certified and moves and not getattr(safety, "handles_movers", False):
+        raise ScenarioError(
+            "world.max_obstacle_speed",
+            f"the {safety.name} layer's argument assumes a static world; this one moves",
+            round(moving.speed_bound, 6),
+            "use safety.method: moving-governor, or set safety.certified: false",
+        )
     if certified:
         check_true_gain(plant)
         if getattr(plant, "pushed_by", 0.0) > getattr(plant, "disturbance", 0.0):
@@ -574,9 +655,12 @@ def build_loop(
         getattr(sensor, "lidar", None), "noise_std", 0.0
     )
     reference = build_reference(scenario, start, m, m1, world, sensor.nominal_margin, noise)
+    # The start is checked against the world at t = 0, the goal against the static part (a
+    # mover may pass it).
+    still = world if moving is None else moving.at(0.0)
     clearance = getattr(scenario.sensing, "start_clearance", 0.0)
-    if clearance > 0 and not world.is_empty:
-        room = float(world.clearance(start[:m1], footprint))
+    if clearance > 0 and not still.is_empty:
+        room = float(still.clearance(start[:m1], footprint))
         if room < clearance:
             raise ScenarioError(
                 "sensing.start_clearance",
@@ -584,13 +668,16 @@ def build_loop(
                 clearance,
                 f"state at most {max(room, 0.0):.3g} m",
             )
+    if moving is not None:
+        check_movers_clear(moving, start[:m1], plant.body.covering_radius if pose else footprint)
     if pose is None:
-        check_free(world, start, footprint, m1, "start")
+        check_free(still, start, footprint, m1, "start")
     else:
         centres = plant.body.centres(start[None, :], np.array([plant.heading(pose)]))
         for centre in centres:
-            check_free(world, centre, plant.body.radius, m1, "start")
-    check_free(world, reference.goal, footprint, m1, "goal")
+            check_free(still, centre, plant.body.radius, m1, "start")
+    if moving is None or moving.static is not None:
+        check_free(static_part(world), reference.goal, footprint, m1, "goal")
     config = build_simulation_config(scenario, footprint)
     if config.localization.active:
         if not hasattr(plant, "estimated_state"):

@@ -229,6 +229,31 @@ class CylinderConfig(_Strict):
     z: tuple[float, float]
 
 
+class RandomWalkConfig(_Strict):
+    """A seeded bounded random walk: legs of ``leg_time`` s at speeds up to ``speed`` [m/s],
+    kept in ``region`` (xmin, ymin, xmax, ymax; default: the world's bounds)."""
+
+    speed: float = Field(ge=0)
+    seed: int = Field(0, ge=0)
+    leg_time: float = Field(1.0, gt=0)
+    region: tuple[float, float, float, float] | None = None
+
+
+class MoverConfig(_Strict):
+    """A moving disc of ``radius`` [m] with one trajectory: ``keyframes`` [[t, x, y], …]
+    (looped every ``duration`` s when ``loop``; ``interpolation`` as the world's), a
+    ``velocity`` [vx, vy] from ``start``, or a ``random_walk`` from ``start``."""
+
+    name: str | None = None
+    radius: float = Field(0.5, gt=0)
+    keyframes: list[tuple[float, float, float]] | None = None
+    duration: float | None = None
+    loop: bool = True
+    start: tuple[float, float] | None = None
+    velocity: tuple[float, float] | None = None
+    random_walk: RandomWalkConfig | None = None
+
+
 class WorldConfig(_Strict):
     """Obstacles as shapes, or a map ``file`` (ROS map YAML, MovingAI .map, BARN .world, shapes
     YAML; or a triangle mesh .stl/.obj/.ply, a 3-D world, scaled by ``scale`` and shifted by
@@ -251,6 +276,12 @@ class WorldConfig(_Strict):
     resolution: float | None = Field(None, gt=0)
     boundary_wall: bool = True
     unknown_is_free: bool = False
+    #: Moving obstacles (docs/moving_obstacles.md), and the speed bound v̄_o [m/s] the
+    #: certificate is told (None: the movers' own top speed). ``interpolation`` of keyframes:
+    #: "linear", or "spline" as Gazebo's PoseAnimation (a DynaBARN world's file included).
+    movers: list[MoverConfig] = []
+    max_obstacle_speed: float | None = None
+    interpolation: Literal["linear", "spline"] = "linear"
 
 
 class ExactSensingConfig(_Strict):
@@ -322,6 +353,9 @@ class MappingConfig(_Strict):
     resolution: float = 0.5
     inflation: float = 0.5
     clear_free: bool = False
+    #: Scans that must pass through an occupied cell, without a hit, before it is free again
+    #: (0: never); None: 3 in a world with movers, 0 in a static one.
+    forget_after: int | None = Field(None, ge=0)
     bounds: (
         tuple[float, float, float, float] | tuple[float, float, float, float, float, float] | None
     ) = None

@@ -29,6 +29,18 @@ def check_free(world: Obstacles, point: np.ndarray, footprint: float, m1: int, f
         )
 
 
+def check_movers_clear(world: Any, start: np.ndarray, radius: float) -> None:
+    """No mover overlaps the robot (a disc of ``radius`` at ``start``) at t = 0."""
+    inside = world.starts_clear_of(start, radius)
+    if inside:
+        raise ScenarioError(
+            f"{world.name}: {inside[0]}",
+            f"starts inside the robot at t = 0 ({len(inside)} mover(s) do)",
+            np.asarray(start).tolist(),
+            "move the robot's start or the mover's first keyframe",
+        )
+
+
 def check_path_start(path: np.ndarray, start: np.ndarray) -> None:
     """Problem 1: r(0) = y(t0)."""
     if np.linalg.norm(path[0] - start) > 1e-9:

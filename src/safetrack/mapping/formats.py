@@ -1,14 +1,20 @@
 """Map files usable in scenarios: ROS map_server (YAML + PGM/PNG), MovingAI ``.map`` grids,
-BARN Gazebo worlds (``.world`` SDF of cylinders), and shapes in YAML."""
+BARN Gazebo worlds (``.world`` SDF of cylinders), DynaBARN worlds (walls and movers whose
+keyframes are in ``trajectories.json`` beside them), and shapes in YAML."""
 
 from __future__ import annotations
 
+import json
+import math
+import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
 from safetrack.errors import InvalidParameterError, MapFormatError
+from safetrack.movers import KeyframeTrajectory, Mover, MovingWorld
 from safetrack.safe_yaml import load_yaml, read_text
 from safetrack.world import RasterWorld, World
 
@@ -241,6 +247,111 @@ def load_barn_world(path: str | Path) -> World:
     )
 
 
+#: DynaBARN: the arena the walls enclose (the robot starts outside it, at x = 11).
+DYNABARN_BOUNDS = (-11.0, -11.0, 13.0, 11.0)
+_MODEL = re.compile(r"<model\s+name=['\"]([^'\"]+)['\"]\s*>(.*?)</model>", re.S)
+_PLUGIN = re.compile(r"<plugin[^>]*filename=['\"]([^'\"]*libobs_[^'\"]*\.so)['\"]")
+_POSE = re.compile(r"<pose[^>]*>([^<]*)</pose>")
+_SIZE = re.compile(r"<box>\s*<size>([^<]*)</size>")
+_RADIUS = re.compile(r"<cylinder>\s*<radius>([^<]*)</radius>")
+
+
+def is_dynabarn_world(path: str | Path) -> bool:
+    """Whether a Gazebo world has DynaBARN movers (models with a ``*libobs_*.so`` plugin)."""
+    try:
+        return _PLUGIN.search(_read_text(Path(path))) is not None
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def _numbers(text: str, where: str, count: int) -> list[float]:
+    try:
+        values = [float(v) for v in text.split()]
+    except ValueError:
+        raise MapFormatError(where, "is not a list of numbers", text.strip(), "") from None
+    if len(values) < count or not all(math.isfinite(v) for v in values):
+        raise MapFormatError(where, f"needs {count} finite numbers", text.strip(), "")
+    return values
+
+
+def load_dynabarn_world(
+    path: str | Path,
+    max_obstacle_speed: float | None = None,
+    interpolation: Literal["spline", "linear"] = "linear",
+) -> MovingWorld:
+    """A DynaBARN world: its static boxes (the walls) and its movers (cylinders with a
+    ``*libobs_*.so`` plugin), each on the looped keyframes of ``trajectories.json`` in the
+    same folder. The files are not well-formed XML (``<pose frame=>``); they are read as Gazebo
+    reads them, model by model. The movers start at their first keyframe at t = 0.
+
+    ``interpolation``: "linear" (default) or "spline", Gazebo's own (docs/moving_obstacles.md
+    says why the default is not Gazebo's)."""
+    p = Path(path)
+    text = _read_text(p)
+    table = p.parent / "trajectories.json"
+    if not table.exists():
+        raise MapFormatError(
+            str(table),
+            "is missing: a DynaBARN world's movers need their keyframes",
+            None,
+            "put trajectories.json (plugin file → duration and waypoints) beside the world",
+        )
+    try:
+        trajectories = json.loads(table.read_text(encoding="utf-8"))["trajectories"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise MapFormatError(
+            str(table), f"is not a trajectories table ({exc})", None, '{"trajectories": {…}}'
+        ) from None
+    boxes: list[list[tuple[float, float]]] = []
+    movers: list[Mover] = []
+    for name, body in _MODEL.findall(text):
+        where = f"{p.name}: {name}"
+        plugin = _PLUGIN.search(body)
+        if plugin is None:
+            size, pose = _SIZE.search(body), _POSE.search(body)
+            if size is None or pose is None:
+                continue  # not a box (ground plane, sun)
+            sx, sy = _numbers(size.group(1), f"{where} <size>", 3)[:2]
+            x, y, _, _, _, yaw = _numbers(pose.group(1), f"{where} <pose>", 6)[:6]
+            c, s = math.cos(yaw), math.sin(yaw)
+            corners = [(-sx / 2, -sy / 2), (sx / 2, -sy / 2), (sx / 2, sy / 2), (-sx / 2, sy / 2)]
+            boxes.append([(x + c * u - s * v, y + s * u + c * v) for u, v in corners])
+            continue
+        entry = trajectories.get(plugin.group(1))
+        if not isinstance(entry, dict) or "waypoints" not in entry or "duration" not in entry:
+            raise MapFormatError(
+                where,
+                f"its plugin {plugin.group(1)} has no entry in {table.name}",
+                None,
+                "add its duration and waypoints [[t, x, y], …] to trajectories.json",
+            )
+        radius = _RADIUS.search(body)
+        r = _numbers(radius.group(1), f"{where} <radius>", 1)[0] if radius else 0.5
+        try:
+            keys = np.asarray(entry["waypoints"], dtype=float)
+            if keys.ndim != 2 or keys.shape[1] != 3:
+                raise ValueError(f"shape {keys.shape}")
+            trajectory = KeyframeTrajectory(
+                keys[:, 0],
+                keys[:, 1:],
+                float(entry["duration"]),
+                loop=True,
+                interpolation=interpolation,
+                name=where,
+            )
+            movers.append(Mover(r, trajectory, name))
+        except (TypeError, ValueError) as exc:
+            raise MapFormatError(
+                where, f"has unreadable waypoints ({exc})", None, "give [[t, x, y], …]"
+            ) from None
+        except InvalidParameterError as exc:
+            raise MapFormatError(exc.field, exc.problem, exc.value, exc.fix) from None
+    if not movers:
+        raise MapFormatError(str(p), "has no movers (libobs plugins)", None, "")
+    static = World.from_shapes(polygons=boxes, bounds=DYNABARN_BOUNDS)
+    return MovingWorld(static, tuple(movers), max_obstacle_speed, DYNABARN_BOUNDS, p.name)
+
+
 def _shapes_world(path: Path, meta: dict) -> World:
     """A shapes YAML (circles: [{center, radius}], polygons: [[[x, y], …]], bounds), checked
     entry by entry."""
@@ -274,12 +385,12 @@ def load_world_file(
     resolution: float | None = None,
     unknown_is_free: bool = False,
     boundary_wall: bool = True,
-) -> World | RasterWorld:
+) -> World | RasterWorld | MovingWorld:
     """Any supported map file, by its ending (the options: see the raster loaders)."""
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix == ".world":
-        return load_barn_world(p)
+        return load_dynabarn_world(p) if is_dynabarn_world(p) else load_barn_world(p)
     if suffix == ".map":
         return load_movingai_map(p, resolution or 1.0, boundary_wall=boundary_wall)
     if suffix in (".yaml", ".yml"):

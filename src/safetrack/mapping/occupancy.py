@@ -32,13 +32,20 @@ class GridParams:
     ``hit_offset`` [m] bins each hit that much further along its beam: a lidar whose range error
     is at most that shows the surface at most that far in front of where it is, so the hit is
     binned where the surface can be furthest (noisy hits do not grow obstacles toward the robot;
-    the certificate, not the map, accounts for the error)."""
+    the certificate, not the map, accounts for the error).
+
+    ``forget_after`` (0: never): an occupied cell that beams have passed through, clear of a
+    hit, in that many scans since its last hit becomes free again — a map of a world with
+    movers shows where they are now. A beam counts only when it crosses the cell's inner part
+    (not a corner it grazes) and stops a cell short of its own hit, so a static obstacle's
+    cell, hit again whenever it is seen, stays occupied (docs/moving_obstacles.md)."""
 
     resolution: float = 0.5
     inflation: float = 0.5
     lethal_radius: float = 0.0
     clear_free: bool = False
     hit_offset: float = 0.0
+    forget_after: int = 0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.resolution) and self.resolution > 0):
@@ -49,6 +56,13 @@ class GridParams:
             raise InvalidParameterError("mapping.lethal_radius", "must be >= 0", None, "")
         if not (math.isfinite(self.hit_offset) and self.hit_offset >= 0):
             raise InvalidParameterError("mapping.hit_offset", "must be >= 0", self.hit_offset, "")
+        if not (isinstance(self.forget_after, int) and self.forget_after >= 0):
+            raise InvalidParameterError(
+                "mapping.forget_after",
+                "must be a whole number of scans >= 0",
+                self.forget_after,
+                "e.g. 3 in a world with movers, 0 to never forget",
+            )
 
 
 def disk(radius_cells: float) -> np.ndarray:
@@ -85,6 +99,12 @@ class OccupancyGrid:
         self._inflation_offsets = _disk_offsets(
             disk(max(params.inflation, params.lethal_radius) / res)
         )
+        # Forgetting: scans that passed through each occupied cell since its last hit, and the
+        # last scan that counted there (a cell counts once per scan).
+        self.misses = np.zeros(self.shape, dtype=np.int32)
+        self._counted = np.full(self.shape, -1, dtype=np.int64)
+        self._scans = 0
+        self.forgotten = 0
 
     @property
     def resolution(self) -> float:
@@ -126,6 +146,22 @@ class OccupancyGrid:
                 self.origin,
                 self.resolution,
             )
+        forget = self.params.forget_after > 0
+        if forget:
+            _pass_through(
+                self.state,
+                self.misses,
+                self._counted,
+                self._scans,
+                scan.origin,
+                scan.angles,
+                scan.ranges,
+                scan.valid,
+                scan.range_max,
+                self.origin,
+                self.resolution,
+            )
+            self._scans += 1
         new = _mark_hits(
             self.state,
             scan.origin,
@@ -135,10 +171,33 @@ class OccupancyGrid:
             self.origin,
             self.resolution,
             self.params.hit_offset,
+            self.misses,
         )
         if len(new):
             self._dilate_around(new)
+        if forget:
+            stale = np.argwhere((self.state == 1) & (self.misses >= self.params.forget_after))
+            if len(stale):
+                self._forget(stale)
         return new
+
+    def _forget(self, cells: np.ndarray) -> None:
+        """Free ``cells`` and rebuild the lethal and inflated zones around them from the
+        occupied cells that still reach there."""
+        self.state[cells[:, 0], cells[:, 1]] = 0
+        self.misses[cells[:, 0], cells[:, 1]] = 0
+        self.forgotten += len(cells)
+        reach = int(np.max(np.abs(self._inflation_offsets))) if len(self._inflation_offsets) else 0
+        lo = np.maximum(cells.min(axis=0) - reach, 0)
+        hi = np.minimum(cells.max(axis=0) + reach + 1, self.shape)
+        self.inflated[lo[0] : hi[0], lo[1] : hi[1]] = False
+        self.lethal[lo[0] : hi[0], lo[1] : hi[1]] = False
+        # Every occupied cell within reach of the window stamps its discs again.
+        wlo = np.maximum(lo - reach, 0)
+        whi = np.minimum(hi + reach, self.shape)
+        near = np.argwhere(self.state[wlo[0] : whi[0], wlo[1] : whi[1]] == 1) + wlo
+        if len(near):
+            self._dilate_around(near.astype(np.int64))
 
     def _dilate_around(self, new: np.ndarray) -> None:
         # Dilation distributes over union, so stamping each new cell's disc gives the full
@@ -200,7 +259,8 @@ def _mark_hits(
     valid: np.ndarray,
     grid_origin: np.ndarray,
     res: float,
-    offset: float = 0.0,
+    offset: float,
+    misses: np.ndarray,
 ) -> np.ndarray:
     """Mark the cells of valid finite returns occupied; return the cells that were not yet.
 
@@ -218,9 +278,53 @@ def _mark_hits(
         r += beyond
         ix = int(math.floor((origin[0] + r * math.cos(angles[j]) - grid_origin[0]) / res))
         iy = int(math.floor((origin[1] + r * math.sin(angles[j]) - grid_origin[1]) / res))
-        if 0 <= ix < nx and 0 <= iy < ny and state[ix, iy] != 1:
-            state[ix, iy] = 1
-            new[k, 0] = ix
-            new[k, 1] = iy
-            k += 1
+        if 0 <= ix < nx and 0 <= iy < ny:
+            misses[ix, iy] = 0
+            if state[ix, iy] != 1:
+                state[ix, iy] = 1
+                new[k, 0] = ix
+                new[k, 1] = iy
+                k += 1
     return new[:k].copy()
+
+
+@numba.njit(cache=True)
+def _pass_through(
+    state: np.ndarray,
+    misses: np.ndarray,
+    counted: np.ndarray,
+    scan_index: int,
+    origin: np.ndarray,
+    angles: np.ndarray,
+    ranges: np.ndarray,
+    valid: np.ndarray,
+    max_range: float,
+    grid_origin: np.ndarray,
+    res: float,
+) -> None:
+    """Count one miss in each occupied cell whose inner part (the middle 60 % each way) a valid
+    beam crosses short of its hit, at most once per scan."""
+    nx, ny = state.shape
+    step = 0.25 * res
+    for j in range(angles.shape[0]):
+        if not valid[j]:
+            continue
+        r = ranges[j] if np.isfinite(ranges[j]) else max_range
+        # A cell short of the hit: the hit's own cell (and a grazed neighbour) is not passed.
+        r = min(r, max_range) - res
+        if r <= 0.0:
+            continue
+        c, s = math.cos(angles[j]), math.sin(angles[j])
+        n_samples = int(r / step)
+        for i in range(n_samples):
+            t = i * step
+            fx = (origin[0] + t * c - grid_origin[0]) / res
+            fy = (origin[1] + t * s - grid_origin[1]) / res
+            ix, iy = int(math.floor(fx)), int(math.floor(fy))
+            if not (0 <= ix < nx and 0 <= iy < ny) or state[ix, iy] != 1:
+                continue
+            if abs(fx - ix - 0.5) > 0.3 or abs(fy - iy - 0.5) > 0.3:
+                continue
+            if counted[ix, iy] != scan_index:
+                counted[ix, iy] = scan_index
+                misses[ix, iy] += 1

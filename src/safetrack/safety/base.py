@@ -92,6 +92,8 @@ class LayerContext:
     #: The bounds of the pose estimate's position [m] and heading [rad] errors.
     position_error: float = 0.0
     heading_error: float = 0.0
+    #: The obstacles' speed bound v̄_o [m/s] (0: a static world; docs/moving_obstacles.md).
+    obstacle_speed: float = 0.0
 
 
 class SafetyRun(Protocol):

@@ -40,7 +40,9 @@ from safetrack.moving_governor import (
     body_chains,
     braking_acceleration,
     chain_slack,
+    chain_times,
     heading_rk4_step,
+    moved_obstacle_distances,
     path_carrot,
     stopping_trajectory,
     tracking_acceleration,
@@ -99,7 +101,9 @@ class MovingGovernor(SetsSetpoint):
     velocity is pushed up the clearance's gradient at ``repulsion_gain`` [1/s] per metre, and a
     new motion must keep a chain slack of ``keep_margin`` [m] (or half the current clearance,
     if less), so that the governor does not creep into a corner it cannot leave (at zero
-    clearance no chain can start)."""
+    clearance no chain can start). Among movers the comfort distance is at least
+    ``mover_comfort_time`` × the obstacles' speed bound: the governor steps out of a mover's
+    way while a certified motion still exists."""
 
     deceleration: float | None = None
     max_speed: float | None = None
@@ -109,6 +113,7 @@ class MovingGovernor(SetsSetpoint):
     period_samples: int = 2
     free_gain: float = 2.0
     comfort_distance: float = 0.15
+    mover_comfort_time: float = 1.0
     repulsion_gain: float = 4.0
     keep_margin: float = 0.02
     stopping: bool = True
@@ -121,6 +126,9 @@ class MovingGovernor(SetsSetpoint):
     absorbs_mismatch: ClassVar[bool] = True
     #: It decides for the state predicted over robot.control_delay from the inputs in flight.
     predicts_delay: ClassVar[bool] = True
+    #: Its chains lose what movers at world.max_obstacle_speed can close by the time the
+    #: governor gets there: passive safety (docs/moving_obstacles.md).
+    handles_movers: ClassVar[bool] = True
     #: The committed stopping trajectory is certified (chain slack, ``delta_e``), the held input
     #: and the robot's speed are inside the limits, and V has not grown (docs/moving_governor.md).
     invariants: ClassVar[tuple[str, ...]] = (
@@ -133,7 +141,14 @@ class MovingGovernor(SetsSetpoint):
     def __post_init__(self) -> None:
         check_finite(
             self,
-            ("lookahead", "lookahead_time", "comfort_distance", "repulsion_gain", "keep_margin"),
+            (
+                "lookahead",
+                "lookahead_time",
+                "comfort_distance",
+                "mover_comfort_time",
+                "repulsion_gain",
+                "keep_margin",
+            ),
             strictly_positive=False,
         )
         check_finite(self, ("spacing", "free_gain", "memory_spacing"), strictly_positive=True)
@@ -569,6 +584,11 @@ class MovingGovernorRun:
         lidar = getattr(context.sensor, "lidar", None)
         partial = lidar is not None and not lidar.full_circle
         self._memory_size = params.scan_memory if params.scan_memory is not None else 4 * partial
+        # Movers: an older scan certifies less each instant; only the newest one is used.
+        self._obstacle_speed = context.obstacle_speed
+        if self._obstacle_speed > 0.0:
+            self._memory_size = 0
+        self._age = 0.0
         self._memory: list[Any] = []
         self._polygons: ScanPolygons | None = None
         # A heading output to turn the lidar with (the omni robot's θ; not the diff-drive's).
@@ -586,6 +606,10 @@ class MovingGovernorRun:
         dt = ctx.dt
         x = observation.x
         self._predicted_heading = None
+        if self._obstacle_speed > 0.0:
+            # How old the scan is when the input computed now starts to act.
+            stamp = getattr(observation.scan, "stamp", observation.t)
+            self._age = max(observation.t + ctx.control_delay - float(stamp), 0.0)
         if self._predictor is not None:
             # The input computed now acts only after the delay: decide for the state then,
             # predicted from the inputs already in flight (the simulator's convention); the
@@ -770,6 +794,15 @@ class MovingGovernorRun:
             held = self._polygons = scan_polygons(sensor, scans)
         return held.distances(points)
 
+    def _for_movers(self, dhat: np.ndarray, w_end: np.ndarray, period_samples: int) -> np.ndarray:
+        """The chain's d̂ less what movers can close by when the governor gets to each point
+        (unchanged in a static world)."""
+        if self._obstacle_speed <= 0.0:
+            return dhat
+        speed_end = math.sqrt(float(w_end @ w_end))
+        times = chain_times(speed_end, self.decel, self.context.dt, period_samples, dhat.shape[0])
+        return moved_obstacle_distances(dhat, times, self._age, self._obstacle_speed)
+
     def _remember(self, observation: Observation) -> None:
         """Keep this sample's scan, if one is due, for later samples (after it has served)."""
         scan = observation.scan
@@ -827,8 +860,9 @@ class MovingGovernorRun:
         d_here = float(self._distances(observation, gp[None, :])[0])
         here = d_here - r
         push = np.zeros(m1)
-        if here < p.comfort_distance and p.repulsion_gain > 0:
-            push = p.repulsion_gain * (p.comfort_distance - here) * self._gradient(observation, gp)
+        comfort = max(p.comfort_distance, p.mover_comfort_time * self._obstacle_speed)
+        if here < comfort and p.repulsion_gain > 0:
+            push = p.repulsion_gain * (comfort - here) * self._gradient(observation, gp)
         # Never below 0: the certificate itself needs slack >= 0 whatever the liveness rule says.
         keep = max(0.0, min(p.keep_margin, 0.5 * here))
         ahead = None
@@ -853,6 +887,7 @@ class MovingGovernorRun:
             dhat = np.empty(points.shape[0])
             dhat[0] = d_here
             dhat[1:] = self._distances(observation, points[1:])
+            dhat = self._for_movers(dhat, w_end, p.period_samples)
             slack = chain_slack(dhat, lengths, r, 0)
             needed = keep if factor > 0 else 0.0
             if not slack >= needed:
@@ -931,6 +966,9 @@ class MovingGovernorRun:
             return None
         n_rear, n_nodes = points.shape[0], points.shape[1]
         dhat = self._distances(observation, points.reshape(-1, self.m1)).reshape(n_rear, n_nodes)
+        if self._obstacle_speed > 0.0:
+            for k in range(n_rear):
+                dhat[k] = moved_obstacle_distances(dhat[k], times, self._age, self._obstacle_speed)
         radii = r + self._rear * dtheta
         slack = min(chain_slack(dhat[k], lengths[k], radii[k], 0) for k in range(n_rear))
         return slack, (lengths, dhat, times, dtheta)
@@ -1029,7 +1067,7 @@ class MovingGovernorRun:
         points, lengths = stopping_trajectory(
             gp, wp, a, dt, self.decel, p.period_samples, p.spacing, True
         )
-        dhat = self._distances(observation, points)
+        dhat = self._for_movers(self._distances(observation, points), wp + dt * a, p.period_samples)
         self.cert = (points, lengths, dhat)
         slack = chain_slack(dhat, lengths, r, 0)
         if self.diffdrive is not None:

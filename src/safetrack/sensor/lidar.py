@@ -15,6 +15,8 @@ import numba
 import numpy as np
 
 from safetrack.errors import InvalidParameterError, check_nonnegative
+from safetrack.movers import MovingWorld
+from safetrack.raycast import cast_discs_per_beam
 from safetrack.sensor.scan import LaserScan, simulated_scan, sweep_motion
 
 
@@ -131,15 +133,22 @@ def scan(
         directions = np.ascontiguousarray(np.column_stack([np.cos(angles), np.sin(angles)]))
     sweep = (0.0, 0.0, 0.0, 0.0)
     beam_yaw = None
+    moving = world if isinstance(world, MovingWorld) else None
+    if moving is not None:
+        world = _StaticOnly(moving.static)
     if beam_poses is None:
         ranges = world.raycast(
             origin, angle_min, params.angle_step, params.n_beams, params.max_range
         )
     else:
         ranges, sweep, beam_yaw = _swept_ranges(world, beam_poses, params, origin, heading)
-        if beam_yaw is not None:
-            angles = angles + beam_yaw
-            directions = np.ascontiguousarray(np.column_stack([np.cos(angles), np.sin(angles)]))
+    if moving is not None and moving.movers:
+        ranges = np.minimum(
+            ranges, _mover_ranges(moving, params, stamp, angles, origin, beam_poses)
+        )
+    if beam_yaw is not None:
+        angles = angles + beam_yaw
+        directions = np.ascontiguousarray(np.column_stack([np.cos(angles), np.sin(angles)]))
     if params.noise_std > 0 or params.dropout > 0:
         rng = np.random.default_rng((params.seed if seed is None else seed, step))
         if params.noise_std > 0:
@@ -163,6 +172,49 @@ def scan(
         params.all_valid if params.dropout == 0 else None,
         sweep,
         beam_yaw,
+    )
+
+
+@dataclass(frozen=True)
+class _StaticOnly:
+    """A moving world's static part as a ray-castable (nothing when it has none)."""
+
+    static: Any
+
+    def raycast(
+        self, origin: np.ndarray, angle_min: float, step: float, n: int, max_range: float
+    ) -> np.ndarray:
+        if self.static is None or self.static.is_empty:
+            return np.full(n, np.inf)
+        return self.static.raycast(origin, angle_min, step, n, max_range)
+
+
+def _mover_ranges(
+    world: MovingWorld,
+    params: LidarParams,
+    stamp: float,
+    angles: np.ndarray,
+    origin: np.ndarray,
+    beam_poses: np.ndarray | None,
+) -> np.ndarray:
+    """Each beam's range to the movers where they are at that beam's time (the sweep ends at
+    ``stamp`` with the newest beam), from its own pose over a moving sweep."""
+    n = params.n_beams
+    times = stamp - params.sweep_time * (1.0 - np.arange(n) / max(n - 1, 1))
+    if beam_poses is None:
+        origins = np.repeat(origin[None, :2], n, axis=0)
+        world_angles = angles
+    else:
+        origins = np.ascontiguousarray(beam_poses[:, :2])
+        world_angles = params.angle_min + params.angle_step * np.arange(n)
+        if not params.full_circle:
+            world_angles = world_angles + beam_poses[:, 2]
+    return cast_discs_per_beam(
+        origins,
+        np.ascontiguousarray(world_angles),
+        np.ascontiguousarray(world.positions_at(times)),
+        world.radii,
+        params.max_range,
     )
 
 
@@ -461,8 +513,13 @@ class LidarDistanceSensor:
     #: world by the estimate, so each point of it may be off by ε_p + ε_θ·(its range) —
     #: subtracted out to the scan's reach (docs/moving_governor.md, "pose error").
     pose_error: tuple[float, float] = (0.0, 0.0)
+    #: The obstacles' speed bound v̄_o [m/s]: over a sweep of T s a mover shifts by up to
+    #: v̄_o·T against the newest beam, which the estimate takes like the lidar's own motion
+    #: (docs/moving_obstacles.md); 0 in a static world.
+    obstacle_speed: float = 0.0
 
     def __post_init__(self) -> None:
+        check_nonnegative("world.max_obstacle_speed", self.obstacle_speed, "m/s", "e.g. 2")
         if self.trusted_range is not None and not 0 < self.trusted_range <= self.lidar.max_range:
             raise InvalidParameterError(
                 "sensing.trusted_range", "must be in (0, β]", self.trusted_range, ""
@@ -586,6 +643,10 @@ class LidarDistanceSensor:
         (docs/lidar_estimate.md, "sweep")."""
         constants = self.estimator_constants
         s, turn, step, step_turn = scan.sweep_motion
+        if self.obstacle_speed > 0.0 and self.lidar.sweep_time > 0.0:
+            # The movers' shift over the sweep, against the newest beam: a translation.
+            shift = self.obstacle_speed * self.lidar.sweep_time
+            s, step = s + shift, step + shift / max(self.lidar.n_beams - 1, 1)
         if s == 0.0 and turn == 0.0 and step == 0.0 and step_turn == 0.0:
             return constants
         constants = constants.copy()
