@@ -272,6 +272,16 @@ def test_the_map_forgets_a_mover_but_keeps_what_is_still_hit():
     far = tuple(grid.cells_of(np.array([[4.001, 0.05]]))[0])
     assert grid.state[far] == 1 and grid.lethal[far]  # hit every time: kept
     assert grid.forgotten == 1
+    # Far away no beam may cross a mover's trace: without a hit for forget_time it goes too.
+    timed = OccupancyGrid(GridParams(0.1, 0.3, 0.1, forget_time=2.0), (-1.0, -1.0, 5.0, 1.0))
+    timed.integrate(_beams_through(2.0))
+    aside = LaserScan(np.array([1.0]), 1.5, 1.0, 0.0, 10.0, np.array([0.0, 0.05, 0.0]), 1.9)
+    timed.integrate(aside)
+    assert timed.state[cell] == 1
+    timed.integrate(
+        LaserScan(np.array([1.0]), 1.5, 1.0, 0.0, 10.0, np.array([0.0, 0.05, 0.0]), 2.0)
+    )
+    assert timed.state[cell] == 0 and not timed.lethal[cell]
     never = OccupancyGrid(GridParams(0.1, 0.3, 0.1), (-1.0, -1.0, 5.0, 1.0))
     never.integrate(_beams_through(2.0))
     for _ in range(5):

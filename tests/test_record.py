@@ -1,6 +1,7 @@
 """The MCAP record: read back with the mcap reader, topics, message counts and time stamps."""
 
 import json
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -120,3 +121,41 @@ def test_record_of_a_3d_run_and_of_the_diffdrive(tmp_path):
     assert messages["/map"][0][0].name == "foxglove.PointCloud"
     assert messages["/world"][0][0].name == "foxglove.SceneUpdate"
     assert counts["/world"] == 1 and counts["/plan"] >= 2
+
+
+def test_record_of_a_moving_world_has_its_movers(tmp_path):
+    from foxglove.messages import SceneUpdate
+
+    from safetrack.config import parse_scenario
+
+    data = {
+        "name": "cart",
+        "robot": {"model": "omni", "max_speed": 2.0, "max_acceleration": 4.0},
+        "safety": {"method": "moving-governor"},
+        "sensing": {
+            "type": "lidar",
+            "n_beams": 360,
+            "gap_margin": True,
+            "trusted_range": 4.0,
+            "min_corner_deg": 90.0,
+            "min_obstacle_width": 0.3,
+        },
+        "world": {
+            "bounds": [-6, -5, 8, 5],
+            "movers": [{"radius": 0.5, "velocity": [0.0, 1.0], "start": [2.0, -3.0]}],
+        },
+        "path": [[-3.0, 0.0, 0.0], [5.0, 0.0, 0.0]],
+        "start": [-3.0, 0.0, 0.0],
+        "simulation": {"t_max": 1.0},
+    }
+    loop, x0 = build(parse_scenario(data))
+    result = simulate(loop, x0)
+    write_mcap(tmp_path / "run.mcap", result, loop.world)
+    rows = _read(tmp_path / "run.mcap")["/movers"]
+    assert len(rows) == 21  # 101 samples, one message every 0.05 s
+    assert rows[0][0].name == SceneUpdate.get_schema().name
+    # Protobuf stores the position's doubles little-endian: the cart at (2, -3) at t = 0, and
+    # 1 m further along +y at t = 1 s.
+    first, last = rows[0][2].data, rows[-1][2].data
+    assert struct.pack("<d", 2.0) in first and struct.pack("<d", -3.0) in first
+    assert struct.pack("<d", -2.0) in last and struct.pack("<d", -3.0) not in last

@@ -10,7 +10,10 @@ Topics (frame ``world``; time stamps are simulated time, nanoseconds from t = 0)
 * ``/scan`` — ``foxglove.LaserScan``: the recorded scans (``simulation.scan_record_period``);
 * ``/map`` — ``foxglove.Grid``: the occupancy grid at the end of the run (-1 unknown, 0 free,
   100 occupied, as ``nav_msgs/OccupancyGrid``);
-* ``/world`` — ``foxglove.SceneUpdate``: the true obstacles (circles, polygons) at t = 0;
+* ``/world`` — ``foxglove.SceneUpdate``: the true obstacles (circles, polygons) at t = 0 (a
+  moving world's static part);
+* ``/movers`` — ``foxglove.SceneUpdate``: a moving world's movers where they are, every
+  :data:`MOVER_PERIOD` s (entity ``movers``, replaced at each message);
 * ``/safety`` — JSON: ΔE (or the layer's slack), d_s, V, the safe-zone radius, the true
   clearance and the status at every sample (plottable in Foxglove's Plot panel).
 
@@ -27,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from safetrack.errors import SafetrackError
+from safetrack.movers import static_part
 from safetrack.plant.diffdrive import HEADING
 from safetrack.simulator import SimulationResult
 from safetrack.world import Obstacles, World
@@ -34,6 +38,8 @@ from safetrack.world3d import World3D
 
 FRAME = "world"
 ROBOT_FRAME = "robot"
+#: How often ``/movers`` is written [s of simulated time].
+MOVER_PERIOD = 0.05
 
 SAFETY_SCHEMA_NAME = "safetrack.Safety"
 #: The JSON schema of ``/safety`` messages.
@@ -145,9 +151,15 @@ def _write(
         if world is not None:
             log(
                 ch.SceneUpdateChannel("/world", context=context),
-                _scene(msg, world, stamp(0.0)),
+                _scene(msg, static_part(world), stamp(0.0)),
                 0.0,
             )
+        if "obstacle_positions" in arrays and len(t_all):
+            movers = ch.SceneUpdateChannel("/movers", context=context)
+            every = max(1, round(MOVER_PERIOD / max(float(np.diff(t_all[:2]).sum()), 1e-9)))
+            for i in range(0, len(t_all), every):
+                t = float(t_all[i])
+                log(movers, _movers(msg, arrays, i, stamp(t)), t)
         for i in range(len(t_all)):
             t = float(t_all[i])
             y, g = y_all[i], g_all[i]
@@ -351,6 +363,26 @@ def _scene_3d(msg: Any, world: World3D, timestamp: Any) -> Any:
         spheres=spheres,
         triangles=triangles,
     )
+    return msg.SceneUpdate(entities=[entity])
+
+
+def _movers(msg: Any, arrays: dict[str, np.ndarray], i: int, timestamp: Any) -> Any:
+    """The movers at sample i as one scene entity of cylinders."""
+    red = msg.Color(r=0.85, g=0.3, b=0.25, a=0.8)
+    identity = msg.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+    cylinders = [
+        msg.CylinderPrimitive(
+            pose=msg.Pose(
+                position=msg.Vector3(x=float(c[0]), y=float(c[1]), z=0.5), orientation=identity
+            ),
+            size=msg.Vector3(x=2 * float(r), y=2 * float(r), z=1.0),
+            bottom_scale=1.0,
+            top_scale=1.0,
+            color=red,
+        )
+        for c, r in zip(arrays["obstacle_positions"][i], arrays["obstacle_radii"], strict=True)
+    ]
+    entity = msg.SceneEntity(timestamp=timestamp, frame_id=FRAME, id="movers", cylinders=cylinders)
     return msg.SceneUpdate(entities=[entity])
 
 

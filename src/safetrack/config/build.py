@@ -236,6 +236,8 @@ def build_world_3d(world: WorldConfig, base_dir: str | None = None) -> World3D:
 
 #: Scans through an occupied cell without a hit before a map of a moving world frees it.
 FORGET_AFTER = 3
+#: Seconds without a hit before a map of a moving world frees a cell.
+FORGET_TIME = 5.0
 
 
 def build_world(world: WorldConfig, base_dir: str | None = None) -> Obstacles | World3D:
@@ -488,9 +490,13 @@ def build_reference(
         # (a hit lies anywhere in its cell: add half a cell diagonal); the paper's inflation is
         # the soft zone beyond that.
         lethal = margin + mapping.resolution * math.sqrt(0.5)
+        moves = isinstance(world, MovingWorld)
         forget = mapping.forget_after
         if forget is None:
-            forget = FORGET_AFTER if isinstance(world, MovingWorld) else 0
+            forget = FORGET_AFTER if moves else 0
+        forget_time = mapping.forget_time
+        if forget_time is None:
+            forget_time = FORGET_TIME if moves else math.inf
         grid = GridParams(
             mapping.resolution,
             lethal + mapping.inflation,
@@ -498,6 +504,7 @@ def build_reference(
             mapping.clear_free,
             hit_offset,
             forget,
+            forget_time,
         )
         params = GridPlannerParams(
             planner.replan_period,

@@ -356,6 +356,9 @@ class MappingConfig(_Strict):
     #: Scans that must pass through an occupied cell, without a hit, before it is free again
     #: (0: never); None: 3 in a world with movers, 0 in a static one.
     forget_after: int | None = Field(None, ge=0)
+    #: Seconds without a hit before an occupied cell is free again; None: 5 s in a world with
+    #: movers, never in a static one.
+    forget_time: float | None = Field(None, gt=0)
     bounds: (
         tuple[float, float, float, float] | tuple[float, float, float, float, float, float] | None
     ) = None

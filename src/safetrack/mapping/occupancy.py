@@ -24,6 +24,12 @@ HIT_BIN_DEPTH = 1e-3
 UNKNOWN, FREE, OCCUPIED = -1, 0, 1
 
 
+#: How much of a cell a beam must cross to count a miss there (half-width in cells: 0.5 is
+#: the whole cell). The whole cell: at a few metres the beams of a 1° lidar are further apart
+#: than a cell's inner part, and a cell no beam crosses there is never forgotten.
+FORGET_INNER = 0.5
+
+
 @dataclass(frozen=True)
 class GridParams:
     """Grid resolution [m/cell], the inflation radius [m] (cells within it of a hit cost more),
@@ -36,9 +42,11 @@ class GridParams:
 
     ``forget_after`` (0: never): an occupied cell that beams have passed through, clear of a
     hit, in that many scans since its last hit becomes free again — a map of a world with
-    movers shows where they are now. A beam counts only when it crosses the cell's inner part
-    (not a corner it grazes) and stops a cell short of its own hit, so a static obstacle's
-    cell, hit again whenever it is seen, stays occupied (docs/moving_obstacles.md)."""
+    movers shows where they are now. A beam counts only when it crosses the cell and stops a
+    cell short of its own hit, so a static obstacle's cell, hit again whenever it is seen,
+    stays occupied. ``forget_time`` [s] (inf: never): an occupied cell not hit for that long
+    is free again too — far away a lidar's beams are wider apart than a cell, and a mover's
+    trace there would block the planner for ever (docs/moving_obstacles.md)."""
 
     resolution: float = 0.5
     inflation: float = 0.5
@@ -46,6 +54,7 @@ class GridParams:
     clear_free: bool = False
     hit_offset: float = 0.0
     forget_after: int = 0
+    forget_time: float = math.inf
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.resolution) and self.resolution > 0):
@@ -62,6 +71,10 @@ class GridParams:
                 "must be a whole number of scans >= 0",
                 self.forget_after,
                 "e.g. 3 in a world with movers, 0 to never forget",
+            )
+        if not (self.forget_time > 0):
+            raise InvalidParameterError(
+                "mapping.forget_time", "must be > 0 [s] (inf: never)", self.forget_time, "e.g. 5"
             )
 
 
@@ -105,6 +118,7 @@ class OccupancyGrid:
         self._counted = np.full(self.shape, -1, dtype=np.int64)
         self._scans = 0
         self.forgotten = 0
+        self.last_hit = np.full(self.shape, -np.inf)
 
     @property
     def resolution(self) -> float:
@@ -146,8 +160,8 @@ class OccupancyGrid:
                 self.origin,
                 self.resolution,
             )
-        forget = self.params.forget_after > 0
-        if forget:
+        forget = self.params.forget_after > 0 or math.isfinite(self.params.forget_time)
+        if self.params.forget_after > 0:
             _pass_through(
                 self.state,
                 self.misses,
@@ -160,6 +174,7 @@ class OccupancyGrid:
                 scan.range_max,
                 self.origin,
                 self.resolution,
+                FORGET_INNER,
             )
             self._scans += 1
         new = _mark_hits(
@@ -172,11 +187,22 @@ class OccupancyGrid:
             self.resolution,
             self.params.hit_offset,
             self.misses,
+            self.last_hit,
+            float(scan.stamp),
         )
         if len(new):
             self._dilate_around(new)
         if forget:
-            stale = np.argwhere((self.state == 1) & (self.misses >= self.params.forget_after))
+            after = (
+                self.params.forget_after if self.params.forget_after > 0 else np.iinfo(np.int32).max
+            )
+            stale = np.argwhere(
+                (self.state == 1)
+                & (
+                    (self.misses >= after)
+                    | (self.last_hit <= float(scan.stamp) - self.params.forget_time)
+                )
+            )
             if len(stale):
                 self._forget(stale)
         return new
@@ -261,6 +287,8 @@ def _mark_hits(
     res: float,
     offset: float,
     misses: np.ndarray,
+    last_hit: np.ndarray,
+    stamp: float,
 ) -> np.ndarray:
     """Mark the cells of valid finite returns occupied; return the cells that were not yet.
 
@@ -280,6 +308,7 @@ def _mark_hits(
         iy = int(math.floor((origin[1] + r * math.sin(angles[j]) - grid_origin[1]) / res))
         if 0 <= ix < nx and 0 <= iy < ny:
             misses[ix, iy] = 0
+            last_hit[ix, iy] = stamp
             if state[ix, iy] != 1:
                 state[ix, iy] = 1
                 new[k, 0] = ix
@@ -301,9 +330,11 @@ def _pass_through(
     max_range: float,
     grid_origin: np.ndarray,
     res: float,
+    inner: float,
 ) -> None:
-    """Count one miss in each occupied cell whose inner part (the middle 60 % each way) a valid
-    beam crosses short of its hit, at most once per scan."""
+    """Count one miss in each occupied cell whose inner part (within ``inner`` cells of its
+    centre each way; 0.5: all of it) a valid beam crosses short of its hit, at most once per
+    scan."""
     nx, ny = state.shape
     step = 0.25 * res
     for j in range(angles.shape[0]):
@@ -323,7 +354,7 @@ def _pass_through(
             ix, iy = int(math.floor(fx)), int(math.floor(fy))
             if not (0 <= ix < nx and 0 <= iy < ny) or state[ix, iy] != 1:
                 continue
-            if abs(fx - ix - 0.5) > 0.3 or abs(fy - iy - 0.5) > 0.3:
+            if abs(fx - ix - 0.5) > inner or abs(fy - iy - 0.5) > inner:
                 continue
             if counted[ix, iy] != scan_index:
                 counted[ix, iy] = scan_index
