@@ -41,7 +41,7 @@ def test_barn_aggregates_as_the_challenge_reports_them():
 
     rows = [
         {"outcome": "reached", "run_time": 10.0, "barn_score": 0.5},
-        {"outcome": "collision", "run_time": 4.0, "barn_score": 0.0},
+        {"outcome": "collision", "run_time": 4.0, "barn_score": 0.0, "at_fault_collisions": 3},
         {"outcome": "timeout", "run_time": 100.0, "barn_score": 0.0},
         {"outcome": "invalid-start", "run_time": 0.0, "barn_score": ""},
     ]
@@ -53,7 +53,7 @@ def test_barn_aggregates_as_the_challenge_reports_them():
     line = format_barn_aggregates("m", agg)
     assert line == (
         "m: Avg Time: 28.5000, Avg Metric: 0.1250, Avg Success: 0.2500, "
-        "Avg Collision: 0.2500, Avg Timeout: 0.5000 (4 worlds)"
+        "Avg Collision: 0.2500, Avg Timeout: 0.5000 (4 worlds, 1 with an at-fault collision)"
     )
     # A run that failed with an error counts as a timeout in the challenge's means, and the
     # line says it failed.
@@ -61,7 +61,7 @@ def test_barn_aggregates_as_the_challenge_reports_them():
     agg = barn_aggregates(rows)
     assert agg["errors"] == 1 and agg["avg_timeout"] == 0.5
     assert format_barn_aggregates("m", agg).endswith(
-        "(4 worlds); 1 runs FAILED with an error (see runs.csv)"
+        "(4 worlds, 1 with an at-fault collision); 1 runs FAILED with an error (see runs.csv)"
     )
 
 
@@ -82,7 +82,7 @@ def test_barn_campaign_command(tmp_path, capsys):
     assert code == 0
     printed = capsys.readouterr().out
     assert printed.startswith("moving-governor: Avg Time: ")
-    assert "Avg Collision: 0.0000" in printed and "(2 worlds)" in printed
+    assert "Avg Collision: 0.0000" in printed and "(2 worlds, 0 with an at-fault collision)" in printed
     with (out / "runs.csv").open(newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert [r["world"] for r in rows] == ["world_0.world", "world_3.world"]

@@ -287,3 +287,27 @@ def test_the_map_forgets_a_mover_but_keeps_what_is_still_hit():
     for _ in range(5):
         never.integrate(_beams_through(4.0))
     assert never.state[cell] == 1
+
+
+@requires_dynabarn
+def test_cli_runs_a_dynabarn_world_under_its_protocol(tmp_path, capsys):
+    from safetrack.cli import main
+
+    code = main(
+        ["run", "--world", str(DYNABARN / "world_0.world"), "--out", str(tmp_path), "--no-figure"]
+    )
+    assert code == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["barn"]["optimal_time"] == pytest.approx(10.0)  # 20 m at 2 m/s
+    assert summary["at_fault_collisions"] == 0
+    saved = np.load(tmp_path / "trajectory.npz")
+    assert saved["obstacle_positions"].shape == (summary["steps"], 11, 2)
+    np.testing.assert_allclose(saved["x"][0, [0, 2]], [11.0, 0.0])
+    # Without its keyframes: exit 2, one line naming the file and the fix.
+    shutil.copy(DYNABARN / "world_0.world", tmp_path / "world_0.world")
+    capsys.readouterr()
+    assert (
+        main(["run", "--world", str(tmp_path / "world_0.world"), "--out", str(tmp_path / "o")]) == 2
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "trajectories.json" in err[0] and "is missing" in err[0]

@@ -160,10 +160,11 @@ DYNAMIC_MAX_SPEED = 1.5
 
 def random_dynamic(rng: np.random.Generator) -> GeneratedWorld:
     """A world with movers: 6-14 static circles (as :func:`random_circles`, fewer) and 3-8
-    discs of radius 0.25-0.5 m on seeded bounded random walks (legs of 1 s, speeds up to a
-    bound drawn in [0.5, 1]·:data:`DYNAMIC_MAX_SPEED`, the bound the certificate is told),
-    starting 2 m or more from the start and crossing the arena."""
-    from safetrack.movers import Mover, MovingWorld, random_walk
+    discs of radius 0.25-0.5 m; the speed bound v̄_o is drawn in [0.5, 1]·
+    :data:`DYNAMIC_MAX_SPEED` (the bound the certificate is told). Half the movers (rounded
+    up) cross the start-goal line back and forth at v̄_o exactly (a closed loop: no jump), the
+    others take seeded bounded random walks; none starts within 2 m of the start."""
+    from safetrack.movers import KeyframeTrajectory, Mover, MovingWorld, random_walk
 
     n = int(rng.integers(6, 15))
     centers, radii = [], []
@@ -178,16 +179,35 @@ def random_dynamic(rng: np.random.Generator) -> GeneratedWorld:
     movers = []
     k = int(rng.integers(3, 9))
     while len(movers) < k:
-        start = rng.uniform((6.0, 1.0), (ARENA[2] - 1.0, ARENA[3] - 1.0))
+        name = f"mover_{len(movers)}"
         r = float(rng.uniform(0.25, 0.5))
-        if math.dist(start, START) < 2.0 + r:
+        if len(movers) < (k + 1) // 2:
+            # A crosser: up and down the arena at x, starting at a random phase.
+            x = float(rng.uniform(6.0, ARENA[2] - 4.0))
+            low, high = ARENA[1] + 1.0, ARENA[3] - 1.0
+            span = (high - low) / bound
+            phase = float(rng.uniform(0.0, 2.0 * span))
+            keys = np.array([[0.0, x, low], [span, x, high], [2.0 * span, x, low]])
+            trajectory = KeyframeTrajectory(
+                keys[:, 0], keys[:, 1:], 2.0 * span, True, "linear", name
+            )
+            start = trajectory.positions(np.array([phase]))[0]
+            keys = np.vstack([[0.0, *start], keys[keys[:, 0] > phase] - [phase, 0, 0]])
+            if keys[-1, 0] < 2.0 * span - 1e-9:
+                keys = np.vstack([keys, [2.0 * span, *start]])
+            trajectory = KeyframeTrajectory(
+                keys[:, 0], keys[:, 1:], 2.0 * span, True, "linear", name
+            )
+        else:
+            start = rng.uniform((6.0, 1.0), (ARENA[2] - 1.0, ARENA[3] - 1.0))
+            trajectory = random_walk(
+                start, bound, ARENA, int(rng.integers(2**31)), 200.0, 1.0, name
+            )
+        if math.dist(trajectory.positions(np.array([0.0]))[0], START) < 2.0 + r:
             continue
-        walk = random_walk(
-            start, bound, ARENA, int(rng.integers(2**31)), 200.0, 1.0, f"mover_{len(movers)}"
-        )
-        movers.append(Mover(r, walk, f"mover_{len(movers)}"))
+        movers.append(Mover(r, trajectory, name))
     world = MovingWorld(static, tuple(movers), bound, ARENA, "dynamic")
-    return GeneratedWorld("dynamic", world, f"{n} circles, {k} movers up to {bound:.2f} m/s")
+    return GeneratedWorld("dynamic", world, f"{n} circles, {k} movers at up to {bound:.2f} m/s")
 
 
 GENERATORS = {
