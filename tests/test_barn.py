@@ -82,7 +82,9 @@ def test_barn_campaign_command(tmp_path, capsys):
     assert code == 0
     printed = capsys.readouterr().out
     assert printed.startswith("moving-governor: Avg Time: ")
-    assert "Avg Collision: 0.0000" in printed and "(2 worlds, 0 with an at-fault collision)" in printed
+    assert (
+        "Avg Collision: 0.0000" in printed and "(2 worlds, 0 with an at-fault collision)" in printed
+    )
     with (out / "runs.csv").open(newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert [r["world"] for r in rows] == ["world_0.world", "world_3.world"]

@@ -66,7 +66,10 @@ def test_bench_compares_methods_on_the_same_worlds(tmp_path):
     assert {r["method"] for r in rows} == {"pbf", "unguarded"}
     worlds = {m: [r["world"] for r in rows if r["method"] == m] for m in ("pbf", "unguarded")}
     assert worlds["pbf"] == worlds["unguarded"]  # same worlds, different safety layer
-    assert table["pbf"]["collision"] == 0.0
+    assert table["pbf"]["collision"] == 0.0 and table["pbf"]["at_fault"] == 0.0
+    # A run that hit a wall moving counts as at fault.
+    hit = [r for r in rows if r["method"] == "unguarded" and r["outcome"] == "collision"]
+    assert table["unguarded"]["at_fault"] == len(hit) / 3
     assert (tmp_path / "bench.csv").exists() and (tmp_path / "summary.json").exists()
     summary = method_summary([r for r in rows if r["method"] == "pbf"])
     assert summary["runs"] == 3 and summary["step_time_median_us"] > 0

@@ -190,6 +190,21 @@ def test_a_mover_at_its_speed_bound_never_meets_a_moving_robot(speed):
     assert np.any(gap < 0)  # the cart did reach it
 
 
+def test_the_diffdrive_body_is_never_met_while_it_moves():
+    from safetrack.audit import robot_variant
+
+    data = robot_variant(_mover_scenario("moving-governor", _head_on(1.5)), "diffdrive")
+    data["start"] = [-3.0, 0.0, 0.0]
+    data["planner"] = {"type": "astar", "replan_period": 0.5}
+    data["goal"] = [5.0, 0.0]
+    data.pop("path")
+    loop, x0 = build(parse_scenario(data))
+    result = simulate(loop, x0)
+    s = result.summary()
+    assert s["invariant_violations"] == 0 and s["at_fault_collisions"] == 0
+    assert s["collisions"] > 0  # the cart drove into the resting robot
+
+
 def test_a_certificate_told_the_wrong_bound_is_caught():
     # Told 0.5 m/s, the cart does 1.95: the simulator reports the broken assumption, and
     # the robot, still moving when the cart arrives, is hit at fault.

@@ -82,6 +82,10 @@ def method_summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "runs": n,
         "success": rate("reached"),
         "collision": rate("collision"),
+        # Runs with a contact while the robot moved (docs/moving_obstacles.md).
+        "at_fault": sum((_num(r.get("at_fault_collisions")) or 0) > 0 for r in rows) / n
+        if n
+        else math.nan,
         "timeout": rate("timeout") + rate("map-blocked"),
         "median_time_to_goal_s": med("time_to_goal", True),
         "median_path_length_m": med("path_length", True),
@@ -97,6 +101,7 @@ def format_bench_table(table: dict[str, dict[str, Any]]) -> str:
         "runs",
         "success",
         "collision",
+        "at fault",
         "timeout",
         "t_goal [s]",
         "path [m]",
@@ -113,6 +118,7 @@ def format_bench_table(table: dict[str, dict[str, Any]]) -> str:
                     str(t["runs"]),
                     f"{t['success']:.1%}",
                     f"{t['collision']:.1%}",
+                    f"{t.get('at_fault', 0.0):.1%}",
                     f"{t['timeout']:.1%}",
                     _f(t["median_time_to_goal_s"], ".1f"),
                     _f(t["median_path_length_m"], ".1f"),

@@ -676,7 +676,9 @@ def build_loop(
                 f"state at most {max(room, 0.0):.3g} m",
             )
     if moving is not None:
-        check_movers_clear(moving, start[:m1], plant.body.covering_radius if pose else footprint)
+        check_movers_clear(
+            moving, start[:m1], plant.body.covering_radius if pose is not None else footprint
+        )
     if pose is None:
         check_free(still, start, footprint, m1, "start")
     else:

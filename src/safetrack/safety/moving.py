@@ -991,7 +991,12 @@ class MovingGovernorRun:
         leave its limits)."""
         if self.body_cert is not None:
             times = self.body_cert[2]
-            if (observation.step - self._committed_step) * self.context.dt <= times[-1]:
+            within = (observation.step - self._committed_step) * self.context.dt <= times[-1]
+            # Among movers a governor at rest keeps the certificate it came to rest under: the
+            # claim is passive safety, and a mover may close in on a robot at rest
+            # (docs/moving_obstacles.md).
+            resting = self._obstacle_speed > 0.0 and not np.any(wp)
+            if within or resting:
                 stored = self._body_slack_committed(observation.step, r + off)
                 if stored >= 0.0:
                     return stored
