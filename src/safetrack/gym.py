@@ -2,7 +2,7 @@
 
 ``import safetrack.gym`` registers ``safetrack/Navigation-v0``. The agent proposes a target
 point in the plane (the action in [-1, 1]², an offset of up to ``action_range`` metres from
-the robot's position); the shield (``method``: the moving governor by default, ``pbf`` the
+the robot's position: the action scaled by ``action_range``); the shield (``method``: the moving governor by default, ``pbf`` the
 paper's governor) makes it safe — the agent's point becomes the end of the path the layer
 follows, and the layer moves towards it only as far as its certificate allows (the local safe
 zone (14) for ``pbf``, a certified stopping trajectory for the moving governor). Safety
@@ -89,6 +89,17 @@ class NavigationEnv(gymnasium.Env):
             "goal": (observation.goal[:2] - observation.y[:2]).astype(np.float32),
         }
 
+    def target_of(self, action: np.ndarray) -> np.ndarray:
+        """The point an action proposes: the robot's position plus ``action_range`` × the
+        action, clipped to [-1, 1]² (so up to ``action_range`` metres along each axis)."""
+        if self._observation is None:
+            raise RuntimeError("call reset() before step()")
+        action = np.asarray(action, dtype=float).reshape(-1)
+        if action.shape != (2,) or not np.all(np.isfinite(action)):
+            raise ValueError(f"action: must be 2 finite numbers in [-1, 1] (got {action.tolist()})")
+        unit = np.clip(action, self.action_space.low, self.action_space.high)
+        return self._observation.y[:2] + self.action_range * unit
+
     def _distance_to_goal(self, observation: Observation) -> float:
         return float(np.linalg.norm(observation.goal[:2] - observation.y[:2]))
 
@@ -108,10 +119,7 @@ class NavigationEnv(gymnasium.Env):
         if self._run is None or self._observation is None:
             raise RuntimeError("call reset() before step()")
         before = self._distance_to_goal(self._observation)
-        offset = np.clip(
-            np.asarray(action, dtype=float), self.action_space.low, self.action_space.high
-        )
-        target = self._observation.y[:2] + offset
+        target = self.target_of(action)
         collision, delta_e, clearance = False, np.inf, np.inf
         status, g_bar = Status.HOLDING, self._observation.g
         last = self._observation
