@@ -52,9 +52,9 @@ def test_an_action_means_action_range_metres():
     env = NavigationEnv(action_range=5.0)
     env.reset(seed=0)
     y = env._observation.y[:2].copy()
-    np.testing.assert_allclose(env.target_of(np.array([1.0, 0.0])), y + [5.0, 0.0])
-    np.testing.assert_allclose(env.target_of(np.array([-0.2, 0.5])), y + [-1.0, 2.5])
+    np.testing.assert_allclose(env.target_of(np.array([1.0, 0.0])), y + np.array([5.0, 0.0]))
+    np.testing.assert_allclose(env.target_of(np.array([-0.2, 0.5])), y + np.array([-1.0, 2.5]))
     # Outside the box it is clipped to it, and nonsense is refused by name.
-    np.testing.assert_allclose(env.target_of(np.array([3.0, -7.0])), y + [5.0, -5.0])
+    np.testing.assert_allclose(env.target_of(np.array([3.0, -7.0])), y + np.array([5.0, -5.0]))
     with pytest.raises(ValueError, match="action: must be 2 finite numbers"):
         env.target_of(np.array([np.nan, 0.0]))

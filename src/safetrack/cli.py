@@ -62,7 +62,14 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--record",
         metavar="FILE.mcap",
-        help="also write the run as MCAP for Foxglove (extra 'record')",
+        help="also write the run as MCAP for Foxglove (extra 'record'), or with "
+        "--record-format ros2 as a ROS 2 bag (a folder; extra 'ros2')",
+    )
+    run.add_argument(
+        "--record-format",
+        choices=("foxglove", "ros2"),
+        default="foxglove",
+        help="foxglove (default): Foxglove schemas; ros2: a rosbag2 with ROS 2 message types",
     )
     sub.add_parser("scenarios", help="list the built-in scenarios")
     sub.add_parser("methods", help="list the registered safety layers")
@@ -200,11 +207,22 @@ def _out_folder(value: str) -> Path:
     return out
 
 
-def _record_file(value: str | None) -> Path | None:
-    """The MCAP file of --record, checked before anything is computed."""
+def _record_file(value: str | None, form: str = "foxglove") -> Path | None:
+    """The MCAP file (or, for ROS 2, the bag folder) of --record, checked before anything is
+    computed."""
     if value is None:
         return None
     path = Path(value)
+    if form == "ros2":
+        from safetrack.ros2bag import bag_folder, require_rosbags
+
+        folder = bag_folder(path)
+        if folder.exists() and not (folder / "metadata.yaml").exists():
+            raise SafetrackError(
+                f"--record: {folder} exists and is not a ROS 2 bag; give a new folder name"
+            )
+        require_rosbags()
+        return path
     if path.suffix != ".mcap":
         raise SafetrackError(
             f"--record: {value} does not end in .mcap; name the file e.g. run.mcap"
@@ -232,7 +250,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from safetrack.simulator import Outcome, simulate
 
     out = _out_folder(args.out)
-    record = _record_file(args.record)
+    form = getattr(args, "record_format", "foxglove")
+    record = _record_file(args.record, form)
     scenario = _resolve_scenario(args)
     if args.realistic:
         from safetrack.config import parse_scenario
@@ -262,7 +281,20 @@ def cmd_run(args: argparse.Namespace) -> int:
         summary["barn"] = barn_verdict(args.world, summary)
     write_trajectory(out / "trajectory.npz", result)
     write_summary(out / "summary.json", summary)
-    if record is not None:
+    if record is not None and form == "ros2":
+        from safetrack.plant.diffdrive import DiffDrivePlant
+        from safetrack.ros2bag import bag_folder, write_rosbag2
+
+        diffdrive = isinstance(loop.plant, DiffDrivePlant)
+        counts = write_rosbag2(
+            record,
+            result,
+            "diffdrive" if diffdrive else "omni",
+            loop.plant.body.lookahead if diffdrive else 0.0,
+        )
+        folder = bag_folder(record)
+        print(f"{'record':>20}: {folder}/ ({sum(counts.values())} messages, ROS 2 bag, MCAP)")
+    elif record is not None:
         from safetrack.plant.diffdrive import DiffDrivePlant
         from safetrack.record import write_mcap
 

@@ -1,0 +1,133 @@
+"""The ROS 2 bag: written with rosbags, read back with a different reader (mcap-ros2-support's
+decoder, which knows only the definitions the bag carries)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from safetrack.cli import main
+from safetrack.config import build, load_builtin
+from safetrack.simulator import simulate
+
+pytest.importorskip("rosbags", reason="the ros2 extra (rosbags) is not installed")
+ros2_reader = pytest.importorskip(
+    "mcap_ros2.reader", reason="mcap-ros2-support (a second reader) is not installed"
+)
+
+from safetrack.ros2bag import write_rosbag2  # noqa: E402
+
+
+def _read(folder) -> dict[str, list]:
+    (mcap_file,) = folder.glob("*.mcap")
+    out: dict[str, list] = {}
+    for m in ros2_reader.read_ros2_messages(str(mcap_file)):
+        out.setdefault(m.channel.topic, []).append(m)
+    return out
+
+
+def _short(name: str, t_max: float = 2.0, **robot):
+    scenario = load_builtin(name)
+    simulation = scenario.simulation.model_copy(update={"t_max": t_max})
+    return build(scenario.model_copy(update={"simulation": simulation}))
+
+
+def test_a_run_as_a_ros2_bag_read_back_by_another_reader(tmp_path):
+    loop, x0 = _short("fig4")
+    result = simulate(loop, x0)
+    counts = write_rosbag2(tmp_path / "run.mcap", result)
+    folder = tmp_path / "run"
+    assert (folder / "metadata.yaml").exists()
+    msgs = _read(folder)
+    assert {k: len(v) for k, v in msgs.items()} == counts
+    steps = result.steps
+    assert len(msgs["/tf"]) == len(msgs["/odom"]) == len(msgs["/safety"]) == steps
+    assert len(msgs["/cmd_accel"]) == steps - 1 and len(msgs["/tf_static"]) == 1
+    assert len(msgs["/scan"]) == len(result.arrays["scan_step"])
+    types = {topic: ms[0].schema.name for topic, ms in msgs.items()}
+    assert types["/scan"] == "sensor_msgs/msg/LaserScan"
+    assert types["/odom"] == "nav_msgs/msg/Odometry"
+    assert types["/tf"] == types["/tf_static"] == "tf2_msgs/msg/TFMessage"
+    assert types["/map"] == "nav_msgs/msg/OccupancyGrid"
+    assert types["/plan"] == "nav_msgs/msg/Path"
+    assert types["/safety"] == "safetrack_msgs/msg/Safety"
+    tr = result.trajectory
+    # odom -> base_link is the robot's pose; stamps are simulated time.
+    k = steps // 2
+    tf = msgs["/tf"][k].ros_msg.transforms[0]
+    assert (tf.header.frame_id, tf.child_frame_id) == ("odom", "base_link")
+    assert tf.transform.translation.x == pytest.approx(tr["y"][k, 0])
+    assert tf.transform.translation.y == pytest.approx(tr["y"][k, 1])
+    assert 2 * math.atan2(tf.transform.rotation.z, tf.transform.rotation.w) == pytest.approx(
+        tr["y"][k, 2]
+    )
+    assert msgs["/tf"][k].log_time_ns == round(tr["t"][k] * 1e9)
+    # The safety series sample for sample.
+    delta = [m.ros_msg.delta_e for m in msgs["/safety"]]
+    np.testing.assert_allclose(delta, tr["delta_e"])
+    # A scan: its ranges, and angles in the laser frame (the world angle less the yaw).
+    scan = msgs["/scan"][3].ros_msg
+    arrays = result.arrays
+    n = int(arrays["scan_n_beams"][3])
+    np.testing.assert_allclose(scan.ranges, arrays["scan_ranges"][3][:n].astype(np.float32))
+    yaw = tr["y"][int(arrays["scan_step"][3]), 2]
+    assert scan.angle_min == pytest.approx(float(arrays["scan_angle_min"][3]) - yaw, abs=1e-6)
+    assert scan.header.frame_id == "laser"
+    # The map: occupied cells 100, unknown -1, in ROS's row-major order.
+    grid = msgs["/map"][0].ros_msg
+    state = arrays["map_state"]
+    assert (grid.info.width, grid.info.height) == state.shape
+    data = np.asarray(grid.data).reshape(grid.info.height, grid.info.width)
+    assert np.array_equal(data == 100, (state == 1).T)
+
+
+def test_the_diffdrive_bag_has_cmd_vel_at_the_axle(tmp_path, capsys):
+    out = tmp_path / "out"
+    code = main(
+        [
+            "run",
+            "--robot",
+            "diffdrive",
+            "--out",
+            str(out),
+            "--no-figure",
+            "--record",
+            str(tmp_path / "dd"),
+            "--record-format",
+            "ros2",
+        ]
+    )
+    assert code == 0
+    assert "ROS 2 bag" in capsys.readouterr().out
+    msgs = _read(tmp_path / "dd")
+    saved = np.load(out / "trajectory.npz")
+    x, y = saved["x"], saved["y"]
+    k = len(x) // 2
+    theta = x[k, 4]
+    tf = msgs["/tf"][k].ros_msg.transforms[0].transform.translation
+    ell = math.hypot(y[k, 0] - tf.x, y[k, 1] - tf.y)
+    assert ell > 0.05  # base_link at the axle, behind the output point
+    assert tf.x == pytest.approx(y[k, 0] - ell * math.cos(theta))
+    twist = msgs["/cmd_vel"][k].ros_msg
+    forward = x[k + 1, 1] * math.cos(x[k + 1, 4]) + x[k + 1, 3] * math.sin(x[k + 1, 4])
+    assert twist.linear.x == pytest.approx(forward)
+
+
+def test_a_folder_that_is_not_a_bag_is_refused_before_the_run(tmp_path, capsys):
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "notes.txt").write_text("keep")
+    code = main(
+        [
+            "run",
+            "--out",
+            str(tmp_path / "o"),
+            "--record",
+            str(tmp_path / "busy"),
+            "--record-format",
+            "ros2",
+        ]
+    )
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not a ROS 2 bag" in err[0]
+    assert not (tmp_path / "o" / "summary.json").exists()
