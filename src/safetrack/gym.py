@@ -5,9 +5,9 @@ point in the plane (the action in [-1, 1]² scaled by ``action_range``: an offse
 ``action_range`` metres along each axis from the robot's position); the shield (``method``:
 the moving governor by default, ``pbf`` the paper's governor) makes it safe — the agent's
 point becomes the end of the path the layer follows, and the layer moves towards it only as
-far as its certificate allows (the local safe zone (14) for ``pbf``, a certified stopping trajectory for the moving governor). Safety
-therefore does not depend on the policy: a random agent never collides. The robot has the
-audit's limits (2 m/s, 4 m/s²).
+far as its certificate allows (the local safe zone (14) for ``pbf``, a certified stopping
+trajectory for the moving governor). Safety therefore does not depend on the policy: a random
+agent never collides. The robot has the audit's limits (2 m/s, 4 m/s²).
 
 Each episode is a world generated from the episode's seed (``kind``: circles, polygons or
 maze, as the audit's), sensed by the lidar; ``action_repeat`` control periods (0.1 s by
