@@ -1,6 +1,7 @@
 """The ROS 2 bag: written with rosbags, read back with a different reader (mcap-ros2-support's
 decoder, which knows only the definitions the bag carries)."""
 
+import json
 import math
 
 import numpy as np
@@ -131,3 +132,60 @@ def test_a_folder_that_is_not_a_bag_is_refused_before_the_run(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "is not a ROS 2 bag" in err[0]
     assert not (tmp_path / "o" / "summary.json").exists()
+
+
+def _wall_run(tmp_path, method: str):
+    """A path straight into a wall 6 m ahead, recorded as a ROS 2 bag with every scan."""
+    from safetrack.config import parse_scenario
+
+    data = {
+        "robot": {"footprint_radius": 0.2, "max_speed": 2.0, "max_acceleration": 4.0},
+        "safety": {"method": method},
+        "sensing": {"type": "lidar", "n_beams": 360, "gap_margin": True, "trusted_range": 8.0},
+        "world": {"polygons": [[[6.0, -3.0], [6.5, -3.0], [6.5, 3.0], [6.0, 3.0]]]},
+        "start": [0.0, 0.0, 0.0],
+        "path": [[0.0, 0.0, 0.0], [12.0, 0.0, 0.0]],
+        "simulation": {"t_max": 5.0, "scan_record_period": 0.01},
+    }
+    loop, x0 = build(parse_scenario(data))
+    result = simulate(loop, x0)
+    from safetrack.replay import limits_of_loop
+
+    write_rosbag2(tmp_path / method, result, limits=limits_of_loop(loop))
+    return result
+
+
+def test_replay_certifies_the_moving_governor_and_stops_the_unguarded(tmp_path, capsys):
+    safe = _wall_run(tmp_path, "moving-governor")
+    assert safe.summary()["collisions"] == 0
+    assert main(["replay", str(tmp_path / "moving-governor"), "--out", str(tmp_path / "r1")]) == 0
+    report = json.loads((tmp_path / "r1" / "replay.json").read_text())
+    assert report["uncertified_moments"] == [] and report["checked"] == safe.steps
+    assert report["limits"]["deceleration"] == 3.0  # kept in the bag by the run
+    assert (tmp_path / "r1" / "replay.png").exists()
+    unsafe = _wall_run(tmp_path, "unguarded")
+    hit = unsafe.trajectory["t"][np.argmax(unsafe.trajectory["true_clearance"] < 0)]
+    assert unsafe.summary()["collisions"] > 0
+    assert main(["replay", str(tmp_path / "unguarded"), "--out", str(tmp_path / "r2")]) == 0
+    moments = json.loads((tmp_path / "r2" / "replay.json").read_text())["uncertified_moments"]
+    assert moments and moments[0]["least_slack"] < 0
+    # Where a moving governor would have started braking: before the wall, at speed, at
+    # least the braking distance v²/(2·3 m/s²) before the contact, which at v takes v/6 s.
+    first, speed = moments[0]["start"], moments[0]["speed"]
+    assert speed > 1.0 and first <= hit - speed / 6.0
+    assert "uncertified moment(s)" in capsys.readouterr().out
+
+
+def test_replay_refuses_a_bag_without_its_topics(tmp_path, capsys):
+    loop, x0 = _short("fig4", t_max=0.5)
+    write_rosbag2(tmp_path / "b", simulate(loop, x0))
+    assert (
+        main(
+            ["replay", str(tmp_path / "b"), "--scan-topic", "/laser", "--out", str(tmp_path / "r")]
+        )
+        == 2
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "has no topic /laser" in err[0]
+    assert main(["replay", str(tmp_path / "nothing"), "--out", str(tmp_path / "r")]) == 2
+    assert "does not exist" in capsys.readouterr().err

@@ -155,6 +155,23 @@ def _build_parser() -> argparse.ArgumentParser:
         "--realistic", action="store_true", help="the real-robot profile (docs/realistic.md)"
     )
     barn.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    replay = sub.add_parser(
+        "replay",
+        help="run the moving governor's certificate offline along a recorded ROS 2 bag",
+    )
+    replay.add_argument("bag", metavar="BAG", help="a rosbag2 folder or file (MCAP or sqlite3)")
+    replay.add_argument("--out", default="replay", help="output folder (default: ./replay)")
+    replay.add_argument("--scan-topic", default="/scan")
+    replay.add_argument("--pose-topic", default="/odom", help="nav_msgs/Odometry, or /tf")
+    replay.add_argument(
+        "--limits", metavar="YAML", help="robot:, safety: and sensing: settings (see docs)"
+    )
+    replay.add_argument("--max-speed", type=float)
+    replay.add_argument("--max-acceleration", type=float)
+    replay.add_argument("--deceleration", type=float, help="braking [m/s²] (default ¾ of it)")
+    replay.add_argument("--footprint", type=float, help="robot radius [m] (default 0.2)")
+    replay.add_argument("--trusted-range", type=float, help="how far a scan is trusted [m]")
+    replay.add_argument("--no-figure", action="store_true")
     return parser
 
 
@@ -286,11 +303,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         from safetrack.ros2bag import bag_folder, write_rosbag2
 
         diffdrive = isinstance(loop.plant, DiffDrivePlant)
+        from safetrack.replay import limits_of_loop
+
         counts = write_rosbag2(
             record,
             result,
             "diffdrive" if diffdrive else "omni",
             loop.plant.body.lookahead if diffdrive else 0.0,
+            limits_of_loop(loop),
         )
         folder = bag_folder(record)
         print(f"{'record':>20}: {folder}/ ({sum(counts.values())} messages, ROS 2 bag, MCAP)")
@@ -555,6 +575,34 @@ def cmd_barn(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from safetrack.replay import bag_limits, limits_from, read_limits, replay
+
+    out = _out_folder(args.out)
+    limits = limits_from(
+        read_limits(args.limits),
+        bag_limits(args.bag),
+        max_speed=args.max_speed,
+        max_acceleration=args.max_acceleration,
+        deceleration=args.deceleration,
+        footprint_radius=args.footprint,
+        trusted_range=args.trusted_range,
+    )
+    report = replay(args.bag, out, limits, args.scan_topic, args.pose_topic, not args.no_figure)
+    moments = report["uncertified_moments"]
+    print(
+        f"{report['checked']} poses checked against {report['scans']} scans: "
+        f"{len(moments)} uncertified moment(s), {report['uncertified_samples']} samples"
+    )
+    for m in moments[:10]:
+        print(
+            f"  {m['start']:.2f}–{m['end']:.2f} s: least slack {m['least_slack']:.3f} m at "
+            f"{m['at']:.2f} s ({m['speed']:.2f} m/s, scan {m['scan_index']})"
+        )
+    print(f"report in {out}/replay.json" + ("" if args.no_figure else f", figure {out}/replay.png"))
+    return 0
+
+
 COMMANDS = {
     "run": cmd_run,
     "scenarios": cmd_scenarios,
@@ -562,6 +610,7 @@ COMMANDS = {
     "audit": cmd_audit,
     "bench": cmd_bench,
     "barn": cmd_barn,
+    "replay": cmd_replay,
 }
 
 

@@ -27,6 +27,7 @@ Topics (time stamps: simulated time, nanoseconds from t = 0):
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -49,6 +50,8 @@ float64 true_clearance   # the least true clearance over the period [m]
 uint8 status             # 0 tracking, 1 holding, 2 goal reached, 3 blocked
 """
 SAFETY_TYPE = "safetrack_msgs/msg/Safety"
+#: The bag metadata's custom_data key of the limits a run was certified with (JSON).
+LIMITS_KEY = "safetrack.replay_limits"
 
 
 def require_rosbags() -> Any:
@@ -80,12 +83,18 @@ def bag_folder(path: str | Path) -> Path:
 
 
 def write_rosbag2(
-    path: str | Path, result: SimulationResult, robot: str = "omni", lookahead: float = 0.0
+    path: str | Path,
+    result: SimulationResult,
+    robot: str = "omni",
+    lookahead: float = 0.0,
+    limits: dict[str, Any] | None = None,
 ) -> dict[str, int]:
     """Write ``result`` as a rosbag2 folder at :func:`bag_folder` (replaced if it exists);
     ``robot`` "omni" or "diffdrive" (then ``lookahead`` ℓ places base_link at the axle).
-    Returns the message count per topic. Written to a temporary folder first: a failure
-    leaves no half bag."""
+    ``limits``: the robot's limits and the estimate's settings the run was certified with,
+    kept in the bag's metadata (``custom_data`` key :data:`LIMITS_KEY`, JSON) so that
+    ``safetrack replay`` checks it as it ran. Returns the message count per topic. Written to
+    a temporary folder first: a failure leaves no half bag."""
     import shutil
     import tempfile
 
@@ -95,7 +104,7 @@ def write_rosbag2(
     staging = Path(tempfile.mkdtemp(prefix=".bag-", dir=folder.parent))
     tmp = staging / folder.name
     try:
-        counts = _write(tmp, result, robot, lookahead)
+        counts = _write(tmp, result, robot, lookahead, limits)
         if folder.exists():
             shutil.rmtree(folder)
         tmp.rename(folder)
@@ -108,7 +117,13 @@ def _ns(t: float) -> int:
     return int(round(t * 1e9))
 
 
-def _write(folder: Path, result: SimulationResult, robot: str, lookahead: float) -> dict[str, int]:
+def _write(
+    folder: Path,
+    result: SimulationResult,
+    robot: str,
+    lookahead: float,
+    limits: dict[str, Any] | None,
+) -> dict[str, int]:
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     store = typestore()
@@ -145,6 +160,8 @@ def _write(folder: Path, result: SimulationResult, robot: str, lookahead: float)
     n = len(t_all)
     base, yaws, forward, turn = _base_link(x_all, y_all, robot, lookahead)
     with Writer(folder, version=8, storage_plugin=StoragePlugin.MCAP) as writer:
+        if limits is not None:
+            writer.set_custom_data(LIMITS_KEY, json.dumps(limits))
         connections: dict[str, Any] = {}
 
         def log(topic: str, msgtype: str, message: Any, t: float) -> None:
