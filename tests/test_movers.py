@@ -326,3 +326,38 @@ def test_cli_runs_a_dynabarn_world_under_its_protocol(tmp_path, capsys):
     )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "trajectories.json" in err[0] and "is missing" in err[0]
+
+
+@pytest.mark.parametrize(
+    ("mover", "extra", "expected"),
+    [
+        ({"keyframes": [[0, 1, 1]]}, {}, "world.movers.0: keyframes: need at least two keyframes"),
+        ({"keyframes": [[0, 1, 1], [0, 2, 2]]}, {}, "need strictly increasing times"),
+        (
+            {"keyframes": [[0, 1, 1], [1, 2, float("nan")]]},
+            {},
+            "keyframes.1.2: Input should be a finite number",
+        ),
+        (
+            {"velocity": [1, 0], "start": [3, 3]},
+            {"max_obstacle_speed": -1.0},
+            "world.max_obstacle_speed: must be a finite number >= 0",
+        ),
+        (
+            {"keyframes": [[0, -3.1, 0], [1, 2, 2]], "name": "cart"},
+            {},
+            "cart: starts inside the robot",
+        ),
+    ],
+)
+def test_bad_movers_exit_2_with_one_line(tmp_path, capsys, mover, extra, expected):
+    import yaml
+
+    from safetrack.cli import main
+
+    data = _mover_scenario("moving-governor", {"movers": [mover], **extra})
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expected in err[0], err
