@@ -60,6 +60,11 @@ def _build_parser() -> argparse.ArgumentParser:
         help="apply the real-robot profile (docs/realistic.md); the scenario's keys are replaced",
     )
     run.add_argument(
+        "--physics",
+        choices=("safetrack", "mujoco"),
+        help="who simulates the robot: safetrack's integrator or MuJoCo (extra 'mujoco')",
+    )
+    run.add_argument(
         "--record",
         metavar="FILE.mcap",
         help="also write the run as MCAP for Foxglove (extra 'record'), or with "
@@ -100,6 +105,11 @@ def _build_parser() -> argparse.ArgumentParser:
         "--realistic", action="store_true", help="the real-robot profile (docs/realistic.md)"
     )
     audit.add_argument(
+        "--physics",
+        choices=("safetrack", "mujoco"),
+        help="who simulates the robot (default the scenario's: safetrack)",
+    )
+    audit.add_argument(
         "--set",
         action="append",
         default=[],
@@ -136,6 +146,11 @@ def _build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "--realistic", action="store_true", help="the real-robot profile (docs/realistic.md)"
     )
+    bench.add_argument(
+        "--physics",
+        choices=("safetrack", "mujoco"),
+        help="who simulates the robot (default the scenario's: safetrack)",
+    )
     bench.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     _executor_options(bench)
     barn = sub.add_parser("barn", help="run every world_N.world of a folder under BARN's rules")
@@ -153,6 +168,11 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     barn.add_argument(
         "--realistic", action="store_true", help="the real-robot profile (docs/realistic.md)"
+    )
+    barn.add_argument(
+        "--physics",
+        choices=("safetrack", "mujoco"),
+        help="who simulates the robot (default the scenario's: safetrack)",
     )
     barn.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     replay = sub.add_parser(
@@ -277,6 +297,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
         data = {**with_realistic(data, keep_given=False), "realistic": True}
         scenario = parse_scenario(data, scenario.source or "--realistic", scenario.base_dir)
+    if getattr(args, "physics", None) is not None:
+        scenario = scenario.model_copy(update={"physics": args.physics})
     loop, x0 = build(scenario, method=args.method)
     steps = int(loop.config.t_max / loop.config.dt)
     bar, on_step = _progress(steps)
@@ -404,12 +426,15 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _realistic(args: argparse.Namespace) -> tuple[tuple[str, Any], ...]:
-    """The real-robot profile's overrides when ``--realistic`` is given (before any --set)."""
+    """The real-robot profile's overrides when ``--realistic`` is given, and ``--physics``
+    (before any --set)."""
+    physics = getattr(args, "physics", None)
+    chosen = () if physics is None else (("physics", physics),)
     if not getattr(args, "realistic", False):
-        return ()
+        return chosen
     from safetrack.config.realistic import realistic_overrides
 
-    return realistic_overrides(getattr(args, "robot", "omni") or "omni")
+    return (*realistic_overrides(getattr(args, "robot", "omni") or "omni"), *chosen)
 
 
 def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = ()) -> Any:
@@ -554,11 +579,7 @@ def cmd_barn(args: argparse.Namespace) -> int:
         raise SafetrackError(f"--jobs: must be >= 1 (got {args.jobs})")
     worlds = barn_worlds(args.folder)
     _check_worlds_load(worlds, "DIR")
-    overrides = tuple(parse_override(o) for o in args.set)
-    if args.realistic:
-        from safetrack.config.realistic import realistic_overrides
-
-        overrides = (*realistic_overrides(args.robot), *overrides)
+    overrides = (*_realistic(args), *(parse_override(o) for o in args.set))
     out = _out_folder(args.out)
     done = _with_progress(
         len(worlds) * len(methods),

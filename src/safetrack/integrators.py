@@ -41,7 +41,11 @@ def delay_split(delay: float, dt: float) -> tuple[int, float]:
 def period_integrator(
     plant: Plant, design: RegulatorDesign, k_g: float, dt: float, substeps: int
 ) -> PeriodIntegrator:
-    """The best integrator for ``plant``: exact, compiled RK4, or RK4."""
+    """The best integrator for ``plant``: its own (a physics engine's), exact, compiled RK4,
+    or RK4."""
+    own = getattr(type(plant), "period_integrator", None)
+    if own is not None:
+        return plant.period_integrator(design, k_g, dt, substeps)
     if isinstance(plant, LinearPlant) and plant.linear_exact:
         return exact_linear_period_integrator(design, k_g, dt, substeps)
     compiled = plant.compiled_period()

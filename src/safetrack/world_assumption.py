@@ -126,6 +126,10 @@ def world_violation(
     """The first obstacle of a known planar world that breaks (α, w), or None; worlds of
     other kinds (3-D) are not checked here."""
     deg = math.degrees(min_corner)
+    scene = getattr(world, "scene", None)
+    if scene is not None and hasattr(scene, "world"):
+        # A physics engine's world: the shapes it was built from.
+        return world_violation(scene.world, min_corner, min_width)
     if isinstance(world, MovingWorld):
         for m in world.movers:
             if 2.0 * m.radius < min_width:

@@ -66,7 +66,7 @@ from safetrack.sensor.lidar import LidarDistanceSensor, LidarParams
 from safetrack.sensor.range3d import RangeSensor3D, RangeSensor3DParams
 from safetrack.simulator import ClosedLoop, SimulationConfig
 from safetrack.system import LTISystem, as_matrix
-from safetrack.world import Obstacles, World
+from safetrack.world import Obstacles, RasterWorld, World
 from safetrack.world3d import World3D, load_mesh_world, rotation_from_euler
 
 
@@ -565,6 +565,47 @@ def build_simulation_config(scenario: Scenario, footprint: float | None = None) 
         )
 
 
+def _mujoco_physics(scenario: Scenario, plant: Plant, world: Obstacles) -> tuple[Plant, Any]:
+    """The omni robot and a static planar world moved into MuJoCo; the certificate is told the
+    joints' friction as a disturbance unless ``robot.disturbance`` says more."""
+    import dataclasses
+
+    from safetrack.plant.mujoco_omni import (
+        MujocoOmniPlant,
+        MujocoParams,
+        MujocoWorld,
+        build_scene,
+        identified_disturbance,
+    )
+    from safetrack.plant.omni import OmniRobotPlant
+
+    if not isinstance(plant, OmniRobotPlant):
+        raise ScenarioError(
+            "physics",
+            f"mujoco simulates the omni robot only (not {scenario.robot.model}): the "
+            "differential drive's wheeled multibody is not built",
+            "mujoco",
+            "use physics: safetrack for this robot",
+        )
+    if not isinstance(world, World | RasterWorld):
+        raise ScenarioError(
+            "physics",
+            "mujoco builds static planar worlds only (shapes, BARN, raster maps), not movers "
+            "or 3-D worlds",
+            "mujoco",
+            "use physics: safetrack for this world",
+        )
+    params = MujocoParams()
+    bound = identified_disturbance(plant, params)
+    if plant.disturbance < bound:
+        plant = dataclasses.replace(plant, disturbance=bound, applied_disturbance=0.0)
+    sim = scenario.simulation
+    scene = build_scene(
+        world, plant, scenario.robot.footprint_radius, params, sim.dt / sim.substeps
+    )
+    return MujocoOmniPlant(plant, scene), MujocoWorld(scene)
+
+
 def build(
     scenario: Scenario, world: Obstacles | None = None, method: str | None = None
 ) -> tuple[ClosedLoop, np.ndarray]:
@@ -614,6 +655,8 @@ def build_loop(
         raise ScenarioError("start", f"must have {m} finite coordinates", scenario.start, "")
     if world is None:
         world = build_world(scenario.world, scenario.base_dir)
+    if scenario.physics == "mujoco":
+        plant, world = _mujoco_physics(scenario, plant, world)
     moving = world if isinstance(world, MovingWorld) else None
     check_budget(scenario, _map_bounds(scenario, world, start))
     if method is None or method == scenario.safety.method:

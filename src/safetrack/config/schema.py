@@ -440,6 +440,9 @@ class Scenario(_Strict):
     simulation: SimulationSettings = SimulationSettings()
     #: The real-robot profile (safetrack.config.realistic), applied under the keys given here.
     realistic: bool = False
+    #: Who simulates the robot: safetrack's own integrator of the model, or the MuJoCo physics
+    #: engine (extra mujoco; the omni robot in a static 2-D world; safetrack.plant.mujoco_omni).
+    physics: Literal["safetrack", "mujoco"] = "safetrack"
     #: Folder that relative file names in the scenario are resolved against.
     base_dir: str | None = Field(None, exclude=True)
     #: Where the scenario came from (a file name), to prefix error messages.

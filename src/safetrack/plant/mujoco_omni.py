@@ -1,0 +1,383 @@
+"""The omni robot and its world in MuJoCo (``physics: mujoco``; extra ``mujoco``).
+
+A physics engine no one on this team wrote stands in for the plant (20): the world's obstacles
+are MJCF geoms (circles and BARN cylinders as cylinders, polygons as convex prisms from a
+constrained Delaunay triangulation, raster cells as boxes merged along rows), the robot is a
+rigid body on a planar joint set (slide x, slide y, hinge z) driven by force- and
+torque-limited motors, with viscous damping and Coulomb friction on each joint for the floor.
+The lidar is MuJoCo's ray casting (``mj_multiRay`` from the robot's lidar site), and the true
+clearance is MuJoCo's geometry (``mj_geomDistance`` from a probe to every obstacle geom); the
+robot's collision cylinder (the footprint) takes contact forces from the obstacles.
+
+Why a planar-joint base and not three omni wheels: a real omni wheel is a ring of passive
+rollers, and MuJoCo can only model it as that ring of bodies, whose contact chatter is a
+property of the wheel model, not of the robot. What the certificate must absorb from the real
+robot — a mass it does not know exactly, floor friction, motor limits and contact — the base
+with its motors and joint friction has; the rollers would add noise, not a term.
+
+The motors take the regulator's planar acceleration u as forces M̂·u (M̂ the believed mass and
+inertia, ``model_params``), saturated at their force range; the joint damping c and friction
+loss f make an acceleration error of at most (c·v̄ + f)/m, which :func:`identified_disturbance`
+bounds and the scenario's ``robot.disturbance`` must cover (``physics: mujoco`` sets it to this
+bound unless given; ``benchmarks/mujoco_sysid.py`` measures it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import shapely
+
+from safetrack.errors import InvalidParameterError
+from safetrack.plant.omni import OmniRobotPlant
+from safetrack.regulator import output_regulator_input
+from safetrack.world import RasterWorld, World
+
+#: Obstacle geoms are in this group, the robot's in ROBOT_GROUP (rays see only obstacles).
+OBSTACLE_GROUP = 1
+ROBOT_GROUP = 2
+#: The lidar's height above the floor and the obstacles' height [m].
+LIDAR_HEIGHT = 0.25
+OBSTACLE_HEIGHT = 1.0
+#: The distance probe's radius [m] (MuJoCo's distances are between geoms).
+PROBE_RADIUS = 1e-4
+
+
+def require_mujoco() -> Any:
+    try:
+        import mujoco
+    except ImportError:
+        raise InvalidParameterError(
+            "physics",
+            "mujoco needs the optional extra 'mujoco'",
+            "mujoco",
+            "pip install 'safetrack[mujoco]', or use physics: safetrack",
+        ) from None
+    return mujoco
+
+
+@dataclass(frozen=True)
+class MujocoParams:
+    """The MuJoCo robot: floor friction as joint damping [N·s/m, N·m·s] and friction loss
+    [N, N·m], the motors' force and torque limits [N, N·m] (None: 1.5 × what the robot's
+    limits need), and the physics time step [s] (None: the control period / substeps)."""
+
+    damping: float = 0.5
+    friction_loss: float = 0.5
+    force_limit: float | None = None
+    torque_limit: float | None = None
+
+    def __post_init__(self) -> None:
+        for key in ("damping", "friction_loss"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value >= 0):
+                raise InvalidParameterError(
+                    f"mujoco.{key}", "must be a finite number >= 0", value, "e.g. 0.5"
+                )
+
+
+def _f(value: float) -> str:
+    """A number as MJCF text, exactly (repr of the float)."""
+    return repr(float(value))
+
+
+def _prisms(polygon: shapely.Polygon) -> list[np.ndarray]:
+    """Convex pieces (triangles) of a polygon, inside it (constrained Delaunay)."""
+    triangles = shapely.constrained_delaunay_triangles(polygon)
+    pieces = []
+    for tri in shapely.get_parts(triangles):
+        xy = np.asarray(tri.exterior.coords)[:3]
+        pieces.append(xy)
+    return pieces
+
+
+def _raster_boxes(world: RasterWorld) -> list[tuple[float, float, float, float]]:
+    """Occupied cells merged into boxes along rows: (cx, cy, half-width x, half-width y)."""
+    occ = np.asarray(world.occupied, dtype=bool)
+    res = world.resolution
+    x0, y0 = world.bounds[0], world.bounds[1]
+    boxes = []
+    for j in range(occ.shape[1]):
+        row = occ[:, j]
+        i = 0
+        while i < row.shape[0]:
+            if not row[i]:
+                i += 1
+                continue
+            k = i
+            while k + 1 < row.shape[0] and row[k + 1]:
+                k += 1
+            cx = x0 + (i + k + 1) * 0.5 * res
+            cy = y0 + (j + 0.5) * res
+            boxes.append((cx, cy, 0.5 * (k - i + 1) * res, 0.5 * res))
+            i = k + 1
+    return boxes
+
+
+def world_mjcf(world: World | RasterWorld) -> tuple[str, str]:
+    """(assets, worldbody geoms) of the obstacles as MJCF text."""
+    assets, geoms = [], []
+    half = 0.5 * OBSTACLE_HEIGHT
+    group = f'group="{OBSTACLE_GROUP}" contype="1" conaffinity="1"'
+    if isinstance(world, RasterWorld):
+        for n, (cx, cy, hx, hy) in enumerate(_raster_boxes(world)):
+            geoms.append(
+                f'<geom name="cell{n}" type="box" pos="{_f(cx)} {_f(cy)} {half}" '
+                f'size="{_f(hx)} {_f(hy)} {half}" {group}/>'
+            )
+        return "", "\n".join(geoms)
+    for n, (c, r) in enumerate(zip(world.circle_centers, world.circle_radii, strict=True)):
+        geoms.append(
+            f'<geom name="circle{n}" type="cylinder" pos="{_f(c[0])} {_f(c[1])} {half}" '
+            f'size="{_f(r)} {half}" {group}/>'
+        )
+    for n, polygon in enumerate(world.polygons):
+        for k, tri in enumerate(_prisms(polygon)):
+            vertices = " ".join(
+                f"{_f(x)} {_f(y)} {z}" for z in (0.0, OBSTACLE_HEIGHT) for x, y in tri
+            )
+            assets.append(f'<mesh name="poly{n}_{k}" vertex="{vertices}"/>')
+            geoms.append(f'<geom name="poly{n}_{k}" type="mesh" mesh="poly{n}_{k}" {group}/>')
+    return "\n".join(assets), "\n".join(geoms)
+
+
+def scene_mjcf(
+    world: World | RasterWorld,
+    plant: OmniRobotPlant,
+    footprint: float,
+    params: MujocoParams,
+    timestep: float,
+) -> str:
+    """The whole MJCF model: floor, obstacles, the robot on its planar joints with motors, the
+    lidar site and a probe (a mocap sphere that collides with nothing) for distances."""
+    true = plant.params
+    radius = max(footprint, 0.05)
+    height = 0.3
+    # The body's mass and inertia are the robot's true ones (an explicit inertial; the
+    # collision cylinder carries no mass of its own).
+    accel = plant.acceleration_limit if math.isfinite(plant.acceleration_limit) else 10.0
+    force = params.force_limit or 1.5 * true.mass * accel * 1.25
+    torque = params.torque_limit or 1.5 * true.inertia * 20.0
+    assets, geoms = world_mjcf(world)
+    joint = f'damping="{_f(params.damping)}" frictionloss="{_f(params.friction_loss)}"'
+    inertia = _f(true.inertia)
+    return f"""<mujoco model="safetrack-omni">
+  <option timestep="{_f(timestep)}" integrator="RK4" gravity="0 0 -9.81"/>
+  <asset>{assets}</asset>
+  <worldbody>
+    <geom name="floor" type="plane" size="0 0 1" contype="0" conaffinity="0" group="0"/>
+    {geoms}
+    <body name="probe" mocap="true" pos="0 0 {LIDAR_HEIGHT}">
+      <geom name="probe" type="sphere" size="{_f(PROBE_RADIUS)}" contype="0" conaffinity="0"
+            group="3"/>
+    </body>
+    <body name="robot" pos="0 0 {0.5 * height}">
+      <joint name="x" type="slide" axis="1 0 0" {joint}/>
+      <joint name="y" type="slide" axis="0 1 0" {joint}/>
+      <joint name="yaw" type="hinge" axis="0 0 1" {joint}/>
+      <inertial pos="0 0 0" mass="{_f(true.mass)}" diaginertia="{inertia} {inertia} {inertia}"/>
+      <geom name="body" type="cylinder" size="{_f(radius)} {0.5 * height}" group="{ROBOT_GROUP}"
+            contype="1" conaffinity="1" mass="0"/>
+      <site name="lidar" pos="0 0 {LIDAR_HEIGHT - 0.5 * height}"/>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="fx" joint="x" ctrllimited="true" ctrlrange="{_f(-force)} {_f(force)}"/>
+    <motor name="fy" joint="y" ctrllimited="true" ctrlrange="{_f(-force)} {_f(force)}"/>
+    <motor name="tz" joint="yaw" ctrllimited="true" ctrlrange="{_f(-torque)} {_f(torque)}"/>
+  </actuator>
+</mujoco>"""
+
+
+@dataclass(eq=False)
+class MujocoScene:
+    """The compiled model, a data for the dynamics and one for queries (rays, distances),
+    and the ids the plant and the world need."""
+
+    model: Any
+    world: World | RasterWorld
+    dynamics: Any = None
+    queries: Any = None
+    obstacle_geoms: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int32))
+
+    def __post_init__(self) -> None:
+        mujoco = require_mujoco()
+        m = self.model
+        self.dynamics = mujoco.MjData(m)
+        self.queries = mujoco.MjData(m)
+        mujoco.mj_forward(m, self.queries)
+        self.obstacle_geoms = np.flatnonzero(m.geom_group == OBSTACLE_GROUP).astype(np.int32)
+        self.probe_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "probe")
+        self.probe_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "probe")
+        self.robot_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "body")
+        self.geomgroup = np.zeros(6, dtype=np.uint8)
+        self.geomgroup[OBSTACLE_GROUP] = 1
+
+
+def build_scene(
+    world: World | RasterWorld,
+    plant: OmniRobotPlant,
+    footprint: float,
+    params: MujocoParams,
+    timestep: float,
+) -> MujocoScene:
+    """Compile the MJCF of :func:`scene_mjcf`."""
+    mujoco = require_mujoco()
+    xml = scene_mjcf(world, plant, footprint, params, timestep)
+    try:
+        model = mujoco.MjModel.from_xml_string(xml)
+    except ValueError as exc:
+        raise InvalidParameterError(
+            "physics", f"MuJoCo refused the model ({exc})", None, ""
+        ) from None
+    return MujocoScene(model, world)
+
+
+@dataclass(frozen=True, eq=False)
+class MujocoWorld:
+    """The true world as MuJoCo sees it: rays by ``mj_multiRay``, signed distances by
+    ``mj_geomDistance`` from a probe point to every obstacle geom (in the plane of the lidar;
+    the obstacles are vertical prisms, so that is the planar distance). ``bounds`` and
+    ``is_empty`` are the source world's."""
+
+    scene: MujocoScene
+    dimension = 2
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        return self.scene.world.bounds
+
+    @property
+    def is_empty(self) -> bool:
+        return self.scene.world.is_empty
+
+    def raycast(
+        self, origin: np.ndarray, angle_min: float, step: float, n: int, max_range: float
+    ) -> np.ndarray:
+        mujoco = require_mujoco()
+        s = self.scene
+        angles = angle_min + step * np.arange(n)
+        vec = np.zeros((n, 3))
+        vec[:, 0], vec[:, 1] = np.cos(angles), np.sin(angles)
+        dist = np.empty(n)
+        ids = np.empty(n, dtype=np.int32)
+        pnt = np.array([float(origin[0]), float(origin[1]), LIDAR_HEIGHT])
+        mujoco.mj_multiRay(
+            s.model,
+            s.queries,
+            pnt,
+            vec.ravel(),
+            s.geomgroup,
+            1,
+            -1,
+            ids,
+            dist,
+            None,
+            n,
+            max_range,
+        )
+        return np.where((ids >= 0) & (dist >= 0) & (dist <= max_range), dist, np.inf)
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        mujoco = require_mujoco()
+        s = self.scene
+        pts = np.asarray(points, dtype=float)
+        flat = pts.reshape(-1, 2)
+        out = np.full(flat.shape[0], np.inf)
+        if s.obstacle_geoms.size == 0:
+            return out.reshape(pts.shape[:-1])
+        mocap = s.model.body_mocapid[s.probe_body]
+        for i, (x, y) in enumerate(flat):
+            s.queries.mocap_pos[mocap] = (x, y, LIDAR_HEIGHT)
+            mujoco.mj_kinematics(s.model, s.queries)
+            best = math.inf
+            for g in s.obstacle_geoms:
+                best = min(
+                    best,
+                    mujoco.mj_geomDistance(s.model, s.queries, s.probe_geom, int(g), 50.0, None),
+                )
+            # From the probe's centre: its own radius back.
+            out[i] = best + PROBE_RADIUS
+        return out.reshape(pts.shape[:-1])
+
+    def clearance(self, points: np.ndarray, footprint_radius: float = 0.0) -> np.ndarray:
+        return self.signed_distance(points) - footprint_radius
+
+
+@dataclass(frozen=True, eq=False)
+class MujocoOmniPlant:
+    """The omni robot simulated by MuJoCo (module doc). Everything the layers and checks ask
+    of a plant — the LTI model, limits, the certificate's disturbance — is the wrapped
+    :class:`OmniRobotPlant`'s; only the motion comes from MuJoCo. The state x = [x, ẋ, y, ẏ,
+    θ, θ̇] is the joints' (positions and velocities), set into MuJoCo at each period's start,
+    so a period is a pure function of x and the input."""
+
+    plant: OmniRobotPlant
+    scene: MujocoScene
+
+    def __getattr__(self, name: str) -> Any:
+        # Delegate everything not defined here to the design plant (frozen dataclass: no
+        # recursion, ``plant`` is a field).
+        return getattr(object.__getattribute__(self, "plant"), name)
+
+    def compiled_period(self) -> None:
+        return None
+
+    def period_integrator(self, design: Any, k_g: float, dt: float, substeps: int) -> Any:
+        """One control period of ``substeps`` MuJoCo steps; the regulator's input at each
+        step (or the held one), as forces through the believed mass."""
+        mujoco = require_mujoco()
+        from safetrack.governor import governor_flow
+
+        s = self.scene
+        m, d = s.model, s.dynamics
+        believed = self.plant.model_params or self.plant.params
+        masses = np.array([believed.mass, believed.mass, believed.inertia])
+        C = design.system.C
+        h = dt / substeps
+        if abs(m.opt.timestep - h) > 1e-12 * h:
+            raise InvalidParameterError(
+                "simulation.substeps", "must match the MuJoCo time step", substeps, ""
+            )
+
+        def step(
+            x: np.ndarray,
+            g: np.ndarray,
+            g_bar: np.ndarray,
+            u_held: np.ndarray | None = None,
+            push: np.ndarray | None = None,
+        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            d.qpos[:] = (x[0], x[2], x[4])
+            d.qvel[:] = (x[1], x[3], x[5])
+            d.qacc_warmstart[:] = 0.0
+            d.xfrc_applied[:] = 0.0
+            outputs = np.empty((substeps, C.shape[0]))
+            state = np.array(x, dtype=float)
+            body = m.nbody - 1
+            for i in range(substeps):
+                if u_held is not None:
+                    u = u_held
+                else:
+                    u = output_regulator_input(state, governor_flow(g, g_bar, k_g, i * h), design)
+                u = np.clip(u, -self.plant.input_limit, self.plant.input_limit)
+                d.ctrl[:] = masses * u[:3]
+                if push is not None:
+                    d.xfrc_applied[body, :2] = self.plant.params.mass * np.asarray(push)[:2]
+                mujoco.mj_step(m, d)
+                state = np.array([d.qpos[0], d.qvel[0], d.qpos[1], d.qvel[1], d.qpos[2], d.qvel[2]])
+                outputs[i] = C @ state
+            return state, governor_flow(g, g_bar, k_g, dt), outputs
+
+        return step
+
+
+def identified_disturbance(plant: OmniRobotPlant, params: MujocoParams) -> float:
+    """The bound (c·v̄ + f)/m of the joints' damping and friction as a planar acceleration
+    [m/s²]: what the certificate is told by default under MuJoCo (a slide joint each way:
+    the planar vector's norm is at most √2 times one joint's)."""
+    speed = plant.speed_limit if math.isfinite(plant.speed_limit) else 2.0
+    per_joint = (params.damping * speed + params.friction_loss) / plant.params.mass
+    return math.sqrt(2.0) * per_joint

@@ -1,0 +1,99 @@
+"""The MuJoCo backend: its rays and distances against the analytic geometry, the moving
+governor certified on MuJoCo's robot, contact with a wall, and what it refuses."""
+
+import math
+
+import numpy as np
+import pytest
+from conftest import SHARED
+
+pytest.importorskip("mujoco", reason="the mujoco extra is not installed")
+
+from safetrack.cli import main
+from safetrack.config import build, load_builtin, parse_scenario
+from safetrack.mapping.formats import load_barn_world
+from safetrack.plant.mujoco_omni import (
+    MujocoParams,
+    MujocoWorld,
+    build_scene,
+    identified_disturbance,
+)
+from safetrack.simulator import simulate
+
+
+def _scene_of(world):
+    loop, _ = build(load_builtin("fig4"))
+    return MujocoWorld(build_scene(world, loop.plant, 0.2, MujocoParams(), 0.0025))
+
+
+@pytest.mark.parametrize("kind", ["fig4", "barn"])
+def test_mujoco_rays_and_distances_match_the_analytic_geometry(kind):
+    if kind == "barn":
+        if not (SHARED / "data/barn").is_dir():
+            pytest.skip("../shared/data/barn is not beside this checkout")
+        world = load_barn_world(SHARED / "data/barn/world_0.world")
+        origins = np.array([[-2.25, 3.0], [-1.0, 8.0]])
+    else:
+        world = build(load_builtin("fig4"))[0].world
+        # Off the grid of the polygons' vertices: a ray through a vertex exactly grazes it,
+        # which the two casts may count differently (measure zero).
+        origins = np.array([[2.03, 1.97], [18.01, 4.02], [24.04, 19.99]])
+    engine = _scene_of(world)
+    step = 2 * math.pi / 360
+    for o in origins:
+        ours = world.raycast(o, 0.0, step, 360, 25.0)
+        theirs = engine.raycast(o, 0.0, step, 360, 25.0)
+        assert np.array_equal(np.isfinite(ours), np.isfinite(theirs))
+        both = np.isfinite(ours)
+        np.testing.assert_allclose(theirs[both], ours[both], atol=1e-5)
+    rng = np.random.default_rng(0)
+    lo, hi = np.array(world.bounds[:2]), np.array(world.bounds[2:])
+    points = rng.uniform(lo, hi, (40, 2))
+    outside = world.signed_distance(points) > 0
+    np.testing.assert_allclose(
+        engine.signed_distance(points[outside]), world.signed_distance(points[outside]), atol=1e-6
+    )
+    # Inside it says so (the depth in one convex piece, a lower bound on the true depth).
+    assert np.all(engine.signed_distance(points[~outside]) < 0)
+
+
+def test_the_moving_governor_is_certified_on_mujocos_robot():
+    scenario = load_builtin("fig4").model_copy(update={"physics": "mujoco"})
+    loop, x0 = build(scenario)
+    # The joints' friction is what the certificate is told to absorb.
+    assert loop.plant.disturbance == pytest.approx(
+        identified_disturbance(loop.plant.plant, MujocoParams())
+    )
+    result = simulate(loop, x0)
+    s = result.summary()
+    assert s["outcome"] == "reached" and s["collisions"] == 0
+    assert s["invariant_violations"] == 0 and s["certified"]
+    assert s["min_true_clearance"] > 0
+
+
+def test_mujoco_stops_a_robot_at_a_wall_and_the_contact_counts():
+    data = {
+        "robot": {"footprint_radius": 0.2, "max_speed": 2.0, "max_acceleration": 4.0},
+        "safety": {"method": "unguarded"},
+        "sensing": {"type": "lidar", "n_beams": 360},
+        "world": {"polygons": [[[3.0, -3.0], [3.5, -3.0], [3.5, 3.0], [3.0, 3.0]]]},
+        "start": [0.0, 0.0, 0.0],
+        "path": [[0.0, 0.0, 0.0], [8.0, 0.0, 0.0]],
+        "simulation": {"t_max": 4.0},
+        "physics": "mujoco",
+    }
+    loop, x0 = build(parse_scenario(data))
+    result = simulate(loop, x0)
+    assert result.summary()["collisions"] > 0
+    # The wall's contact force holds the body: it never gets through.
+    assert result.trajectory["y"][:, 0].max() < 3.5
+
+
+def test_mujoco_refuses_what_it_does_not_build(tmp_path, capsys):
+    code = main(["run", "--robot", "diffdrive", "--physics", "mujoco", "--out", str(tmp_path)])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "mujoco simulates the omni robot only" in err[0]
+    code = main(["run", "--physics", "mujoco", "--method", "pbf", "--out", str(tmp_path)])
+    assert code == 2
+    assert "robot.disturbance" in capsys.readouterr().err
