@@ -204,3 +204,37 @@ def test_a_campaign_too_large_is_refused(tmp_path, capsys):
     assert main(["audit", "--runs", str(10**9), "--out", str(tmp_path / "a")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--runs: 1,000,000,000 runs are over the limit" in err[0]
+
+
+def test_run_takes_set_overrides_and_refuses_bad_ones_as_audit_does(tmp_path, capsys):
+    assert (
+        main(
+            [
+                "run",
+                "--set",
+                "sensing.n_beams=90",
+                "--set",
+                "simulation.t_max=1.0",
+                "--out",
+                str(tmp_path / "a"),
+                "--no-figure",
+            ]
+        )
+        == 0
+    )
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert summary["steps"] == 101  # 1 s at 10 ms
+    saved = np.load(tmp_path / "a" / "trajectory.npz")
+    assert saved["scan_ranges"].shape[1] == 90
+    capsys.readouterr()
+    for bad, message in (
+        ("sensing.n_beamz=90", "--set: sensing.n_beamz: unknown key"),
+        ("sensing.n_beams=-3", "--set: sensing.n_beams: must be a whole number >= 1"),
+        ("nonsense", "--set: must look like key.subkey=value"),
+    ):
+        assert main(["run", "--set", bad, "--out", str(tmp_path / "b")]) == 2
+        run_err = capsys.readouterr().err.strip().splitlines()
+        assert len(run_err) == 1 and message in run_err[0]
+        assert main(["audit", "--set", bad, "--runs", "1", "--out", str(tmp_path / "c")]) == 2
+        audit_err = capsys.readouterr().err.strip().splitlines()
+        assert audit_err == run_err  # the same line from both

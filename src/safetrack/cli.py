@@ -60,6 +60,13 @@ def _build_parser() -> argparse.ArgumentParser:
         help="apply the real-robot profile (docs/realistic.md); the scenario's keys are replaced",
     )
     run.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario key (YAML value), e.g. --set sensing.n_beams=90",
+    )
+    run.add_argument(
         "--physics",
         choices=("safetrack", "mujoco"),
         help="who simulates the robot: safetrack's integrator or MuJoCo (extra 'mujoco')",
@@ -282,6 +289,7 @@ def _progress(total_steps: int) -> Any:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from safetrack.audit import parse_override
     from safetrack.config import build
     from safetrack.output import write_summary, write_trajectory
     from safetrack.simulator import Outcome, simulate
@@ -297,8 +305,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
         data = {**with_realistic(data, keep_given=False), "realistic": True}
         scenario = parse_scenario(data, scenario.source or "--realistic", scenario.base_dir)
-    if getattr(args, "physics", None) is not None:
-        scenario = scenario.model_copy(update={"physics": args.physics})
+    overrides = [("physics", args.physics)] if getattr(args, "physics", None) else []
+    overrides += [parse_override(o) for o in getattr(args, "set", [])]
+    if overrides:
+        from safetrack.audit import apply_overrides
+        from safetrack.config import parse_scenario
+
+        data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
+        scenario = parse_scenario(apply_overrides(data, overrides), "--set", scenario.base_dir)
     loop, x0 = build(scenario, method=args.method)
     steps = int(loop.config.t_max / loop.config.dt)
     bar, on_step = _progress(steps)
