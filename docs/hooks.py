@@ -5,7 +5,7 @@ from safetrack.config.reference import scenario_reference
 MARKER = "<!-- scenario-reference -->"
 
 
-def on_page_markdown(markdown: str, page, config, files) -> str:  # noqa: ANN001, ARG001
+def on_page_markdown(markdown: str, page, config, files) -> str:
     if MARKER in markdown:
         return markdown.replace(MARKER, scenario_reference())
     return markdown

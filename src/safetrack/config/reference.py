@@ -92,7 +92,9 @@ def scenario_reference() -> str:
                 continue
             note = comments.get(name, field.description or "")
             kinds = _models(field.annotation)
-            type_text = " or ".join(k.__name__ for k in kinds) if kinds else _type_name(field.annotation)
+            type_text = (
+                " or ".join(k.__name__ for k in kinds) if kinds else _type_name(field.annotation)
+            )
             out.append(
                 f"| `{name}` | {type_text.replace('|', 'or')} | {_default(field)} | "
                 f"{note.replace('|', '/')} |"
@@ -113,4 +115,3 @@ def scenario_reference() -> str:
 
 if __name__ == "__main__":
     print(scenario_reference())
-
