@@ -40,7 +40,7 @@ from safetrack.simulator import SimulationResult
 
 #: The safety series' message definition (ROS 2 .msg syntax).
 SAFETY_MSG = """\
-# safetrack's safety series at one sample (docs: README, "Outputs").
+# safetrack's safety series at one sample (docs/usage.md, "Outputs").
 std_msgs/Header header
 float64 delta_e          # the layer's slack: b(x; g) (pbf), the chain slack [m] (moving governor)
 float64 distance         # the certified distance d_hat at the governor [m]

@@ -12,7 +12,7 @@ sensing:
   sensing_range: 25.0
   n_beams: 360
   fov_deg: 360
-  gap_margin: true      # covers what can hide between beams (README: sensing an unknown world)
+  gap_margin: true      # covers what can hide between beams (docs/how_it_works.md: sensing an unknown world)
   trusted_range: 8.0
   # The world assumption of the certified estimate (docs/lidar_estimate.md), checked against
   # the world at the start: the zig-zag's 45° tips and its 1.06 m width are the least here.
