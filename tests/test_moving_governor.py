@@ -313,3 +313,15 @@ def test_a_control_delay_is_refused():
     scenario["simulation"]["control_delay_steps"] = 1
     with pytest.raises(InvalidParameterError, match="simulation.control_delay_steps"):
         build(parse_scenario(scenario))
+
+
+def test_a_governor_that_stands_reports_holding_not_tracking():
+    """In front of the wall it cannot pass, the governor creeps to a stand (a few cm/s,
+    accepting and falling back in turn): from then on the status says holding at every sample
+    (no 'tracking' at ~0 speed)."""
+    loop, x0 = build(parse_scenario(_wall_ahead(True)))
+    tr = simulate(loop, x0).trajectory
+    late = tr["t"] > 4.5
+    assert np.ptp(tr["g"][late, 0]) < 0.005  # it stands
+    assert np.all(tr["status"][late] == 1)  # holding
+    assert np.all(tr["status"][tr["t"] < 2.5] == 0)  # on its way it was tracking

@@ -112,3 +112,35 @@ def test_a_governor_resting_in_a_lethal_cell_is_planned_out():
     assert escape_start(cost, (i + 5, j + 5), 1.5, 100.0) is None  # a passable start
     path = run.update(0.0, np.array([0.0, 0.0, 0.0]), None)
     assert run.status == "tracking" and len(path) >= 2
+
+
+def test_a_governor_stuck_on_a_passable_path_gets_another_way():
+    """Standing still 3 s in front of a gap the map calls passable (the certificate does not):
+    the path's next metre is marked impassable and the new plan goes another way; the mark
+    expires, and nothing happens near the goal or while moving."""
+    run = _planner(replan_period=100.0, stuck_time=3.0, stuck_memory=10.0)
+    g = np.array([0.0, 0.0, 0.0])
+    first = run.update(0.0, g, None)
+    assert np.max(np.abs(first[:, 1])) < 1e-9  # straight at the goal
+    for k in range(1, 30):
+        run.update(0.1 * k, g, None)  # 2.9 s: not yet
+    assert run.stuck_events == 0 and run.replans == 1
+    detour = run.update(3.0, g, None)
+    assert run.stuck_events == 1 and run.replans == 2
+    assert np.max(np.abs(detour[:, 1])) > 0.2  # around the marked cells
+    assert run.report()["stuck_events"] == 1
+    # A moving governor is never stuck.
+    moving = _planner(replan_period=100.0, stuck_time=3.0)
+    for k in range(60):
+        moving.update(0.1 * k, np.array([0.05 * k, 0.0, 0.0]), None)
+    assert moving.stuck_events == 0
+    # Standing at the goal is arriving, not being stuck.
+    arrived = _planner(replan_period=100.0, stuck_time=3.0)
+    for k in range(60):
+        arrived.update(0.1 * k, np.array([8.9, 0.0, 0.0]), None)
+    assert arrived.stuck_events == 0
+    # Off (stuck_time 0): never.
+    off = _planner(replan_period=100.0, stuck_time=0.0)
+    for k in range(60):
+        off.update(0.1 * k, g, None)
+    assert off.stuck_events == 0

@@ -238,6 +238,9 @@ def build_world_3d(world: WorldConfig, base_dir: str | None = None) -> World3D:
 FORGET_AFTER = 3
 #: Seconds without a hit before a map of a moving world frees a cell.
 FORGET_TIME = 5.0
+#: Seconds without progress on a passable path before the planner marks the gap blocked, for
+#: layers that ask for it (``unsticks``; planner.stuck_time overrides).
+STUCK_TIME = 3.0
 
 
 def build_world(world: WorldConfig, base_dir: str | None = None) -> Obstacles | World3D:
@@ -438,9 +441,11 @@ def build_reference(
     world: Obstacles,
     margin: float,
     hit_offset: float = 0.0,
+    stuck_time: float = 0.0,
 ) -> FixedReference | GridPlanner:
     """The fixed path, or the planner; ``margin`` is what the sensor subtracts from distances,
-    ``hit_offset`` its worst range error (hits are binned that much further)."""
+    ``hit_offset`` its worst range error (hits are binned that much further), ``stuck_time``
+    the stuck rule's time when ``planner.stuck_time`` is not given (the layer's default)."""
     planner = scenario.planner
     if not isinstance(planner, AstarPlannerConfig):
         if scenario.path is None:
@@ -513,6 +518,10 @@ def build_reference(
             planner.smooth,
             planner.clearance_cost,
             planner.clearance_distance,
+            stuck_time if planner.stuck_time is None else planner.stuck_time,
+            planner.stuck_progress,
+            planner.stuck_block,
+            planner.stuck_memory,
         )
     return GridPlanner(goal, bounds, grid, params, m1)
 
@@ -704,7 +713,9 @@ def build_loop(
     noise = getattr(sensor, "noise_k", 0.0) * getattr(
         getattr(sensor, "lidar", None), "noise_std", 0.0
     )
-    reference = build_reference(scenario, start, m, m1, world, sensor.nominal_margin, noise)
+    # The stuck rule (liveness) is the moving governor's default; pbf keeps the paper's planner.
+    stuck = STUCK_TIME if getattr(safety, "unsticks", False) else 0.0
+    reference = build_reference(scenario, start, m, m1, world, sensor.nominal_margin, noise, stuck)
     # The start is checked against the world at t = 0, the goal against the static part (a
     # mover may pass it).
     still = world if moving is None else moving.at(0.0)

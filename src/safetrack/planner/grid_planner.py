@@ -37,6 +37,11 @@ class GridPlannerParams:
     this much in cells nearer than ``clearance_distance`` [m] to an occupied cell (from the
     distance transform, falling linearly to 0 at that distance), so that paths run along the
     middle of gaps (:func:`clearance_costs`).
+
+    Stuck (liveness, not safety): when the governor has not moved ``stuck_progress`` [m] for
+    ``stuck_time`` [s] (0: never) on a path the map calls passable, away from the goal, the
+    gap the path runs into is what the certificate does not clear — its next ``stuck_block`` [m]
+    of path cells are marked impassable for ``stuck_memory`` [s] and the planner replans.
     """
 
     replan_period: float = 1.0
@@ -45,8 +50,16 @@ class GridPlannerParams:
     smooth: bool = True
     clearance_cost: float = 0.0
     clearance_distance: float = 1.0
+    stuck_time: float = 3.0
+    stuck_progress: float = 0.1
+    stuck_block: float = 1.0
+    stuck_memory: float = 30.0
 
     def __post_init__(self) -> None:
+        for key in ("stuck_time", "stuck_progress", "stuck_block", "stuck_memory"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value >= 0):
+                raise InvalidParameterError(f"planner.{key}", "must be >= 0", value, "e.g. 3")
         if not (math.isfinite(self.replan_period) and self.replan_period > 0):
             raise InvalidParameterError(
                 "planner.replan_period", "must be > 0", self.replan_period, "use e.g. 1.0"
@@ -152,7 +165,11 @@ class ReplanningRun:
         return path
 
     def report(self) -> dict[str, Any]:
-        return {"replans": self.replans, "blocked_plans": self.blocked_plans}
+        out = {"replans": self.replans, "blocked_plans": self.blocked_plans}
+        stuck = getattr(self, "stuck_events", None)
+        if stuck is not None:
+            out["stuck_events"] = stuck
+        return out
 
     def plan_arrays(self) -> dict[str, np.ndarray]:
         """Every planned path (concatenated, with start indices and times)."""
@@ -172,6 +189,12 @@ class GridPlannerRun(ReplanningRun):
         super().__init__(config.goal, 2)
         self.config = config
         self.grid = OccupancyGrid(config.grid, config.bounds)
+        # Stuck detection: where the governor last made progress and when; cells a stuck
+        # governor could not pass, with the time their mark expires.
+        self._anchor: tuple[float, np.ndarray] | None = None
+        self._stuck_cells = np.zeros((0, 2), dtype=np.int64)
+        self._stuck_until = np.zeros(0)
+        self.stuck_events = 0
 
     def _cost(self) -> np.ndarray:
         params = self.config.params
@@ -181,7 +204,10 @@ class GridPlannerRun(ReplanningRun):
             extra = params.clearance_cost * clearance_costs(
                 occupied, self.grid.resolution, params.clearance_distance
             )
-        return _cell_costs(self.grid.inflated, self.grid.lethal, params.inflation_cost, extra)
+        cost = _cell_costs(self.grid.inflated, self.grid.lethal, params.inflation_cost, extra)
+        if len(self._stuck_cells):
+            cost[self._stuck_cells[:, 0], self._stuck_cells[:, 1]] = np.inf
+        return cost
 
     def _search(
         self, cost: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...]
@@ -226,9 +252,57 @@ class GridPlannerRun(ReplanningRun):
         new_cells = np.zeros((0, 2), dtype=np.int64)
         if isinstance(observation, LaserScan):
             new_cells = self.grid.integrate(observation)
-        if self._due(t, self.config.params.replan_period) or self._path_hit(new_cells):
+        stuck = self._stuck(t, g)
+        if stuck or self._due(t, self.config.params.replan_period) or self._path_hit(new_cells):
             return self.plan(t, g)
         return self.path
+
+    def _stuck(self, t: float, g: np.ndarray) -> bool:
+        """Whether the governor has stood still on a passable path for ``stuck_time``; if so,
+        mark the path's next cells impassable for a while (and forget expired marks)."""
+        params = self.config.params
+        if len(self._stuck_until):
+            keep = self._stuck_until > t
+            self._stuck_cells, self._stuck_until = self._stuck_cells[keep], self._stuck_until[keep]
+        m1 = self.config.n_constrained
+        here = np.asarray(g[:m1], dtype=float)
+        if self._anchor is None or np.linalg.norm(here - self._anchor[1]) > params.stuck_progress:
+            self._anchor = (t, here.copy())
+            return False
+        if params.stuck_time <= 0 or t - self._anchor[0] < params.stuck_time:
+            return False
+        if self.status != "tracking" or self.path is None or len(self._path_cells) < 2:
+            return False
+        if np.linalg.norm(here - self.goal[:m1]) < params.stuck_block + self.grid.resolution:
+            return False
+        ahead = self._cells_ahead(here, params.stuck_block)
+        self._anchor = (t, here.copy())
+        if len(ahead) == 0:
+            return False
+        self._stuck_cells = np.vstack([self._stuck_cells, ahead])
+        self._stuck_until = np.concatenate(
+            [self._stuck_until, np.full(len(ahead), t + params.stuck_memory)]
+        )
+        self.stuck_events += 1
+        log.info(
+            "t=%.2f: stuck for %.1f s; %d cells ahead marked impassable",
+            t,
+            params.stuck_time,
+            len(ahead),
+        )
+        return True
+
+    def _cells_ahead(self, here: np.ndarray, length: float) -> np.ndarray:
+        """The current path's cells from half a metre ahead of ``here`` to ``length`` beyond
+        (the governor's own cell stays open: it must be able to leave)."""
+        cells = self._path_cells
+        centres = self.grid.centers_of(cells)
+        distance = np.linalg.norm(centres - here, axis=1)
+        nearest = int(np.argmin(distance))
+        steps = np.linalg.norm(np.diff(centres[nearest:], axis=0), axis=1)
+        along = np.concatenate([[0.0], np.cumsum(steps)])
+        pick = (along >= 0.5) & (along <= 0.5 + length)
+        return cells[nearest:][pick]
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The final map and every planned path (concatenated, with start indices and times)."""

@@ -13,6 +13,7 @@ robot's limits, so the plant's saturation never acts.
 
 from __future__ import annotations
 
+import collections
 import functools
 import math
 from dataclasses import dataclass
@@ -74,6 +75,11 @@ _WHEEL_CHECKS_PER_PERIOD = 16
 #: makes it 0 exactly in exact arithmetic, a few ε·v̄ in floating point; 10⁻⁹ is far above
 #: that and far below any motion (2 nm/s at 2 m/s).
 _FORWARD_SLACK = 1e-9
+#: Below this governor speed [m/s] the layer reports holding, not tracking.
+_MOVING_SPEED = 0.01
+#: A governor slower than this [m/s] that also covered less than half of it on average over the
+#: last half second creeps at the edge of its certificate: it reports holding.
+_CREEP_SPEED = 0.1
 _EPS = float(np.finfo(float).eps)
 #: Rounding allowance in ulps of the coordinates (ε·max(1 m, |coordinate|, line length)) for
 #: "the braking governor lies on its committed straight line": each period rounds the
@@ -129,6 +135,9 @@ class MovingGovernor(SetsSetpoint):
     #: Its chains lose what movers at world.max_obstacle_speed can close by the time the
     #: governor gets there: passive safety (docs/moving_obstacles.md).
     handles_movers: ClassVar[bool] = True
+    #: Its planner answers being stuck (no progress on a passable path) by marking the gap
+    #: blocked and replanning (liveness; planner.stuck_time).
+    unsticks: ClassVar[bool] = True
     #: The committed stopping trajectory is certified (chain slack, ``delta_e``), the held input
     #: and the robot's speed are inside the limits, and V has not grown (docs/moving_governor.md).
     invariants: ClassVar[tuple[str, ...]] = (
@@ -589,6 +598,9 @@ class MovingGovernorRun:
         if self._obstacle_speed > 0.0:
             self._memory_size = 0
         self._age = 0.0
+        # The governor's positions over the last half second, for the status.
+        self._creep_window = max(1, round(0.5 / context.dt))
+        self._recent_positions: collections.deque[np.ndarray] = collections.deque()
         self._memory: list[Any] = []
         self._polygons: ScanPolygons | None = None
         # A heading output to turn the lidar with (the omni robot's θ; not the diff-drive's).
@@ -694,11 +706,20 @@ class MovingGovernorRun:
             )
         if accepted is not None:
             a, slack, dhat0, heading_on = accepted
-            status = Status.TRACKING if heading_on else Status.HOLDING
+            # Tracking means moving along the way: a governor that stands (or crawls below
+            # 1 cm/s), or creeps at the certificate's edge — slower than _CREEP_SPEED now and
+            # on average over the last half second — holds, whatever its candidate was.
+            w_next = wp + dt * a
+            moving = float(w_next @ w_next) > _MOVING_SPEED * _MOVING_SPEED
+            creeping = speed_now < _CREEP_SPEED and self._crept(gp)
+            status = Status.TRACKING if heading_on and moving and not creeping else Status.HOLDING
         else:
             a, slack, dhat0 = self._fallback(observation, gp, wp, r, Ke, (spread, kick))
             status = Status.HOLDING
             self.fallbacks += 1
+        self._recent_positions.append(gp.copy())
+        if len(self._recent_positions) > self._creep_window:
+            self._recent_positions.popleft()
         self.steps += 1
         a_full = np.concatenate([a, a_free])
         u = Ke + self.Fa @ a_full
@@ -740,6 +761,15 @@ class MovingGovernorRun:
                 "lyapunov_decrease": decrease,
             },
         )
+
+    def _crept(self, gp: np.ndarray) -> bool:
+        """Whether the governor has covered less than half a second at _CREEP_SPEED / 2 over
+        the last half second (False until half a second has passed)."""
+        if len(self._recent_positions) < self._creep_window:
+            return False
+        moved = gp - self._recent_positions[0]
+        reach = 0.25 * _CREEP_SPEED * self._creep_window * self.context.dt
+        return float(moved @ moved) < reach * reach
 
     def _faced(self, carrot: np.ndarray, g: np.ndarray, remaining: float) -> np.ndarray:
         """A lidar with a partial field of view turns with the robot: so that it looks where
