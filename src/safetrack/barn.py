@@ -130,6 +130,16 @@ def barn_score(success: bool, time_s: float | None, path_xy: np.ndarray | None) 
     pts.append(np.array(BARN_GOAL))
     pts = np.vstack(pts)
     length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+    return _score(length, success, time_s, "challenge" if path_xy is not None else "straight-line")
+
+
+def dynabarn_score(success: bool, time_s: float | None) -> dict[str, Any]:
+    """The score on a DynaBARN world: as BARN's with L the straight 20 m to the goal."""
+    return _score(DYNABARN_PATH_LENGTH, success, time_s, "straight-line")
+
+
+def _score(length: float, success: bool, time_s: float | None, reference: str) -> dict[str, Any]:
+    """success · T*/clip(t, 2T*, 8T*) with T* = L / (2 m/s)."""
     t_star = length / BARN_SPEED
     score = 0.0
     if success and time_s is not None:
@@ -138,21 +148,7 @@ def barn_score(success: bool, time_s: float | None, path_xy: np.ndarray | None) 
         "path_length": length,
         "optimal_time": t_star,
         "score": score,
-        "reference_path": "challenge" if path_xy is not None else "straight-line",
-    }
-
-
-def dynabarn_score(success: bool, time_s: float | None) -> dict[str, Any]:
-    """The score on a DynaBARN world: as BARN's with L the straight 20 m to the goal."""
-    t_star = DYNABARN_PATH_LENGTH / BARN_SPEED
-    score = 0.0
-    if success and time_s is not None:
-        score = t_star / float(np.clip(time_s, 2 * t_star, 8 * t_star))
-    return {
-        "path_length": DYNABARN_PATH_LENGTH,
-        "optimal_time": t_star,
-        "score": score,
-        "reference_path": "straight-line",
+        "reference_path": reference,
     }
 
 
