@@ -713,8 +713,10 @@ def build_loop(
     noise = getattr(sensor, "noise_k", 0.0) * getattr(
         getattr(sensor, "lidar", None), "noise_std", 0.0
     )
-    # The stuck rule (liveness) is the moving governor's default; pbf keeps the paper's planner.
-    stuck = STUCK_TIME if getattr(safety, "unsticks", False) else 0.0
+    # The stuck rule (liveness) is the moving governor's default in a static world; pbf keeps
+    # the paper's planner, and among movers a standstill is mostly waiting for one to pass
+    # (on DynaBARN the rule cost a medium world: 8 -> 7 of 15 reached).
+    stuck = STUCK_TIME if getattr(safety, "unsticks", False) and moving is None else 0.0
     reference = build_reference(scenario, start, m, m1, world, sensor.nominal_margin, noise, stuck)
     # The start is checked against the world at t = 0, the goal against the static part (a
     # mover may pass it).

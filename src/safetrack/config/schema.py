@@ -382,7 +382,8 @@ class AstarPlannerConfig(_Strict):
     clearance_cost: float = 0.0
     clearance_distance: float = 1.0
     #: Stuck (liveness): no progress of ``stuck_progress`` [m] for ``stuck_time`` [s] (0: off;
-    #: None: 3 s under the moving governor, off under pbf and the baselines) on a passable
+    #: None: 3 s under the moving governor in a static world, off among movers and under pbf
+    #: and the baselines) on a passable
     #: path marks its next ``stuck_block`` [m] impassable for ``stuck_memory`` [s].
     stuck_time: float | None = None
     stuck_progress: float = 0.1
