@@ -189,3 +189,21 @@ def test_replay_refuses_a_bag_without_its_topics(tmp_path, capsys):
     assert len(err) == 1 and "has no topic /laser" in err[0]
     assert main(["replay", str(tmp_path / "nothing"), "--out", str(tmp_path / "r")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_replay_and_record_format_refuse_bad_input_in_one_line(tmp_path, capsys):
+    loop, x0 = _short("fig4", t_max=0.3)
+    write_rosbag2(tmp_path / "b", simulate(loop, x0))
+    (tmp_path / "lim.yaml").write_text("robot: {max_sped: 2}\n")
+    cases = [
+        (["replay", str(tmp_path / "b"), "--max-speed", "-1"], "--max-speed: must be > 0"),
+        (
+            ["replay", str(tmp_path / "b"), "--limits", str(tmp_path / "lim.yaml")],
+            "--limits: robot.max_sped is not a replay setting",
+        ),
+        (["run", "--record-format", "ros2"], "--record-format: ros2 needs --record FILE"),
+    ]
+    for argv, message in cases:
+        assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err

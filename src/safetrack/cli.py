@@ -296,6 +296,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     out = _out_folder(args.out)
     form = getattr(args, "record_format", "foxglove")
+    if form != "foxglove" and args.record is None:
+        raise SafetrackError(
+            f"--record-format: {form} needs --record FILE (the bag to write), e.g. --record run"
+        )
     record = _record_file(args.record, form)
     scenario = _resolve_scenario(args)
     if args.realistic:

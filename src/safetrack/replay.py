@@ -58,7 +58,7 @@ class ReplayLimits:
         for key in ("max_speed", "max_acceleration", "period", "spacing"):
             value = getattr(self, key)
             if not (math.isfinite(value) and value > 0):
-                raise SafetrackError(f"{key.replace('_', '-')}: must be > 0 (got {value})")
+                raise SafetrackError(f"--{key.replace('_', '-')}: must be > 0 (got {value})")
         check_nonnegative("--footprint", self.footprint_radius, error=SafetrackError)
         if self.deceleration is not None and not (0 < self.deceleration <= self.max_acceleration):
             raise SafetrackError(
