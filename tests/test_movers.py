@@ -361,3 +361,36 @@ def test_bad_movers_exit_2_with_one_line(tmp_path, capsys, mover, extra, expecte
     assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and expected in err[0], err
+
+
+def test_the_starts_free_disc_does_not_hide_a_mover():
+    """A stated start clearance held at t = 0 only: a cart just outside it, driving in, is not
+    hidden by it (it was, before the disc shrank by v̄_o·t: 219 at-fault samples)."""
+    mover = {"name": "cart", "radius": 0.5, "velocity": [-0.5, 0.0], "start": [-1.29, 0.0]}
+    data = _mover_scenario("moving-governor", {"movers": [mover]})
+    data["sensing"]["start_clearance"] = 1.0
+    loop, x0 = build(parse_scenario(data))
+    s = simulate(loop, x0).summary()
+    assert s["at_fault_collisions"] == 0 and s["invariant_violations"] == 0
+
+
+def test_a_full_circle_sweep_insets_its_seam_by_the_whole_sweep():
+    from safetrack.sensor.lidar import LidarDistanceSensor
+
+    sensor = LidarDistanceSensor(
+        None, LidarParams(n_beams=360, sweep_time=0.1), gap_margin=True, trusted_range=5.0
+    )
+    still = LaserScan(np.full(360, 3.0), 0.0, 2 * math.pi / 360, 0.0, 25.0)
+    swept = LaserScan(
+        np.full(360, 3.0),
+        0.0,
+        2 * math.pi / 360,
+        0.0,
+        25.0,
+        sweep_motion=(0.2, 0.0, 0.2 / 359, 0.0),
+    )
+    inset = sensor.scan_constants(swept)[14]
+    corner = sensor.world_assumption[0]
+    # The seam (last beam to first) moved by the whole 0.2 m, not 0.2/359.
+    assert inset == pytest.approx(0.2 * (1 + 1 / math.sin(corner / 2)))
+    assert sensor.scan_constants(still)[14] == 0.0

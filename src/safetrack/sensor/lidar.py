@@ -647,9 +647,18 @@ class LidarDistanceSensor:
             # The movers' shift over the sweep, against the newest beam: a translation.
             shift = self.obstacle_speed * self.lidar.sweep_time
             s, step = s + shift, step + shift / max(self.lidar.n_beams - 1, 1)
-        if s == 0.0 and turn == 0.0 and step == 0.0 and step_turn == 0.0:
+        if scan.full_circle:
+            # A full circle closes between its last beam (the newest, at the scan's pose) and
+            # its first (the oldest): that pair is as far apart as the whole sweep, (s, φ).
+            step, step_turn = max(step, s), max(step_turn, turn)
+        moving_free = self.obstacle_speed > 0.0 and float(constants[10]) > 0.0
+        if s == 0.0 and turn == 0.0 and step == 0.0 and step_turn == 0.0 and not moving_free:
             return constants
         constants = constants.copy()
+        if moving_free:
+            # The start's free disc held at t = 0: by the scan's stamp a mover may have come
+            # v̄_o·stamp into it (docs/moving_obstacles.md).
+            constants[10] = max(float(constants[10]) - self.obstacle_speed * scan.stamp, 0.0)
         constants[11] += s
         constants[12] += turn
         if self.gap_margin:
