@@ -35,19 +35,22 @@ def _clear_of_endpoints(center: np.ndarray, radius: float) -> bool:
     return all(math.dist(center, p) > radius + KEEP_CLEAR for p in (START, GOAL))
 
 
-def random_circles(rng: np.random.Generator) -> GeneratedWorld:
-    """12-28 circles of radius 0.3-1.5 m away from start and goal."""
-    n = int(rng.integers(12, 29))
+def _circles(rng: np.random.Generator, n: int, r_max: float) -> World:
+    """n circles of radius 0.3 m to ``r_max`` in the arena, away from start and goal."""
     centers, radii = [], []
     while len(radii) < n:
         c = rng.uniform(ARENA[:2], ARENA[2:])
-        r = float(rng.uniform(0.3, 1.5))
+        r = float(rng.uniform(0.3, r_max))
         if _clear_of_endpoints(c, r):
             centers.append(c)
             radii.append(r)
-    return GeneratedWorld(
-        "circles", World(np.array(centers), np.array(radii), bounds=ARENA), f"{n} circles"
-    )
+    return World(np.array(centers), np.array(radii), bounds=ARENA)
+
+
+def random_circles(rng: np.random.Generator) -> GeneratedWorld:
+    """12-28 circles of radius 0.3-1.5 m away from start and goal."""
+    n = int(rng.integers(12, 29))
+    return GeneratedWorld("circles", _circles(rng, n, 1.5), f"{n} circles")
 
 
 def star_polygon(rng: np.random.Generator, center: np.ndarray, radius: float) -> np.ndarray:
@@ -167,14 +170,7 @@ def random_dynamic(rng: np.random.Generator) -> GeneratedWorld:
     from safetrack.movers import KeyframeTrajectory, Mover, MovingWorld, random_walk
 
     n = int(rng.integers(6, 15))
-    centers, radii = [], []
-    while len(radii) < n:
-        c = rng.uniform(ARENA[:2], ARENA[2:])
-        r = float(rng.uniform(0.3, 1.2))
-        if _clear_of_endpoints(c, r):
-            centers.append(c)
-            radii.append(r)
-    static = World(np.array(centers), np.array(radii), bounds=ARENA)
+    static = _circles(rng, n, 1.2)
     bound = float(rng.uniform(0.5, 1.0)) * DYNAMIC_MAX_SPEED
     movers = []
     k = int(rng.integers(3, 9))
