@@ -134,7 +134,7 @@ def test_a_folder_that_is_not_a_bag_is_refused_before_the_run(tmp_path, capsys):
     assert not (tmp_path / "o" / "summary.json").exists()
 
 
-def _wall_run(tmp_path, method: str):
+def _wall_run(tmp_path, method: str, storage: str = "mcap"):
     """A path straight into a wall 6 m ahead, recorded as a ROS 2 bag with every scan."""
     from safetrack.config import parse_scenario
 
@@ -151,7 +151,7 @@ def _wall_run(tmp_path, method: str):
     result = simulate(loop, x0)
     from safetrack.replay import limits_of_loop
 
-    write_rosbag2(tmp_path / method, result, limits=limits_of_loop(loop))
+    write_rosbag2(tmp_path / method, result, limits=limits_of_loop(loop), storage=storage)
     return result
 
 
@@ -207,3 +207,22 @@ def test_replay_and_record_format_refuse_bad_input_in_one_line(tmp_path, capsys)
         assert main([*argv, "--out", str(tmp_path / "o")]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0], err
+
+
+def test_replay_reads_a_sqlite3_bag_too(tmp_path):
+    safe = _wall_run(tmp_path, "moving-governor", storage="sqlite3")
+    assert list((tmp_path / "moving-governor").glob("*.db3"))
+    assert (
+        main(
+            [
+                "replay",
+                str(tmp_path / "moving-governor"),
+                "--out",
+                str(tmp_path / "r"),
+                "--no-figure",
+            ]
+        )
+        == 0
+    )
+    report = json.loads((tmp_path / "r" / "replay.json").read_text())
+    assert report["uncertified_moments"] == [] and report["checked"] == safe.steps

@@ -88,13 +88,15 @@ def write_rosbag2(
     robot: str = "omni",
     lookahead: float = 0.0,
     limits: dict[str, Any] | None = None,
+    storage: str = "mcap",
 ) -> dict[str, int]:
     """Write ``result`` as a rosbag2 folder at :func:`bag_folder` (replaced if it exists);
     ``robot`` "omni" or "diffdrive" (then ``lookahead`` ℓ places base_link at the axle).
     ``limits``: the robot's limits and the estimate's settings the run was certified with,
     kept in the bag's metadata (``custom_data`` key :data:`LIMITS_KEY`, JSON) so that
     ``safetrack replay`` checks it as it ran. Returns the message count per topic. Written to
-    a temporary folder first: a failure leaves no half bag."""
+    a temporary folder first: a failure leaves no half bag. ``storage``: "mcap" (default) or
+    "sqlite3" (rosbag2's older storage)."""
     import shutil
     import tempfile
 
@@ -104,7 +106,7 @@ def write_rosbag2(
     staging = Path(tempfile.mkdtemp(prefix=".bag-", dir=folder.parent))
     tmp = staging / folder.name
     try:
-        counts = _write(tmp, result, robot, lookahead, limits)
+        counts = _write(tmp, result, robot, lookahead, limits, storage)
         if folder.exists():
             shutil.rmtree(folder)
         tmp.rename(folder)
@@ -123,6 +125,7 @@ def _write(
     robot: str,
     lookahead: float,
     limits: dict[str, Any] | None,
+    storage: str = "mcap",
 ) -> dict[str, int]:
     from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -159,7 +162,8 @@ def _write(
     t_all, x_all, y_all = tr["t"], tr["x"], tr["y"]
     n = len(t_all)
     base, yaws, forward, turn = _base_link(x_all, y_all, robot, lookahead)
-    with Writer(folder, version=8, storage_plugin=StoragePlugin.MCAP) as writer:
+    plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
+    with Writer(folder, version=8, storage_plugin=plugin) as writer:
         if limits is not None:
             writer.set_custom_data(LIMITS_KEY, json.dumps(limits))
         connections: dict[str, Any] = {}
