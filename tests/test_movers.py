@@ -247,9 +247,8 @@ def test_chain_times_bound_when_the_governor_gets_there():
     n_brake = 5
     times = chain_times(v, decel, dt, 2, 2 + 1 + n_brake)
     np.testing.assert_allclose(times[:3], [0.0, 0.05, 0.1])
-    # Braking 0.4 m/s per period: 0.08, 0.04, 0.0 m covered after 1, 2, 3 periods... the
-    # governor rests after ceil(1/0.4) = 3 periods.
-    assert stop == pytest.approx(0.08 + 0.04 + 0.01 * 0.5 * 0.2 + 0.0, abs=0.2)
+    # Braking 0.4 m/s per period from 1 m/s: 0.08, 0.04 and 0.01 m in its three periods.
+    assert stop == pytest.approx(0.13, abs=1e-12)
     assert np.all(np.diff(times) >= 0)
     assert times[-1] == pytest.approx(dt + 3 * dt)
     # Each braking point is reached no later than its time: simulate the braking.

@@ -62,8 +62,8 @@ def require_mujoco() -> Any:
 @dataclass(frozen=True)
 class MujocoParams:
     """The MuJoCo robot: floor friction as joint damping [N·s/m, N·m·s] and friction loss
-    [N, N·m], the motors' force and torque limits [N, N·m] (None: 1.5 × what the robot's
-    limits need), and the physics time step [s] (None: the control period / substeps)."""
+    [N, N·m], and the motors' force and torque limits [N, N·m] (None: 1.5 × what the robot's
+    limits need). The physics step is the control period / simulation.substeps."""
 
     damping: float = 0.5
     friction_loss: float = 0.5
