@@ -691,6 +691,7 @@ class LoopRun:
                 subs = np.empty((outputs.shape[0] + 1, loop.n_constrained))
             subs[0] = position
             subs[1:] = outputs[:, : loop.n_constrained]
+            moved = 0.0
             self._remember_poses(t, outputs)
             times = t + np.concatenate([[0.0], self._substep_times(outputs.shape[0], cfg.dt)])
             if body is None:
@@ -700,15 +701,18 @@ class LoopRun:
                 headings = np.concatenate([[loop.plant.heading(obs.plant_state)], outputs[:, m1]])
                 clearance = _body_clearance(loop, body, subs, headings, times)
                 self._check_wheels(float(outputs[:, m1 + 1].max()), t)
-            steps = np.diff(subs, axis=0)
-            moved = float(np.max(np.hypot(steps[:, 0], steps[:, 1]) / np.diff(times)))
+            if clearance < 0:
+                # Only a contact asks how fast the robot went (at-fault collisions).
+                steps = np.diff(subs, axis=0)
+                moved = float(np.max(np.hypot(steps[:, 0], steps[:, 1]) / np.diff(times)))
         record = command.record
         if self._pose_error is not None:
             e = self._pose_error
             estimate = {"pose_error_x": e[0], "pose_error_y": e[1], "pose_error_heading": e[2]}
             record = {**record, **estimate}
         self.recorder.add((t, self.x, y, g, command.g_bar, clearance, int(status)), record)
-        self._record_movers(t, clearance, max(moved, self._speed_now(obs)))
+        speed = max(moved, self._speed_now(obs)) if clearance < 0 else 0.0
+        self._record_movers(t, clearance, speed)
         if last:
             if at_goal:
                 self.stop, self.time_to_goal = Outcome.REACHED, t
