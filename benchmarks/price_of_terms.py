@@ -22,6 +22,8 @@ TERMS = {
     "ideal (360°, 100 Hz, exact model and pose)": (),
     **PROFILE_TERMS,
     "all together (--realistic)": realistic_overrides("omni"),
+    # Not in the profile (the profile has none): priced on its own.
+    "actuator lag τ = 30 ms (not in --realistic)": (("robot.actuator_time_constant", 0.03),),
 }
 
 
@@ -30,6 +32,7 @@ def main() -> None:
     ap.add_argument("--worlds", default="../shared/data/barn")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--limit", type=int, default=0, help="first N worlds only (0: all)")
+    ap.add_argument("--only", default="", help="rows whose name contains this text only")
     args = ap.parse_args()
     worlds = barn_worlds(args.worlds)
     if args.limit:
@@ -40,6 +43,8 @@ def main() -> None:
     print("| --- | --- | --- | --- | --- | --- | --- |")
     with tempfile.TemporaryDirectory() as tmp:
         for i, (name, overrides) in enumerate(TERMS.items()):
+            if args.only not in name:
+                continue
             start = time.perf_counter()
             out = Path(tmp) / f"{i:02d}"
             agg = run_barn(worlds, ["moving-governor"], out, args.jobs, 0.2, overrides)

@@ -51,6 +51,7 @@ MOVING_STUDIES: dict[str, tuple[tuple[str, object], ...]] = {
     "36 beams": (("sensing.n_beams", 36), ("sensing.trusted_range", 2.5)),
     **TERMS,
     "all together (--realistic)": realistic_overrides("omni"),
+    "actuator lag τ = 30 ms (not in --realistic)": (("robot.actuator_time_constant", 0.03),),
 }
 
 
@@ -67,6 +68,8 @@ def moving_governor_study(args: argparse.Namespace) -> list[str]:
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for number, (name, overrides) in enumerate(MOVING_STUDIES.items()):
+        if args.only not in name:
+            continue
         settings = AuditSettings(
             runs=args.runs, seed=args.seed, method="moving-governor", overrides=overrides
         )
@@ -98,11 +101,18 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", default="robustness-runs")
     ap.add_argument("--doc", default=None)
+    ap.add_argument(
+        "--only",
+        default="",
+        help="the moving governor's rows whose name contains this text only (printed)",
+    )
     ap.add_argument("--method", choices=("pbf", "moving-governor"), default="pbf")
     args = ap.parse_args()
     if args.method == "moving-governor":
         doc = Path(args.doc or "docs/robustness_moving.md")
         lines = moving_governor_study(args)
+        if args.only and not args.doc:
+            return  # some rows only: printed, the document left as it is
         doc.parent.mkdir(parents=True, exist_ok=True)
         doc.write_text("\n".join(lines) + "\n")
         return

@@ -185,6 +185,7 @@ class ClosedLoop:
             self.config.localization.position_error,
             self.config.localization.heading_error,
             float(getattr(self.sensor, "obstacle_speed", 0.0)),
+            float(getattr(self.plant, "actuator_time_constant", 0.0)),
         )
 
     def begin(self, x0: np.ndarray, g0: np.ndarray | None = None) -> LoopRun:
@@ -346,7 +347,9 @@ class LoopRun:
 
     def __init__(self, loop: ClosedLoop, x0: np.ndarray, g0: np.ndarray | None = None) -> None:
         self.loop = loop
-        self.x0 = np.array(x0, dtype=float)
+        # A lagged actuator's command starts at rest (the plant appends it to a model state).
+        initial = getattr(loop.plant, "initial_state", None)
+        self.x0 = np.array(x0 if initial is None else initial(x0), dtype=float)
         self.g0 = None if g0 is None else np.array(g0, dtype=float)
         cfg = loop.config
         self._advance = period_integrator(

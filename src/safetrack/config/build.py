@@ -102,6 +102,7 @@ def build_plant(robot: OmniRobotConfig | LtiRobotConfig | DiffDriveRobotConfig) 
                 robot.params(),
                 disturbance=robot.disturbance,
                 applied_disturbance=robot.applied_disturbance,
+                actuator_time_constant=robot.actuator_time_constant,
             )
     if isinstance(robot, OmniRobotConfig):
         with fields_of("robot"):
@@ -123,6 +124,7 @@ def build_plant(robot: OmniRobotConfig | LtiRobotConfig | DiffDriveRobotConfig) 
                 disturbance=robot.disturbance,
                 input_gain=tuple(robot.input_gain),
                 applied_disturbance=robot.applied_disturbance,
+                actuator_time_constant=robot.actuator_time_constant,
             )
     with fields_of("robot"):
         system = LTISystem(
@@ -596,6 +598,13 @@ def _mujoco_physics(scenario: Scenario, plant: Plant, world: Obstacles) -> tuple
             "mujoco",
             "use physics: safetrack for this robot",
         )
+    if plant.actuator_time_constant > 0.0:
+        raise ScenarioError(
+            "robot.actuator_time_constant",
+            "is not modelled on mujoco physics (its actuators take the force at once)",
+            plant.actuator_time_constant,
+            "leave it 0 with physics: mujoco, or use physics: safetrack",
+        )
     if not isinstance(world, World | RasterWorld):
         raise ScenarioError(
             "physics",
@@ -759,6 +768,23 @@ def build_loop(
                 f"the {safety.name} layer's argument assumes the exact state",
                 config.localization.position_error,
                 "use safety.method: moving-governor, or set safety.certified: false",
+            )
+    lag = float(getattr(plant, "actuator_time_constant", 0.0))
+    if certified and lag > 0.0:
+        if not getattr(safety, "absorbs_lag", False):
+            raise ScenarioError(
+                "robot.actuator_time_constant",
+                f"the {safety.name} layer's argument assumes the robot gets its input at once",
+                lag,
+                "use safety.method: moving-governor, or set safety.certified: false",
+            )
+        if pose is not None:
+            raise ScenarioError(
+                "robot.actuator_time_constant",
+                "the differential drive's certificate does not take an actuator lag yet (its "
+                "wheel limits and heading prediction assume the command acts at once)",
+                lag,
+                "leave it 0 for the diffdrive robot, or set safety.certified: false",
             )
     if config.control_delay > 0 and not getattr(safety, "predicts_delay", False):
         raise ScenarioError(

@@ -94,6 +94,9 @@ class OmniRobotConfig(_Strict):
     applied_disturbance: float | None = None
     #: The time [s] from a sample to the application of the input computed there (any value).
     control_delay: float = 0.0
+    #: τ [s] of a first-order lag between the command and the acceleration the robot gets
+    #: (a motor driver's response; docs/moving_governor.md, actuator lag). 0: none.
+    actuator_time_constant: float = 0.0
 
 
 class LtiRobotConfig(_Strict):
@@ -130,6 +133,9 @@ class DiffDriveRobotConfig(_Strict):
     #: The time [s] from a sample to the application of the input computed there (any value;
     #: the moving governor predicts the state and the heading over it).
     control_delay: float = 0.0
+    #: τ [s] of a first-order lag between the command and the look-ahead point's acceleration
+    #: (modelled; the certificate does not take it for this robot yet). 0: none.
+    actuator_time_constant: float = 0.0
 
     def params(self) -> Any:
         """The robot's :class:`~safetrack.plant.diffdrive.DiffDriveParams` (checked there)."""

@@ -202,7 +202,7 @@ def check_tube_at_start(
             "robot.disturbance",
             f"no certified motion at the start: the certified distance there, {distance:.3g} m, "
             f"is within the error tube's {radius:.3g} m (robot.disturbance, robot.input_gain, "
-            "localization.position_error, robot.control_delay)",
+            "localization.position_error, robot.control_delay, robot.actuator_time_constant)",
             None,
             "narrow those bounds, stiffen the regulator (controller.K), or state more free "
             "space round the start (sensing.start_clearance)",

@@ -113,6 +113,22 @@ def check_motion_limits(speed_limit: float, acceleration_limit: float) -> None:
     _check_limit("robot.max_acceleration", acceleration_limit, "4.0")
 
 
+def check_actuator_time_constant(value: float) -> None:
+    """An actuator lag's time constant is a finite number >= 0 [s]."""
+    check_nonnegative("robot.actuator_time_constant", value, "s", "e.g. 0.02 (or 0: no lag)")
+
+
+def with_actuators_at_rest(
+    state: np.ndarray, size: int, inputs: int, time_constant: float
+) -> np.ndarray:
+    """A state of ``size`` entries followed by ``inputs`` zeros (a lagged actuator's command at
+    rest) when ``time_constant`` > 0; any other state as it is."""
+    state = np.asarray(state, dtype=float)
+    if time_constant > 0.0 and state.shape == (size,):
+        return np.concatenate([state, np.zeros(inputs)])
+    return state
+
+
 def check_disturbance(disturbance: float, applied: float | None) -> None:
     """The push the certificate is told of and the one applied are finite numbers >= 0."""
     check_nonnegative("robot.disturbance", disturbance, "m/s²")

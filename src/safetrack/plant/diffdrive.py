@@ -33,7 +33,15 @@ import numba
 import numpy as np
 
 from safetrack.errors import InvalidParameterError
-from safetrack.plant.base import CompiledPeriod, OutputMaps, check_disturbance, output_maps
+from safetrack.plant.base import (
+    CompiledPeriod,
+    OutputMaps,
+    check_actuator_time_constant,
+    check_disturbance,
+    output_maps,
+    with_actuators_at_rest,
+)
+from safetrack.plant.omni import lag_nodes
 from safetrack.regulator import regulator_law_jit
 from safetrack.system import LTISystem
 
@@ -195,9 +203,9 @@ def diffdrive_dynamics(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.n
     out[2] = z[3]
     out[3] = s * along + c * across
     out[4] = omega
-    if params.shape[0] > 4:
-        out[1] += params[4]
-        out[3] += params[5]
+    if params.shape[0] > 5:
+        out[1] += params[5]
+        out[3] += params[6]
     return out
 
 
@@ -218,8 +226,21 @@ def _regulated(
     F: np.ndarray,
     held: bool,
     u_held: np.ndarray,
+    lagged: np.ndarray,
 ) -> tuple[np.ndarray, float]:
+    """ż and the wheels' clipping under the law (5) or a held input; with an actuator lag
+    (params[4] = τ > 0) the feedback law gets the lagged command ``lagged`` (its value at this
+    node) and ȧ = (u − a)/τ."""
     u = u_held.copy() if held else regulator_law_jit(K, F, z[:4].copy(), g)
+    tau = params[4]
+    if tau > 0.0:
+        body = z[:5].copy()
+        a = lagged.copy()
+        out = np.empty(7)
+        out[:5] = diffdrive_dynamics(body, a, params)
+        out[5] = (u[0] - a[0]) / tau
+        out[6] = (u[1] - a[1]) / tau
+        return out, wheel_clipping(body, a, params)
     return diffdrive_dynamics(z, u, params), wheel_clipping(z, u, params)
 
 
@@ -246,15 +267,26 @@ def diffdrive_period(
     offset = g - g_bar
     m = C.shape[0]
     outputs = np.empty((substeps, m + 2))
+    tau = params[4]
+    exact = held and tau > 0.0  # a held input: the lag in closed form at the nodes
+    start = x.copy()
+    a0 = am = a1 = np.zeros(x.shape[0] - 5)
     for i in range(substeps):
         g0 = g_bar + offset * decay[2 * i]
         gm = g_bar + offset * decay[2 * i + 1]
         g1 = g_bar + offset * decay[2 * i + 2]
-        k1, c1 = _regulated(params, x, g0, K, F, held, u_held)
-        k2, c2 = _regulated(params, x + 0.5 * h * k1, gm, K, F, held, u_held)
-        k3, c3 = _regulated(params, x + 0.5 * h * k2, gm, K, F, held, u_held)
-        k4, c4 = _regulated(params, x + h * k3, g1, K, F, held, u_held)
+        if exact:
+            a0, am, a1 = lag_nodes(start, 5, u_held, math.inf, tau, i * h, h)
+        k1, c1 = _regulated(params, x, g0, K, F, held, u_held, a0 if exact else x[5:])
+        x2 = x + 0.5 * h * k1
+        k2, c2 = _regulated(params, x2, gm, K, F, held, u_held, am if exact else x2[5:])
+        x3 = x + 0.5 * h * k2
+        k3, c3 = _regulated(params, x3, gm, K, F, held, u_held, am if exact else x3[5:])
+        x4 = x + h * k3
+        k4, c4 = _regulated(params, x4, g1, K, F, held, u_held, a1 if exact else x4[5:])
         x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        if exact:
+            x[5:] = a1
         outputs[i, :m] = C @ x[:4]
         outputs[i, m] = x[4]
         outputs[i, m + 1] = max(max(c1, c2), max(c3, c4))
@@ -278,9 +310,13 @@ class DiffDrivePlant:
     #: (docs/diffdrive.md, disturbance), and the one the simulator applies if it differs.
     disturbance: float = 0.0
     applied_disturbance: float | None = None
+    #: τ [s] of a first-order lag τȧ = u − a between the command u and the command a the
+    #: feedback law turns into wheel accelerations; the state then carries a after z. 0: none.
+    actuator_time_constant: float = 0.0
 
     def __post_init__(self) -> None:
         check_disturbance(self.disturbance, self.applied_disturbance)
+        check_actuator_time_constant(self.actuator_time_constant)
         body = self.params.body
         if body.lookahead > 0.5 * self.params.wheel_base:
             raise InvalidParameterError(
@@ -326,6 +362,10 @@ class DiffDrivePlant:
         """The LTI model's state x̄ = z[:4]."""
         return z[:4]
 
+    def initial_state(self, z: np.ndarray) -> np.ndarray:
+        """The simulated state for z: the actuators (if lagged) at rest."""
+        return with_actuators_at_rest(z, 5, 2, self.actuator_time_constant)
+
     def heading(self, z: np.ndarray) -> float:
         """θ of the simulated state z."""
         return float(z[HEADING])
@@ -355,13 +395,22 @@ class DiffDrivePlant:
     def _params(self) -> np.ndarray:
         p = self.params
         return np.array(
-            [self.body.lookahead, p.wheel_base, p.max_wheel_speed, p.max_wheel_acceleration]
+            [
+                self.body.lookahead,
+                p.wheel_base,
+                p.max_wheel_speed,
+                p.max_wheel_acceleration,
+                self.actuator_time_constant,
+            ]
         )
 
     def derivative(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
-        return diffdrive_dynamics(
-            np.asarray(state, dtype=float), np.asarray(u, dtype=float), self._params()
-        )
+        z, u = np.asarray(state, dtype=float), np.asarray(u, dtype=float)
+        tau = self.actuator_time_constant
+        if tau > 0.0:
+            lag = (u - z[5:7]) / tau
+            return np.concatenate([diffdrive_dynamics(z[:5], z[5:7].copy(), self._params()), lag])
+        return diffdrive_dynamics(z, u, self._params())
 
     def compiled_period(self) -> CompiledPeriod:
         return diffdrive_period, self._params()

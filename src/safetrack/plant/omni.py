@@ -1,6 +1,7 @@
 """The omnidirectional robot of §6: nonlinear model (20), linearising input (23), LTI model (24).
 
-State order is the paper's: x = [x, ẋ, y, ẏ, θ, θ̇]; output y = [x, y, θ].
+State order is the paper's: x = [x, ẋ, y, ẏ, θ, θ̇]; output y = [x, y, θ]. With an actuator
+lag the simulated state is x followed by the lagged command a = [aₓ, a_y, a_θ].
 """
 
 from __future__ import annotations
@@ -17,10 +18,12 @@ from safetrack.errors import InvalidParameterError
 from safetrack.plant.base import (
     CompiledPeriod,
     OutputMaps,
+    check_actuator_time_constant,
     check_disturbance,
     check_input_limit,
     check_motion_limits,
     output_maps,
+    with_actuators_at_rest,
 )
 from safetrack.regulator import regulator_law_jit
 from safetrack.system import LTISystem
@@ -122,11 +125,16 @@ class OmniRobotPlant:
     #: The bound of the push the simulator applies, when it differs from what the certificate
     #: is told (``disturbance``): to show what an unaware certificate does.
     applied_disturbance: float | None = None
+    #: τ [s] of a first-order lag τȧ = sat(u) − a between the command u and the command a
+    #: that the linearising input (23) turns into wheel forces (a motor driver's response);
+    #: the state then carries a after the model's six entries. 0: none.
+    actuator_time_constant: float = 0.0
 
     def __post_init__(self) -> None:
         check_input_limit(self.input_limit)
         check_motion_limits(self.speed_limit, self.acceleration_limit)
         check_disturbance(self.disturbance, self.applied_disturbance)
+        check_actuator_time_constant(self.actuator_time_constant)
         low, high = self.input_gain
         if not (math.isfinite(low) and math.isfinite(high) and 0 < low <= high):
             raise InvalidParameterError(
@@ -173,12 +181,25 @@ class OmniRobotPlant:
         return float(state[4])
 
     def model_state(self, state: np.ndarray) -> np.ndarray:
-        """The robot's state is the LTI model's (24)."""
-        return state
+        """The LTI model's state (24): the robot's state without a lagged actuator's part."""
+        return state[:6]
+
+    def initial_state(self, x: np.ndarray) -> np.ndarray:
+        """The simulated state for the model state x: the actuators (if lagged) at rest."""
+        return with_actuators_at_rest(x, 6, 3, self.actuator_time_constant)
 
     def derivative(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
         believed = self.params if self.model_params is None else self.model_params
         u = np.clip(u, -self.input_limit, self.input_limit)
+        tau = self.actuator_time_constant
+        if tau > 0.0:
+            lag = (u - state[6:9]) / tau
+            return np.concatenate([self._model_derivative(state[:6], state[6:9], believed), lag])
+        return self._model_derivative(state, u, believed)
+
+    def _model_derivative(
+        self, state: np.ndarray, u: np.ndarray, believed: OmniRobotParams
+    ) -> np.ndarray:
         u = np.concatenate(
             [
                 planar_limits(
@@ -194,7 +215,7 @@ class OmniRobotPlant:
     def compiled_period(self) -> CompiledPeriod:
         """(20) under (23) compiled: :func:`omni_period` (the generic compiled RK4 period of
         :mod:`safetrack.integrators` bound to :func:`omni_dynamics`) and its parameters
-        [W (3×3, row-major), input limit].
+        [W (3×3, row-major), input limit, speed limit, acceleration limit, lag τ].
 
         μ = -r_b J₁⁻ᵀ (M_b ⊙ Rᵀu) and q̈ = R(-J₁ᵀμ / r_t) / M_t collapse, for the wheel part,
         to q̈ = R (W ⊙ (Rᵀu)) with W = J₁ᵀJ₁⁻ᵀ·diag(M_b)·(r_b/r_t) / M_t row-wise.
@@ -208,7 +229,12 @@ class OmniRobotPlant:
         W = (J1_true.T @ np.linalg.inv(J1_model.T)) * M_model[None, :]
         W *= believed.wheel_radius / true.wheel_radius
         W /= M_true[:, None]
-        limits = [float(self.input_limit), float(self.speed_limit), float(self.acceleration_limit)]
+        limits = [
+            float(self.input_limit),
+            float(self.speed_limit),
+            float(self.acceleration_limit),
+            float(self.actuator_time_constant),
+        ]
         params = np.concatenate([np.ascontiguousarray(W).ravel(), limits])
         return omni_period, params
 
@@ -242,7 +268,7 @@ _planar_limits_jit = numba.njit(cache=True)(planar_limits)
 def omni_dynamics(x: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.ndarray:
     """ẋ of the robot (20) when the regulator asks for u (saturated, limited by
     :func:`planar_limits`, then through (23)), plus an external planar acceleration when
-    ``params`` carries one (entries 12, 13)."""
+    ``params`` carries one (entries 13, 14)."""
     W = params[:9].reshape(3, 3)
     sat = params[9]
     u = u.copy()
@@ -261,10 +287,10 @@ def omni_dynamics(x: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.ndarra
     out[3] = s * wb[0] + c * wb[1]
     out[4] = x[5]
     out[5] = wb[2]
-    if params.shape[0] > 12:
-        # An external planar acceleration (a slope, friction, a push), world frame: params[12:14].
-        out[1] += params[12]
-        out[3] += params[13]
+    if params.shape[0] > 13:
+        # An external planar acceleration (a slope, friction, a push), world frame: params[13:15].
+        out[1] += params[13]
+        out[3] += params[14]
     return out
 
 
@@ -277,9 +303,39 @@ def _regulated_dynamics(
     F: np.ndarray,
     held: bool,
     u_held: np.ndarray,
+    lagged: np.ndarray,
 ) -> np.ndarray:
+    """ẋ under the law (5) or a held input; with an actuator lag (params[12] = τ > 0) the robot
+    gets the lagged command ``lagged`` (its value at this node) and ȧ = (sat(u) − a)/τ."""
+    tau = params[12]
+    if tau > 0.0:
+        u = u_held.copy() if held else regulator_law_jit(K, F, x[:6].copy(), g)
+        out = np.empty(9)
+        out[:6] = omni_dynamics(x[:6].copy(), lagged.copy(), params)
+        sat = params[9]
+        for i in range(3):
+            out[6 + i] = (min(max(u[i], -sat), sat) - lagged[i]) / tau
+        return out
     u = u_held.copy() if held else regulator_law_jit(K, F, x, g)
     return omni_dynamics(x, u, params)
+
+
+@numba.njit(cache=True)
+def lag_nodes(
+    x: np.ndarray, start: int, u_held: np.ndarray, sat: float, tau: float, t: float, h: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A lagged command's exact values a(t), a(t + h/2), a(t + h) under a held input, from its
+    value x[start:] at the period's start: a = sat(u) + (a₀ − sat(u))e^{−t/τ} (the RK4 nodes
+    then see no error of the linear lag itself)."""
+    a0 = x[start:]
+    target = np.empty(a0.shape[0])
+    for i in range(a0.shape[0]):
+        target[i] = min(max(u_held[i], -sat), sat)
+    return (
+        target + (a0 - target) * math.exp(-t / tau),
+        target + (a0 - target) * math.exp(-(t + 0.5 * h) / tau),
+        target + (a0 - target) * math.exp(-(t + h) / tau),
+    )
 
 
 @numba.njit(cache=True)
@@ -308,14 +364,26 @@ def omni_period(
     """
     offset = g - g_bar
     outputs = np.empty((substeps, C.shape[0]))
+    n = C.shape[1]
+    tau = params[12]
+    exact = held and tau > 0.0  # a held input: the lag in closed form at the nodes
+    start = x.copy()
+    a0 = am = a1 = np.zeros(x.shape[0] - n)
     for i in range(substeps):
         g0 = g_bar + offset * decay[2 * i]
         gm = g_bar + offset * decay[2 * i + 1]
         g1 = g_bar + offset * decay[2 * i + 2]
-        k1 = _regulated_dynamics(params, x, g0, K, F, held, u_held)
-        k2 = _regulated_dynamics(params, x + 0.5 * h * k1, gm, K, F, held, u_held)
-        k3 = _regulated_dynamics(params, x + 0.5 * h * k2, gm, K, F, held, u_held)
-        k4 = _regulated_dynamics(params, x + h * k3, g1, K, F, held, u_held)
+        if exact:
+            a0, am, a1 = lag_nodes(start, n, u_held, params[9], tau, i * h, h)
+        k1 = _regulated_dynamics(params, x, g0, K, F, held, u_held, a0 if exact else x[n:])
+        x2 = x + 0.5 * h * k1
+        k2 = _regulated_dynamics(params, x2, gm, K, F, held, u_held, am if exact else x2[n:])
+        x3 = x + 0.5 * h * k2
+        k3 = _regulated_dynamics(params, x3, gm, K, F, held, u_held, am if exact else x3[n:])
+        x4 = x + h * k3
+        k4 = _regulated_dynamics(params, x4, g1, K, F, held, u_held, a1 if exact else x4[n:])
         x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        outputs[i] = C @ x
+        if exact:
+            x[n:] = a1
+        outputs[i] = C @ x[:n].copy()
     return x, g_bar + offset * decay[2 * substeps], outputs

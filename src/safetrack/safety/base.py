@@ -94,6 +94,8 @@ class LayerContext:
     heading_error: float = 0.0
     #: The obstacles' speed bound v̄_o [m/s] (0: a static world; docs/moving_obstacles.md).
     obstacle_speed: float = 0.0
+    #: τ [s] of the actuators' first-order lag τȧ = u − a (0: the robot gets u at once).
+    actuator_time_constant: float = 0.0
 
 
 class SafetyRun(Protocol):

@@ -132,6 +132,9 @@ class MovingGovernor(SetsSetpoint):
     absorbs_mismatch: ClassVar[bool] = True
     #: It decides for the state predicted over robot.control_delay from the inputs in flight.
     predicts_delay: ClassVar[bool] = True
+    #: It certifies a robot whose actuators lag (robot.actuator_time_constant) through the
+    #: lead state x̃ = x + τẋ (docs/moving_governor.md, actuator lag).
+    absorbs_lag: ClassVar[bool] = True
     #: Its chains lose what movers at world.max_obstacle_speed can close by the time the
     #: governor gets there: passive safety (docs/moving_obstacles.md).
     handles_movers: ClassVar[bool] = True
@@ -300,13 +303,15 @@ class MovingGovernor(SetsSetpoint):
             )
 
     def start_radius(self, context: LayerContext) -> float:
-        """The error radius r at rest at the start (e = 0 seen): what the robust tube and the
-        pose estimate's offset leave; the start needs a certified distance above it."""
-        _, accel = self.limits_in(context)[1:]
+        """The error radius r at rest at the start (e = 0 seen): what the robust tube, the
+        pose estimate's offset and an actuator lag's trail leave; the start needs a certified
+        distance above it."""
+        speed, _, accel = self.limits_in(context)
         tube = robust_tube(context, accel)
+        lag = context.actuator_time_constant * speed  # how far a lagged robot may trail
         if tube is None:
-            return 0.0
-        return tube.offset_position + tube.position
+            return lag
+        return tube.offset_position + tube.position + lag
 
     def begin(self, context: LayerContext) -> MovingGovernorRun:
         return MovingGovernorRun(self, context)
@@ -463,6 +468,7 @@ def robust_tube(context: LayerContext, accel: float) -> RobustTube | None:
         context.control_delay,
         point,
         force,
+        context.actuator_time_constant,
     )
 
 
@@ -523,14 +529,24 @@ def _tube_terms(
     delay: float,
     pose: float,
     force: float = 0.0,
+    lag: float = 0.0,
 ) -> RobustTube:
     """The tube's terms for the bound D; the pose error's free response, and (``force``) the
-    K₁·ε̃ it adds to every later input the layer holds (the error it sees includes ε̃)."""
-    unit = _unit_tube(_ByValue(design, maps), dt, delay)
+    K₁·ε̃ it adds to every later input the layer holds (the error it sees includes ε̃). Under an
+    actuator lag τ the model's errors enter the lead state x̃ = x + τẋ through (I + τA)·B, the
+    force (an error of u itself) through B: each part is bounded through its own channel."""
+    robot = _ByValue(design, maps)
+    unit = _unit_tube(robot, dt, delay)
+    model = unit if lag <= 0.0 else _unit_tube(robot, dt, delay, lag)
+    rest = bound - force
+
+    def part(name: str) -> float:
+        return getattr(model, name) * rest + getattr(unit, name) * force
+
     return RobustTube(
-        position=unit.position * bound,
-        velocity=unit.velocity * bound,
-        input=unit.input * bound,
+        position=part("position"),
+        velocity=part("velocity"),
+        input=part("input"),
         offset_position=unit.offset_position * pose,
         offset_velocity=unit.offset_velocity * pose,
         offset_input=unit.offset_input * pose + force,
@@ -539,11 +555,13 @@ def _tube_terms(
 
 
 @functools.lru_cache(maxsize=16)
-def _unit_tube(robot: _ByValue, dt: float, delay: float) -> DisturbanceTube:
-    """The tube per unit D (2 s of numerics for the realistic profile: once per robot)."""
+def _unit_tube(robot: _ByValue, dt: float, delay: float, lag: float = 0.0) -> DisturbanceTube:
+    """The tube per unit D (2 s of numerics for the realistic profile: once per robot); under
+    an actuator lag τ for a push entering the lead state through (I + τA)·B."""
     design, maps = robot.design, robot.maps
     _, bounds = _design_terms_of(robot, dt)
-    channel = design.system.B @ maps.acceleration_input.T
+    system = design.system
+    channel = (np.eye(system.n_states) + lag * system.A) @ system.B @ maps.acceleration_input.T
     return disturbance_tube(design, bounds, maps.position, maps.velocity, channel, dt, delay)
 
 
@@ -582,12 +600,21 @@ class MovingGovernorRun:
         self._free = None if self.tube is None else _free_terms(design, maps, context.dt)
         self._predictor = _delay_predictor(design, context.dt, context.control_delay)
         self._sent: list[np.ndarray] = []
+        # An actuator lag τ: the layer's model of the lagged command a (exact: it knows what it
+        # sent), the lead state's speed over the true one (‖v‖ <= ‖ṽ‖ + τ‖a‖) and how far the
+        # true position lags the lead one (p = p̃ − τv, ‖v‖ <= the governor's top speed).
+        self._lag = context.actuator_time_constant
+        self._lagged = np.zeros(design.system.n_inputs)
+        self._lag_speed = self._lag * self.accel
+        self._lag_margin = self._lag * self.speed
         # The differential drive's heading predicted over the delay and its error bound.
         self._predicted_heading: tuple[float, float] | None = None
         # Under a held input the robot's velocity is affine in time; a disturbance adds at most
         # its bound × dt by the period's end.
-        self._v_end_cap = context.speed_limit - (
-            0.0 if self.tube is None else (context.dt + context.control_delay) * self.tube.bound
+        self._v_end_cap = (
+            context.speed_limit
+            - (0.0 if self.tube is None else (context.dt + context.control_delay) * self.tube.bound)
+            - self._lag_speed
         )
         # Earlier scans that still certify (static world), the newest last.
         lidar = getattr(context.sensor, "lidar", None)
@@ -617,6 +644,12 @@ class MovingGovernorRun:
         p, ctx, m1 = self.params, self.context, self.m1
         dt = ctx.dt
         x = observation.x
+        record: dict[str, float] = {}
+        if self._lag > 0.0:
+            x = self._lead_state(x)
+            # What the layer believes has its own key: the lead position p̃ = p + τv now.
+            lead = ctx.maps.position @ x
+            record = {"lead_position_x": float(lead[0]), "lead_position_y": float(lead[1])}
         self._predicted_heading = None
         if self._obstacle_speed > 0.0:
             # How old the scan is when the input computed now starts to act.
@@ -655,9 +688,8 @@ class MovingGovernorRun:
             position_error = float(np.linalg.norm(ctx.maps.position @ e))
             # (the error seen may exceed the true one by the estimate's error, and a predicted
             # one misses the push over the delay)
-            missed = (
-                0.5 * tube.bound * (ctx.dt + ctx.control_delay) ** 2 if ctx.control_delay else 0.0
-            )
+            held = ctx.dt + ctx.control_delay
+            missed = tube.bound * held * (0.5 * held + self._lag) if ctx.control_delay else 0.0
             tube_margin = self._reach[0] + point_error(ctx) + missed - position_error
             # The free response from this e exactly (its P-norm bounds are loose for a stiff
             # regulator), plus the estimate's offset and every later push.
@@ -687,8 +719,10 @@ class MovingGovernorRun:
                 rows = rows + tube.input + tube.offset_input
             rows[:m1] += self.decel
             brake_ok = brake_ok and bool(np.all(rows <= ctx.input_limit))
-        speed_cap = (self.speed - spread) * (1.0 - _LIMIT_MARGIN)
+        speed_cap = (self.speed - spread - self._lag_speed) * (1.0 - _LIMIT_MARGIN)
         v_robot = ctx.maps.velocity @ x
+        # The clearance the chains need: the error bound, and how far a lagged robot trails.
+        r_clear = r + self._lag_margin
         accepted = None
         if brake_ok and budget > 0.0 and speed_cap > 0.0:
             accepted = self._search(
@@ -698,7 +732,7 @@ class MovingGovernorRun:
                 wp,
                 carrot,
                 remaining,
-                r,
+                r_clear,
                 Ke,
                 budget,
                 speed_cap,
@@ -714,7 +748,7 @@ class MovingGovernorRun:
             creeping = speed_now < _CREEP_SPEED and self._crept(gp)
             status = Status.TRACKING if heading_on and moving and not creeping else Status.HOLDING
         else:
-            a, slack, dhat0 = self._fallback(observation, gp, wp, r, Ke, (spread, kick))
+            a, slack, dhat0 = self._fallback(observation, gp, wp, r_clear, Ke, (spread, kick))
             status = Status.HOLDING
             self.fallbacks += 1
         self._recent_positions.append(gp.copy())
@@ -727,7 +761,8 @@ class MovingGovernorRun:
         self.g, self.w = advance(g, w, a_full, dt)
         u_planar = math.sqrt(float(u[:m1] @ u[:m1]))
         input_margin = min(self.accel - u_planar, ctx.input_limit - float(np.max(np.abs(u))))
-        speed_margin = ctx.speed_limit - math.sqrt(float(v_robot @ v_robot))
+        v_true = ctx.maps.velocity @ observation.x
+        speed_margin = ctx.speed_limit - math.sqrt(float(v_true @ v_true))
         if self.diffdrive is not None:
             wheel_speed, wheel_accel = self._wheel_margins(observation, v_robot, u)
             input_margin = min(input_margin, wheel_accel)
@@ -742,25 +777,46 @@ class MovingGovernorRun:
         decrease = previous * (1.0 + 1e-9) + floor - V if tube is None else tube_margin
         self._previous_v = V
         self._remember(observation)
-        if self._predictor is not None:
+        if self._predictor is not None or self._lag > 0.0:
             self._sent.append(u)
         return SafetyCommand(
             setpoint,
             setpoint=setpoint,
             u_held=u,
             status=status,
-            record={
+            record=record
+            | {
                 "sigma": math.nan,
                 "delta_e": slack,
                 "distance": dhat0,
                 "lyapunov": V,
-                "radius": r,
+                "radius": r_clear,
                 "speed": speed_now,
                 "input_margin": input_margin,
                 "speed_margin": speed_margin,
                 "lyapunov_decrease": decrease,
             },
         )
+
+    def _lead_state(self, x: np.ndarray) -> np.ndarray:
+        """x̃ = x + τ(Ax + Bâ), the lead state of a robot whose actuators lag by τ: it obeys the
+        model exactly, x̃' = Ax̃ + Bu (docs/moving_governor.md, actuator lag). â is first
+        advanced over the period just past by the inputs that acted in it (zero before the
+        first; a control delay (n + φ)·dt held the one of n + 1 samples before for φ·dt)."""
+        tau, dt = self._lag, self.context.dt
+        n, phi = delay_split(self.context.control_delay, dt)
+        k = len(self._sent)
+        if k:
+            width = self._lagged.shape[0]
+
+            def sent(i: int) -> np.ndarray:
+                return self._sent[i] if i >= 0 else np.zeros(width)
+
+            for length, u in ((phi * dt, sent(k - n - 2)), ((1.0 - phi) * dt, sent(k - n - 1))):
+                if length > 0.0:
+                    self._lagged = u + (self._lagged - u) * math.exp(-length / tau)
+        system = self.context.design.system
+        return x + tau * (system.A @ x + system.B @ self._lagged)
 
     def _crept(self, gp: np.ndarray) -> bool:
         """Whether the governor has covered less than half a second at _CREEP_SPEED / 2 over
