@@ -32,7 +32,11 @@ def main() -> None:
     ap.add_argument("--worlds", default="../shared/data/barn")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--limit", type=int, default=0, help="first N worlds only (0: all)")
-    ap.add_argument("--only", default="", help="rows whose name contains this text only")
+    ap.add_argument(
+        "--only",
+        default="",
+        help="rows whose name contains one of these comma-separated texts only",
+    )
     args = ap.parse_args()
     worlds = barn_worlds(args.worlds)
     if args.limit:
@@ -43,7 +47,7 @@ def main() -> None:
     print("| --- | --- | --- | --- | --- | --- | --- |")
     with tempfile.TemporaryDirectory() as tmp:
         for i, (name, overrides) in enumerate(TERMS.items()):
-            if args.only not in name:
+            if args.only and not any(part in name for part in args.only.split(",")):
                 continue
             start = time.perf_counter()
             out = Path(tmp) / f"{i:02d}"

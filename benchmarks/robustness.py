@@ -68,7 +68,7 @@ def moving_governor_study(args: argparse.Namespace) -> list[str]:
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for number, (name, overrides) in enumerate(MOVING_STUDIES.items()):
-        if args.only not in name:
+        if args.only and not any(part in name for part in args.only.split(",")):
             continue
         settings = AuditSettings(
             runs=args.runs, seed=args.seed, method="moving-governor", overrides=overrides
@@ -104,7 +104,7 @@ def main() -> None:
     ap.add_argument(
         "--only",
         default="",
-        help="the moving governor's rows whose name contains this text only (printed)",
+        help="the moving governor's rows whose name contains one of these comma-separated texts only (printed)",
     )
     ap.add_argument("--method", choices=("pbf", "moving-governor"), default="pbf")
     args = ap.parse_args()
