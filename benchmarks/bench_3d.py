@@ -1,6 +1,6 @@
 """3-D: rays per second of a 64 × 16 scan (+ 2 poles) against a 10 000-triangle mesh (Embree
 through embreex) and against forest3d's primitives (compiled), the visibility estimate per
-query, and forest3d's real-time factor on one core.
+query, and forest3d's real-time factor on one core (the moving governor beside pbf).
 Run: python benchmarks/bench_3d.py
 """
 
@@ -12,7 +12,7 @@ import numpy as np
 import trimesh
 from _timing import median_seconds
 
-from safetrack.config import build, load_builtin
+from safetrack.config import build, load_builtin, parse_scenario
 from safetrack.sensor.range3d import RangeSensor3D, RangeSensor3DParams
 from safetrack.simulator import simulate
 from safetrack.world3d import World3D
@@ -46,16 +46,23 @@ def main() -> None:
     queries = at + np.random.default_rng(0).uniform(-1, 1, (100, 3))
     t = median_seconds(lambda: fsensor.distances(fscan, queries), repeats=9, number=5)
     print(f"visibility estimate d̂ from that scan: {t / len(queries) * 1e6:.1f} µs per point")
-    loop, x0 = build(load_builtin("forest3d"))
-    simulate(loop, x0)
-    runs = [simulate(loop, x0) for _ in range(5)]
-    wall = statistics.median(r.wall_time_s for r in runs)
-    sim = float(runs[0].trajectory["t"][-1])
-    print(
-        f"forest3d (96 × 24 + 2 beams every 0.05 s, voxel map, 3-D A* every 1 s, pbf): "
-        f"{sim:.2f} s simulated, median wall {wall:.3f} s over 5 runs -> real-time factor "
-        f"{sim / wall:.0f}x, reached={runs[0].reached_goal}"
-    )
+    # forest3d's default (the moving governor) and the paper's governor (k_g = 2, as
+    # forest3d ran before), side by side in one run.
+    data = load_builtin("forest3d").model_dump(mode="json", exclude={"base_dir", "source"})
+    for label, safety in (
+        ("moving governor", {"method": "moving-governor"}),
+        ("pbf, k_g = 2", {"method": "pbf", "k_g": 2.0}),
+    ):
+        loop, x0 = build(parse_scenario({**data, "safety": safety}))
+        simulate(loop, x0)
+        runs = [simulate(loop, x0) for _ in range(5)]
+        wall = statistics.median(r.wall_time_s for r in runs)
+        sim = float(runs[0].trajectory["t"][-1])
+        print(
+            f"forest3d (96 × 24 + 2 beams every 0.05 s, voxel map, 3-D A* every 1 s, {label}): "
+            f"{sim:.2f} s simulated to the goal, median wall {wall:.3f} s over 5 runs -> "
+            f"real-time factor {sim / wall:.0f}x, reached={runs[0].reached_goal}"
+        )
 
 
 if __name__ == "__main__":

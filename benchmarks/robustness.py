@@ -104,7 +104,7 @@ def main() -> None:
     ap.add_argument(
         "--only",
         default="",
-        help="the moving governor's rows whose name contains one of these comma-separated texts only (printed)",
+        help="the moving governor's rows naming one of these (comma-separated; printed only)",
     )
     ap.add_argument("--method", choices=("pbf", "moving-governor"), default="pbf")
     args = ap.parse_args()

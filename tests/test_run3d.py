@@ -24,13 +24,29 @@ def _assert_safe(result):
 
 
 def test_forest3d_reaches_its_goal_with_delta_e_nonnegative_at_every_sample():
+    """The moving governor in R³ (forest3d's default): every chain certified, inside the
+    robot's limits, and faster than the paper's governor on the same forest."""
     loop, x0 = build(load_builtin("forest3d"))
     result = simulate(loop, x0)
     assert result.reached_goal
     _assert_safe(result)
     assert result.trajectory["y"].shape[1] == 3
-    assert result.summary()["replans"] > 10
+    assert result.summary()["replans"] > 5
     assert len(result.arrays["voxel_occupied"]) > 100
+    tr = result.trajectory
+    assert np.all(tr["layer_speed_margin"] >= 0) and np.all(tr["layer_input_margin"] >= 0)
+    speeds = np.linalg.norm(np.diff(tr["y"], axis=0), axis=1) / loop.config.dt
+    assert speeds.max() <= 2.0 * (1 + 1e-6) and speeds.max() > 1.5
+    assert result.time_to_goal < 20.0  # pbf: 34.9 s with k_g = 2
+
+
+def test_forest3d_with_the_papers_governor():
+    data = load_builtin("forest3d").model_dump(mode="json", exclude={"base_dir", "source"})
+    data["safety"] = {"method": "pbf", "k_g": 2.0}
+    loop, x0 = build(parse_scenario(data))
+    result = simulate(loop, x0)
+    assert result.reached_goal and result.time_to_goal == pytest.approx(34.88, abs=0.01)
+    _assert_safe(result)
 
 
 def _double_integrator(n: int) -> dict:
@@ -178,5 +194,6 @@ def test_audit_kind_forest3d(tmp_path):
 
     rows, _ = run_audit(AuditSettings(runs=2, seed=3, kinds=("forest3d",)), tmp_path, jobs=1)
     assert [r["kind"] for r in rows] == ["forest3d", "forest3d"]
-    assert all(r["method"] == "pbf" and r["outcome"] == "reached" for r in rows)
+    assert all(r["method"] == "moving-governor" and r["outcome"] == "reached" for r in rows)
     assert all(r["collisions"] == 0 and r["min_delta_e"] >= 0 for r in rows)
+    assert all(r["invariant_violations"] == 0 for r in rows)

@@ -233,8 +233,8 @@ def _kind_scenario(
         template = load_builtin("forest3d").model_dump(
             mode="json", exclude={"base_dir", "source"}, exclude_none=True
         )
-        # 3-D runs fly forest3d's robot with its own layer (pbf) unless --method chose one
-        # (the moving governor needs the robot limits a plain LTI model does not have).
+        # 3-D runs fly forest3d's robot with its own layer (the moving governor) unless
+        # --method chose one.
         overrides = settings.overrides
         if settings.method != DEFAULT_LAYER:
             overrides = (("safety.method", settings.method), *overrides)

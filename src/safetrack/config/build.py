@@ -132,7 +132,13 @@ def build_plant(robot: OmniRobotConfig | LtiRobotConfig | DiffDriveRobotConfig) 
             as_matrix(robot.B, "robot.B"),
             as_matrix(robot.C, "robot.C"),
         )
-        return LinearPlant(system, _limit(robot.input_limit), robot.n_constrained)
+        return LinearPlant(
+            system,
+            _limit(robot.input_limit),
+            robot.n_constrained,
+            speed_limit=_limit(robot.max_speed),
+            acceleration_limit=_limit(robot.max_acceleration),
+        )
 
 
 def build_design(

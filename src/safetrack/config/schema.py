@@ -110,6 +110,10 @@ class LtiRobotConfig(_Strict):
     n_constrained: int = 2
     footprint_radius: float = 0.0
     input_limit: float | None = None
+    #: Limits on ‖ṗ‖ [m/s] and ‖p̈‖ [m/s²] of the constrained position (a quadrotor's top speed
+    #: and thrust margin; the moving governor needs them); for a double integrator p̈ = u₁.
+    max_speed: float | None = None
+    max_acceleration: float | None = None
 
 
 class DiffDriveRobotConfig(_Strict):

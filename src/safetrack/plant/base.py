@@ -10,7 +10,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
-from typing import ClassVar, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -113,6 +113,36 @@ def check_motion_limits(speed_limit: float, acceleration_limit: float) -> None:
     _check_limit("robot.max_acceleration", acceleration_limit, "4.0")
 
 
+def planar_limits(
+    velocity: np.ndarray, acceleration: np.ndarray, speed_limit: float, acceleration_limit: float
+) -> np.ndarray:
+    """The robot's limits on a commanded acceleration a of its position (any dimension;
+    modified in place, returned): ‖a‖ is scaled down to ``acceleration_limit`` (traction), and
+    at ‖v‖ >= ``speed_limit`` the component of a along v is removed when it would speed the
+    robot up (motor top speed), so ‖v‖ does not grow past the limit (integrated by RK4, the
+    switch is seen at its nodes: the speed can overshoot by less than ``acceleration_limit`` ×
+    the sub-step)."""
+    norm2 = 0.0
+    for i in range(acceleration.shape[0]):
+        norm2 += acceleration[i] * acceleration[i]
+    if norm2 > acceleration_limit * acceleration_limit:
+        scale = acceleration_limit / math.sqrt(norm2)
+        for i in range(acceleration.shape[0]):
+            acceleration[i] *= scale
+    speed2 = 0.0
+    for i in range(velocity.shape[0]):
+        speed2 += velocity[i] * velocity[i]
+    if speed2 >= speed_limit * speed_limit:
+        dot = 0.0
+        for i in range(velocity.shape[0]):
+            dot += acceleration[i] * velocity[i]
+        along = dot / speed2
+        if along > 0.0:
+            for i in range(velocity.shape[0]):
+                acceleration[i] -= along * velocity[i]
+    return acceleration
+
+
 def check_actuator_time_constant(value: float) -> None:
     """An actuator lag's time constant is a finite number >= 0 [s]."""
     check_nonnegative("robot.actuator_time_constant", value, "s", "e.g. 0.02 (or 0: no lag)")
@@ -148,12 +178,34 @@ class LinearPlant:
     input_limit: float = math.inf
     n_constrained: int = 2
     exact: bool = True
-    #: A general LTI model has no planar speed or traction limit (only ``input_limit``).
-    speed_limit: ClassVar[float] = math.inf
-    acceleration_limit: ClassVar[float] = math.inf
+    #: Limits on ‖ṗ‖ and ‖p̈‖ of the constrained position (inf: none), applied to the input as
+    #: :func:`~safetrack.plant.omni.planar_limits` does for the omni robot (a quadrotor's
+    #: top speed and thrust margin): for a model whose constrained outputs are a double
+    #: integrator of the first inputs only (p̈ = u₁, as forest3d's).
+    speed_limit: float = math.inf
+    acceleration_limit: float = math.inf
 
     def __post_init__(self) -> None:
         check_input_limit(self.input_limit)
+        check_motion_limits(self.speed_limit, self.acceleration_limit)
+        if math.isfinite(self.speed_limit) or math.isfinite(self.acceleration_limit):
+            maps = self.maps
+            m1 = maps.n_constrained
+            if np.any(maps.acceleration_state != 0.0) or not np.array_equal(
+                maps.acceleration_input, np.eye(m1, self.model.n_inputs)
+            ):
+                key = (
+                    "robot.max_speed"
+                    if math.isfinite(self.speed_limit)
+                    else "robot.max_acceleration"
+                )
+                raise InvalidParameterError(
+                    key,
+                    "speed and acceleration limits are modelled for a double integrator of "
+                    "the constrained outputs (p̈ = the first inputs) only",
+                    self.speed_limit if key == "robot.max_speed" else self.acceleration_limit,
+                    "leave it out for this model, or use robot.input_limit",
+                )
 
     @cached_property
     def maps(self) -> OutputMaps:
@@ -162,10 +214,21 @@ class LinearPlant:
     @cached_property
     def linear_exact(self) -> bool:
         """Whether the exact matrix-exponential flow applies (no saturation to model)."""
-        return self.exact and math.isinf(self.input_limit)
+        return (
+            self.exact
+            and math.isinf(self.input_limit)
+            and math.isinf(self.speed_limit)
+            and math.isinf(self.acceleration_limit)
+        )
 
     def derivative(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
         u = np.clip(u, -self.input_limit, self.input_limit)
+        if math.isfinite(self.speed_limit) or math.isfinite(self.acceleration_limit):
+            m1 = self.maps.n_constrained
+            u = np.array(u, dtype=float)
+            planar_limits(
+                self.maps.velocity @ state, u[:m1], self.speed_limit, self.acceleration_limit
+            )
         return self.model.A @ state + self.model.B @ u
 
     def model_state(self, state: np.ndarray) -> np.ndarray:

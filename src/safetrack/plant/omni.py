@@ -23,6 +23,7 @@ from safetrack.plant.base import (
     check_input_limit,
     check_motion_limits,
     output_maps,
+    planar_limits,
     with_actuators_at_rest,
 )
 from safetrack.regulator import regulator_law_jit
@@ -237,28 +238,6 @@ class OmniRobotPlant:
         ]
         params = np.concatenate([np.ascontiguousarray(W).ravel(), limits])
         return omni_period, params
-
-
-def planar_limits(
-    velocity: np.ndarray, acceleration: np.ndarray, speed_limit: float, acceleration_limit: float
-) -> np.ndarray:
-    """The robot's planar limits on a commanded acceleration a (modified in place, returned):
-    ‖a‖ is scaled down to ``acceleration_limit`` (traction), and at ‖v‖ >= ``speed_limit`` the
-    component of a along v is removed when it would speed the robot up (motor top speed), so
-    ‖v‖ does not grow past the limit (integrated by RK4, the switch is seen at its nodes: the
-    speed can overshoot by less than ``acceleration_limit`` × the sub-step)."""
-    norm2 = acceleration[0] * acceleration[0] + acceleration[1] * acceleration[1]
-    if norm2 > acceleration_limit * acceleration_limit:
-        scale = acceleration_limit / math.sqrt(norm2)
-        acceleration[0] *= scale
-        acceleration[1] *= scale
-    speed2 = velocity[0] * velocity[0] + velocity[1] * velocity[1]
-    if speed2 >= speed_limit * speed_limit:
-        along = (acceleration[0] * velocity[0] + acceleration[1] * velocity[1]) / speed2
-        if along > 0.0:
-            acceleration[0] -= along * velocity[0]
-            acceleration[1] -= along * velocity[1]
-    return acceleration
 
 
 _planar_limits_jit = numba.njit(cache=True)(planar_limits)

@@ -1,5 +1,5 @@
 name: forest3d
-description: "A quadrotor-like double integrator in R³ through a forest of trees and floating boxes, sensed by a 3-D range sensor, mapped into voxels and replanned by 3-D A* (the paper's governor, K by LQR, P from Q)"
+description: "A quadrotor-like double integrator in R³ (2 m/s, 4 m/s²) through a forest of trees and floating boxes, sensed by a 3-D range sensor, mapped into voxels and replanned by 3-D A* (the moving governor; K by LQR, P from Q; the paper's governor with --method pbf)"
 robot:
   model: lti
   # x = [x, ẋ, y, ẏ, z, ż], u = acceleration, y = position: all three outputs constrained
@@ -8,6 +8,9 @@ robot:
   C: [[1, 0, 0, 0, 0, 0], [0, 0, 1, 0, 0, 0], [0, 0, 0, 0, 1, 0]]
   n_constrained: 3
   footprint_radius: 0.2
+  # A quadrotor's translational limits: top speed and the thrust left over hovering.
+  max_speed: 2.0
+  max_acceleration: 4.0
 controller:
   K: lqr
   lqr:
@@ -15,7 +18,7 @@ controller:
     input_weight: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
   P: lyapunov
   Q: [[1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0], [0, 0, 1, 0, 0, 0], [0, 0, 0, 1, 0, 0], [0, 0, 0, 0, 1, 0], [0, 0, 0, 0, 0, 1]]
-safety: {method: pbf, k_g: 2.0}
+safety: {method: moving-governor}   # --method pbf: the paper's governor (k_g = 2 before)
 sensing:
   type: range3d
   sensing_range: 12.0
