@@ -127,3 +127,28 @@ def test_without_mismatch_the_layer_is_unchanged():
         *build(parse_scenario(_wall(disturbance=0.0, input_gain=[1.0, 1.0])))
     ).trajectory["x"]
     assert np.array_equal(plain, stated)
+
+
+def test_the_layer_divides_out_the_gain_ranges_centre():
+    """γ ∈ [0.83, 1.25]: the layer sends u/1.04, so the tube takes |γ/c − 1| <= 0.42/2.08
+    = 0.2019 of ā = 4 m/s² (0.808, not 0.25·4 = 1.0), and the heading error turns the true,
+    scaled input: 2·sin(0.5°)·4·1.25/1.04 (hand-computed)."""
+    import math
+
+    from safetrack.safety.moving import tube_error_terms
+
+    data = _wall(**ROBUST, control_delay=0.02)  # (a delay: the layer keeps what it computed)
+    data["robot"]["mismatch"] = {"mass": 0.2}
+    data["localization"] = {"position_error": 0.0, "heading_error": math.radians(1.0)}
+    loop, x0 = build(parse_scenario(data))
+    terms = dict(tube_error_terms(loop.layer_context(), 4.0))
+    assert terms["robot.input_gain"] == pytest.approx(0.42 / 2.08 * 4.0, rel=1e-12)
+    turn = 2.0 * math.sin(math.radians(0.5))
+    assert terms["localization.heading_error"] == pytest.approx(turn * 4.0 * 1.25 / 1.04)
+    run = loop.begin(x0)
+    observation = run.reset()
+    for _ in range(5):
+        command = run.layer.step(observation)
+    computed = run.layer._sent[-1]
+    assert np.linalg.norm(computed[:2]) > 0.1
+    assert np.array_equal(command.u_held, computed * (1.0 / 1.04))

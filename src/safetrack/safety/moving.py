@@ -189,7 +189,10 @@ class MovingGovernor(SetsSetpoint):
                 "set robot.max_speed (e.g. 2.0) or safety.max_speed",
             )
         speed = min(speed, context.speed_limit)
-        accel = min(context.acceleration_limit, context.input_limit)
+        # In the model's units (the layer sends u/c, c = gain_centre): no more than the robot has.
+        accel = min(context.acceleration_limit, context.input_limit) * min(
+            1.0, gain_centre(context)
+        )
         if context.diffdrive is not None:
             # A differential drive's wheels turn ‖u‖ into up to k‖u‖ of wheel acceleration
             # (k = √(1 + (b/2ℓ)²), at rest, in the worst direction): the governor's planar
@@ -472,11 +475,23 @@ def robust_tube(context: LayerContext, accel: float) -> RobustTube | None:
     )
 
 
+def gain_centre(context: LayerContext) -> float:
+    """c = (γ_min + γ_max)/2: the layer sends u/c, so that the true gain relative to the model
+    is γ/c ∈ [γ_min/c, γ_max/c], whose largest |γ/c − 1| = (γ_max − γ_min)/(γ_max + γ_min) is
+    the least any scaling leaves (0.202 for [0.83, 1.25], against 0.25 unscaled); 1 exactly
+    for an exact gain."""
+    low, high = context.input_gain
+    return 0.5 * (low + high)
+
+
 def tube_error_terms(context: LayerContext, accel: float) -> list[tuple[str, float]]:
     """The planar acceleration error D the tube absorbs, term by term [m/s²], named by the key
-    that sets each: the push, the input-gain range, the force K₁·ε of the position estimate's
-    error (the regulator answers the error it sees), and the heading estimate's error."""
+    that sets each: the push, the input-gain range (relative to the gain's centre, which the
+    layer divides out), the force K₁·ε of the position estimate's error (the regulator answers
+    the error it sees), and the heading estimate's error (on the true, scaled input)."""
     low, high = context.input_gain
+    centre = gain_centre(context)
+    low, high = low / centre, high / centre
     m1 = context.maps.n_constrained
     force = 0.0
     point = point_error(context)
@@ -488,7 +503,7 @@ def tube_error_terms(context: LayerContext, accel: float) -> list[tuple[str, flo
         # The linearising input (23) turns u by the heading it believes: the true planar
         # acceleration is R(−ε_θ)·u, off by 2·sin(ε_θ/2)·‖u‖ (odometry's velocity taken exact).
         turn = 2.0 * math.sin(0.5 * context.heading_error)
-        heading = turn * accel
+        heading = turn * accel * max(high, 1.0)
         if context.diffdrive is not None:
             # The look-ahead feedback law's ℓω² and vω, from rates computed with the believed
             # heading: each off by up to 2·turn·‖ṗ‖²/ℓ, at right angles (docs/diffdrive.md).
@@ -596,6 +611,12 @@ class MovingGovernorRun:
         self._previous_v = math.nan
         self._p_norm = float(np.linalg.eigvalsh(self.bounds.P)[-1])
         self.tube = robust_tube(context, self.accel)
+        # The layer's inputs are in the model's units; it sends u/c (gain_centre), so the box
+        # limit on what it sends is one of c·limit on u.
+        centre = gain_centre(context)
+        self._send_scale = 1.0 / centre
+        self._box = context.input_limit * min(1.0, centre)
+        self._sent_accel = self.accel / min(1.0, centre)
         self._reach = (math.inf, math.inf, math.inf)
         self._free = None if self.tube is None else _free_terms(design, maps, context.dt)
         self._predictor = _delay_predictor(design, context.dt, context.control_delay)
@@ -707,18 +728,18 @@ class MovingGovernorRun:
         )
         a_free = self._free_acceleration(self._faced(carrot, g, remaining), g, w, Ke)
         budget = self.accel - math.sqrt(float(Ke[:m1] @ Ke[:m1]))
-        if math.isfinite(ctx.input_limit):
-            budget = min(budget, ctx.input_limit - float(np.max(np.abs(Ke[:m1]))))
+        if math.isfinite(self._box):
+            budget = min(budget, self._box - float(np.max(np.abs(Ke[:m1]))))
         budget *= 1.0 - _LIMIT_MARGIN  # so that rounding never meets the limit either
         # Braking later must fit the budget of every later period (V never grows).
         brake_ok = kick + self.decel <= self.accel
-        if math.isfinite(ctx.input_limit):
+        if math.isfinite(self._box):
             # Each row's error part, plus braking on the planar rows, inside the box limit.
             rows = self.bounds.input * root_v
             if tube is not None:
                 rows = rows + tube.input + tube.offset_input
             rows[:m1] += self.decel
-            brake_ok = brake_ok and bool(np.all(rows <= ctx.input_limit))
+            brake_ok = brake_ok and bool(np.all(rows <= self._box))
         speed_cap = (self.speed - spread - self._lag_speed) * (1.0 - _LIMIT_MARGIN)
         v_robot = ctx.maps.velocity @ x
         # The clearance the chains need: the error bound, and how far a lagged robot trails.
@@ -759,8 +780,11 @@ class MovingGovernorRun:
         u = Ke + self.Fa @ a_full
         setpoint = g.copy()
         self.g, self.w = advance(g, w, a_full, dt)
-        u_planar = math.sqrt(float(u[:m1] @ u[:m1]))
-        input_margin = min(self.accel - u_planar, ctx.input_limit - float(np.max(np.abs(u))))
+        sent = u * self._send_scale
+        sent_planar = math.sqrt(float(sent[:m1] @ sent[:m1]))
+        input_margin = min(
+            self._sent_accel - sent_planar, ctx.input_limit - float(np.max(np.abs(sent)))
+        )
         v_true = ctx.maps.velocity @ observation.x
         speed_margin = ctx.speed_limit - math.sqrt(float(v_true @ v_true))
         if self.diffdrive is not None:
@@ -782,7 +806,7 @@ class MovingGovernorRun:
         return SafetyCommand(
             setpoint,
             setpoint=setpoint,
-            u_held=u,
+            u_held=sent,
             status=status,
             record=record
             | {
