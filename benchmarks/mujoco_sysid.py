@@ -10,6 +10,13 @@ certificate (identified_disturbance: (c·v̄ + f)/m per joint, √2 for the plan
 gain (believed mass / true mass).
 
     python benchmarks/mujoco_sysid.py [--mass-error 0.2]
+    python benchmarks/mujoco_sysid.py --robot diffdrive
+
+``--robot diffdrive``: the wheeled multibody (safetrack.plant.mujoco_diffdrive) through
+manoeuvres of its look-ahead point inside the wheel limits — accelerating along the heading
+from rest, braking, turning left and right on arcs at speed, swerving, holding — and the
+largest ‖p̈_true − u‖ over the control periods in which the motors cut nothing, against the
+bound the backend tells the certificate (identified_diffdrive_disturbance).
 """
 
 from __future__ import annotations
@@ -37,10 +44,87 @@ def manoeuvres(accel: float, speed: float, dt: float) -> list[tuple[str, np.ndar
     return out
 
 
+def diffdrive_sysid() -> None:
+    """The wheeled multibody's acceleration error against p̈ = u (module doc)."""
+    from safetrack.barn import barn_scenario
+    from safetrack.plant.mujoco_diffdrive import identified_diffdrive_disturbance
+
+    scenario = barn_scenario("../shared/data/barn/world_0.world", robot="diffdrive")
+    data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
+    data["physics"] = "mujoco"
+    data["world"] = {"circles": [{"center": [30.0, 30.0], "radius": 0.5}]}
+    from safetrack.config import parse_scenario
+
+    loop, x0 = build(parse_scenario(data, "sysid"))
+    plant = loop.plant
+    step = plant.period_integrator(loop.design, 0.0, loop.config.dt, loop.config.substeps)
+    dt = loop.config.dt
+    accel = 0.5 * plant.params.max_wheel_acceleration
+    x = x0.copy()
+    worst, worst_at, periods, cut_periods = 0.0, "", 0, 0
+    errors = []
+
+    def drive(name: str, command, count: int) -> None:
+        nonlocal x, worst, worst_at, periods, cut_periods
+        for _ in range(count):
+            z = plant.model_state(x)
+            theta = plant.heading(x)
+            u = np.asarray(command(z, theta), dtype=float)
+            x_next, _, out = step(x, z[[0, 2]], z[[0, 2]], u)
+            z_next = plant.model_state(x_next)
+            error = float(np.hypot(*((z_next[[1, 3]] - z[[1, 3]]) / dt - u)))
+            periods += 1
+            if np.max(out[:, -1]) > 0.0:
+                cut_periods += 1
+            else:
+                errors.append(error)
+                if error > worst:
+                    worst, worst_at = error, name
+            x = x_next
+
+    def along(z, theta, a):
+        return a * np.array([math.cos(theta), math.sin(theta)])
+
+    def arc(z, theta, side, speed):
+        v = np.array([z[1], z[3]])
+        n = np.array([-math.sin(theta), math.cos(theta)]) * side
+        hold = 2.0 * (speed - float(np.hypot(*v))) * np.array([math.cos(theta), math.sin(theta)])
+        return hold + (speed * speed / 2.0) * n  # a 2 m radius
+
+    drive("hold at rest", lambda z, t: np.zeros(2), 50)
+    for speed in (0.5, 1.0, 1.5):
+        drive(
+            f"accelerate to {speed} m/s", lambda z, t: along(z, t, accel), int(speed / accel / dt)
+        )
+        drive(f"cruise {speed} m/s", lambda z, t: np.zeros(2), 50)
+        for side in (1.0, -1.0):
+            drive(
+                f"arc {side:+.0f} at {speed} m/s",
+                lambda z, t, s=side, v=speed: arc(z, t, s, v),
+                150,
+            )
+        drive(f"brake from {speed} m/s", lambda z, t: along(z, t, -accel), int(speed / accel / dt))
+        drive("settle", lambda z, t: np.zeros(2), 50)
+    told = identified_diffdrive_disturbance(plant, plant.physics)
+    print(
+        f"periods {periods} ({cut_periods} with a motor cut, left out), "
+        f"control period {dt * 1e3:.0f} ms"
+    )
+    print(
+        f"largest ‖p̈ − u‖ {worst:.4f} m/s² ({worst_at}); 99th percentile "
+        f"{np.percentile(errors, 99):.4f}, median {np.median(errors):.4f}"
+    )
+    print(f"bound the certificate is told     {told:.4f} m/s² (covers it: {worst <= told})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--mass-error", type=float, default=0.0, help="true mass = (1+e)·believed")
+    parser.add_argument("--robot", choices=("omni", "diffdrive"), default="omni")
     args = parser.parse_args()
+    if args.robot == "diffdrive":
+        diffdrive_sysid()
+        return
     scenario = load_builtin("fig4")
     data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
     data["physics"] = "mujoco"

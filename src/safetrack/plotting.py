@@ -24,7 +24,11 @@ from safetrack.world3d import World3D
 
 def draw_world(ax: Axes, world: Obstacles, color: str = "0.55") -> None:
     """True obstacles: circles and polygons, or the occupied cells of a raster (a moving
-    world's static part: :func:`draw_movers` draws the movers)."""
+    world's static part: :func:`draw_movers` draws the movers; a physics engine's world: the
+    world it was built from)."""
+    source = getattr(world, "source", None)
+    if source is not None:
+        world = source
     if isinstance(world, MovingWorld):
         if world.static is not None:
             draw_world(ax, world.static, color)

@@ -626,13 +626,18 @@ class LoopRun:
         if isinstance(scan, LaserScan) and self._scan_stride and self.k % self._scan_stride == 0:
             self.recorder.scans.append((self.k, scan))
         path = self.reference.update(t, self.g, scan if fresh else None)
+        heading = getattr(loop.plant, "heading", None)
         if self._pose_error is None:
-            return Observation(t, self.k, x, y, self.g, path, self.reference.goal, scan, self.x)
+            theta = None if heading is None else float(heading(self.x))
+            return Observation(
+                t, self.k, x, y, self.g, path, self.reference.goal, scan, self.x, theta
+            )
         # The layer sees the estimate; the step checks and records the truth.
         self._truth = (x, y)
         seen_state, seen, seen_y = self._seen
+        theta = None if heading is None else float(heading(seen_state))
         return Observation(
-            t, self.k, seen, seen_y, self.g, path, self.reference.goal, scan, seen_state
+            t, self.k, seen, seen_y, self.g, path, self.reference.goal, scan, seen_state, theta
         )
 
     def step(self, target: np.ndarray | None = None) -> StepResult:
@@ -799,10 +804,7 @@ class LoopRun:
                 "",
             )
         point[: target.shape[0]] = target
-        path = np.ascontiguousarray(np.vstack([obs.g, point]))
-        return Observation(
-            obs.t, obs.step, obs.x, obs.y, obs.g, path, obs.goal, obs.scan, obs.plant_state
-        )
+        return obs._replace(path=np.ascontiguousarray(np.vstack([obs.g, point])))
 
     def _finish(self, command: SafetyCommand, status: Status, clearance: float) -> StepResult:
         self.done = True

@@ -90,10 +90,10 @@ def test_mujoco_stops_a_robot_at_a_wall_and_the_contact_counts():
 
 
 def test_mujoco_refuses_what_it_does_not_build(tmp_path, capsys):
-    code = main(["run", "--robot", "diffdrive", "--physics", "mujoco", "--out", str(tmp_path)])
+    code = main(["run", "--scenario", "forest3d", "--physics", "mujoco", "--out", str(tmp_path)])
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "mujoco simulates the omni robot only" in err[0]
+    assert len(err) == 1 and "mujoco simulates the omni robot and the differential drive" in err[0]
     code = main(["run", "--physics", "mujoco", "--method", "pbf", "--out", str(tmp_path)])
     assert code == 2
     assert "robot.disturbance" in capsys.readouterr().err

@@ -596,11 +596,11 @@ def _mujoco_physics(scenario: Scenario, plant: Plant, world: Obstacles) -> tuple
     )
     from safetrack.plant.omni import OmniRobotPlant
 
-    if not isinstance(plant, OmniRobotPlant):
+    if not isinstance(plant, OmniRobotPlant | DiffDrivePlant):
         raise ScenarioError(
             "physics",
-            f"mujoco simulates the omni robot only (not {scenario.robot.model}): the "
-            "differential drive's wheeled multibody is not built",
+            f"mujoco simulates the omni robot and the differential drive (not "
+            f"{scenario.robot.model})",
             "mujoco",
             "use physics: safetrack for this robot",
         )
@@ -619,11 +619,32 @@ def _mujoco_physics(scenario: Scenario, plant: Plant, world: Obstacles) -> tuple
             "mujoco",
             "use physics: safetrack for this world",
         )
+    sim = scenario.simulation
+    if isinstance(plant, DiffDrivePlant):
+        from safetrack.plant.mujoco_diffdrive import (
+            MujocoDiffDriveParams,
+            MujocoDiffDrivePlant,
+            build_diffdrive_scene,
+            identified_diffdrive_disturbance,
+        )
+
+        physics = MujocoDiffDriveParams()
+        bound = identified_diffdrive_disturbance(plant, physics)
+        scene = build_diffdrive_scene(world, plant, physics, sim.dt / sim.substeps)
+        wheeled = MujocoDiffDrivePlant(
+            plant.params,
+            plant.model,
+            plant.input_limit,
+            disturbance=max(plant.disturbance, bound),
+            applied_disturbance=0.0,
+            scene=scene,
+            physics=physics,
+        )
+        return wheeled, MujocoWorld(scene)
     params = MujocoParams()
     bound = identified_disturbance(plant, params)
     if plant.disturbance < bound:
         plant = dataclasses.replace(plant, disturbance=bound, applied_disturbance=0.0)
-    sim = scenario.simulation
     scene = build_scene(
         world, plant, scenario.robot.footprint_radius, params, sim.dt / sim.substeps
     )
@@ -681,6 +702,8 @@ def build_loop(
         world = build_world(scenario.world, scenario.base_dir)
     if scenario.physics == "mujoco":
         plant, world = _mujoco_physics(scenario, plant, world)
+        if pose is not None:
+            pose = plant.state_from_pose(*scenario.start)  # the multibody's own state
     moving = world if isinstance(world, MovingWorld) else None
     check_budget(scenario, _map_bounds(scenario, world, start))
     if method is None or method == scenario.safety.method:

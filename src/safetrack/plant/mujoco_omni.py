@@ -254,6 +254,11 @@ class MujocoWorld:
     def is_empty(self) -> bool:
         return self.scene.world.is_empty
 
+    @property
+    def source(self) -> World | RasterWorld:
+        """The world the scene was built from (what a figure draws)."""
+        return self.scene.world
+
     def raycast(
         self, origin: np.ndarray, angle_min: float, step: float, n: int, max_range: float
     ) -> np.ndarray:

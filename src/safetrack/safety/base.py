@@ -42,6 +42,9 @@ class Observation(NamedTuple):
     #: The plant's own state when it differs from the model's (the differential drive's
     #: heading rides along); None when the simulator was not given one.
     plant_state: np.ndarray | None = None
+    #: The robot's measured heading [rad] (as the pose estimate has it), from the plant — its
+    #: state's layout is the plant's own (a MuJoCo multibody's differs); None: not given.
+    heading: float | None = None
 
 
 class SafetyCommand(NamedTuple):

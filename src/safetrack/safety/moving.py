@@ -1023,7 +1023,9 @@ class MovingGovernorRun:
 
     @staticmethod
     def _measured_heading(observation: Observation) -> float:
-        """The differential drive's measured heading θ."""
+        """The differential drive's measured heading θ (the plant's, or its state's entry)."""
+        if observation.heading is not None:
+            return float(observation.heading)
         if observation.plant_state is None:
             raise InvalidParameterError(
                 "observation.plant_state",
