@@ -3,9 +3,10 @@
 
 A Jackal-like robot no one on this team wrote the dynamics of: a chassis on a free joint (a box
 of the body's length and width, 17 kg by default), two driven wheels on hinges at the axle's
-ends (cylinders of radius 0.098 m with wheel–ground friction μ = 1, their own mass and
-inertia), and two casters under the front and the rear of the chassis (frictionless spheres, so
-that the chassis stays level without a third driven contact). Each wheel's motor is a torque
+ends (radius 0.098 m, their own mass and inertia; the tyre touches the floor as a sphere of that
+radius with friction μ = 1, one contact point, stiffened contacts), and two casters under the
+front and the rear of the chassis (frictionless spheres, so that the chassis stays level without
+a third driven contact). Each wheel's motor is a torque
 actuator with a torque limit; the motor controller turns the wheel accelerations the look-ahead
 feedback law asks for (:func:`~safetrack.plant.diffdrive.wheel_accelerations`) into torques
 through the robot's believed mass and inertia, and cuts a wheel's torque at its top speed and at
