@@ -330,7 +330,8 @@ def figure_run_3d(
     title: str = "",
 ) -> None:
     """The 3-D run figure: the obstacles, the paths of y and g, the reference path and the
-    obstacle-distance ball d_s(g) at the snapshot; below, ΔE, d_s² and L²V against time."""
+    obstacle-distance ball d_s(g) at the snapshot (the moving governor's: the certified d̂(g));
+    below, ΔE, d_s² and L²V against time, or the moving governor's stopping certificate."""
     k = snapshot_index(tr["t"], snapshot_time)
     fig = plt.figure(figsize=(14, 11))
     gs = fig.add_gridspec(2, 1, height_ratios=[1.6, 1])
@@ -351,7 +352,8 @@ def figure_run_3d(
                 color="tab:orange",
                 lw=0.5,
                 alpha=0.7,
-                label=f"d_s(g, O) ball at t = {tr['t'][k]:.1f} s",
+                label=("d̂(g) ball" if "layer_speed" in tr else "d_s(g, O) ball")
+                + f" at t = {tr['t'][k]:.1f} s",
             )
     lo, hi = np.array(world.bounds[:3]), np.array(world.bounds[3:])
     ax.set_xlim(lo[0], hi[0])
@@ -364,7 +366,11 @@ def figure_run_3d(
     ax.view_init(elev=35, azim=-70)
     ax.set_title(title or "paths", fontsize=11)
     ax.legend(loc="upper left", fontsize=8)
-    draw_energy(fig.add_subplot(gs[1, 0]), tr, lipschitz)
+    below = fig.add_subplot(gs[1, 0])
+    if "layer_speed" in tr:
+        draw_stopping_certificate(below, tr)
+    else:
+        draw_energy(below, tr, lipschitz)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)

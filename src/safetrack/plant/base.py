@@ -235,4 +235,18 @@ class LinearPlant:
         return state
 
     def compiled_period(self) -> CompiledPeriod | None:
-        return None
+        """The compiled RK4 period when the constrained outputs carry limits (else None: the
+        exact flow, or RK4 in Python for an input limit alone, as before)."""
+        if math.isinf(self.speed_limit) and math.isinf(self.acceleration_limit):
+            return None
+        from safetrack.plant.linear_period import linear_params, linear_period
+
+        params = linear_params(
+            np.ascontiguousarray(self.model.A, dtype=float),
+            np.ascontiguousarray(self.model.B, dtype=float),
+            np.ascontiguousarray(self.maps.velocity, dtype=float),
+            float(self.input_limit),
+            float(self.speed_limit),
+            float(self.acceleration_limit),
+        )
+        return linear_period, params
