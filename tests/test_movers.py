@@ -191,7 +191,7 @@ def test_a_mover_at_its_speed_bound_never_meets_a_moving_robot(speed):
 
 
 def test_the_diffdrive_body_is_never_met_while_it_moves():
-    from safetrack.audit import robot_variant
+    from safetrack.config.variants import robot_variant
 
     data = robot_variant(_mover_scenario("moving-governor", _head_on(1.5)), "diffdrive")
     data["start"] = [-3.0, 0.0, 0.0]

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from safetrack.config.variants import robot_variant
 from safetrack.errors import SafetrackError, ScenarioError
 from safetrack.generate import GOAL, KINDS, KINDS_3D, START, generate
 from safetrack.governor import Status
@@ -62,27 +63,6 @@ AUDIT_TEMPLATE: dict[str, Any] = {
     "goal": [GOAL[0], GOAL[1], 0.0],
     "simulation": {"dt": 0.01, "t_max": 60.0},
 }
-
-#: The robots a campaign can run (``--robot``): the omni robot of the template, or the
-#: differential drive with its Jackal-like defaults (2 m/s and 4 m/s² at the wheels).
-ROBOTS = ("omni", "diffdrive")
-
-
-def robot_variant(data: dict[str, Any], robot: str) -> dict[str, Any]:
-    """A scenario written for the omni robot, for ``robot``: the differential drive replaces
-    the robot section (its body sets the footprint), starts at the same pose and aims its
-    output point at the goal's position."""
-    if robot not in ROBOTS:
-        raise ScenarioError("--robot", f"must be one of {', '.join(ROBOTS)}", robot, "")
-    if robot == "omni":
-        return data
-    out = copy.deepcopy(data)
-    out["robot"] = {"model": "diffdrive"}
-    if out.get("goal") is not None:
-        out["goal"] = list(out["goal"][:2])
-    out.pop("initial_state", None)
-    return out
-
 
 CSV_FIELDS = [
     "index",
@@ -545,3 +525,45 @@ def run_audit(
     table["settings"] = identity
     write_summary(out / "summary.json", table)
     return ordered, table
+
+
+def run_barn(
+    worlds: tuple[str, ...],
+    methods: list[str],
+    out: Path,
+    jobs: int = 1,
+    footprint: float = 0.2,
+    overrides: tuple[tuple[str, Any], ...] = (),
+    on_row: Any = None,
+    robot: str = "omni",
+) -> dict[str, dict[str, float | int]]:
+    """Every world under the challenge's rules, for each method, into out/<method>/ (an audit
+    of kind "barn": resumable, nothing lost on an interrupt); out/runs.csv holds every run and
+    out/summary.json the aggregates per method. Every method's settings are checked before the
+    first run (:func:`check_settings`)."""
+    from safetrack.barn import barn_aggregates, check_footprint
+
+    check_footprint(footprint)
+    table: dict[str, dict[str, float | int]] = {}
+    every: list[dict[str, Any]] = []
+    campaigns = [
+        AuditSettings(
+            runs=len(worlds),
+            kinds=("barn",),
+            method=method,
+            barn_worlds=worlds,
+            barn_footprint=footprint,
+            overrides=overrides,
+            robot=robot,
+        )
+        for method in methods
+    ]
+    for settings in campaigns:
+        check_settings(settings)
+    for method, settings in zip(methods, campaigns, strict=True):
+        rows, _ = run_audit(settings, out / method, jobs, on_row)
+        table[method] = barn_aggregates(rows)
+        every.extend(rows)
+    write_rows(out / "runs.csv", every)
+    write_summary(out / "summary.json", table)
+    return table

@@ -1,5 +1,6 @@
 """The BARN challenge protocol (Perille et al. 2020; its run.py): where a run starts and ends,
-its time limit, and the navigation score.
+its time limit, and the navigation score. The campaign over many worlds is
+:func:`safetrack.audit.run_barn` (an audit of kind "barn").
 
 Outcomes use the run vocabulary (:class:`~safetrack.simulator.Outcome`): the challenge's
 "success" is ``reached``; a collision ends a run (``collision``); everything else scores 0.
@@ -52,8 +53,8 @@ def barn_scenario(
     success within 1 m, 100 s limit, a collision ends the run; lidar and an unknown map; the
     robot limited to 2 m/s and 4 m/s²; the moving governor. ``robot`` "diffdrive" is the
     Jackal-like differential drive (its body, not ``footprint_radius``, sets its size)."""
-    from safetrack.audit import robot_variant
     from safetrack.config.schema import DiffDriveRobotConfig
+    from safetrack.config.variants import robot_variant
 
     check_footprint(footprint_radius)
     path = Path(world_file)
@@ -219,46 +220,3 @@ def format_barn_aggregates(method: str, agg: dict[str, float | int]) -> str:
             else ""
         )
     )
-
-
-def run_barn(
-    worlds: tuple[str, ...],
-    methods: list[str],
-    out: Path,
-    jobs: int = 1,
-    footprint: float = 0.2,
-    overrides: tuple[tuple[str, Any], ...] = (),
-    on_row: Any = None,
-    robot: str = "omni",
-) -> dict[str, dict[str, float | int]]:
-    """Every world under the challenge's rules, for each method, into out/<method>/ (an audit
-    of kind "barn": resumable, nothing lost on an interrupt); out/runs.csv holds every run and
-    out/summary.json the aggregates per method. Every method's settings are checked before the
-    first run (:func:`~safetrack.audit.check_settings`)."""
-    from safetrack.audit import AuditSettings, check_settings, run_audit, write_rows
-    from safetrack.output import write_summary
-
-    check_footprint(footprint)
-    table: dict[str, dict[str, float | int]] = {}
-    every: list[dict[str, Any]] = []
-    campaigns = [
-        AuditSettings(
-            runs=len(worlds),
-            kinds=("barn",),
-            method=method,
-            barn_worlds=worlds,
-            barn_footprint=footprint,
-            overrides=overrides,
-            robot=robot,
-        )
-        for method in methods
-    ]
-    for settings in campaigns:
-        check_settings(settings)
-    for method, settings in zip(methods, campaigns, strict=True):
-        rows, _ = run_audit(settings, out / method, jobs, on_row)
-        table[method] = barn_aggregates(rows)
-        every.extend(rows)
-    write_rows(out / "runs.csv", every)
-    write_summary(out / "summary.json", table)
-    return table

@@ -229,8 +229,8 @@ def _resolve_scenario(args: argparse.Namespace) -> Any:
         scenario = load_builtin(args.scenario or DEFAULT_SCENARIO)
     if robot is None or robot == scenario.robot.model:
         return scenario
-    from safetrack.audit import robot_variant
     from safetrack.config import parse_scenario
+    from safetrack.config.variants import robot_variant
 
     if scenario.robot.model != "omni":
         raise SafetrackError(
@@ -588,8 +588,8 @@ def _check_worlds_load(worlds: Sequence[str], option: str) -> None:
 
 
 def cmd_barn(args: argparse.Namespace) -> int:
-    from safetrack.audit import parse_override
-    from safetrack.barn import barn_worlds, format_barn_aggregates, run_barn
+    from safetrack.audit import parse_override, run_barn
+    from safetrack.barn import barn_worlds, format_barn_aggregates
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     _check_methods(methods, "--methods")
