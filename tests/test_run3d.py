@@ -49,6 +49,41 @@ def test_forest3d_with_the_papers_governor():
     _assert_safe(result)
 
 
+@pytest.mark.parametrize("speed", [1.0, 2.0])
+def test_the_moving_governor_in_3d_stops_short_of_a_wall_in_its_path(speed):
+    """A given path straight through a box wall 6 m ahead (nothing replans round it): only the
+    stopping certificate keeps the robot off it, at its top speed, checked against the true
+    geometry at every sub-step; it drives up to the wall rather than standing off."""
+    robot = {**_double_integrator(3), "max_speed": speed, "max_acceleration": 4.0}
+    scenario = {
+        "name": "wall3d",
+        "robot": robot,
+        "controller": {"K": "lqr", "P": "lyapunov"},
+        "safety": {"method": "moving-governor"},
+        "sensing": {
+            "type": "range3d",
+            "sensing_range": 10.0,
+            "trusted_range": 2.5,
+            "n_azimuth": 96,
+            "n_elevation": 24,
+            "scan_every": 5,
+        },
+        "world": {
+            "boxes": [{"center": [6.5, 0.0, 1.5], "size": [1.0, 6.0, 6.0]}],
+            "bounds": [-2, -4, -2, 12, 4, 5],
+        },
+        "start": [0.0, 0.0, 1.5],
+        "path": [[0.0, 0.0, 1.5], [12.0, 0.0, 1.5]],
+        "simulation": {"dt": 0.01, "t_max": 8.0, "substeps": 4},
+    }
+    loop, x0 = build(parse_scenario(scenario))
+    result = simulate(loop, x0)
+    s = result.summary()
+    assert s["collisions"] == 0 and s["invariant_violations"] == 0
+    assert 0.0 <= s["min_true_clearance"] < 0.5
+    assert float(np.max(result.trajectory["layer_speed"])) > 0.9 * speed
+
+
 def _double_integrator(n: int) -> dict:
     A = np.kron(np.eye(n), [[0, 1], [0, 0]]).tolist()
     B = np.kron(np.eye(n), [[0], [1]]).tolist()
