@@ -388,8 +388,9 @@ def figure_for_result(
     else:
         final = plan_at(result.arrays, float(tr["t"][-1]))
         path = final if final is not None else tr["g"]
-    if isinstance(loop.world, World3D):
-        figure_run_3d(out, tr, loop.world, path, loop.design.lipschitz, snapshot_time, title)
+    world = getattr(loop.world, "source", loop.world)  # a physics engine's: its source
+    if isinstance(world, World3D):
+        figure_run_3d(out, tr, world, path, loop.design.lipschitz, snapshot_time, title)
         return
     k = snapshot_index(tr["t"], snapshot_time)
     arrays = result.arrays

@@ -339,7 +339,7 @@ def build_sensor(
     if footprint is None:
         footprint = scenario.robot.footprint_radius
     if isinstance(sensing, Range3DSensingConfig):
-        if not isinstance(world, World3D):
+        if getattr(world, "dimension", 2) != 3:
             raise ScenarioError(
                 "sensing.type",
                 "range3d senses a 3-D world",
@@ -358,7 +358,7 @@ def build_sensor(
                 sensing.trusted_range,
                 sensing.scan_every,
             )
-    if isinstance(sensing, LidarSensingConfig) and isinstance(world, World3D):
+    if isinstance(sensing, LidarSensingConfig) and getattr(world, "dimension", 2) == 3:
         raise ScenarioError(
             "sensing.type",
             "a 2-D lidar cannot sense a 3-D world",
@@ -483,7 +483,7 @@ def build_reference(
         raise ScenarioError("goal", f"must have {m} finite coordinates", scenario.goal, "")
     mapping = scenario.mapping
     bounds = mapping.bounds or _padded_bounds(world.bounds, start, goal)
-    if isinstance(world, World3D):
+    if getattr(world, "dimension", 2) == 3:
         if len(bounds) != 6:
             raise ScenarioError(
                 "mapping.bounds",
@@ -596,6 +596,31 @@ def _mujoco_physics(scenario: Scenario, plant: Plant, world: Obstacles) -> tuple
     )
     from safetrack.plant.omni import OmniRobotPlant
 
+    sim = scenario.simulation
+    if isinstance(world, World3D) and isinstance(plant, LinearPlant):
+        from safetrack.plant.mujoco_3d import (
+            MujocoFlyerParams,
+            MujocoFlyerPlant,
+            MujocoWorld3D,
+            build_flyer_scene,
+            identified_drag,
+        )
+
+        flyer = MujocoFlyerParams()
+        if plant.maps.n_constrained != 3 or math.isinf(plant.speed_limit):
+            raise ScenarioError(
+                "physics",
+                "mujoco flies a double integrator in R³ with robot.max_speed (forest3d's robot)",
+                "mujoco",
+                "give the lti robot n_constrained: 3 and robot.max_speed",
+            )
+        with fields_of("world"):
+            scene = build_flyer_scene(
+                world, plant, scenario.robot.footprint_radius, flyer, sim.dt / sim.substeps
+            )
+        return MujocoFlyerPlant(plant, scene, flyer, identified_drag(plant, flyer)), MujocoWorld3D(
+            scene
+        )
     if not isinstance(plant, OmniRobotPlant | DiffDrivePlant):
         raise ScenarioError(
             "physics",
@@ -614,12 +639,11 @@ def _mujoco_physics(scenario: Scenario, plant: Plant, world: Obstacles) -> tuple
     if not isinstance(world, World | RasterWorld):
         raise ScenarioError(
             "physics",
-            "mujoco builds static planar worlds only (shapes, BARN, raster maps), not movers "
-            "or 3-D worlds",
+            "mujoco builds static worlds only (shapes, BARN, raster maps; 3-D primitives for "
+            "an lti flyer), not movers",
             "mujoco",
             "use physics: safetrack for this world",
         )
-    sim = scenario.simulation
     if isinstance(plant, DiffDrivePlant):
         from safetrack.plant.mujoco_diffdrive import (
             MujocoDiffDriveParams,

@@ -1,0 +1,295 @@
+"""A flying robot's translational dynamics and a 3-D world in MuJoCo (``physics: mujoco`` with
+an ``lti`` robot whose constrained outputs are a double integrator in R³, e.g. forest3d).
+
+The world's primitives are MJCF geoms: spheres, boxes (with their rotation) and vertical
+cylinders. Triangle meshes are refused: MuJoCo collides and measures distances to a mesh's
+convex hull, which is not the mesh a world file gives. The robot is a sphere of the footprint's
+radius (1.5 kg, a small quadrotor) on three slide joints under gravity, driven by three force
+motors: the motor controller asks for m̂·u plus the hover thrust m̂·g (m̂ the believed mass, here
+the true one), each force limited to 1.5 × what the acceleration limit needs. Air drag is
+viscous damping c on each joint (isotropic, so the acceleration error is c·‖v‖/m ≤ c·v̄/m:
+:func:`identified_drag`, what the certificate is told as ``robot.disturbance``). The 3-D range
+sensor casts MuJoCo's rays (``mj_multiRay``) and the true clearance is MuJoCo's geometry
+(``mj_geomDistance`` from a probe). The state is the LTI model's, [x, ẋ, y, ẏ, z, ż]: the
+joints' positions and velocities.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from safetrack.errors import InvalidParameterError
+from safetrack.plant.base import LinearPlant, planar_limits
+from safetrack.plant.mujoco_omni import (
+    OBSTACLE_GROUP,
+    PROBE_RADIUS,
+    ROBOT_GROUP,
+    MujocoScene,
+    _f,
+    require_mujoco,
+)
+from safetrack.regulator import output_regulator_input
+from safetrack.world3d import World3D
+
+GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class MujocoFlyerParams:
+    """The flying robot's mass [kg] and air drag [N·s/m] per joint."""
+
+    mass: float = 1.5
+    drag: float = 0.02
+
+
+def _quaternion(rotation: np.ndarray) -> tuple[float, float, float, float]:
+    """(w, x, y, z) of a rotation matrix (a proper rotation)."""
+    R = np.asarray(rotation, dtype=float)
+    w = math.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2.0
+    x = math.copysign(
+        math.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2.0, R[2, 1] - R[1, 2]
+    )
+    y = math.copysign(
+        math.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2.0, R[0, 2] - R[2, 0]
+    )
+    z = math.copysign(
+        math.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2.0, R[1, 0] - R[0, 1]
+    )
+    return w, x, y, z
+
+
+def world3d_mjcf(world: World3D) -> str:
+    """The world's primitives as MJCF geoms (meshes refused: module doc)."""
+    if len(world.triangles):
+        raise InvalidParameterError(
+            "physics",
+            "mujoco measures a mesh by its convex hull, not the world file's mesh",
+            "mujoco",
+            "use primitives (spheres, boxes, cylinders), or physics: safetrack for meshes",
+        )
+    group = f'group="{OBSTACLE_GROUP}" contype="1" conaffinity="1"'
+    geoms = []
+    for n, (c, r) in enumerate(zip(world.sphere_centers, world.sphere_radii, strict=True)):
+        geoms.append(
+            f'<geom name="sphere{n}" type="sphere" pos="{_f(c[0])} {_f(c[1])} {_f(c[2])}" '
+            f'size="{_f(r)}" {group}/>'
+        )
+    boxes = zip(world.box_centers, world.box_half_extents, world.box_rotations, strict=True)
+    for n, (c, h, R) in enumerate(boxes):
+        q = " ".join(_f(v) for v in _quaternion(R))
+        geoms.append(
+            f'<geom name="box{n}" type="box" pos="{_f(c[0])} {_f(c[1])} {_f(c[2])}" quat="{q}" '
+            f'size="{_f(h[0])} {_f(h[1])} {_f(h[2])}" {group}/>'
+        )
+    cylinders = zip(world.cylinder_axes, world.cylinder_radii, world.cylinder_z, strict=True)
+    for n, (c, r, (z0, z1)) in enumerate(cylinders):
+        geoms.append(
+            f'<geom name="cylinder{n}" type="cylinder" '
+            f'pos="{_f(c[0])} {_f(c[1])} {_f(0.5 * (z0 + z1))}" '
+            f'size="{_f(r)} {_f(0.5 * (z1 - z0))}" {group}/>'
+        )
+    return "\n".join(geoms)
+
+
+def flyer_scene_mjcf(
+    world: World3D, plant: LinearPlant, footprint: float, params: MujocoFlyerParams, timestep: float
+) -> str:
+    """The MJCF model: the obstacles, the robot on three slide joints with force motors under
+    gravity, and a probe for distances (no floor: the world's own ground, if any, is a box)."""
+    radius = max(footprint, 0.05)
+    accel = plant.acceleration_limit if math.isfinite(plant.acceleration_limit) else 10.0
+    force = 1.5 * params.mass * (accel + GRAVITY)
+    joint = f'damping="{_f(params.drag)}"'
+    return f"""<mujoco model="safetrack-flyer">
+  <option timestep="{_f(timestep)}" integrator="RK4" gravity="0 0 {-GRAVITY}"/>
+  <worldbody>
+    {world3d_mjcf(world)}
+    <body name="probe" mocap="true" pos="0 0 0">
+      <geom name="probe" type="sphere" size="{_f(PROBE_RADIUS)}" contype="0" conaffinity="0"
+            group="3"/>
+    </body>
+    <body name="robot" pos="0 0 0">
+      <joint name="x" type="slide" axis="1 0 0" {joint}/>
+      <joint name="y" type="slide" axis="0 1 0" {joint}/>
+      <joint name="z" type="slide" axis="0 0 1" {joint}/>
+      <geom name="body" type="sphere" size="{_f(radius)}" mass="{_f(params.mass)}"
+            group="{ROBOT_GROUP}" contype="2" conaffinity="1"/>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="fx" joint="x" ctrllimited="true" ctrlrange="{_f(-force)} {_f(force)}"/>
+    <motor name="fy" joint="y" ctrllimited="true" ctrlrange="{_f(-force)} {_f(force)}"/>
+    <motor name="fz" joint="z" ctrllimited="true" ctrlrange="{_f(-force)} {_f(force)}"/>
+  </actuator>
+</mujoco>"""
+
+
+def build_flyer_scene(
+    world: World3D, plant: LinearPlant, footprint: float, params: MujocoFlyerParams, timestep: float
+) -> MujocoScene:
+    """Compile the MJCF of :func:`flyer_scene_mjcf`."""
+    mujoco = require_mujoco()
+    xml = flyer_scene_mjcf(world, plant, footprint, params, timestep)
+    try:
+        model = mujoco.MjModel.from_xml_string(xml)
+    except ValueError as exc:
+        raise InvalidParameterError(
+            "physics", f"MuJoCo refused the model ({exc})", None, ""
+        ) from None
+    return MujocoScene(model, world)
+
+
+@dataclass(frozen=True, eq=False)
+class MujocoWorld3D:
+    """The true 3-D world as MuJoCo sees it: rays by ``mj_multiRay`` along given directions,
+    signed distances by ``mj_geomDistance`` from a probe point to every obstacle geom."""
+
+    scene: MujocoScene
+    dimension = 3
+
+    @property
+    def bounds(self) -> tuple[float, ...]:
+        return self.scene.world.bounds
+
+    @property
+    def is_empty(self) -> bool:
+        return self.scene.world.is_empty
+
+    @property
+    def source(self) -> World3D:
+        """The world the scene was built from (what a figure draws)."""
+        return self.scene.world
+
+    def raycast(self, origin: np.ndarray, directions: np.ndarray, max_range: float) -> np.ndarray:
+        mujoco = require_mujoco()
+        s = self.scene
+        dirs = np.ascontiguousarray(directions, dtype=float).reshape(-1, 3)
+        n = dirs.shape[0]
+        dist = np.empty(n)
+        ids = np.empty(n, dtype=np.int32)
+        pnt = np.asarray(origin, dtype=float).reshape(3).copy()
+        mujoco.mj_multiRay(
+            s.model,
+            s.queries,
+            pnt,
+            dirs.ravel(),
+            s.geomgroup,
+            1,
+            -1,
+            ids,
+            dist,
+            None,
+            n,
+            max_range,
+        )
+        return np.where((ids >= 0) & (dist >= 0) & (dist <= max_range), dist, np.inf)
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        mujoco = require_mujoco()
+        s = self.scene
+        pts = np.asarray(points, dtype=float)
+        flat = pts.reshape(-1, 3)
+        out = np.full(flat.shape[0], np.inf)
+        if s.obstacle_geoms.size == 0:
+            return out.reshape(pts.shape[:-1])
+        mocap = s.model.body_mocapid[s.probe_body]
+        for i, p in enumerate(flat):
+            s.queries.mocap_pos[mocap] = p
+            mujoco.mj_kinematics(s.model, s.queries)
+            best = math.inf
+            for g in s.obstacle_geoms:
+                best = min(
+                    best,
+                    mujoco.mj_geomDistance(s.model, s.queries, s.probe_geom, int(g), 50.0, None),
+                )
+            out[i] = best + PROBE_RADIUS
+        return out.reshape(pts.shape[:-1])
+
+    def clearance(self, points: np.ndarray, footprint_radius: float = 0.0) -> np.ndarray:
+        return self.signed_distance(points) - footprint_radius
+
+
+@dataclass(frozen=True, eq=False)
+class MujocoFlyerPlant:
+    """The 3-D double integrator simulated by MuJoCo (module doc); everything else — the LTI
+    model, its limits, the disturbance the certificate is told — is the wrapped plant's."""
+
+    plant: LinearPlant
+    scene: MujocoScene
+    params: MujocoFlyerParams
+    disturbance: float
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(object.__getattribute__(self, "plant"), name)
+
+    def model_state(self, state: np.ndarray) -> np.ndarray:
+        return state
+
+    def compiled_period(self) -> None:
+        return None
+
+    def period_integrator(self, design: Any, k_g: float, dt: float, substeps: int) -> Any:
+        """One control period of ``substeps`` MuJoCo steps; at each, the regulator's (or the
+        held) u as forces m̂·u plus the hover thrust."""
+        mujoco = require_mujoco()
+        from safetrack.governor import governor_flow
+
+        s = self.scene
+        m, d = s.model, s.dynamics
+        h = dt / substeps
+        if abs(m.opt.timestep - h) > 1e-12 * h:
+            raise InvalidParameterError(
+                "simulation.substeps", "must match the MuJoCo time step", substeps, ""
+            )
+        mass, C = self.params.mass, design.system.C
+        hover = np.array([0.0, 0.0, mass * GRAVITY])
+        limit = self.plant.input_limit
+        vmax, amax = self.plant.speed_limit, self.plant.acceleration_limit
+
+        def step(
+            x: np.ndarray,
+            g: np.ndarray,
+            g_bar: np.ndarray,
+            u_held: np.ndarray | None = None,
+            push: np.ndarray | None = None,
+        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            d.qpos[:] = (x[0], x[2], x[4])
+            d.qvel[:] = (x[1], x[3], x[5])
+            d.qacc_warmstart[:] = 0.0
+            outputs = np.empty((substeps, C.shape[0]))
+            state = np.array(x, dtype=float)
+            for i in range(substeps):
+                if u_held is not None:
+                    u = np.asarray(u_held, dtype=float)
+                else:
+                    u = output_regulator_input(state, governor_flow(g, g_bar, k_g, i * h), design)
+                u = np.clip(u, -limit, limit)
+                # The robot's own limits, as the safetrack plant applies them.
+                a = planar_limits(state[[1, 3, 5]], u[:3].copy(), vmax, amax)
+                d.ctrl[:] = mass * a + hover
+                mujoco.mj_step(m, d)
+                state = np.array([d.qpos[0], d.qvel[0], d.qpos[1], d.qvel[1], d.qpos[2], d.qvel[2]])
+                outputs[i] = C @ state
+            return state, governor_flow(g, g_bar, k_g, dt), outputs
+
+        return step
+
+
+def identified_drag(plant: LinearPlant, params: MujocoFlyerParams) -> float:
+    """The air drag's acceleration error bound c·v̄/m [m/s²] (isotropic damping: exact)."""
+    speed = plant.speed_limit if math.isfinite(plant.speed_limit) else 2.0
+    return params.drag * speed / params.mass
+
+
+__all__ = [
+    "MujocoFlyerParams",
+    "MujocoFlyerPlant",
+    "MujocoWorld3D",
+    "build_flyer_scene",
+    "identified_drag",
+    "world3d_mjcf",
+]
