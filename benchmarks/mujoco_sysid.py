@@ -13,10 +13,10 @@ gain (believed mass / true mass).
     python benchmarks/mujoco_sysid.py --robot diffdrive
 
 ``--robot diffdrive``: the wheeled multibody (safetrack.plant.mujoco_diffdrive) through
-manoeuvres of its look-ahead point inside the wheel limits — accelerating along the heading
-from rest, braking, turning left and right on arcs at speed, swerving, holding — and the
-largest ‖p̈_true − u‖ over the control periods in which the motors cut nothing, against the
-bound the backend tells the certificate (identified_diffdrive_disturbance).
+manoeuvres of its look-ahead point inside the wheel limits — accelerating along the heading at
+2.7 m/s² from rest, braking, arcs of 2 m and 1 m radius left and right at 0.5, 1 and 1.5 m/s,
+holding — and the largest ‖p̈_true − u‖ over every physics step in which the motors cut nothing,
+against the bound the backend tells the certificate (identified_diffdrive_disturbance).
 """
 
 from __future__ import annotations
@@ -45,7 +45,8 @@ def manoeuvres(accel: float, speed: float, dt: float) -> list[tuple[str, np.ndar
 
 
 def diffdrive_sysid() -> None:
-    """The wheeled multibody's acceleration error against p̈ = u (module doc)."""
+    """The wheeled multibody's acceleration error against p̈ = u (module doc), per physics
+    step."""
     from safetrack.barn import barn_scenario
     from safetrack.plant.mujoco_diffdrive import identified_diffdrive_disturbance
 
@@ -57,58 +58,60 @@ def diffdrive_sysid() -> None:
 
     loop, x0 = build(parse_scenario(data, "sysid"))
     plant = loop.plant
-    step = plant.period_integrator(loop.design, 0.0, loop.config.dt, loop.config.substeps)
-    dt = loop.config.dt
-    accel = 0.5 * plant.params.max_wheel_acceleration
+    dt, substeps = loop.config.dt, loop.config.substeps
+    h = dt / substeps
+    # One physics step per call: the error at every step, not its mean over a period.
+    physics_step = plant.period_integrator(loop.design, 0.0, h, 1)
+    accel = 2.7  # about what the governor's budget reaches inside the wheel limits
     x = x0.copy()
-    worst, worst_at, periods, cut_periods = 0.0, "", 0, 0
+    worst, worst_at, steps, cut_steps = 0.0, "", 0, 0
     errors = []
 
-    def drive(name: str, command, count: int) -> None:
-        nonlocal x, worst, worst_at, periods, cut_periods
-        for _ in range(count):
-            z = plant.model_state(x)
-            theta = plant.heading(x)
-            u = np.asarray(command(z, theta), dtype=float)
-            x_next, _, out = step(x, z[[0, 2]], z[[0, 2]], u)
-            z_next = plant.model_state(x_next)
-            error = float(np.hypot(*((z_next[[1, 3]] - z[[1, 3]]) / dt - u)))
-            periods += 1
-            if np.max(out[:, -1]) > 0.0:
-                cut_periods += 1
-            else:
-                errors.append(error)
-                if error > worst:
-                    worst, worst_at = error, name
-            x = x_next
+    def drive(name: str, command, periods: int) -> None:
+        nonlocal x, worst, worst_at, steps, cut_steps
+        for _ in range(periods):
+            z, theta = plant.model_state(x), plant.heading(x)
+            u = np.asarray(command(z, theta), dtype=float)  # held over the period
+            for _ in range(substeps):
+                z = plant.model_state(x)
+                x_next, _, out = physics_step(x, z[[0, 2]], z[[0, 2]], u)
+                z_next = plant.model_state(x_next)
+                error = float(np.hypot(*((z_next[[1, 3]] - z[[1, 3]]) / h - u)))
+                steps += 1
+                if np.max(out[:, -1]) > 0.0:
+                    cut_steps += 1
+                else:
+                    errors.append(error)
+                    if error > worst:
+                        worst, worst_at = error, name
+                x = x_next
 
-    def along(z, theta, a):
+    def along(theta, a):
         return a * np.array([math.cos(theta), math.sin(theta)])
 
-    def arc(z, theta, side, speed):
+    def arc(z, theta, side, speed, radius):
         v = np.array([z[1], z[3]])
         n = np.array([-math.sin(theta), math.cos(theta)]) * side
         hold = 2.0 * (speed - float(np.hypot(*v))) * np.array([math.cos(theta), math.sin(theta)])
-        return hold + (speed * speed / 2.0) * n  # a 2 m radius
+        return hold + (speed * speed / radius) * n
 
     drive("hold at rest", lambda z, t: np.zeros(2), 50)
     for speed in (0.5, 1.0, 1.5):
-        drive(
-            f"accelerate to {speed} m/s", lambda z, t: along(z, t, accel), int(speed / accel / dt)
-        )
+        drive(f"accelerate to {speed} m/s", lambda z, t: along(t, accel), int(speed / accel / dt))
         drive(f"cruise {speed} m/s", lambda z, t: np.zeros(2), 50)
         for side in (1.0, -1.0):
-            drive(
-                f"arc {side:+.0f} at {speed} m/s",
-                lambda z, t, s=side, v=speed: arc(z, t, s, v),
-                150,
-            )
-        drive(f"brake from {speed} m/s", lambda z, t: along(z, t, -accel), int(speed / accel / dt))
+            for radius in (2.0, 1.0):
+                drive(
+                    f"arc {side:+.0f} r = {radius} m at {speed} m/s",
+                    lambda z, t, s=side, v=speed, r=radius: arc(z, t, s, v, r),
+                    100,
+                )
+        drive(f"brake from {speed} m/s", lambda z, t: along(t, -accel), int(speed / accel / dt))
         drive("settle", lambda z, t: np.zeros(2), 50)
     told = identified_diffdrive_disturbance(plant, plant.physics)
     print(
-        f"periods {periods} ({cut_periods} with a motor cut, left out), "
-        f"control period {dt * 1e3:.0f} ms"
+        f"physics steps {steps} ({cut_steps} with a motor cut, left out), "
+        f"{h * 1e3:.2f} ms each, inputs held over {dt * 1e3:.0f} ms periods"
     )
     print(
         f"largest ‖p̈ − u‖ {worst:.4f} m/s² ({worst_at}); 99th percentile "

@@ -151,4 +151,5 @@ def test_the_layer_divides_out_the_gain_ranges_centre():
         command = run.layer.step(observation)
     computed = run.layer._sent[-1]
     assert np.linalg.norm(computed[:2]) > 0.1
-    assert np.array_equal(command.u_held, computed * (1.0 / 1.04))
+    assert np.array_equal(command.u_held[:2], computed[:2] * (1.0 / 1.04))
+    assert np.array_equal(command.u_held[2:], computed[2:])  # the heading row is not a mass

@@ -338,6 +338,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         summary["barn"] = barn_verdict(args.world, summary)
     write_trajectory(out / "trajectory.npz", result)
     write_summary(out / "summary.json", summary)
+    canonical = getattr(loop.plant, "diffdrive_states", None)
+    if record is not None and canonical is not None:
+        # The records read the differential drive's z = [p, ṗ, θ]; a multibody keeps its own.
+        import dataclasses
+
+        result = dataclasses.replace(
+            result, trajectory={**result.trajectory, "x": canonical(result.trajectory["x"])}
+        )
     if record is not None and form == "ros2":
         from safetrack.plant.diffdrive import DiffDrivePlant
         from safetrack.ros2bag import bag_folder, write_rosbag2

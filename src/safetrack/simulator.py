@@ -573,7 +573,8 @@ class LoopRun:
         poses = history[np.maximum(index - 1, 0), 1:].copy()
         # The first row stands for the start, at rest until time 0.
         known = np.where(np.isfinite(history[:, 0]), history[:, 0], 0.0)
-        poses[:, 2] = np.interp(times, known, history[:, 3])
+        # (unwrapped first: a plant may report its heading in (−π, π], as MuJoCo's quaternion)
+        poses[:, 2] = np.interp(times, known, np.unwrap(history[:, 3]))
         return poses
 
     def _world_now(self) -> Any:
@@ -679,7 +680,7 @@ class LoopRun:
                 _clearance(loop, position[None, :], now)
                 if body is None
                 else _body_clearance(
-                    loop, body, position[None, :], [loop.plant.heading(obs.plant_state)], now
+                    loop, body, position[None, :], [loop.plant.heading(self.x)], now
                 )
             )
             moved = 0.0
@@ -706,7 +707,7 @@ class LoopRun:
                 clearance = _clearance(loop, subs, times)
             else:
                 m1 = loop.n_constrained
-                headings = np.concatenate([[loop.plant.heading(obs.plant_state)], outputs[:, m1]])
+                headings = np.concatenate([[loop.plant.heading(self.x)], outputs[:, m1]])
                 clearance = _body_clearance(loop, body, subs, headings, times)
                 self._check_wheels(float(outputs[:, m1 + 1].max()), t)
             if clearance < 0:

@@ -33,7 +33,9 @@ def _open_ground() -> tuple:
     data["world"] = {"circles": [{"center": [30.0, 30.0], "radius": 0.5}]}
     loop, _ = build(parse_scenario(data, "t"))
     plant = loop.plant
-    step = plant.period_integrator(loop.design, 0.0, loop.config.dt, loop.config.substeps)
+    # One physics step per call: the error at every step, not a period's mean.
+    h = loop.config.dt / loop.config.substeps
+    step = plant.period_integrator(loop.design, 0.0, h, 1)
     return loop, plant, plant.state_from_pose(0.0, 0.0, 0.0), step
 
 
@@ -55,29 +57,30 @@ def test_the_multibody_follows_the_model_within_its_told_bound():
     certificate is told (rolling resistance + the contacts' allowance), and not zero (MuJoCo
     is not the model)."""
     loop, plant, x, step = _open_ground()
-    dt = loop.config.dt
+    h = loop.config.dt / loop.config.substeps
     worst = 0.0
     turned = 0.0
 
     def drive(command, periods):
         nonlocal x, worst, turned
         for _ in range(periods):
-            z, theta = plant.model_state(x), plant.heading(x)
-            u = np.asarray(command(z, theta), dtype=float)
-            x_next, _, out = step(x, z[[0, 2]], z[[0, 2]], u)
-            assert np.max(out[:, -1]) == 0.0  # inside the wheel limits: nothing cut
-            z_next = plant.model_state(x_next)
-            worst = max(worst, float(np.hypot(*((z_next[[1, 3]] - z[[1, 3]]) / dt - u))))
-            turned = plant.heading(x_next)
-            x = x_next
+            u = np.asarray(command(plant.model_state(x), plant.heading(x)), dtype=float)
+            for _ in range(loop.config.substeps):  # held over the period, checked every step
+                z = plant.model_state(x)
+                x_next, _, out = step(x, z[[0, 2]], z[[0, 2]], u)
+                assert np.max(out[:, -1]) == 0.0  # inside the wheel limits: nothing cut
+                z_next = plant.model_state(x_next)
+                worst = max(worst, float(np.hypot(*((z_next[[1, 3]] - z[[1, 3]]) / h - u))))
+                turned = plant.heading(x_next)
+                x = x_next
 
     def along(theta, a):
         return a * np.array([math.cos(theta), math.sin(theta)])
 
-    drive(lambda z, t: along(t, 1.5), 60)
+    drive(lambda z, t: along(t, 2.7), 55)
     drive(lambda z, t: np.zeros(2), 30)
     drive(lambda z, t: 0.4 * np.array([-math.sin(t), math.cos(t)]), 80)  # to the left
-    drive(lambda z, t: along(t, -1.5), 50)
+    drive(lambda z, t: along(t, -2.7), 50)
     told = identified_diffdrive_disturbance(plant, plant.physics)
     assert 1e-3 < worst <= told
     assert turned > 0.05  # a leftward push turned the robot counter-clockwise

@@ -655,12 +655,15 @@ def _mujoco_physics(scenario: Scenario, plant: Plant, world: Obstacles) -> tuple
         physics = MujocoDiffDriveParams()
         bound = identified_diffdrive_disturbance(plant, physics)
         scene = build_diffdrive_scene(world, plant, physics, sim.dt / sim.substeps)
+        # As for the omni robot: told at least the identified bound; a push the user states is
+        # applied (none beyond MuJoCo's own when the bound is what is told).
+        told = plant.disturbance >= bound
         wheeled = MujocoDiffDrivePlant(
             plant.params,
             plant.model,
             plant.input_limit,
-            disturbance=max(plant.disturbance, bound),
-            applied_disturbance=0.0,
+            disturbance=plant.disturbance if told else bound,
+            applied_disturbance=plant.applied_disturbance if told else 0.0,
             scene=scene,
             physics=physics,
         )

@@ -5,8 +5,9 @@ A Jackal-like robot no one on this team wrote the dynamics of: a chassis on a fr
 of the body's length and width, 17 kg by default), two driven wheels on hinges at the axle's
 ends (radius 0.098 m, their own mass and inertia; the tyre touches the floor as a sphere of that
 radius with friction μ = 1, one contact point, stiffened contacts), and two casters under the
-front and the rear of the chassis (frictionless spheres, so that the chassis stays level without
-a third driven contact). Each wheel's motor is a torque
+front and the rear of the chassis (massless frictionless spheres, so that the chassis stays
+level without a third driven contact). Tyres and casters touch the floor only; obstacles meet
+the chassis box, which the certified body's discs cover. Each wheel's motor is a torque
 actuator with a torque limit; the motor controller turns the wheel accelerations the look-ahead
 feedback law asks for (:func:`~safetrack.plant.diffdrive.wheel_accelerations`) into torques
 through the robot's believed mass and inertia, and cuts a wheel's torque at its top speed and at
@@ -17,7 +18,7 @@ on their hinges. The lidar, the true clearance and the contacts are MuJoCo's
 
 The mass, inertia and geometry (module constants and :class:`MujocoDiffDriveParams`):
 chassis box L × W × 0.2 m at mass m_c = 17 kg, yaw inertia m_c(L² + W²)/12; wheels 0.5 kg,
-radius 0.098 m, width 0.04 m (J = ½·m·r² about the hinge); casters 0.1 kg spheres of radius
+radius 0.098 m, width 0.04 m (J = ½·m·r² about the hinge); casters massless spheres of radius
 0.04 m. What the certificate must absorb is the rolling resistance (c·v/r² per wheel: bounded
 by :func:`identified_diffdrive_disturbance`) and whatever the contacts do that the rigid model
 does not (measured by ``benchmarks/mujoco_sysid.py --robot diffdrive``).
@@ -51,10 +52,10 @@ from safetrack.plant.mujoco_omni import (
 from safetrack.regulator import output_regulator_input
 from safetrack.world import RasterWorld, World
 
-#: The chassis' height [m] and the casters' radius [m] and mass [kg].
+#: The chassis' height [m] and the casters' radius [m] (massless contacts: the chassis'
+#: explicit inertial holds the mass, so the motor model's mass and inertia are the true ones).
 CHASSIS_HEIGHT = 0.2
 CASTER_RADIUS = 0.04
-CASTER_MASS = 0.1
 WHEEL_WIDTH = 0.04
 #: qpos: chassis position (3), quaternion (4), wheel angles (right, left); qvel: linear (3),
 #: angular (3, chassis frame), wheel rates (right, left).
@@ -89,16 +90,14 @@ class MujocoDiffDriveParams:
 
 
 def _inertia(plant: DiffDrivePlant, params: MujocoDiffDriveParams) -> tuple[float, float]:
-    """(total mass, yaw inertia about the axle centre) of chassis, wheels and casters."""
+    """(total mass, yaw inertia about the axle centre) of the chassis and the wheels."""
     p = plant.params
     length, width, b = p.body_length, p.body_width, p.wheel_base
     r, mw = params.wheel_radius, params.wheel_mass
     chassis = params.chassis_mass * (length * length + width * width) / 12.0
     wheels = 2.0 * (mw * (0.5 * b) ** 2 + mw * (3.0 * r * r + WHEEL_WIDTH**2) / 12.0)
-    x_caster = 0.5 * length - CASTER_RADIUS
-    casters = 2.0 * (CASTER_MASS * x_caster**2 + 0.4 * CASTER_MASS * CASTER_RADIUS**2)
-    mass = params.chassis_mass + 2.0 * mw + 2.0 * CASTER_MASS
-    return mass, chassis + wheels + casters
+    mass = params.chassis_mass + 2.0 * mw
+    return mass, chassis + wheels
 
 
 def torque_limit(plant: DiffDrivePlant, params: MujocoDiffDriveParams) -> float:
@@ -139,13 +138,16 @@ def diffdrive_scene_mjcf(
     x_caster = half_l - CASTER_RADIUS
     assets, geoms = world_mjcf(world)
     robot = f'group="{ROBOT_GROUP}" contype="2" conaffinity="1"'
+    # Tyres and casters touch the floor only: a tyre's sphere sticks 5 cm out of the certified
+    # body's discs (a real tyre is a 4 cm disc inside the body), so obstacles meet the chassis.
+    floor_only = f'group="{ROBOT_GROUP}" contype="2" conaffinity="0"'
     # A contact takes the condim and friction of its higher-priority geom: the casters'.
-    caster = f'type="sphere" size="{_f(CASTER_RADIUS)}" condim="1" priority="1" {robot}'
+    caster = f'type="sphere" size="{_f(CASTER_RADIUS)}" condim="1" priority="1" {floor_only}'
     # The tyre's contact as a sphere of the wheel's radius: one contact point under the hub (a
     # cylinder's rim gives two, across its width, that scrub when the robot turns).
     wheel = (
         f'type="sphere" size="{_f(r)}" friction="{_f(params.friction)} 0.005 0.0001" '
-        f'solref="{_f(2.0 * timestep)} 1" {robot}'
+        f'solref="{_f(2.0 * timestep)} 1" {floor_only}'
     )
     damping = _f(params.rolling_damping)
     return f"""<mujoco model="safetrack-diffdrive">
@@ -166,9 +168,9 @@ def diffdrive_scene_mjcf(
       <geom name="body" type="box" pos="0 0 {_f(box_z)}"
             size="{_f(half_l)} {_f(half_w)} {_f(half_h)}" mass="0" {robot}/>
       <geom name="caster_front" pos="{_f(x_caster)} 0 {_f(CASTER_RADIUS - z_chassis)}"
-            mass="{_f(CASTER_MASS)}" {caster}/>
+            mass="0" {caster}/>
       <geom name="caster_rear" pos="{_f(-x_caster)} 0 {_f(CASTER_RADIUS - z_chassis)}"
-            mass="{_f(CASTER_MASS)}" {caster}/>
+            mass="0" {caster}/>
       <site name="lidar" pos="0 0 {_f(LIDAR_HEIGHT - z_chassis)}"/>
       <body name="wheel_right" pos="0 {_f(-0.5 * b)} 0">
         <joint name="right" type="hinge" axis="0 1 0" damping="{damping}"/>
@@ -251,10 +253,21 @@ class MujocoDiffDrivePlant(DiffDrivePlant):
         return float(self._axle(np.asarray(x, dtype=float))[2])
 
     def state_from_pose(self, x: float, y: float, theta: float) -> np.ndarray:
-        """The MuJoCo state at rest with the axle centre at (x, y) and heading θ."""
+        """The MuJoCo state at rest with the axle centre at (x, y) and heading θ, settled on its
+        tyres: placed at the wheel radius, a tyre only touches the floor and carries no load,
+        so the first step would not drive (measured: no acceleration, then 2.8 m/s² too much);
+        0.2 s of standing still lets the contacts take the weight."""
         state = np.zeros(NQ + NV)
         state[:3] = (x, y, self.physics.wheel_radius)
         state[3:7] = (math.cos(0.5 * theta), 0.0, 0.0, math.sin(0.5 * theta))
+        if self.scene is None:
+            return state
+        mujoco = require_mujoco()
+        m, d = self.scene.model, self.scene.dynamics
+        d.qpos[:], d.qvel[:], d.ctrl[:] = state[:NQ], 0.0, 0.0
+        for _ in range(max(1, round(0.2 / m.opt.timestep))):
+            mujoco.mj_step(m, d)
+        state[2] = d.qpos[2]  # the loaded height; pose and velocities as asked
         return state
 
     def initial_state(self, x: np.ndarray) -> np.ndarray:
@@ -276,8 +289,19 @@ class MujocoDiffDrivePlant(DiffDrivePlant):
             w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
             w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
         )
-        # The angular velocity is in the chassis frame: unchanged by a turn about z.
+        # ṗ (odometry) stays exact: the seen axle velocity is ṗ − ℓθ̇·n(θ̂). The angular
+        # velocity is in the chassis frame: unchanged by a turn about z.
+        _, _, theta, _, _, rate = self._axle(np.asarray(x, dtype=float))
+        ell, seen_theta = self.body.lookahead, theta + float(error[2])
+        seen[NQ] += ell * rate * (math.sin(seen_theta) - math.sin(theta))
+        seen[NQ + 1] -= ell * rate * (math.cos(seen_theta) - math.cos(theta))
         return seen
+
+    def diffdrive_states(self, states: np.ndarray) -> np.ndarray:
+        """The differential drive's z = [pₓ, ṗₓ, p_y, ṗ_y, θ] of each MuJoCo state (rows): what
+        records and replays read."""
+        rows = np.atleast_2d(np.asarray(states, dtype=float))
+        return np.array([[*self.model_state(r), self.heading(r)] for r in rows])
 
     def poses(self, states: np.ndarray) -> np.ndarray:
         rows = np.atleast_2d(np.asarray(states, dtype=float))
@@ -370,9 +394,9 @@ class MujocoDiffDrivePlant(DiffDrivePlant):
 
 #: What the contacts do beyond the rigid model (the tyres' and casters' compliance) as an
 #: acceleration error of the look-ahead point [m/s²]: ``benchmarks/mujoco_sysid.py --robot
-#: diffdrive`` measured at most 0.039 m/s² in all, of which the rolling resistance's bound is
-#: 0.030; this allows 0.02 more.
-CONTACT_ALLOWANCE = 0.02
+#: diffdrive`` measured at most 0.061 m/s² in all at any physics step (braking from 1.5 m/s),
+#: of which the rolling resistance's bound is 0.030; this allows 0.05 more.
+CONTACT_ALLOWANCE = 0.05
 
 
 def identified_diffdrive_disturbance(plant: DiffDrivePlant, params: MujocoDiffDriveParams) -> float:

@@ -780,7 +780,9 @@ class MovingGovernorRun:
         u = Ke + self.Fa @ a_full
         setpoint = g.copy()
         self.g, self.w = advance(g, w, a_full, dt)
-        sent = u * self._send_scale
+        # The gain range is the planar (mass) gain: only the planar rows are divided by c.
+        sent = u.copy()
+        sent[:m1] *= self._send_scale
         sent_planar = math.sqrt(float(sent[:m1] @ sent[:m1]))
         input_margin = min(
             self._sent_accel - sent_planar, ctx.input_limit - float(np.max(np.abs(sent)))
@@ -1026,12 +1028,12 @@ class MovingGovernorRun:
         """The differential drive's measured heading θ (the plant's, or its state's entry)."""
         if observation.heading is not None:
             return float(observation.heading)
-        if observation.plant_state is None:
+        if observation.plant_state is None or np.shape(observation.plant_state) != (5,):
             raise InvalidParameterError(
                 "observation.plant_state",
                 "the moving governor needs the differential drive's heading",
                 None,
-                "pass the plant state in the observation",
+                "pass observation.heading (or the plant state z = [pₓ, ṗₓ, p_y, ṗ_y, θ])",
             )
         return float(observation.plant_state[HEADING])
 
