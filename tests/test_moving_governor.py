@@ -325,3 +325,24 @@ def test_a_governor_that_stands_reports_holding_not_tracking():
     assert np.ptp(tr["g"][late, 0]) < 0.005  # it stands
     assert np.all(tr["status"][late] == 1)  # holding
     assert np.all(tr["status"][tr["t"] < 2.5] == 0)  # on its way it was tracking
+
+
+def test_a_robot_without_an_acceleration_limit_is_refused_by_name():
+    """An lti robot with only the layer's own speed and braking: no input budget to share
+    (the tube's 0·∞ once made the message read "nan m/s²")."""
+    from safetrack.errors import ScenarioError
+
+    A = np.kron(np.eye(2), [[0, 1], [0, 0]]).tolist()
+    B = np.kron(np.eye(2), [[0], [1]]).tolist()
+    C = np.kron(np.eye(2), [[1, 0]]).tolist()
+    data = {
+        "robot": {"model": "lti", "A": A, "B": B, "C": C, "footprint_radius": 0.2},
+        "controller": {"K": "lqr", "P": "lyapunov"},
+        "safety": {"method": "moving-governor", "max_speed": 1.5, "deceleration": 2.0},
+        "sensing": {"type": "lidar", "n_beams": 360, "gap_margin": True},
+        "world": {"circles": [{"center": [6.0, 0.0], "radius": 0.5}]},
+        "start": [0.0, 0.0],
+        "path": [[0.0, 0.0], [12.0, 0.0]],
+    }
+    with pytest.raises(ScenarioError, match=r"robot\.max_acceleration: the moving governor needs"):
+        build(parse_scenario(data))

@@ -146,3 +146,20 @@ def test_run_region_fits_the_run_not_the_whole_map():
     # The run spans 2..8 × 3..5 m; padded by max(15 % of 6 m, 1 m) = 1 m, clipped at the map.
     assert (x0, y0, x1, y1) == pytest.approx((1.0, 2.0, 9.0, 6.0))
     assert run_region(world) == world.bounds
+
+
+def test_the_exact_integrator_holds_an_input_exactly():
+    """Under a held input the exact LTI flow is the zero-order hold: a double integrator from
+    rest under u = 1 covers t²/2 (hand-computed), at every sub-step."""
+    from safetrack.design import design_output_regulator
+    from safetrack.integrators import exact_linear_period_integrator
+    from safetrack.system import LTISystem
+
+    system = LTISystem(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]]), np.eye(1, 2))
+    design = design_output_regulator(
+        system, K=np.array([[-1.0, -2.0]]), P=np.array([[1.5, 0.5], [0.5, 0.5]])
+    )
+    step = exact_linear_period_integrator(design, 1.0, 0.1, 4)
+    x, _, outputs = step(np.zeros(2), np.zeros(1), np.zeros(1), np.array([1.0]))
+    assert np.allclose(outputs[:, 0], 0.5 * (0.025 * np.arange(1, 5)) ** 2, rtol=1e-12)
+    assert np.allclose(x, [0.005, 0.1], rtol=1e-12)

@@ -124,7 +124,8 @@ def exact_linear_period_integrator(
     design: RegulatorDesign, k_g: float, dt: float, substeps: int
 ) -> PeriodIntegrator:
     """Exact flow of (16) for an LTI plant: (x, g, ḡ) evolve linearly, so one matrix
-    exponential per sub-step length, computed once, advances them without error."""
+    exponential per sub-step length, computed once, advances them without error; under a held
+    input, the exact zero-order hold."""
     sys = design.system
     n, m = sys.n_states, sys.n_outputs
     M = np.zeros((n + 2 * m, n + 2 * m))
@@ -134,12 +135,23 @@ def exact_linear_period_integrator(
     M[n : n + m, n + m :] = k_g * np.eye(m)
     phi = sla.expm(M * (dt / substeps))[: n + m]
     C = sys.C
+    # A held input (a sampled layer: the moving governor): the zero-order hold, exact too.
+    hold = np.zeros((n + sys.n_inputs, n + sys.n_inputs))
+    hold[:n, :n], hold[:n, n:] = sys.A, sys.B
+    zoh = sla.expm(hold * (dt / substeps))
+    Phi, Gamma = zoh[:n, :n], zoh[:n, n:]
 
     def step(
         x: np.ndarray, g: np.ndarray, g_bar: np.ndarray, u_held: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if u_held is not None:
-            raise ValueError("the exact LTI integrator has no input hold; use RK4")
+            state = np.asarray(x, dtype=float)
+            u = np.asarray(u_held, dtype=float)
+            outputs = np.empty((substeps, m))
+            for i in range(substeps):
+                state = Phi @ state + Gamma @ u
+                outputs[i] = C @ state
+            return state, governor_flow(g, g_bar, k_g, dt), outputs
         z = np.concatenate([x, g, g_bar])
         outputs = np.empty((substeps, m))
         for i in range(substeps):

@@ -200,14 +200,15 @@ class MovingGovernor(SetsSetpoint):
             dd = context.diffdrive
             k = math.hypot(1.0, 0.5 * dd.wheel_base / dd.body.lookahead)
             accel = min(accel, 0.98 * dd.max_wheel_acceleration / k)
+        if not math.isfinite(accel):
+            # Its input budget, braking and the tube's input bound are all shares of ā.
+            raise InvalidParameterError(
+                "robot.max_acceleration",
+                "the moving governor needs the robot's acceleration limit (its input budget)",
+                None,
+                "set robot.max_acceleration (e.g. 4.0) or robot.input_limit",
+            )
         if self.deceleration is None:
-            if not math.isfinite(accel):
-                raise InvalidParameterError(
-                    "safety.deceleration",
-                    "the moving governor needs a braking deceleration",
-                    None,
-                    "set robot.max_acceleration (e.g. 4.0) or safety.deceleration",
-                )
             decel = 0.75 * accel
             tube = robust_tube(context, accel)
             held = 0.0 if tube is None else tube.offset_input + tube.input
@@ -492,6 +493,7 @@ def tube_error_terms(context: LayerContext, accel: float) -> list[tuple[str, flo
     low, high = context.input_gain
     centre = gain_centre(context)
     low, high = low / centre, high / centre
+    gain = max(abs(low - 1.0), abs(high - 1.0))
     m1 = context.maps.n_constrained
     force = 0.0
     point = point_error(context)
@@ -511,7 +513,8 @@ def tube_error_terms(context: LayerContext, accel: float) -> list[tuple[str, flo
             heading += 2.0 * math.sqrt(2.0) * turn * context.speed_limit**2 / ell
     return [
         ("robot.disturbance", float(context.disturbance)),
-        ("robot.input_gain", max(abs(low - 1.0), abs(high - 1.0)) * accel),
+        # (an exact gain costs nothing, also on a robot without an acceleration limit)
+        ("robot.input_gain", gain * accel if gain > 0.0 else 0.0),
         ("localization.position_error", force),
         ("localization.heading_error", heading),
     ]
