@@ -132,15 +132,7 @@ def build_flyer_scene(
     world: World3D, plant: LinearPlant, footprint: float, params: MujocoFlyerParams, timestep: float
 ) -> MujocoScene:
     """Compile the MJCF of :func:`flyer_scene_mjcf`."""
-    mujoco = require_mujoco()
-    xml = flyer_scene_mjcf(world, plant, footprint, params, timestep)
-    try:
-        model = mujoco.MjModel.from_xml_string(xml)
-    except ValueError as exc:
-        raise InvalidParameterError(
-            "physics", f"MuJoCo refused the model ({exc})", None, ""
-        ) from None
-    return MujocoScene(model, world)
+    return MujocoScene.compile(flyer_scene_mjcf(world, plant, footprint, params, timestep), world)
 
 
 @dataclass(frozen=True, eq=False)
@@ -165,49 +157,11 @@ class MujocoWorld3D:
         return self.scene.world
 
     def raycast(self, origin: np.ndarray, directions: np.ndarray, max_range: float) -> np.ndarray:
-        mujoco = require_mujoco()
-        s = self.scene
-        dirs = np.ascontiguousarray(directions, dtype=float).reshape(-1, 3)
-        n = dirs.shape[0]
-        dist = np.empty(n)
-        ids = np.empty(n, dtype=np.int32)
-        pnt = np.asarray(origin, dtype=float).reshape(3).copy()
-        mujoco.mj_multiRay(
-            s.model,
-            s.queries,
-            pnt,
-            dirs.ravel(),
-            s.geomgroup,
-            1,
-            -1,
-            ids,
-            dist,
-            None,
-            n,
-            max_range,
-        )
-        return np.where((ids >= 0) & (dist >= 0) & (dist <= max_range), dist, np.inf)
+        return self.scene.cast(origin, directions, max_range)
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
-        mujoco = require_mujoco()
-        s = self.scene
         pts = np.asarray(points, dtype=float)
-        flat = pts.reshape(-1, 3)
-        out = np.full(flat.shape[0], np.inf)
-        if s.obstacle_geoms.size == 0:
-            return out.reshape(pts.shape[:-1])
-        mocap = s.model.body_mocapid[s.probe_body]
-        for i, p in enumerate(flat):
-            s.queries.mocap_pos[mocap] = p
-            mujoco.mj_kinematics(s.model, s.queries)
-            best = math.inf
-            for g in s.obstacle_geoms:
-                best = min(
-                    best,
-                    mujoco.mj_geomDistance(s.model, s.queries, s.probe_geom, int(g), 50.0, None),
-                )
-            out[i] = best + PROBE_RADIUS
-        return out.reshape(pts.shape[:-1])
+        return self.scene.distances(pts.reshape(-1, 3)).reshape(pts.shape[:-1])
 
     def clearance(self, points: np.ndarray, footprint_radius: float = 0.0) -> np.ndarray:
         return self.signed_distance(points) - footprint_radius

@@ -198,15 +198,7 @@ def build_diffdrive_scene(
     timestep: float,
 ) -> MujocoScene:
     """Compile the MJCF of :func:`diffdrive_scene_mjcf`."""
-    mujoco = require_mujoco()
-    xml = diffdrive_scene_mjcf(world, plant, params, timestep)
-    try:
-        model = mujoco.MjModel.from_xml_string(xml)
-    except ValueError as exc:
-        raise InvalidParameterError(
-            "physics", f"MuJoCo refused the model ({exc})", None, ""
-        ) from None
-    return MujocoScene(model, world)
+    return MujocoScene.compile(diffdrive_scene_mjcf(world, plant, params, timestep), world)
 
 
 def _yaw(quaternion: np.ndarray) -> float:

@@ -216,6 +216,66 @@ class MujocoScene:
         self.geomgroup = np.zeros(6, dtype=np.uint8)
         self.geomgroup[OBSTACLE_GROUP] = 1
 
+    @classmethod
+    def compile(cls, xml: str, world: Any) -> MujocoScene:
+        """The scene of an MJCF text (a clear error, naming ``physics``, if MuJoCo refuses it)."""
+        mujoco = require_mujoco()
+        try:
+            model = mujoco.MjModel.from_xml_string(xml)
+        except ValueError as exc:
+            raise InvalidParameterError(
+                "physics", f"MuJoCo refused the model ({exc})", None, ""
+            ) from None
+        return cls(model, world)
+
+    def cast(self, origin: np.ndarray, directions: np.ndarray, max_range: float) -> np.ndarray:
+        """``mj_multiRay`` from the 3-D ``origin`` along unit ``directions`` (n, 3) at the
+        obstacle geoms only: the range of each, inf for none within ``max_range``."""
+        mujoco = require_mujoco()
+        dirs = np.ascontiguousarray(directions, dtype=float).reshape(-1, 3)
+        n = dirs.shape[0]
+        dist = np.empty(n)
+        ids = np.empty(n, dtype=np.int32)
+        pnt = np.asarray(origin, dtype=float).reshape(3).copy()
+        mujoco.mj_multiRay(
+            self.model,
+            self.queries,
+            pnt,
+            dirs.ravel(),
+            self.geomgroup,
+            1,
+            -1,
+            ids,
+            dist,
+            None,
+            n,
+            max_range,
+        )
+        return np.where((ids >= 0) & (dist >= 0) & (dist <= max_range), dist, np.inf)
+
+    def distances(self, points: np.ndarray) -> np.ndarray:
+        """The distance from each 3-D point (n, 3) to the nearest obstacle geom: a probe moved
+        there, ``mj_geomDistance`` to every geom, plus the probe's own radius (inf: none)."""
+        mujoco = require_mujoco()
+        flat = np.asarray(points, dtype=float).reshape(-1, 3)
+        out = np.full(flat.shape[0], np.inf)
+        if self.obstacle_geoms.size == 0:
+            return out
+        mocap = self.model.body_mocapid[self.probe_body]
+        for i, p in enumerate(flat):
+            self.queries.mocap_pos[mocap] = p
+            mujoco.mj_kinematics(self.model, self.queries)
+            best = math.inf
+            for g in self.obstacle_geoms:
+                best = min(
+                    best,
+                    mujoco.mj_geomDistance(
+                        self.model, self.queries, self.probe_geom, int(g), 50.0, None
+                    ),
+                )
+            out[i] = best + PROBE_RADIUS
+        return out
+
 
 def build_scene(
     world: World | RasterWorld,
@@ -225,15 +285,7 @@ def build_scene(
     timestep: float,
 ) -> MujocoScene:
     """Compile the MJCF of :func:`scene_mjcf`."""
-    mujoco = require_mujoco()
-    xml = scene_mjcf(world, plant, footprint, params, timestep)
-    try:
-        model = mujoco.MjModel.from_xml_string(xml)
-    except ValueError as exc:
-        raise InvalidParameterError(
-            "physics", f"MuJoCo refused the model ({exc})", None, ""
-        ) from None
-    return MujocoScene(model, world)
+    return MujocoScene.compile(scene_mjcf(world, plant, footprint, params, timestep), world)
 
 
 @dataclass(frozen=True, eq=False)
@@ -262,51 +314,16 @@ class MujocoWorld:
     def raycast(
         self, origin: np.ndarray, angle_min: float, step: float, n: int, max_range: float
     ) -> np.ndarray:
-        mujoco = require_mujoco()
-        s = self.scene
         angles = angle_min + step * np.arange(n)
         vec = np.zeros((n, 3))
         vec[:, 0], vec[:, 1] = np.cos(angles), np.sin(angles)
-        dist = np.empty(n)
-        ids = np.empty(n, dtype=np.int32)
-        pnt = np.array([float(origin[0]), float(origin[1]), LIDAR_HEIGHT])
-        mujoco.mj_multiRay(
-            s.model,
-            s.queries,
-            pnt,
-            vec.ravel(),
-            s.geomgroup,
-            1,
-            -1,
-            ids,
-            dist,
-            None,
-            n,
-            max_range,
-        )
-        return np.where((ids >= 0) & (dist >= 0) & (dist <= max_range), dist, np.inf)
+        return self.scene.cast([float(origin[0]), float(origin[1]), LIDAR_HEIGHT], vec, max_range)
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
-        mujoco = require_mujoco()
-        s = self.scene
         pts = np.asarray(points, dtype=float)
         flat = pts.reshape(-1, 2)
-        out = np.full(flat.shape[0], np.inf)
-        if s.obstacle_geoms.size == 0:
-            return out.reshape(pts.shape[:-1])
-        mocap = s.model.body_mocapid[s.probe_body]
-        for i, (x, y) in enumerate(flat):
-            s.queries.mocap_pos[mocap] = (x, y, LIDAR_HEIGHT)
-            mujoco.mj_kinematics(s.model, s.queries)
-            best = math.inf
-            for g in s.obstacle_geoms:
-                best = min(
-                    best,
-                    mujoco.mj_geomDistance(s.model, s.queries, s.probe_geom, int(g), 50.0, None),
-                )
-            # From the probe's centre: its own radius back.
-            out[i] = best + PROBE_RADIUS
-        return out.reshape(pts.shape[:-1])
+        at_lidar = np.column_stack([flat, np.full(flat.shape[0], LIDAR_HEIGHT)])
+        return self.scene.distances(at_lidar).reshape(pts.shape[:-1])
 
     def clearance(self, points: np.ndarray, footprint_radius: float = 0.0) -> np.ndarray:
         return self.signed_distance(points) - footprint_radius
