@@ -90,10 +90,13 @@ def test_mujoco_stops_a_robot_at_a_wall_and_the_contact_counts():
 
 
 def test_mujoco_refuses_what_it_does_not_build(tmp_path, capsys):
-    code = main(["run", "--scenario", "forest3d", "--physics", "mujoco", "--out", str(tmp_path)])
+    world = SHARED / "data/dynabarn/world_0.world"
+    if not world.is_file():
+        pytest.skip("../shared/data/dynabarn is not beside this checkout")
+    code = main(["run", "--world", str(world), "--physics", "mujoco", "--out", str(tmp_path)])
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "mujoco simulates the omni robot and the differential drive" in err[0]
+    assert len(err) == 1 and "mujoco builds static worlds only" in err[0]
     code = main(["run", "--physics", "mujoco", "--method", "pbf", "--out", str(tmp_path)])
     assert code == 2
     assert "robot.disturbance" in capsys.readouterr().err
