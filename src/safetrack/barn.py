@@ -204,6 +204,12 @@ def barn_aggregates(rows: list[dict[str, Any]]) -> dict[str, float | int]:
         "at_fault_collisions": sum(int(value(r, "at_fault_collisions") > 0) for r in rows),
         # Not the challenge's: runs that failed with an error count as timeouts there; say so.
         "errors": sum(r["outcome"] == "error" for r in rows),
+        # A physics engine's own report: runs whose MuJoCo contact list touched an obstacle.
+        **(
+            {"mujoco_contact_runs": sum(int(value(r, "mujoco_contacts") > 0) for r in rows)}
+            if any(r.get("mujoco_contacts") not in (None, "") for r in rows)
+            else {}
+        ),
     }
 
 
@@ -213,7 +219,13 @@ def format_barn_aggregates(method: str, agg: dict[str, float | int]) -> str:
         f"{method}: Avg Time: {agg['avg_time']:.4f}, Avg Metric: {agg['avg_metric']:.4f}, "
         f"Avg Success: {agg['avg_success']:.4f}, Avg Collision: {agg['avg_collision']:.4f}, "
         f"Avg Timeout: {agg['avg_timeout']:.4f} ({agg['runs']} worlds"
-        f", {agg.get('at_fault_collisions', 0)} with an at-fault collision)"
+        f", {agg.get('at_fault_collisions', 0)} with an at-fault collision"
+        + (
+            f", {agg['mujoco_contact_runs']} with a contact in MuJoCo's list"
+            if "mujoco_contact_runs" in agg
+            else ""
+        )
+        + ")"
         + (
             f"; {agg['errors']} runs FAILED with an error (see runs.csv)"
             if agg.get("errors")

@@ -370,6 +370,9 @@ class LoopRun:
         self.seed = seed
         self.k = 0
         self.x = self.x0.copy()
+        scene = getattr(self.loop.plant, "scene", None)
+        if scene is not None:
+            scene.contact_steps = 0  # a physics engine's own contact report, per run
         model_state = self.loop.plant.model_state(self.x)
         self.g = self.loop.design.system.C @ model_state if self.g0 is None else self.g0.copy()
         self.recorder = _Recorder()
@@ -872,6 +875,10 @@ class LoopRun:
             result.extras.update(self.reference.report())
             result.arrays.update(self.reference.arrays())
         result.extras["certified"] = self.loop.certified
+        scene = getattr(self.loop.plant, "scene", None)
+        if scene is not None:
+            # MuJoCo's contact list: physics steps with a robot–obstacle contact.
+            result.extras["mujoco_contacts"] = int(scene.contact_steps)
         assumption = getattr(self.loop.sensor, "world_assumption", None)
         if self.loop.certified and assumption is not None:
             result.extras["world_assumption"] = {

@@ -68,7 +68,7 @@ def test_the_moving_governor_is_certified_on_mujocos_robot():
     s = result.summary()
     assert s["outcome"] == "reached" and s["collisions"] == 0
     assert s["invariant_violations"] == 0 and s["certified"]
-    assert s["min_true_clearance"] > 0
+    assert s["min_true_clearance"] > 0 and s["mujoco_contacts"] == 0
 
 
 def test_mujoco_stops_a_robot_at_a_wall_and_the_contact_counts():
@@ -85,6 +85,7 @@ def test_mujoco_stops_a_robot_at_a_wall_and_the_contact_counts():
     loop, x0 = build(parse_scenario(data))
     result = simulate(loop, x0)
     assert result.summary()["collisions"] > 0
+    assert result.summary()["mujoco_contacts"] > 0  # MuJoCo's own contact list agrees
     # The wall's contact force holds the body: it never gets through.
     assert result.trajectory["y"][:, 0].max() < 3.5
 

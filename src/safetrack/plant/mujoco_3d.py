@@ -226,6 +226,7 @@ class MujocoFlyerPlant:
                 a = planar_limits(state[[1, 3, 5]], u[:3].copy(), vmax, amax)
                 d.ctrl[:] = mass * a + hover
                 mujoco.mj_step(m, d)
+                s.count_contact(d)
                 state = np.array([d.qpos[0], d.qvel[0], d.qpos[1], d.qvel[1], d.qpos[2], d.qvel[2]])
                 outputs[i] = C @ state
             return state, governor_flow(g, g_bar, k_g, dt), outputs

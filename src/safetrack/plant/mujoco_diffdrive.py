@@ -374,6 +374,7 @@ class MujocoDiffDrivePlant(DiffDrivePlant):
                 if push is not None:
                     d.xfrc_applied[body_id, :2] = mass * np.asarray(push)[:2]
                 mujoco.mj_step(m, d)
+                s.count_contact(d)
                 state = np.concatenate([d.qpos, d.qvel])
                 z = self.model_state(state)
                 outputs[i, :2] = z[[0, 2]]

@@ -215,6 +215,23 @@ class MujocoScene:
         self.robot_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "body")
         self.geomgroup = np.zeros(6, dtype=np.uint8)
         self.geomgroup[OBSTACLE_GROUP] = 1
+        self._is_obstacle = m.geom_group == OBSTACLE_GROUP
+        self._is_robot = m.geom_group == ROBOT_GROUP
+        #: Physics steps at which MuJoCo's contact list holds a robot–obstacle contact.
+        self.contact_steps = 0
+
+    def count_contact(self, data: Any) -> None:
+        """Count this physics step if MuJoCo's contact list pairs a robot geom with an obstacle
+        (the backend's own collision report, beside the simulator's clearance check)."""
+        n = data.ncon
+        if n == 0:
+            return
+        g1, g2 = data.contact.geom1[:n], data.contact.geom2[:n]
+        pair = (self._is_obstacle[g1] & self._is_robot[g2]) | (
+            self._is_obstacle[g2] & self._is_robot[g1]
+        )
+        if np.any(pair & (data.contact.dist[:n] < 0.0)):
+            self.contact_steps += 1
 
     @classmethod
     def compile(cls, xml: str, world: Any) -> MujocoScene:
@@ -389,6 +406,7 @@ class MujocoOmniPlant:
                 if push is not None:
                     d.xfrc_applied[body, :2] = self.plant.params.mass * np.asarray(push)[:2]
                 mujoco.mj_step(m, d)
+                s.count_contact(d)
                 state = np.array([d.qpos[0], d.qvel[0], d.qpos[1], d.qvel[1], d.qpos[2], d.qvel[2]])
                 outputs[i] = C @ state
             return state, governor_flow(g, g_bar, k_g, dt), outputs
