@@ -58,3 +58,32 @@ def test_an_action_means_action_range_metres():
     np.testing.assert_allclose(env.target_of(np.array([3.0, -7.0])), y + np.array([5.0, -5.0]))
     with pytest.raises(ValueError, match="action: must be 2 finite numbers"):
         env.target_of(np.array([np.nan, 0.0]))
+
+
+def test_the_registered_spec_limits_an_episode():
+    from safetrack.gym import MAX_EPISODE_STEPS
+
+    spec = gymnasium.spec(ENV_ID)
+    assert spec.max_episode_steps == MAX_EPISODE_STEPS == 600
+    env = gymnasium.make(ENV_ID, max_episode_steps=3, t_max=30.0)
+    env.reset(seed=0)
+    truncated = [env.step(np.zeros(2, dtype=np.float32))[3] for _ in range(3)]
+    assert truncated == [False, False, True]  # the limit, not the world, ended it
+    env.close()
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_vector_envs_step_shielded_copies(mode):
+    """gymnasium.make_vec, sync and async (separate processes): two seeded copies step in
+    parallel, neither collides, and the same seeds give the same scans."""
+    envs = gymnasium.make_vec(ENV_ID, num_envs=2, vectorization_mode=mode, t_max=3.0)
+    obs, _ = envs.reset(seed=[5, 6])
+    assert obs["scan"].shape == (2, 90) and not np.array_equal(obs["scan"][0], obs["scan"][1])
+    again, _ = envs.reset(seed=[5, 6])
+    np.testing.assert_array_equal(obs["scan"], again["scan"])
+    for _ in range(5):
+        obs, reward, terminated, truncated, info = envs.step(
+            np.array([[1.0, 0.0], [0.0, 1.0]], dtype=np.float32)
+        )
+        assert not np.any(info["collision"]) and np.all(info["true_clearance"] >= 0)
+    envs.close()

@@ -11,8 +11,12 @@ agent never collides. The robot has the audit's limits (2 m/s, 4 m/s²).
 
 Each episode is a world generated from the episode's seed (``kind``: circles, polygons or
 maze, as the audit's), sensed by the lidar; ``action_repeat`` control periods (0.1 s by
-default) pass per agent step. Observation: the scan ranges (no return or invalid: β), the
-robot's state x and the goal relative to the robot. Reward: progress towards the goal [m].
+default) pass per agent step; the registered spec ends an episode after 600 agent steps (60 s).
+Spaces, in metres: the action in [-1, 1]² times ``action_range`` [m] is the target's offset from
+the robot; the observation's ``scan`` holds the ranges [m] of ``n_beams`` beams over 360°
+(no return or invalid: β, the sensing range), ``state`` the robot's state x ([x, ẋ, y, ẏ, θ,
+θ̇] in m, m/s, rad, rad/s) and ``goal`` the goal relative to the robot [m]. Reward: progress
+towards the goal [m].
 ``info``: ``collision`` (true clearance < 0 in that step), ``delta_e`` (least ΔE — for the
 moving governor its chain slack — in that step),
 ``decision`` (the shield's: tracking / holding), ``g_bar`` and ``true_clearance``.
@@ -149,5 +153,13 @@ class NavigationEnv(gymnasium.Env):
         return self._obs(last), float(reward), terminated, truncated, info
 
 
+#: The registered episode limit: the default 60 s of simulated time at 10 control periods of
+#: 0.01 s per agent step (the environment also ends an episode at its own ``t_max``).
+MAX_EPISODE_STEPS = 600
+
 if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point="safetrack.gym:NavigationEnv")
+    gymnasium.register(
+        id=ENV_ID,
+        entry_point="safetrack.gym:NavigationEnv",
+        max_episode_steps=MAX_EPISODE_STEPS,
+    )
