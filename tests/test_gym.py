@@ -82,8 +82,6 @@ def test_vector_envs_step_shielded_copies(mode):
     again, _ = envs.reset(seed=[5, 6])
     np.testing.assert_array_equal(obs["scan"], again["scan"])
     for _ in range(5):
-        obs, _, _, _, info = envs.step(
-            np.array([[1.0, 0.0], [0.0, 1.0]], dtype=np.float32)
-        )
+        obs, _, _, _, info = envs.step(np.array([[1.0, 0.0], [0.0, 1.0]], dtype=np.float32))
         assert not np.any(info["collision"]) and np.all(info["true_clearance"] >= 0)
     envs.close()
