@@ -279,15 +279,24 @@ class MujocoScene:
         if self.obstacle_geoms.size == 0:
             return out
         mocap = self.model.body_mocapid[self.probe_body]
+        # The obstacles are static: each geom lies within its bounding sphere (centre, rbound),
+        # so ‖p − centre‖ − rbound bounds its distance from below; geoms are measured nearest
+        # bound first until the bound passes the best distance (the least is unchanged).
+        centres = self.queries.geom_xpos[self.obstacle_geoms]
+        rbound = self.model.geom_rbound[self.obstacle_geoms]
         for i, p in enumerate(flat):
             self.queries.mocap_pos[mocap] = p
             mujoco.mj_kinematics(self.model, self.queries)
+            lower = np.linalg.norm(centres - p, axis=1) - rbound
             best = math.inf
-            for g in self.obstacle_geoms:
+            for j in np.argsort(lower):
+                if lower[j] - PROBE_RADIUS >= best:
+                    break
+                g = int(self.obstacle_geoms[j])
                 best = min(
                     best,
                     mujoco.mj_geomDistance(
-                        self.model, self.queries, self.probe_geom, int(g), 50.0, None
+                        self.model, self.queries, self.probe_geom, g, 50.0, None
                     ),
                 )
             out[i] = best + PROBE_RADIUS
