@@ -181,3 +181,19 @@ def test_the_diffdrive_certificate_refuses_a_lag_unless_opted_out():
     data["safety"]["certified"] = False
     summary = simulate(*build(parse_scenario(data))).summary()
     assert summary["certified"] is False
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.025, 0.137])
+def test_the_layers_model_of_the_lagged_command_is_the_plants(delay: float):
+    """The layer's â (its filter of the inputs it sent, shifted by the delay as the simulator
+    applies them, 2.5 and 13.7 periods here) is the plant's own lag state at every sample."""
+    loop, x0 = build(parse_scenario(_wall(actuator_time_constant=0.05, control_delay=delay)))
+    run = loop.begin(x0)
+    run.reset()
+    believed = []
+    for _ in range(120):
+        run.step()
+        believed.append(run.layer._lagged.copy())
+    truth = run.result().trajectory["x"][:120, 6:9]
+    assert np.max(np.abs(truth)) > 0.5  # the robot did accelerate
+    assert np.allclose(np.array(believed), truth, rtol=0, atol=1e-9)
