@@ -415,7 +415,12 @@ def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "collisions": sum(int(float(r["collisions"])) for r in rows),
         "runs_with_collision": outcomes.get("collision", 0),
         "at_fault_collisions": sum(int(num(r, "at_fault_collisions") or 0) for r in rows),
-        "mujoco_contacts": sum(int(num(r, "mujoco_contacts") or 0) for r in rows),
+        # (None unless a run was simulated by MuJoCo)
+        "mujoco_contacts": (
+            sum(int(num(r, "mujoco_contacts") or 0) for r in rows)
+            if any(num(r, "mujoco_contacts") is not None for r in rows)
+            else None
+        ),
         "errors": outcomes.get("error", 0),
         "invalid_start": outcomes.get("invalid-start", 0),
         "min_true_clearance": min(clear) if clear else None,
@@ -435,7 +440,11 @@ def format_table(table: dict[str, Any]) -> str:
         ("map-blocked", table["map_blocked"]),
         ("collisions", table["collisions"]),
         ("at-fault collisions (robot moving)", table.get("at_fault_collisions", 0)),
-        ("contacts in MuJoCo's list (steps)", table.get("mujoco_contacts", 0)),
+        *(
+            [("contacts in MuJoCo's list (steps)", table["mujoco_contacts"])]
+            if table.get("mujoco_contacts") is not None
+            else []
+        ),
         ("errors", table["errors"]),
         ("invalid start (eq. 17)", table["invalid_start"]),
         ("min true clearance [m]", _fmt(table["min_true_clearance"])),
