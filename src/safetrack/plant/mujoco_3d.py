@@ -30,9 +30,11 @@ from safetrack.plant.mujoco_omni import (
     ROBOT_GROUP,
     MujocoScene,
     _f,
+    input_at,
     require_mujoco,
+    set_slide_state,
+    slide_state,
 )
-from safetrack.regulator import output_regulator_input
 from safetrack.world3d import World3D
 
 GRAVITY = 9.81
@@ -194,11 +196,7 @@ class MujocoFlyerPlant:
 
         s = self.scene
         m, d = s.model, s.dynamics
-        h = dt / substeps
-        if abs(m.opt.timestep - h) > 1e-12 * h:
-            raise InvalidParameterError(
-                "simulation.substeps", "must match the MuJoCo time step", substeps, ""
-            )
+        h = s.check_step(dt, substeps)
         mass, C = self.params.mass, design.system.C
         hover = np.array([0.0, 0.0, mass * GRAVITY])
         limit = self.plant.input_limit
@@ -211,23 +209,17 @@ class MujocoFlyerPlant:
             u_held: np.ndarray | None = None,
             push: np.ndarray | None = None,
         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            d.qpos[:] = (x[0], x[2], x[4])
-            d.qvel[:] = (x[1], x[3], x[5])
-            d.qacc_warmstart[:] = 0.0
+            set_slide_state(d, x)
             outputs = np.empty((substeps, C.shape[0]))
             state = np.array(x, dtype=float)
             for i in range(substeps):
-                if u_held is not None:
-                    u = np.asarray(u_held, dtype=float)
-                else:
-                    u = output_regulator_input(state, governor_flow(g, g_bar, k_g, i * h), design)
-                u = np.clip(u, -limit, limit)
+                u = np.clip(input_at(state, u_held, design, g, g_bar, k_g, i * h), -limit, limit)
                 # The robot's own limits, as the safetrack plant applies them.
                 a = planar_limits(state[[1, 3, 5]], u[:3].copy(), vmax, amax)
                 d.ctrl[:] = mass * a + hover
                 mujoco.mj_step(m, d)
                 s.count_contact(d)
-                state = np.array([d.qpos[0], d.qvel[0], d.qpos[1], d.qvel[1], d.qpos[2], d.qvel[2]])
+                state = slide_state(d)
                 outputs[i] = C @ state
             return state, governor_flow(g, g_bar, k_g, dt), outputs
 

@@ -46,10 +46,10 @@ from safetrack.plant.mujoco_omni import (
     ROBOT_GROUP,
     MujocoScene,
     _f,
+    input_at,
     require_mujoco,
     world_mjcf,
 )
-from safetrack.regulator import output_regulator_input
 from safetrack.world import RasterWorld, World
 
 #: The chassis' height [m] and the casters' radius [m] (massless contacts: the chassis'
@@ -315,11 +315,7 @@ class MujocoDiffDrivePlant(DiffDrivePlant):
 
         s = self.scene
         m, d = s.model, s.dynamics
-        h = dt / substeps
-        if abs(m.opt.timestep - h) > 1e-12 * h:
-            raise InvalidParameterError(
-                "simulation.substeps", "must match the MuJoCo time step", substeps, ""
-            )
+        h = s.check_step(dt, substeps)
         pp, phys = self.params, self.physics
         ell, b, r = self.body.lookahead, pp.wheel_base, phys.wheel_radius
         mass, yaw_inertia = _inertia(self, phys)
@@ -364,11 +360,7 @@ class MujocoDiffDrivePlant(DiffDrivePlant):
             outputs = np.empty((substeps, C.shape[0] + 2))
             state = np.array(x, dtype=float)
             for i in range(substeps):
-                if u_held is not None:
-                    u = np.asarray(u_held, dtype=float)
-                else:
-                    model = self.model_state(state)
-                    u = output_regulator_input(model, governor_flow(g, g_bar, k_g, i * h), design)
+                u = input_at(self.model_state(state), u_held, design, g, g_bar, k_g, i * h)
                 ctrl, cut = torques(state, u)
                 d.ctrl[:] = (ctrl[0], ctrl[1])
                 if push is not None:

@@ -220,6 +220,15 @@ class MujocoScene:
         #: Physics steps at which MuJoCo's contact list holds a robot–obstacle contact.
         self.contact_steps = 0
 
+    def check_step(self, dt: float, substeps: int) -> float:
+        """The physics step dt/substeps, which must be the model's time step."""
+        h = dt / substeps
+        if abs(self.model.opt.timestep - h) > 1e-12 * h:
+            raise InvalidParameterError(
+                "simulation.substeps", "must match the MuJoCo time step", substeps, ""
+            )
+        return h
+
     def count_contact(self, data: Any) -> None:
         """Count this physics step if MuJoCo's contact list pairs a robot geom with an obstacle
         (the backend's own collision report, beside the simulator's clearance check)."""
@@ -385,11 +394,7 @@ class MujocoOmniPlant:
         believed = self.plant.model_params or self.plant.params
         masses = np.array([believed.mass, believed.mass, believed.inertia])
         C = design.system.C
-        h = dt / substeps
-        if abs(m.opt.timestep - h) > 1e-12 * h:
-            raise InvalidParameterError(
-                "simulation.substeps", "must match the MuJoCo time step", substeps, ""
-            )
+        h = s.check_step(dt, substeps)
 
         def step(
             x: np.ndarray,
@@ -398,29 +403,55 @@ class MujocoOmniPlant:
             u_held: np.ndarray | None = None,
             push: np.ndarray | None = None,
         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            d.qpos[:] = (x[0], x[2], x[4])
-            d.qvel[:] = (x[1], x[3], x[5])
-            d.qacc_warmstart[:] = 0.0
+            set_slide_state(d, x)
             d.xfrc_applied[:] = 0.0
             outputs = np.empty((substeps, C.shape[0]))
             state = np.array(x, dtype=float)
             body = m.nbody - 1
             for i in range(substeps):
-                if u_held is not None:
-                    u = u_held
-                else:
-                    u = output_regulator_input(state, governor_flow(g, g_bar, k_g, i * h), design)
+                u = input_at(state, u_held, design, g, g_bar, k_g, i * h)
                 u = np.clip(u, -self.plant.input_limit, self.plant.input_limit)
                 d.ctrl[:] = masses * u[:3]
                 if push is not None:
                     d.xfrc_applied[body, :2] = self.plant.params.mass * np.asarray(push)[:2]
                 mujoco.mj_step(m, d)
                 s.count_contact(d)
-                state = np.array([d.qpos[0], d.qvel[0], d.qpos[1], d.qvel[1], d.qpos[2], d.qvel[2]])
+                state = slide_state(d)
                 outputs[i] = C @ state
             return state, governor_flow(g, g_bar, k_g, dt), outputs
 
         return step
+
+
+def input_at(
+    model_state: np.ndarray,
+    u_held: np.ndarray | None,
+    design: Any,
+    g: np.ndarray,
+    g_bar: np.ndarray,
+    k_g: float,
+    tau: float,
+) -> np.ndarray:
+    """The input at time τ into a period: the held one, or the regulator's law (5) on the set
+    point (12) at τ (a physics step calls it at each of its steps)."""
+    if u_held is not None:
+        return np.asarray(u_held, dtype=float)
+    from safetrack.governor import governor_flow
+
+    return output_regulator_input(model_state, governor_flow(g, g_bar, k_g, tau), design)
+
+
+def set_slide_state(data: Any, x: np.ndarray) -> None:
+    """Three slide/hinge joints from the model state [q₁, q̇₁, q₂, q̇₂, q₃, q̇₃]."""
+    data.qpos[:] = (x[0], x[2], x[4])
+    data.qvel[:] = (x[1], x[3], x[5])
+    data.qacc_warmstart[:] = 0.0
+
+
+def slide_state(data: Any) -> np.ndarray:
+    """The model state [q₁, q̇₁, q₂, q̇₂, q₃, q̇₃] of three slide/hinge joints."""
+    q, v = data.qpos, data.qvel
+    return np.array([q[0], v[0], q[1], v[1], q[2], v[2]])
 
 
 def identified_disturbance(plant: OmniRobotPlant, params: MujocoParams) -> float:
