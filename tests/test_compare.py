@@ -61,7 +61,9 @@ def test_cbf_qp_keeps_clear_of_the_wall_and_rows_are_hocbf():
 
 
 def test_bench_compares_methods_on_the_same_worlds(tmp_path):
-    base = AuditSettings(runs=3, seed=2, overrides=(("simulation.t_max", 25.0),))
+    # Seed 1: the unguarded layer hits an obstacle in one of its three worlds (seed 2, used
+    # before, hit none, so the at-fault count below was tested vacuously).
+    base = AuditSettings(runs=3, seed=1, overrides=(("simulation.t_max", 25.0),))
     rows, table = run_bench(["pbf", "unguarded"], base, tmp_path, jobs=1)
     assert {r["method"] for r in rows} == {"pbf", "unguarded"}
     worlds = {m: [r["world"] for r in rows if r["method"] == m] for m in ("pbf", "unguarded")}
@@ -69,6 +71,7 @@ def test_bench_compares_methods_on_the_same_worlds(tmp_path):
     assert table["pbf"]["collision"] == 0.0 and table["pbf"]["at_fault"] == 0.0
     # A run that hit a wall moving counts as at fault.
     hit = [r for r in rows if r["method"] == "unguarded" and r["outcome"] == "collision"]
+    assert hit, "the unguarded layer hit nothing: the at-fault count would be tested vacuously"
     assert table["unguarded"]["at_fault"] == len(hit) / 3
     assert (tmp_path / "bench.csv").exists() and (tmp_path / "summary.json").exists()
     summary = method_summary([r for r in rows if r["method"] == "pbf"])
