@@ -17,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 import scipy.linalg as sla
 
-from safetrack.design import RegulatorDesign
+from safetrack.design import RegulatorDesign, zero_order_hold
 from safetrack.governor import governor_flow
 from safetrack.plant.base import LinearPlant, Plant
 from safetrack.regulator import output_regulator_input
@@ -36,6 +36,21 @@ def delay_split(delay: float, dt: float) -> tuple[int, float]:
     ratio = delay / dt
     n = math.floor(ratio + 1e-9)
     return n, (ratio - n if ratio - n > 1e-9 else 0.0)
+
+
+def period_inputs(
+    sent: list[np.ndarray], j: int, n: int, phi: float, width: int
+) -> list[tuple[int, np.ndarray]]:
+    """The inputs that act over period j under a delay (n + φ)·dt (:func:`delay_split`), each
+    with its part of the period (0: the first φ·dt, 1: the other (1 − φ)·dt): the input of
+    sample j − n − 1, then that of sample j − n (zero before the first input)."""
+    parts = [(0, sent_input(sent, j - n - 1, width))] if phi > 0.0 else []
+    return [*parts, (1, sent_input(sent, j - n, width))]
+
+
+def sent_input(sent: list[np.ndarray], i: int, width: int) -> np.ndarray:
+    """The input computed at sample i (zero before the first)."""
+    return sent[i] if i >= 0 else np.zeros(width)
 
 
 def period_integrator(
@@ -136,10 +151,7 @@ def exact_linear_period_integrator(
     phi = sla.expm(M * (dt / substeps))[: n + m]
     C = sys.C
     # A held input (a sampled layer: the moving governor): the zero-order hold, exact too.
-    hold = np.zeros((n + sys.n_inputs, n + sys.n_inputs))
-    hold[:n, :n], hold[:n, n:] = sys.A, sys.B
-    zoh = sla.expm(hold * (dt / substeps))
-    Phi, Gamma = zoh[:n, :n], zoh[:n, n:]
+    Phi, Gamma = zero_order_hold(sys, dt / substeps)
 
     def step(
         x: np.ndarray, g: np.ndarray, g_bar: np.ndarray, u_held: np.ndarray | None = None
@@ -166,6 +178,8 @@ __all__ = [
     "PeriodIntegrator",
     "compiled_rk4_period_integrator",
     "exact_linear_period_integrator",
+    "period_inputs",
     "period_integrator",
     "rk4_period_integrator",
+    "sent_input",
 ]

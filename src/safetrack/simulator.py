@@ -29,7 +29,7 @@ from safetrack.barrier import constrained_coordinates
 from safetrack.design import RegulatorDesign
 from safetrack.errors import InvalidParameterError, check_nonnegative
 from safetrack.governor import Status
-from safetrack.integrators import delay_split, period_integrator
+from safetrack.integrators import delay_split, period_inputs, period_integrator
 from safetrack.localization import LocalizationParams, next_error, placed_scan
 from safetrack.movers import MovingWorld
 from safetrack.planner.reference import ReferenceSource
@@ -466,19 +466,14 @@ class LoopRun:
                 "use safety.method: moving-governor",
             )
         assert self._delayed is not None
-        n, _, first, second = self._delayed
+        n, phi, first, second = self._delayed
         self._sent.append(np.asarray(u, dtype=float))
         k = len(self._sent) - 1
-
-        def sent(i: int) -> np.ndarray:
-            return self._sent[i] if i >= 0 else np.zeros_like(self._sent[0])
-
         x, outputs = self.x, []
-        if first is not None:
-            x, g, out = first(x, g, g_bar, sent(k - n - 1), *extra)
+        parts = (first, second)
+        for part, held in period_inputs(self._sent, k, n, phi, self._sent[0].shape[0]):
+            x, g, out = parts[part](x, g, g_bar, held, *extra)
             outputs.append(out)
-        x, g, out = second(x, g, g_bar, sent(k - n), *extra)
-        outputs.append(out)
         return x, g, np.concatenate(outputs)
 
     def _disturbance(self, position: np.ndarray, k: int) -> np.ndarray | None:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from functools import cached_property
 from typing import Protocol
 
+import numba
 import numpy as np
 
 from safetrack.errors import InvalidParameterError, check_nonnegative
@@ -143,6 +144,28 @@ def planar_limits(
     return acceleration
 
 
+#: :func:`planar_limits` compiled, for the plants' compiled periods.
+planar_limits_jit = numba.njit(cache=True)(planar_limits)
+
+
+@numba.njit(cache=True)
+def lag_nodes(
+    x: np.ndarray, start: int, u_held: np.ndarray, sat: float, tau: float, t: float, h: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A lagged command's exact values a(t), a(t + h/2), a(t + h) under a held input, from its
+    value x[start:] at the period's start: a = sat(u) + (a₀ − sat(u))e^{−t/τ} (the RK4 nodes
+    then see no error of the linear lag itself)."""
+    a0 = x[start:]
+    target = np.empty(a0.shape[0])
+    for i in range(a0.shape[0]):
+        target[i] = min(max(u_held[i], -sat), sat)
+    return (
+        target + (a0 - target) * math.exp(-t / tau),
+        target + (a0 - target) * math.exp(-(t + 0.5 * h) / tau),
+        target + (a0 - target) * math.exp(-(t + h) / tau),
+    )
+
+
 def check_actuator_time_constant(value: float) -> None:
     """An actuator lag's time constant is a finite number >= 0 [s]."""
     check_nonnegative("robot.actuator_time_constant", value, "s", "e.g. 0.02 (or 0: no lag)")
@@ -179,7 +202,7 @@ class LinearPlant:
     n_constrained: int = 2
     exact: bool = True
     #: Limits on ‖ṗ‖ and ‖p̈‖ of the constrained position (inf: none), applied to the input as
-    #: :func:`~safetrack.plant.omni.planar_limits` does for the omni robot (a quadrotor's
+    #: :func:`planar_limits` does for the omni robot (a quadrotor's
     #: top speed and thrust margin): for a model whose constrained outputs are a double
     #: integrator of the first inputs only (p̈ = u₁, as forest3d's).
     speed_limit: float = math.inf

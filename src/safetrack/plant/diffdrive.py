@@ -38,10 +38,10 @@ from safetrack.plant.base import (
     OutputMaps,
     check_actuator_time_constant,
     check_disturbance,
+    lag_nodes,
     output_maps,
     with_actuators_at_rest,
 )
-from safetrack.plant.omni import lag_nodes
 from safetrack.regulator import regulator_law_jit
 from safetrack.system import LTISystem
 

@@ -10,10 +10,8 @@ import math
 import numba
 import numpy as np
 
-from safetrack.plant.base import planar_limits
+from safetrack.plant.base import planar_limits_jit
 from safetrack.regulator import regulator_law_jit
-
-_planar_limits_jit = numba.njit(cache=True)(planar_limits)
 
 
 def linear_params(
@@ -46,7 +44,7 @@ def linear_dynamics(x: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.ndar
         v[i] = min(max(v[i], -sat), sat)
     if vmax < math.inf or amax < math.inf:
         head = v[:m1].copy()
-        _planar_limits_jit(Pv @ x, head, vmax, amax)
+        planar_limits_jit(Pv @ x, head, vmax, amax)
         v[:m1] = head
     return A @ x + B @ v
 

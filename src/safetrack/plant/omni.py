@@ -22,8 +22,10 @@ from safetrack.plant.base import (
     check_disturbance,
     check_input_limit,
     check_motion_limits,
+    lag_nodes,
     output_maps,
     planar_limits,
+    planar_limits_jit,
     with_actuators_at_rest,
 )
 from safetrack.regulator import regulator_law_jit
@@ -240,9 +242,6 @@ class OmniRobotPlant:
         return omni_period, params
 
 
-_planar_limits_jit = numba.njit(cache=True)(planar_limits)
-
-
 @numba.njit(cache=True)
 def omni_dynamics(x: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.ndarray:
     """ẋ of the robot (20) when the regulator asks for u (saturated, limited by
@@ -254,7 +253,7 @@ def omni_dynamics(x: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.ndarra
     for i in range(u.shape[0]):
         u[i] = min(max(u[i], -sat), sat)
     if params[10] < math.inf or params[11] < math.inf:
-        planar = _planar_limits_jit(np.array([x[1], x[3]]), u[:2].copy(), params[10], params[11])
+        planar = planar_limits_jit(np.array([x[1], x[3]]), u[:2].copy(), params[10], params[11])
         u[0], u[1] = planar[0], planar[1]
     c, s = np.cos(x[4]), np.sin(x[4])
     body = np.array([c * u[0] + s * u[1], -s * u[0] + c * u[1], u[2]])
@@ -297,24 +296,6 @@ def _regulated_dynamics(
         return out
     u = u_held.copy() if held else regulator_law_jit(K, F, x, g)
     return omni_dynamics(x, u, params)
-
-
-@numba.njit(cache=True)
-def lag_nodes(
-    x: np.ndarray, start: int, u_held: np.ndarray, sat: float, tau: float, t: float, h: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A lagged command's exact values a(t), a(t + h/2), a(t + h) under a held input, from its
-    value x[start:] at the period's start: a = sat(u) + (a₀ − sat(u))e^{−t/τ} (the RK4 nodes
-    then see no error of the linear lag itself)."""
-    a0 = x[start:]
-    target = np.empty(a0.shape[0])
-    for i in range(a0.shape[0]):
-        target[i] = min(max(u_held[i], -sat), sat)
-    return (
-        target + (a0 - target) * math.exp(-t / tau),
-        target + (a0 - target) * math.exp(-(t + 0.5 * h) / tau),
-        target + (a0 - target) * math.exp(-(t + h) / tau),
-    )
 
 
 @numba.njit(cache=True)

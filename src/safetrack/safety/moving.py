@@ -35,7 +35,7 @@ from safetrack.design import (
 )
 from safetrack.errors import InvalidParameterError
 from safetrack.governor import Status, path_arc_lengths
-from safetrack.integrators import delay_split
+from safetrack.integrators import delay_split, period_inputs, sent_input
 from safetrack.moving_governor import (
     advance,
     body_chains,
@@ -377,17 +377,12 @@ class DelayPredictor:
         (0: φ·dt, 1: (1 − φ)·dt)."""
         k = len(sent)  # the input about to be computed is number k
         width = self.parts[0][1].shape[1]
-
-        def u(i: int) -> np.ndarray:
-            return sent[i] if i >= 0 else np.zeros(width)
-
         out = []
         for j in range(k, k + self.n):
-            if self.phi > 0.0:
-                out.append((0, u(j - self.n - 1)))
-            out.append((1, u(j - self.n)))
+            out.extend(period_inputs(sent, j, self.n, self.phi, width))
         if self.phi > 0.0:
-            out.append((0, u(k - 1)))
+            # The delay ends φ·dt into period k + n, under the input of sample k − 1.
+            out.append((0, sent_input(sent, k - 1, width)))
         return out
 
     def holds(self, sent: list[np.ndarray]) -> list[tuple[float, np.ndarray]]:
@@ -836,14 +831,9 @@ class MovingGovernorRun:
         n, phi = delay_split(self.context.control_delay, dt)
         k = len(self._sent)
         if k:
-            width = self._lagged.shape[0]
-
-            def sent(i: int) -> np.ndarray:
-                return self._sent[i] if i >= 0 else np.zeros(width)
-
-            for length, u in ((phi * dt, sent(k - n - 2)), ((1.0 - phi) * dt, sent(k - n - 1))):
-                if length > 0.0:
-                    self._lagged = u + (self._lagged - u) * math.exp(-length / tau)
+            lengths = (phi * dt, (1.0 - phi) * dt)
+            for part, u in period_inputs(self._sent, k - 1, n, phi, self._lagged.shape[0]):
+                self._lagged = u + (self._lagged - u) * math.exp(-lengths[part] / tau)
         system = self.context.design.system
         return x + tau * (system.A @ x + system.B @ self._lagged)
 
