@@ -197,3 +197,18 @@ def test_the_layers_model_of_the_lagged_command_is_the_plants(delay: float):
     truth = run.result().trajectory["x"][:120, 6:9]
     assert np.max(np.abs(truth)) > 0.5  # the robot did accelerate
     assert np.allclose(np.array(believed), truth, rtol=0, atol=1e-9)
+
+
+def test_a_lag_under_the_worst_pose_error_and_push_stops_short_of_the_wall():
+    """The lag's terms beside the others at their worst: the estimate biased away from the
+    wall by 5 cm / 1°, a 0.2 m/s² push toward it, a robot 20 % heavier; true clearance >= 0."""
+    data = _wall(
+        actuator_time_constant=0.05, disturbance=0.2, input_gain=[0.83, 1.25], control_delay=0.02
+    )
+    data["robot"]["mismatch"] = {"mass": 0.2}
+    data["localization"] = {"position_error": 0.05, "heading_error": 0.01745, "mode": "worst"}
+    data["simulation"]["disturbance_mode"] = "worst"
+    summary = simulate(*build(parse_scenario(data))).summary()
+    assert summary["collisions"] == 0 and summary["min_true_clearance"] >= 0
+    assert summary["invariant_violations"] == 0
+    assert summary["min_true_clearance"] < 1.5  # it drove up to the wall

@@ -47,9 +47,15 @@ def test_the_state_is_the_look_ahead_model_at_rest():
     assert np.allclose(z, [1.0 + ell * math.cos(0.5), 0.0, 2.0 + ell * math.sin(0.5), 0.0])
     assert plant.heading(plant.state_from_pose(1.0, 2.0, 0.5)) == pytest.approx(0.5)
     assert np.allclose(plant.poses(plant.state_from_pose(1.0, 2.0, 0.5)), [[1.0, 2.0, 0.5]])
-    # A pose estimate's error moves and turns the chassis, velocities untouched.
-    seen = plant.estimated_state(plant.state_from_pose(1.0, 2.0, 0.5), np.array([0.1, 0.0, 0.2]))
+    # A pose estimate's error moves and turns the chassis; odometry's ṗ stays exact, also
+    # while the robot drives and turns (the look-ahead point's velocity depends on θ).
+    moving = plant.state_from_pose(1.0, 2.0, 0.5)
+    moving[9:11] = (0.8, 0.3)  # the axle's world velocity
+    moving[14] = 1.5  # yaw rate about the chassis' vertical axis
+    seen = plant.estimated_state(moving, np.array([0.1, 0.0, 0.2]))
     assert np.allclose(plant.poses(seen), [[1.1, 2.0, 0.7]])
+    true_v, seen_v = plant.model_state(moving)[[1, 3]], plant.model_state(seen)[[1, 3]]
+    assert np.allclose(seen_v, true_v, rtol=0, atol=1e-12) and np.linalg.norm(true_v) > 0.5
 
 
 def test_the_multibody_follows_the_model_within_its_told_bound():

@@ -21,12 +21,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from safetrack.errors import InvalidParameterError
 from safetrack.plant.base import LinearPlant, planar_limits
 from safetrack.plant.mujoco_omni import (
     OBSTACLE_GROUP,
-    PROBE_RADIUS,
+    PROBE_MJCF,
     ROBOT_GROUP,
     MujocoScene,
     _f,
@@ -49,19 +50,9 @@ class MujocoFlyerParams:
 
 
 def _quaternion(rotation: np.ndarray) -> tuple[float, float, float, float]:
-    """(w, x, y, z) of a rotation matrix (a proper rotation)."""
-    R = np.asarray(rotation, dtype=float)
-    w = math.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2.0
-    x = math.copysign(
-        math.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2.0, R[2, 1] - R[1, 2]
-    )
-    y = math.copysign(
-        math.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2.0, R[0, 2] - R[2, 0]
-    )
-    z = math.copysign(
-        math.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2.0, R[1, 0] - R[0, 1]
-    )
-    return w, x, y, z
+    """MJCF's (w, x, y, z) of a rotation matrix."""
+    x, y, z, w = Rotation.from_matrix(np.asarray(rotation, dtype=float)).as_quat()
+    return float(w), float(x), float(y), float(z)
 
 
 def world3d_mjcf(world: World3D) -> str:
@@ -110,10 +101,7 @@ def flyer_scene_mjcf(
   <option timestep="{_f(timestep)}" integrator="RK4" gravity="0 0 {-GRAVITY}"/>
   <worldbody>
     {world3d_mjcf(world)}
-    <body name="probe" mocap="true" pos="0 0 0">
-      <geom name="probe" type="sphere" size="{_f(PROBE_RADIUS)}" contype="0" conaffinity="0"
-            group="3"/>
-    </body>
+    {PROBE_MJCF}
     <body name="robot" pos="0 0 0">
       <joint name="x" type="slide" axis="1 0 0" {joint}/>
       <joint name="y" type="slide" axis="0 1 0" {joint}/>

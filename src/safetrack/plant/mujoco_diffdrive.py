@@ -42,7 +42,7 @@ from safetrack.plant.diffdrive import DiffDrivePlant, wheel_accelerations
 from safetrack.plant.mujoco_omni import (
     LIDAR_HEIGHT,
     OBSTACLE_GROUP,
-    PROBE_RADIUS,
+    PROBE_MJCF,
     ROBOT_GROUP,
     MujocoScene,
     _f,
@@ -158,10 +158,7 @@ def diffdrive_scene_mjcf(
     <geom name="floor" type="plane" size="0 0 1" contype="1" conaffinity="2" group="0"
           friction="1 0.005 0.0001" solref="{_f(2.0 * timestep)} 1"/>
     {geoms}
-    <body name="probe" mocap="true" pos="0 0 {LIDAR_HEIGHT}">
-      <geom name="probe" type="sphere" size="{_f(PROBE_RADIUS)}" contype="0" conaffinity="0"
-            group="3"/>
-    </body>
+    {PROBE_MJCF}
     <body name="robot" pos="0 0 {_f(z_chassis)}">
       <freejoint name="base"/>
       <inertial pos="0 0 0" mass="{_f(mc)}" diaginertia="{_f(ixx)} {_f(iyy)} {_f(izz)}"/>
@@ -206,17 +203,15 @@ def _yaw(quaternion: np.ndarray) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-def _rotate(quaternion: np.ndarray, vector: np.ndarray) -> np.ndarray:
-    """The vector in the world frame for one in the body frame of ``quaternion``."""
+def _yaw_rate(quaternion: np.ndarray, omega: np.ndarray) -> float:
+    """The world-frame z component of an angular velocity ``omega`` given in the body frame of
+    ``quaternion`` (the third row of its rotation matrix times ``omega``)."""
     w, x, y, z = quaternion
-    R = np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
+    return (
+        2.0 * (x * z - w * y) * omega[0]
+        + 2.0 * (y * z + w * x) * omega[1]
+        + (1.0 - 2.0 * (x * x + y * y)) * omega[2]
     )
-    return R @ vector
 
 
 @dataclass(frozen=True, eq=False)
@@ -231,15 +226,21 @@ class MujocoDiffDrivePlant(DiffDrivePlant):
     def _axle(self, x: np.ndarray) -> tuple[float, float, float, float, float, float]:
         """(x, y, θ, ẋ, ẏ, θ̇) of the axle centre from the MuJoCo state."""
         quat = x[3:7]
-        omega = _rotate(quat, x[NQ + 3 : NQ + 6])
-        return x[0], x[1], _yaw(quat), x[NQ], x[NQ + 1], omega[2]
+        rate = _yaw_rate(quat, x[NQ + 3 : NQ + 6])
+        return x[0], x[1], _yaw(quat), x[NQ], x[NQ + 1], rate
 
-    def model_state(self, x: np.ndarray) -> np.ndarray:
-        """The look-ahead point's [pₓ, ṗₓ, p_y, ṗ_y]: p = c + ℓh(θ), ṗ = ċ + ℓθ̇·n(θ)."""
+    def _look_ahead(self, x: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+        """(the look-ahead point's [pₓ, ṗₓ, p_y, ṗ_y], θ, the axle's forward speed, θ̇): p =
+        c + ℓh(θ), ṗ = ċ + ℓθ̇·n(θ), from one reading of the state."""
         cx, cy, theta, vx, vy, rate = self._axle(np.asarray(x, dtype=float))
         ell = self.body.lookahead
         c, s = math.cos(theta), math.sin(theta)
-        return np.array([cx + ell * c, vx - ell * rate * s, cy + ell * s, vy + ell * rate * c])
+        z = np.array([cx + ell * c, vx - ell * rate * s, cy + ell * s, vy + ell * rate * c])
+        return z, theta, c * vx + s * vy, rate
+
+    def model_state(self, x: np.ndarray) -> np.ndarray:
+        """The look-ahead point's [pₓ, ṗₓ, p_y, ṗ_y]."""
+        return self._look_ahead(x)[0]
 
     def heading(self, x: np.ndarray) -> float:
         return float(self._axle(np.asarray(x, dtype=float))[2])
@@ -325,16 +326,15 @@ class MujocoDiffDrivePlant(DiffDrivePlant):
         C = design.system.C
         body_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "robot")
 
-        def torques(state: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, float]:
-            _, _, theta, vx, vy, rate = self._axle(state)
-            z = self.model_state(state)
+        def torques(
+            z: np.ndarray, theta: float, v: float, rate: float, u: np.ndarray
+        ) -> tuple[np.ndarray, float]:
             want_r, want_l = wheel_accelerations(theta, z[1], z[3], u[0], u[1], ell, b)
             # What the motors give: each wheel's torque for its share of the robot's forward
             # and turning acceleration, cut at the torque limit and at top speed.
             a, alpha = 0.5 * (want_r + want_l), (want_r - want_l) / b
             force_sum, force_diff = mass * a, 2.0 * yaw_inertia * alpha / b
             out, cut = np.empty(2), 0.0
-            v = math.cos(theta) * vx + math.sin(theta) * vy
             for i, (want, sign) in enumerate(((want_r, 1.0), (want_l, -1.0))):
                 torque = r * 0.5 * (force_sum + sign * force_diff) + wheel_j * want / r
                 limited = min(max(torque, -tau_max), tau_max)
@@ -359,18 +359,19 @@ class MujocoDiffDrivePlant(DiffDrivePlant):
             d.xfrc_applied[:] = 0.0
             outputs = np.empty((substeps, C.shape[0] + 2))
             state = np.array(x, dtype=float)
+            z, theta, v, rate = self._look_ahead(state)
             for i in range(substeps):
-                u = input_at(self.model_state(state), u_held, design, g, g_bar, k_g, i * h)
-                ctrl, cut = torques(state, u)
+                u = input_at(z, u_held, design, g, g_bar, k_g, i * h)
+                ctrl, cut = torques(z, theta, v, rate, u)
                 d.ctrl[:] = (ctrl[0], ctrl[1])
                 if push is not None:
                     d.xfrc_applied[body_id, :2] = mass * np.asarray(push)[:2]
                 mujoco.mj_step(m, d)
                 s.count_contact(d)
                 state = np.concatenate([d.qpos, d.qvel])
-                z = self.model_state(state)
+                z, theta, v, rate = self._look_ahead(state)  # for the output and the next step
                 outputs[i, :2] = z[[0, 2]]
-                outputs[i, 2] = self.heading(state)
+                outputs[i, 2] = theta
                 outputs[i, 3] = cut
             return state, governor_flow(g, g_bar, k_g, dt), outputs
 

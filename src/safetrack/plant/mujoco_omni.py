@@ -44,6 +44,12 @@ LIDAR_HEIGHT = 0.25
 OBSTACLE_HEIGHT = 1.0
 #: The distance probe's radius [m] (MuJoCo's distances are between geoms).
 PROBE_RADIUS = 1e-4
+#: The probe: a mocap sphere that collides with nothing, moved to each point a distance is
+#: asked at (:meth:`MujocoScene.distances`).
+PROBE_MJCF = f"""<body name="probe" mocap="true" pos="0 0 0">
+      <geom name="probe" type="sphere" size="{PROBE_RADIUS!r}" contype="0" conaffinity="0"
+            group="3"/>
+    </body>"""
 
 
 def require_mujoco() -> Any:
@@ -170,10 +176,7 @@ def scene_mjcf(
   <worldbody>
     <geom name="floor" type="plane" size="0 0 1" contype="0" conaffinity="0" group="0"/>
     {geoms}
-    <body name="probe" mocap="true" pos="0 0 {LIDAR_HEIGHT}">
-      <geom name="probe" type="sphere" size="{_f(PROBE_RADIUS)}" contype="0" conaffinity="0"
-            group="3"/>
-    </body>
+    {PROBE_MJCF}
     <body name="robot" pos="0 0 {0.5 * height}">
       <joint name="x" type="slide" axis="1 0 0" {joint}/>
       <joint name="y" type="slide" axis="0 1 0" {joint}/>
