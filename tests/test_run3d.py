@@ -60,14 +60,7 @@ def test_the_moving_governor_in_3d_stops_short_of_a_wall_in_its_path(speed):
         "robot": robot,
         "controller": {"K": "lqr", "P": "lyapunov"},
         "safety": {"method": "moving-governor"},
-        "sensing": {
-            "type": "range3d",
-            "sensing_range": 10.0,
-            "trusted_range": 2.5,
-            "n_azimuth": 96,
-            "n_elevation": 24,
-            "scan_every": 5,
-        },
+        "sensing": RANGE3D,
         "world": {
             "boxes": [{"center": [6.5, 0.0, 1.5], "size": [1.0, 6.0, 6.0]}],
             "bounds": [-2, -4, -2, 12, 4, 5],
@@ -84,6 +77,17 @@ def test_the_moving_governor_in_3d_stops_short_of_a_wall_in_its_path(speed):
     assert float(np.max(result.trajectory["layer_speed"])) > 0.9 * speed
 
 
+#: forest3d's 3-D range sensor (96 × 24 beams at 20 Hz, trusted to 2.5 m).
+RANGE3D = {
+    "type": "range3d",
+    "sensing_range": 10.0,
+    "trusted_range": 2.5,
+    "n_azimuth": 96,
+    "n_elevation": 24,
+    "scan_every": 5,
+}
+
+
 def _double_integrator(n: int) -> dict:
     A = np.kron(np.eye(n), [[0, 1], [0, 0]]).tolist()
     B = np.kron(np.eye(n), [[0], [1]]).tolist()
@@ -98,14 +102,7 @@ def test_mesh_world_from_a_file(tmp_path):
         "robot": _double_integrator(3),
         "controller": {"K": "lqr", "P": "lyapunov"},
         "safety": {"method": "pbf", "k_g": 2.0},
-        "sensing": {
-            "type": "range3d",
-            "sensing_range": 10.0,
-            "trusted_range": 2.5,
-            "n_azimuth": 96,
-            "n_elevation": 24,
-            "scan_every": 5,
-        },
+        "sensing": RANGE3D,
         "mapping": {"resolution": 0.25, "inflation": 0.3},
         "planner": {"type": "astar", "replan_period": 1.0},
         "world": {
