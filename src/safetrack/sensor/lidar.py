@@ -17,6 +17,7 @@ import numpy as np
 from safetrack.errors import InvalidParameterError, check_nonnegative
 from safetrack.movers import MovingWorld
 from safetrack.raycast import cast_discs_per_beam
+from safetrack.sensor.polygon_blocks import blocked_visible_distance, polygon_blocks
 from safetrack.sensor.scan import LaserScan, simulated_scan, sweep_motion
 
 
@@ -737,6 +738,10 @@ class ScanPolygons:
     origins: np.ndarray  # (S, 2)
     max_ranges: np.ndarray  # (S,)
     constants: np.ndarray  # (S, C) :meth:`LidarDistanceSensor.scan_constants`
+    #: Each polygon's blocks of edges (safetrack.sensor.polygon_blocks): their bounding boxes,
+    #: concatenated (B, 4), and each scan's first block (S + 1).
+    boxes: np.ndarray
+    boxes_at: np.ndarray
 
     def distances(self, points: np.ndarray) -> np.ndarray:
         return _polygons_distances_kernel(
@@ -747,6 +752,8 @@ class ScanPolygons:
             self.origins,
             self.max_ranges,
             self.constants,
+            self.boxes,
+            self.boxes_at,
             np.ascontiguousarray(points, dtype=float),
         )
 
@@ -763,6 +770,7 @@ def scan_polygons(sensor: LidarDistanceSensor, scans: Sequence[LaserScan]) -> Sc
     ys = np.zeros((len(built), width))
     for i, (x, y, _, _) in enumerate(built):
         xs[i, : len(x)], ys[i, : len(y)] = x, y
+    boxes = [polygon_blocks(x, y, count) for x, y, count, _ in built]
     return ScanPolygons(
         tuple(scans),
         xs,
@@ -772,6 +780,8 @@ def scan_polygons(sensor: LidarDistanceSensor, scans: Sequence[LaserScan]) -> Sc
         np.array([s.origin for s in scans], dtype=float).reshape(-1, 2),
         np.array([s.range_max for s in scans], dtype=float),
         np.array(constants),
+        np.concatenate(boxes),
+        np.concatenate([[0], np.cumsum([len(b) for b in boxes])]).astype(np.int64),
     )
 
 
@@ -878,17 +888,26 @@ def _polygons_distances_kernel(
     origins: np.ndarray,
     max_ranges: np.ndarray,
     constants: np.ndarray,
+    boxes: np.ndarray,
+    boxes_at: np.ndarray,
     points: np.ndarray,
 ) -> np.ndarray:
-    """The largest estimate over the scans at each point (:class:`ScanPolygons`)."""
+    """The largest estimate over the scans at each point (:class:`ScanPolygons`), each scan's
+    visible distance through its blocks of edges (equal to the loop over every edge)."""
     out = np.empty(points.shape[0])
     for i in range(points.shape[0]):
         q = points[i, :2]
         best = -math.inf
         for s in range(counts.shape[0]):
             o = origins[s]
-            d = _polygon_visible_distance(
-                xs[s], ys[s], counts[s], q[0] - o[0], q[1] - o[1], max_ranges[s]
+            d = blocked_visible_distance(
+                xs[s],
+                ys[s],
+                counts[s],
+                boxes[boxes_at[s] : boxes_at[s + 1]],
+                q[0] - o[0],
+                q[1] - o[1],
+                max_ranges[s],
             )
             best = max(best, _estimate(d, gaps[s], o, q, constants[s]))
         out[i] = best
@@ -907,13 +926,17 @@ def scan_distances_kernel(
     points: np.ndarray,
     constants: np.ndarray,
 ) -> np.ndarray:
-    """:func:`scan_distance_kernel` at each row of ``points``, the polygon built once."""
+    """:func:`scan_distance_kernel` at each row of ``points``, the polygon and its blocks
+    built once."""
     xs, ys, k, gap = _scan_polygon(
         origin, angles, dirs, ranges, valid, max_range, full_circle, _body(constants)
     )
+    boxes = polygon_blocks(xs, ys, k)
     out = np.empty(points.shape[0])
     for i in range(points.shape[0]):
         q = points[i, :2]
-        d = _polygon_visible_distance(xs, ys, k, q[0] - origin[0], q[1] - origin[1], max_range)
+        d = blocked_visible_distance(
+            xs, ys, k, boxes, q[0] - origin[0], q[1] - origin[1], max_range
+        )
         out[i] = _estimate(d, gap, origin, q, constants)
     return out

@@ -1,0 +1,67 @@
+"""The visible distance on a 1081-beam scan polygon (the realistic profile's lidar, in BARN
+world 0): the loop over every edge against the blocked one (safetrack.sensor.polygon_blocks),
+2000 queries where the moving governor's chains lie, median of 7 runs, side by side.
+
+Run: python benchmarks/bench_polygon.py
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from _timing import median_seconds
+
+from safetrack.barn import barn_scenario
+from safetrack.config import build
+from safetrack.sensor.lidar import (
+    LidarParams,
+    _polygon_visible_distance,
+    _scan_polygon,
+    scan,
+    scan_kernel_args,
+)
+from safetrack.sensor.polygon_blocks import blocked_visible_distance, polygon_blocks
+
+WORLD = "../shared/data/barn/world_0.world"
+
+
+@numba.njit(cache=True)
+def _every_edge(xs, ys, k, points):
+    out = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        out[i] = _polygon_visible_distance(xs, ys, k, points[i, 0], points[i, 1], 25.0)
+    return out
+
+
+@numba.njit(cache=True)
+def _blocked(xs, ys, k, boxes, points):
+    out = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        out[i] = blocked_visible_distance(xs, ys, k, boxes, points[i, 0], points[i, 1], 25.0)
+    return out
+
+
+def main() -> None:
+    loop, _ = build(barn_scenario(WORLD))
+    fov = math.radians(270)
+    params = LidarParams(n_beams=1081, fov=fov, angle_min=-fov / 2, max_range=25.0)
+    s = scan(loop.sensor.world, np.array([-2.25, 3.0]), params, heading=1.5)
+    xs, ys, k, _ = _scan_polygon(*scan_kernel_args(s), 0.2)
+    boxes = polygon_blocks(xs, ys, k)
+    points = np.random.default_rng(0).uniform(-1.5, 1.5, (2000, 2))
+    assert np.array_equal(_every_edge(xs, ys, k, points), _blocked(xs, ys, k, boxes, points))
+    loop_s = median_seconds(lambda: _every_edge(xs, ys, k, points))
+    blocked_s = median_seconds(lambda: _blocked(xs, ys, k, boxes, points))
+    build_s = median_seconds(lambda: polygon_blocks(xs, ys, k), number=100)
+    n = len(points)
+    print(
+        f"{k} edges: every edge {loop_s / n * 1e6:.2f} us/query, blocked "
+        f"{blocked_s / n * 1e6:.2f} us/query ({loop_s / blocked_s:.1f}x), "
+        f"blocks built in {build_s * 1e6:.1f} us"
+    )
+
+
+if __name__ == "__main__":
+    main()
