@@ -649,6 +649,7 @@ class MovingGovernorRun:
         self._recent_positions: collections.deque[np.ndarray] = collections.deque()
         self._memory: list[Any] = []
         self._polygons: ScanPolygons | None = None
+        self._polygon_cache: dict[int, tuple[Any, Any]] = {}
         # A heading output to turn the lidar with (the omni robot's θ; not the diff-drive's).
         self._face_travel = partial and self.diffdrive is None and design.system.n_outputs > self.m1
 
@@ -896,7 +897,7 @@ class MovingGovernorRun:
             or any(a is not b for a, b in zip(held.scans, scans, strict=True))
         ):
             # Built once per new scan, queried many times (each candidate, each chain).
-            held = self._polygons = scan_polygons(sensor, scans)
+            held = self._polygons = scan_polygons(sensor, scans, self._polygon_cache)
         return held.distances(points)
 
     def _for_movers(self, dhat: np.ndarray, w_end: np.ndarray, period_samples: int) -> np.ndarray:
@@ -974,10 +975,18 @@ class MovingGovernorRun:
         if self.diffdrive is not None:
             theta = self._heading(observation)
             ahead = np.array([math.cos(theta), math.sin(theta)])
+        tried: tuple[np.ndarray, float] | None = None
         for factor in SPEED_FACTORS:
             velocity = (factor * wanted) * unit + (push if factor > 0 else 0.0)
             if ahead is not None:
                 velocity = _turned_ahead(velocity, ahead)
+            needed = keep if factor > 0 else 0.0
+            # A candidate is a function of its velocity and the slack it needs: the one just
+            # tried failed, so its repeat would (a governor at rest on a blocked path asks the
+            # same velocity of every factor).
+            if tried is not None and needed == tried[1] and np.array_equal(velocity, tried[0]):
+                continue
+            tried = (velocity, needed)
             a = tracking_acceleration(wp, velocity, dt, budget)
             w_end = wp + dt * a
             if float(w_end @ w_end) > speed_cap * speed_cap:
@@ -994,7 +1003,6 @@ class MovingGovernorRun:
             dhat[1:] = self._distances(observation, points[1:])
             dhat = self._for_movers(dhat, w_end, p.period_samples)
             slack = chain_slack(dhat, lengths, r, 0)
-            needed = keep if factor > 0 else 0.0
             if not slack >= needed:
                 continue
             body = None

@@ -758,19 +758,33 @@ class ScanPolygons:
         )
 
 
-def scan_polygons(sensor: LidarDistanceSensor, scans: Sequence[LaserScan]) -> ScanPolygons:
-    """:class:`ScanPolygons` of ``scans`` (at least one) for ``sensor``'s estimate."""
-    built, constants = [], []
+def scan_polygons(
+    sensor: LidarDistanceSensor,
+    scans: Sequence[LaserScan],
+    cache: dict[int, tuple[LaserScan, Any]] | None = None,
+) -> ScanPolygons:
+    """:class:`ScanPolygons` of ``scans`` (at least one) for ``sensor``'s estimate. ``cache``
+    (by the scan's identity) keeps each scan's polygon for the next call: a scan memory that
+    gains one scan builds one polygon; the caller's dict is left holding only ``scans``."""
+    parts = []
     for scan_ in scans:
-        c = sensor.scan_constants(scan_)
-        built.append(_scan_polygon(*scan_kernel_args(scan_), _body(c)))
-        constants.append(c)
+        held = None if cache is None else cache.get(id(scan_))
+        if held is None or held[0] is not scan_:
+            c = sensor.scan_constants(scan_)
+            polygon = _scan_polygon(*scan_kernel_args(scan_), _body(c))
+            held = (scan_, (polygon, c, polygon_blocks(polygon[0], polygon[1], polygon[2])))
+        parts.append(held)
+    if cache is not None:
+        cache.clear()
+        cache.update((id(held[0]), held) for held in parts)
+    built = [held[1][0] for held in parts]
+    constants = [held[1][1] for held in parts]
+    boxes = [held[1][2] for held in parts]
     width = max(len(xs) for xs, _, _, _ in built)
     xs = np.zeros((len(built), width))
     ys = np.zeros((len(built), width))
     for i, (x, y, _, _) in enumerate(built):
         xs[i, : len(x)], ys[i, : len(y)] = x, y
-    boxes = [polygon_blocks(x, y, count) for x, y, count, _ in built]
     return ScanPolygons(
         tuple(scans),
         xs,
