@@ -18,8 +18,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from safetrack.audit import AuditSettings, run_audit, run_barn
-from safetrack.barn import barn_worlds
+from safetrack.campaigns.audit import AuditSettings, run_audit, run_barn
+from safetrack.campaigns.barn import barn_worlds
 
 SDP = (("controller.K", "sdp"), ("controller.P", "sdp"))
 

@@ -15,7 +15,7 @@ from _timing import median_seconds
 from safetrack.config import build, load_builtin, parse_scenario
 from safetrack.sensor.range3d import RangeSensor3D, RangeSensor3DParams
 from safetrack.simulator import simulate
-from safetrack.world3d import World3D
+from safetrack.world.three_d import World3D
 
 
 def main() -> None:

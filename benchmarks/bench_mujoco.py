@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import statistics
 
-from safetrack.barn import barn_scenario
+from safetrack.campaigns.barn import barn_scenario
 from safetrack.config import build, load_builtin
 from safetrack.simulator import simulate
 

@@ -13,7 +13,7 @@ import numba
 import numpy as np
 from _timing import median_seconds
 
-from safetrack.barn import barn_scenario
+from safetrack.campaigns.barn import barn_scenario
 from safetrack.config import build
 from safetrack.sensor.lidar import (
     LidarParams,

@@ -12,16 +12,16 @@ import statistics
 import numpy as np
 from _timing import median_seconds
 
-from safetrack.barrier import lyapunov_value
 from safetrack.config import build, load_builtin
-from safetrack.design import design_output_regulator
 from safetrack.governor import (
     GovernorParams,
     governor_decision,
     governor_flow,
     path_arc_lengths,
 )
+from safetrack.governor.barrier import lyapunov_value
 from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV, omni_lti_system
+from safetrack.regulator.design import design_output_regulator
 from safetrack.simulator import simulate
 
 

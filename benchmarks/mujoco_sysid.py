@@ -47,7 +47,7 @@ def manoeuvres(accel: float, speed: float, dt: float) -> list[tuple[str, np.ndar
 def diffdrive_sysid() -> None:
     """The wheeled multibody's acceleration error against p̈ = u (module doc), per physics
     step."""
-    from safetrack.barn import barn_scenario
+    from safetrack.campaigns.barn import barn_scenario
     from safetrack.plant.mujoco_diffdrive import identified_diffdrive_disturbance
 
     scenario = barn_scenario("../shared/data/barn/world_0.world", robot="diffdrive")

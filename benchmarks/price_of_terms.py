@@ -14,8 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from safetrack.audit import run_barn
-from safetrack.barn import barn_worlds
+from safetrack.campaigns.audit import run_barn
+from safetrack.campaigns.barn import barn_worlds
 from safetrack.config.realistic import TERMS as PROFILE_TERMS
 from safetrack.config.realistic import realistic_overrides
 

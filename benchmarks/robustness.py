@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from safetrack.audit import AuditSettings, run_audit
+from safetrack.campaigns.audit import AuditSettings, run_audit
 from safetrack.config.realistic import TERMS, realistic_overrides
-from safetrack.design import design_output_regulator, saturation_distance_cap
 from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV, omni_lti_system
+from safetrack.regulator.design import design_output_regulator, saturation_distance_cap
 
 NO_GAP = (("sensing.gap_margin", False), ("safety.certified", False))
 #: The study is of the paper's governor on the robot it was written for (no speed or

@@ -14,8 +14,8 @@ requires_shared = pytest.mark.skipif(
 
 @pytest.fixture(scope="session")
 def paper_design():
-    from safetrack.design import design_output_regulator
     from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV, omni_lti_system
+    from safetrack.regulator.design import design_output_regulator
 
     return design_output_regulator(omni_lti_system(), K=PAPER_GAIN, P=PAPER_LYAPUNOV)
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from safetrack.config import build, parse_scenario
-from safetrack.design import zero_order_hold
 from safetrack.errors import ScenarioError
 from safetrack.plant.diffdrive import DiffDrivePlant
 from safetrack.plant.omni import OmniRobotPlant
+from safetrack.regulator.design import zero_order_hold
 from safetrack.simulator import simulate
 
 

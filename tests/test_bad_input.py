@@ -543,7 +543,7 @@ def test_barn_refuses_a_bad_setting_before_any_run(tmp_path, capsys):
 def test_campaign_still_counts_a_world_that_fails(tmp_path):
     """Only what fails on every world is refused up front: a world that cannot be built is
     still one "invalid start" row of the campaign."""
-    from safetrack.audit import AuditSettings, run_audit
+    from safetrack.campaigns.audit import AuditSettings, run_audit
 
     broken = tmp_path / "world_9.world"
     broken.write_text("<sdf><model name='unit_cylinder_0'><pose>1 2")

@@ -105,7 +105,7 @@ def test_console_script_has_no_traceback(tmp_path):
 def test_audit_set_parameters_belong_to_the_chosen_method(tmp_path, capsys):
     """--set safety.… reaches the layer named by --method (here pbf's k_g), and a parameter
     that layer does not have is an error before any run, not silently ignored."""
-    from safetrack.audit import AuditSettings, audit_scenario
+    from safetrack.campaigns.audit import AuditSettings, audit_scenario
 
     settings = AuditSettings(runs=1, method="pbf", overrides=(("safety.k_g", 5.0),))
     assert audit_scenario(settings).safety.params == {"k_g": 5.0}
@@ -141,8 +141,8 @@ def test_every_json_written_is_valid_json(tmp_path, monkeypatch):
     """Non-finite numbers are written as null (JSON has no Infinity or NaN)."""
     import numpy as np
 
-    from safetrack.audit import AuditSettings, run_audit
-    from safetrack.output import write_summary
+    from safetrack.campaigns.audit import AuditSettings, run_audit
+    from safetrack.io.output import write_summary
 
     write_summary(tmp_path / "s.json", {"a": float("inf"), "b": [np.nan, 1.0], "c": {"d": -np.inf}})
     assert _strict_json((tmp_path / "s.json").read_text()) == {
@@ -152,7 +152,7 @@ def test_every_json_written_is_valid_json(tmp_path, monkeypatch):
     }
     # The audit's own files: a table holding ±inf (as an audit whose runs saw no obstacle
     # would) is written as valid JSON; json.dumps alone wrote "Infinity" there.
-    import safetrack.audit as audit
+    import safetrack.campaigns.audit as audit
 
     real = audit.summarize
 

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from safetrack.audit import AuditSettings, run_audit
-from safetrack.bench import method_summary, run_bench
+from safetrack.campaigns.audit import AuditSettings, run_audit
+from safetrack.campaigns.bench import method_summary, run_bench
 from safetrack.config import build, parse_scenario
 from safetrack.safety import CbfQpFilter, UnguardedTracking, carrot_point
 from safetrack.safety.cbf_qp import CbfQpRun

@@ -15,7 +15,7 @@ from safetrack.simulator import simulate
 pytest.importorskip("foxglove", reason="the record extra (foxglove-sdk) is not installed")
 mcap_reader = pytest.importorskip("mcap.reader", reason="the record extra (mcap) is not installed")
 
-from safetrack.record import write_mcap  # noqa: E402
+from safetrack.io.record import write_mcap  # noqa: E402
 
 PER_SAMPLE = ("/tf", "/robot/pose", "/governor/pose", "/governor/local_goal", "/safety")
 

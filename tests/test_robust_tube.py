@@ -6,11 +6,15 @@ import numpy as np
 import pytest
 
 from safetrack.config import build, parse_scenario
-from safetrack.design import design_output_regulator, disturbance_tube, sampled_error_bounds
 from safetrack.errors import ScenarioError
 from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV
 from safetrack.plant.base import output_maps
 from safetrack.plant.omni import omni_lti_system
+from safetrack.regulator.design import (
+    design_output_regulator,
+    disturbance_tube,
+    sampled_error_bounds,
+)
 from safetrack.simulator import simulate
 
 

@@ -16,7 +16,7 @@ ros2_reader = pytest.importorskip(
     "mcap_ros2.reader", reason="mcap-ros2-support (a second reader) is not installed"
 )
 
-from safetrack.ros2bag import write_rosbag2  # noqa: E402
+from safetrack.io.ros2bag import write_rosbag2  # noqa: E402
 
 
 def _read(folder) -> dict[str, list]:
@@ -149,7 +149,7 @@ def _wall_run(tmp_path, method: str, storage: str = "mcap"):
     }
     loop, x0 = build(parse_scenario(data))
     result = simulate(loop, x0)
-    from safetrack.replay import limits_of_loop
+    from safetrack.io.replay import limits_of_loop
 
     write_rosbag2(tmp_path / method, result, limits=limits_of_loop(loop), storage=storage)
     return result

@@ -222,7 +222,7 @@ def test_3d_errors_name_the_field(patch, message):
 
 
 def test_audit_kind_forest3d(tmp_path):
-    from safetrack.audit import AuditSettings, run_audit
+    from safetrack.campaigns.audit import AuditSettings, run_audit
 
     rows, _ = run_audit(AuditSettings(runs=2, seed=3, kinds=("forest3d",)), tmp_path, jobs=1)
     assert [r["kind"] for r in rows] == ["forest3d", "forest3d"]

@@ -137,7 +137,7 @@ def test_config_validation():
 
 
 def test_run_region_fits_the_run_not_the_whole_map():
-    from safetrack.plotting import run_region
+    from safetrack.io.plotting import run_region
     from safetrack.world import RasterWorld
 
     world = RasterWorld(np.zeros((1000, 1000), dtype=bool), (0.0, 0.0), 0.1)  # 100 m × 100 m
@@ -151,9 +151,9 @@ def test_run_region_fits_the_run_not_the_whole_map():
 def test_the_exact_integrator_holds_an_input_exactly():
     """Under a held input the exact LTI flow is the zero-order hold: a double integrator from
     rest under u = 1 covers t²/2 (hand-computed), at every sub-step."""
-    from safetrack.design import design_output_regulator
-    from safetrack.integrators import exact_linear_period_integrator
-    from safetrack.system import LTISystem
+    from safetrack.plant.integrators import exact_linear_period_integrator
+    from safetrack.regulator.design import design_output_regulator
+    from safetrack.regulator.system import LTISystem
 
     system = LTISystem(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]]), np.eye(1, 2))
     design = design_output_regulator(

@@ -110,7 +110,7 @@ def test_run_method_option_swaps_the_layer():
 def test_audit_row_for_a_barn_world_that_fails_to_build(tmp_path):
     """A BARN world that cannot be read gives an invalid-start row naming the file (this used
     to raise UnboundLocalError)."""
-    from safetrack.audit import AuditSettings, audit_run
+    from safetrack.campaigns.audit import AuditSettings, audit_run
 
     broken = tmp_path / "world_9.world"
     broken.write_text("<sdf><model name='unit_cylinder_0'><pose>1 2")

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import safetrack.cli as cli
-from safetrack.audit import AuditSettings, run_audit
+from safetrack.campaigns.audit import AuditSettings, run_audit
 from safetrack.config import build, parse_scenario
-from safetrack.output import load_trajectory
+from safetrack.io.output import load_trajectory
 from safetrack.simulator import simulate
 
 CORNER = {

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import SHARED, requires_shared
 
-from safetrack.barn import barn_scenario, barn_verdict
+from safetrack.campaigns.barn import barn_scenario, barn_verdict
 from safetrack.cli import main
 from safetrack.config import build, load_builtin, parse_scenario
 from safetrack.simulator import simulate

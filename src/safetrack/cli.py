@@ -220,7 +220,7 @@ def _resolve_scenario(args: argparse.Namespace) -> Any:
         raise SafetrackError("give one of a scenario file, --scenario NAME or --world FILE")
     robot = getattr(args, "robot", None)
     if args.world:
-        from safetrack.barn import barn_scenario
+        from safetrack.campaigns.barn import barn_scenario
 
         return barn_scenario(args.world, args.footprint, robot or "omni")
     if args.scenario_file:
@@ -258,7 +258,7 @@ def _record_file(value: str | None, form: str = "foxglove") -> Path | None:
         return None
     path = Path(value)
     if form == "ros2":
-        from safetrack.ros2bag import bag_folder, require_rosbags
+        from safetrack.io.ros2bag import bag_folder, require_rosbags
 
         folder = bag_folder(path)
         if folder.exists() and not (folder / "metadata.yaml").exists():
@@ -273,7 +273,7 @@ def _record_file(value: str | None, form: str = "foxglove") -> Path | None:
         )
     if path.is_dir():
         raise SafetrackError(f"--record: {value} is a folder; give a file name, e.g. run.mcap")
-    from safetrack.record import require_foxglove
+    from safetrack.io.record import require_foxglove
 
     require_foxglove()
     return path
@@ -289,9 +289,9 @@ def _progress(total_steps: int) -> Any:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from safetrack.audit import parse_override
+    from safetrack.campaigns.audit import parse_override
     from safetrack.config import build
-    from safetrack.output import write_summary, write_trajectory
+    from safetrack.io.output import write_summary, write_trajectory
     from safetrack.simulator import Outcome, simulate
 
     out = _out_folder(args.out)
@@ -312,7 +312,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     overrides = [("physics", args.physics)] if getattr(args, "physics", None) else []
     overrides += [parse_override(o) for o in getattr(args, "set", [])]
     if overrides:
-        from safetrack.audit import apply_overrides
+        from safetrack.campaigns.audit import apply_overrides
         from safetrack.config import parse_scenario
 
         data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
@@ -333,7 +333,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         "version": __version__,
     }
     if args.world:
-        from safetrack.barn import barn_verdict
+        from safetrack.campaigns.barn import barn_verdict
 
         summary["barn"] = barn_verdict(args.world, summary)
     write_trajectory(out / "trajectory.npz", result)
@@ -347,11 +347,11 @@ def cmd_run(args: argparse.Namespace) -> int:
             result, trajectory={**result.trajectory, "x": canonical(result.trajectory["x"])}
         )
     if record is not None and form == "ros2":
+        from safetrack.io.ros2bag import bag_folder, write_rosbag2
         from safetrack.plant.diffdrive import DiffDrivePlant
-        from safetrack.ros2bag import bag_folder, write_rosbag2
 
         diffdrive = isinstance(loop.plant, DiffDrivePlant)
-        from safetrack.replay import limits_of_loop
+        from safetrack.io.replay import limits_of_loop
 
         counts = write_rosbag2(
             record,
@@ -363,20 +363,20 @@ def cmd_run(args: argparse.Namespace) -> int:
         folder = bag_folder(record)
         print(f"{'record':>20}: {folder}/ ({sum(counts.values())} messages, ROS 2 bag, MCAP)")
     elif record is not None:
+        from safetrack.io.record import write_mcap
         from safetrack.plant.diffdrive import DiffDrivePlant
-        from safetrack.record import write_mcap
 
         heading = "state" if isinstance(loop.plant, DiffDrivePlant) else "auto"
         counts = write_mcap(record, result, loop.world, heading)
         print(f"{'record':>20}: {record} ({sum(counts.values())} messages, MCAP)")
     if not args.no_figure and result.steps:
-        from safetrack.plotting import figure_for_result
+        from safetrack.io.plotting import figure_for_result
 
         figure_for_result(
             out / "figure.png", loop, result, scenario.simulation.snapshot_time, scenario.name
         )
     if args.animate and result.steps:
-        from safetrack.plotting import animate_run
+        from safetrack.io.plotting import animate_run
 
         for written in animate_run(out / "animation", loop, result, scenario.name):
             log.info("wrote %s", written)
@@ -465,8 +465,8 @@ def _realistic(args: argparse.Namespace) -> tuple[tuple[str, Any], ...]:
 
 def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = ()) -> Any:
     """The validated AuditSettings of an audit or bench command line."""
-    from safetrack.audit import AuditSettings, parse_override
-    from safetrack.generate import KINDS, KINDS_3D, KINDS_DYNAMIC
+    from safetrack.campaigns.audit import AuditSettings, parse_override
+    from safetrack.world.generate import KINDS, KINDS_3D, KINDS_DYNAMIC
 
     if args.runs < 1:
         raise SafetrackError(f"--runs: must be >= 1 (got {args.runs})")
@@ -532,7 +532,7 @@ def _with_progress(total: int, interrupted: str, campaign: Any) -> Any:
 
 
 def cmd_audit(args: argparse.Namespace) -> int:
-    from safetrack.audit import format_table, run_audit
+    from safetrack.campaigns.audit import format_table, run_audit
 
     out = _out_folder(args.out)
     settings = _campaign_settings(args)
@@ -553,7 +553,7 @@ def cmd_audit(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from safetrack.bench import bench_figure, format_bench_table, run_bench
+    from safetrack.campaigns.bench import bench_figure, format_bench_table, run_bench
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     _check_methods(methods, "--methods")
@@ -596,8 +596,8 @@ def _check_worlds_load(worlds: Sequence[str], option: str) -> None:
 
 
 def cmd_barn(args: argparse.Namespace) -> int:
-    from safetrack.audit import parse_override, run_barn
-    from safetrack.barn import barn_worlds, format_barn_aggregates
+    from safetrack.campaigns.audit import parse_override, run_barn
+    from safetrack.campaigns.barn import barn_worlds, format_barn_aggregates
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     _check_methods(methods, "--methods")
@@ -623,7 +623,7 @@ def cmd_barn(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from safetrack.replay import bag_limits, limits_from, read_limits, replay
+    from safetrack.io.replay import bag_limits, limits_from, read_limits, replay
 
     out = _out_folder(args.out)
     limits = limits_from(

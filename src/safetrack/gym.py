@@ -31,12 +31,12 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from safetrack.audit import AUDIT_TEMPLATE
+from safetrack.campaigns.audit import AUDIT_TEMPLATE
 from safetrack.config import build, build_plant, parse_scenario
-from safetrack.generate import GOAL, KINDS, START, generate
 from safetrack.governor import Status
 from safetrack.safety import DEFAULT_LAYER
 from safetrack.simulator import LoopRun, Observation, Outcome
+from safetrack.world.generate import GOAL, KINDS, START, generate
 
 ENV_ID = "safetrack/Navigation-v0"
 

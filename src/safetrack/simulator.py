@@ -9,7 +9,7 @@ so a run can be driven from outside (a Gymnasium environment, a ROS node, a note
 Timing: every control period dt the sensor is read, the reference updated, and the safety layer
 answers with ḡ (and possibly a set point or a held input), held until the next sample. Within
 the period the output regulator (5) acts as continuous state feedback and g follows (12) exactly;
-the plant is integrated by :mod:`safetrack.integrators`. The true clearance of the output is
+the plant is integrated by :mod:`safetrack.plant.integrators`. The true clearance of the output is
 checked at every integrator sub-step, so between samples as well as at them.
 """
 
@@ -25,20 +25,20 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from safetrack.barrier import constrained_coordinates
-from safetrack.design import RegulatorDesign
 from safetrack.errors import InvalidParameterError, check_nonnegative
 from safetrack.governor import Status
-from safetrack.integrators import delay_split, period_inputs, period_integrator
-from safetrack.localization import LocalizationParams, next_error, placed_scan
-from safetrack.movers import MovingWorld
+from safetrack.governor.barrier import constrained_coordinates
 from safetrack.planner.reference import ReferenceSource
 from safetrack.plant.base import Plant
+from safetrack.plant.integrators import delay_split, period_inputs, period_integrator
 from safetrack.regulator import output_regulator_input
+from safetrack.regulator.design import RegulatorDesign
 from safetrack.safety.base import LayerContext, Observation, SafetyCommand, SafetyLayer
 from safetrack.sensor.distance import DistanceSensor
+from safetrack.sensor.localization import LocalizationParams, next_error, placed_scan
 from safetrack.sensor.scan import LaserScan
 from safetrack.world import Obstacles
+from safetrack.world.movers import MovingWorld
 
 log = logging.getLogger(__name__)
 

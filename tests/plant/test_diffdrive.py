@@ -8,7 +8,7 @@ import pytest
 
 from safetrack.config import build, parse_scenario
 from safetrack.errors import InvalidParameterError
-from safetrack.moving_governor import body_chains
+from safetrack.governor.moving import body_chains
 from safetrack.plant.diffdrive import (
     HEADING,
     DiffDriveParams,
@@ -205,7 +205,7 @@ def test_diffdrive_scenario_errors_name_the_field():
 
 
 def test_audit_runs_the_diffdrive(tmp_path):
-    from safetrack.audit import AuditSettings, run_audit
+    from safetrack.campaigns.audit import AuditSettings, run_audit
 
     rows, _ = run_audit(AuditSettings(runs=3, seed=0, robot="diffdrive"), tmp_path, jobs=1)
     assert len(rows) == 3

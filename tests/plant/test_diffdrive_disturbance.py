@@ -11,7 +11,7 @@ import pytest
 
 from safetrack.config import build, parse_scenario
 from safetrack.errors import ScenarioError
-from safetrack.moving_governor import (
+from safetrack.governor.moving import (
     braking_acceleration,
     heading_deviation_bound,
     heading_rk4_step,

@@ -10,7 +10,7 @@ from conftest import SHARED
 
 pytest.importorskip("mujoco", reason="the mujoco extra is not installed")
 
-from safetrack.barn import barn_scenario
+from safetrack.campaigns.barn import barn_scenario
 from safetrack.config import build, parse_scenario
 from safetrack.errors import ScenarioError
 from safetrack.plant.mujoco_diffdrive import (

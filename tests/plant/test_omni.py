@@ -1,16 +1,16 @@
 import numpy as np
 import pytest
 
-from safetrack.design import design_output_regulator
 from safetrack.errors import InvalidParameterError
-from safetrack.integrators import (
+from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV, OmniRobotParams, OmniRobotPlant
+from safetrack.plant.base import LinearPlant
+from safetrack.plant.integrators import (
     exact_linear_period_integrator,
     period_integrator,
     rk4_period_integrator,
 )
-from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV, OmniRobotParams, OmniRobotPlant
-from safetrack.plant.base import LinearPlant
 from safetrack.plant.omni import linearizing_input, omni_accelerations, omni_lti_system
+from safetrack.regulator.design import design_output_regulator
 
 
 def test_linearizing_input_makes_accelerations_equal_u():

@@ -21,7 +21,7 @@ from safetrack.sensor.lidar import (
 )
 from safetrack.simulator import simulate
 from safetrack.world import World
-from safetrack.world_assumption import world_violation
+from safetrack.world.assumption import world_violation
 
 LIMITS = {"max_speed": 2.0, "max_acceleration": 4.0}
 

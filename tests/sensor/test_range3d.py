@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from safetrack.sensor.range3d import RangeSensor3D, RangeSensor3DParams, grid_gap_margin
-from safetrack.world3d import World3D, rotation_from_euler
+from safetrack.world.three_d import World3D, rotation_from_euler
 
 
 def _world(rng):

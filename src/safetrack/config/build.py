@@ -35,19 +35,9 @@ from safetrack.config.start_checks import (
     check_true_gain,
     check_tube_at_start,
 )
-from safetrack.design import RegulatorDesign, design_output_regulator, speed_cost_design
 from safetrack.errors import InvalidParameterError, ScenarioError, check_nonnegative
-from safetrack.localization import LocalizationParams
 from safetrack.mapping.formats import is_dynabarn_world, load_dynabarn_world, load_world_file
 from safetrack.mapping.occupancy import GridParams
-from safetrack.movers import (
-    KeyframeTrajectory,
-    Mover,
-    MovingWorld,
-    constant_velocity,
-    random_walk,
-    static_part,
-)
 from safetrack.planner.grid_planner import GridPlanner, GridPlannerParams
 from safetrack.planner.reference import FixedReference, validate_path
 from safetrack.planner.voxel_planner import VoxelPlanner
@@ -60,14 +50,24 @@ from safetrack.plant import (
 )
 from safetrack.plant.base import Plant
 from safetrack.plant.diffdrive import DiffDrivePlant
+from safetrack.regulator.design import RegulatorDesign, design_output_regulator, speed_cost_design
+from safetrack.regulator.system import LTISystem, as_matrix
 from safetrack.safety.registry import make_layer
 from safetrack.sensor.distance import DistanceSensor, ExactDistanceSensor
 from safetrack.sensor.lidar import LidarDistanceSensor, LidarParams
+from safetrack.sensor.localization import LocalizationParams
 from safetrack.sensor.range3d import RangeSensor3D, RangeSensor3DParams
 from safetrack.simulator import ClosedLoop, SimulationConfig
-from safetrack.system import LTISystem, as_matrix
 from safetrack.world import Obstacles, RasterWorld, World
-from safetrack.world3d import World3D, load_mesh_world, rotation_from_euler
+from safetrack.world.movers import (
+    KeyframeTrajectory,
+    Mover,
+    MovingWorld,
+    constant_velocity,
+    random_walk,
+    static_part,
+)
+from safetrack.world.three_d import World3D, load_mesh_world, rotation_from_euler
 
 
 @contextmanager
@@ -253,7 +253,7 @@ STUCK_TIME = 3.0
 
 def build_world(world: WorldConfig, base_dir: str | None = None) -> Obstacles | World3D:
     """The true obstacles: shapes, or the map file (shapes given too are an error); 3-D shapes
-    or a mesh file make a :class:`~safetrack.world3d.World3D`."""
+    or a mesh file make a :class:`~safetrack.world.three_d.World3D`."""
     if _is_3d(world):
         return build_world_3d(world, base_dir)
     if world.bounds is not None and len(world.bounds) != 4:

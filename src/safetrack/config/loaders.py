@@ -12,7 +12,7 @@ from pydantic import ValidationError
 
 from safetrack.config.schema import MOVED_KEYS, Scenario
 from safetrack.errors import ScenarioError
-from safetrack.safe_yaml import load_yaml, read_text
+from safetrack.io.safe_yaml import load_yaml, read_text
 
 #: Sections whose discriminated union puts the variant's tag into error locations.
 _UNION_SECTIONS = {

@@ -174,8 +174,8 @@ class LqrConfig(_Strict):
 
 
 class SdpConfig(_Strict):
-    """The speed-cost SDP (:func:`~safetrack.design.speed_cost_design`): V's decay rate [1/s]
-    and the distance [m] over which the input limit must hold."""
+    """The speed-cost SDP (:func:`~safetrack.regulator.design.speed_cost_design`): V's decay
+    rate [1/s] and the distance [m] over which the input limit must hold."""
 
     decay_rate: float = Field(0.5, gt=0)
     distance: float = Field(1.0, gt=0)
@@ -427,7 +427,7 @@ class SimulationSettings(_Strict):
 
 
 class LocalizationConfig(_Strict):
-    """The pose estimate the layer sees (:mod:`safetrack.localization`): its error bounds
+    """The pose estimate the layer sees (:mod:`safetrack.sensor.localization`): its error bounds
     [m, rad] and how the simulator draws the error ("random": drift and jumps, seeded;
     "worst": the estimate pushed away from the nearest obstacle)."""
 

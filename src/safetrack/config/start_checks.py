@@ -7,9 +7,13 @@ from typing import Any
 
 import numpy as np
 
-from safetrack.barrier import constrained_coordinates, lyapunov_value, parameterized_barrier
-from safetrack.design import RegulatorDesign
 from safetrack.errors import ScenarioError
+from safetrack.governor.barrier import (
+    constrained_coordinates,
+    lyapunov_value,
+    parameterized_barrier,
+)
+from safetrack.regulator.design import RegulatorDesign
 from safetrack.sensor.distance import DistanceSensor
 from safetrack.world import Obstacles
 
@@ -133,7 +137,7 @@ def check_certified_sensing(sensor: DistanceSensor, world: object, certified: bo
     needs (docs/lidar_estimate.md) is refused unless ``safety.certified: false``, and so is a
     known world that breaks the estimate's world assumption. Returns ``certified``."""
     from safetrack.sensor.lidar import LidarDistanceSensor
-    from safetrack.world_assumption import world_violation
+    from safetrack.world.assumption import world_violation
 
     if not certified or not isinstance(sensor, LidarDistanceSensor):
         return certified

@@ -14,9 +14,9 @@ from typing import Literal
 import numpy as np
 
 from safetrack.errors import InvalidParameterError, MapFormatError
-from safetrack.movers import KeyframeTrajectory, Mover, MovingWorld
-from safetrack.safe_yaml import load_yaml, read_text
+from safetrack.io.safe_yaml import load_yaml, read_text
 from safetrack.world import RasterWorld, World
+from safetrack.world.movers import KeyframeTrajectory, Mover, MovingWorld
 
 #: BARN Gazebo worlds: the default cylinder radius and the region the worlds occupy.
 BARN_CYLINDER_RADIUS = 0.075

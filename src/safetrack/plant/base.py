@@ -1,7 +1,7 @@
 """The plant interface (dynamics, input limits, output maps) and the plain LTI plant of eq. (1).
 
 A plant is only its dynamics: the regulator (:mod:`safetrack.regulator`) and the period
-integrators (:mod:`safetrack.integrators`) are separate blocks that the simulator wires.
+integrators (:mod:`safetrack.plant.integrators`) are separate blocks that the simulator wires.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numba
 import numpy as np
 
 from safetrack.errors import InvalidParameterError, check_nonnegative
-from safetrack.system import LTISystem
+from safetrack.regulator.system import LTISystem
 
 #: A compiled plant: its RK4 period function (see :func:`safetrack.plant.omni.omni_period`)
 #: and its parameter vector.

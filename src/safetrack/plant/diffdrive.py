@@ -43,7 +43,7 @@ from safetrack.plant.base import (
     with_actuators_at_rest,
 )
 from safetrack.regulator import regulator_law_jit
-from safetrack.system import LTISystem
+from safetrack.regulator.system import LTISystem
 
 #: The heading θ's place in the simulated state z = [pₓ, ṗₓ, p_y, ṗ_y, θ].
 HEADING = 4
@@ -260,7 +260,7 @@ def diffdrive_period(
     u_held: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One compiled RK4 control period (the contract of
-    :func:`safetrack.integrators.compiled_rk4_period_integrator`, as
+    :func:`safetrack.plant.integrators.compiled_rk4_period_integrator`, as
     :func:`safetrack.plant.omni.omni_period`); the outputs at the sub-step ends are
     [p, θ, c]: the heading too (the simulator checks the whole body) and c, the most the motors
     cut a wheel's acceleration at the sub-step's four RK4 evaluations."""

@@ -79,7 +79,7 @@ def linear_period(
     u_held: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One compiled RK4 control period (the contract of
-    :func:`safetrack.integrators.compiled_rk4_period_integrator`, as
+    :func:`safetrack.plant.integrators.compiled_rk4_period_integrator`, as
     :func:`safetrack.plant.omni.omni_period`)."""
     offset = g - g_bar
     outputs = np.empty((substeps, C.shape[0]))

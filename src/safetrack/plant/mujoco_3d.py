@@ -36,7 +36,7 @@ from safetrack.plant.mujoco_omni import (
     set_slide_state,
     slide_state,
 )
-from safetrack.world3d import World3D
+from safetrack.world.three_d import World3D
 
 GRAVITY = 9.81
 

@@ -29,7 +29,7 @@ from safetrack.plant.base import (
     with_actuators_at_rest,
 )
 from safetrack.regulator import regulator_law_jit
-from safetrack.system import LTISystem
+from safetrack.regulator.system import LTISystem
 
 #: K = -I ⊗ [2.553, 1.9478] of §6 (u = K x̄).
 PAPER_GAIN = -np.kron(np.eye(3), np.array([[2.553, 1.9478]]))
@@ -217,7 +217,7 @@ class OmniRobotPlant:
 
     def compiled_period(self) -> CompiledPeriod:
         """(20) under (23) compiled: :func:`omni_period` (the generic compiled RK4 period of
-        :mod:`safetrack.integrators` bound to :func:`omni_dynamics`) and its parameters
+        :mod:`safetrack.plant.integrators` bound to :func:`omni_dynamics`) and its parameters
         [W (3×3, row-major), input limit, speed limit, acceleration limit, lag τ].
 
         μ = -r_b J₁⁻ᵀ (M_b ⊙ Rᵀu) and q̈ = R(-J₁ᵀμ / r_t) / M_t collapse, for the wheel part,
@@ -314,7 +314,7 @@ def omni_period(
     u_held: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One compiled RK4 control period of the robot, the contract of
-    :func:`safetrack.integrators.compiled_rk4_period_integrator`: the regulator's law is
+    :func:`safetrack.plant.integrators.compiled_rk4_period_integrator`: the regulator's law is
     :func:`~safetrack.regulator.regulator_law` (compiled) on the set point (12) at the RK4 nodes
     (``decay`` = e^{-k_g τ}); the dynamics are :func:`omni_dynamics`.
 

@@ -16,11 +16,11 @@ from typing import Any, ClassVar, NamedTuple, Protocol
 
 import numpy as np
 
-from safetrack.design import RegulatorDesign
 from safetrack.errors import InvalidParameterError
 from safetrack.governor import Status
 from safetrack.plant.base import OutputMaps
 from safetrack.plant.diffdrive import DiffDriveParams
+from safetrack.regulator.design import RegulatorDesign
 from safetrack.sensor.distance import DistanceSensor
 from safetrack.sensor.scan import LaserScan
 

@@ -2,9 +2,9 @@
 
 The governor has its own velocity: (g, ġ) is a double integrator whose acceleration the layer
 chooses each period; the regulator is fed its moving equilibrium
-(:func:`~safetrack.design.moving_equilibrium`), so a robot that moves with the governor has no
-error and V stays 0 at any speed. Safety comes from a stopping argument
-(:mod:`safetrack.moving_governor`, docs/moving_governor.md): every sample the layer commits to a
+(:func:`~safetrack.regulator.design.moving_equilibrium`), so a robot that moves with the
+governor has no error and V stays 0 at any speed. Safety comes from a stopping argument
+(:mod:`safetrack.governor.moving`, docs/moving_governor.md): every sample the layer commits to a
 trajectory that ends at rest and that the current measurement certifies free; when no new
 motion can be certified it follows the last committed one, which an earlier measurement
 certified. The input is held over each period (a sampled controller) and stays inside the
@@ -21,22 +21,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from safetrack.design import (
-    DisturbanceTube,
-    FreeResponse,
-    MovingEquilibrium,
-    RegulatorDesign,
-    SampledErrorBounds,
-    disturbance_tube,
-    free_response,
-    moving_equilibrium,
-    sampled_error_bounds,
-    zero_order_hold,
-)
 from safetrack.errors import InvalidParameterError
 from safetrack.governor import Status, path_arc_lengths
-from safetrack.integrators import delay_split, period_inputs, sent_input
-from safetrack.moving_governor import (
+from safetrack.governor.moving import (
     advance,
     body_chains,
     braking_acceleration,
@@ -50,6 +37,19 @@ from safetrack.moving_governor import (
 )
 from safetrack.plant.base import OutputMaps
 from safetrack.plant.diffdrive import HEADING, wheel_accelerations, wheel_speeds
+from safetrack.plant.integrators import delay_split, period_inputs, sent_input
+from safetrack.regulator.design import (
+    DisturbanceTube,
+    FreeResponse,
+    MovingEquilibrium,
+    RegulatorDesign,
+    SampledErrorBounds,
+    disturbance_tube,
+    free_response,
+    moving_equilibrium,
+    sampled_error_bounds,
+    zero_order_hold,
+)
 from safetrack.safety.base import (
     LayerContext,
     Observation,

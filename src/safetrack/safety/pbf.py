@@ -15,8 +15,6 @@ from typing import Any, ClassVar
 import numba
 import numpy as np
 
-from safetrack.barrier import _lyapunov_single, constrained_coordinates
-from safetrack.design import saturation_distance_cap
 from safetrack.errors import InvalidParameterError
 from safetrack.governor import (
     GovernorParams,
@@ -25,6 +23,8 @@ from safetrack.governor import (
     carried_distance,
     path_arc_lengths,
 )
+from safetrack.governor.barrier import _lyapunov_single, constrained_coordinates
+from safetrack.regulator.design import saturation_distance_cap
 from safetrack.safety.base import LayerContext, Observation, SafetyCommand
 from safetrack.safety.registry import register_layer
 from safetrack.sensor.lidar import LidarDistanceSensor, scan_distance_kernel, scan_kernel_args
@@ -38,7 +38,7 @@ class PbfGovernor(GovernorParams):
     """The paper's governor (§5): l, k_g of (14), (12); the sampled-data guard; the carried
     distance certificate; ``saturation_aware`` caps the distance at L√V_max so the regulator
     never reaches the robot's input, acceleration or speed limit
-    (:func:`~safetrack.design.saturation_distance_cap`).
+    (:func:`~safetrack.regulator.design.saturation_distance_cap`).
     """
 
     saturation_aware: bool = False

@@ -10,7 +10,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from safetrack.governor import path_arc_lengths
-from safetrack.moving_governor import path_carrot
+from safetrack.governor.moving import path_carrot
 from safetrack.safety.base import (
     LayerContext,
     Observation,
@@ -25,7 +25,7 @@ def carrot_point(path: np.ndarray, position: np.ndarray, lookahead: float, m1: i
     """The path point ``lookahead`` metres of arc beyond the path point nearest ``position``
     (nearest measured in the first m1 coordinates; arc in all of them). A one-point path (the
     planner is blocked) gives that point. One implementation with the moving governor's:
-    :func:`~safetrack.moving_governor.path_carrot`."""
+    :func:`~safetrack.governor.moving.path_carrot`."""
     path = np.ascontiguousarray(path, dtype=float)
     point, _ = path_carrot(
         path, path_arc_lengths(path), np.asarray(position, dtype=float), lookahead, m1

@@ -8,8 +8,8 @@ from typing import Protocol
 
 import numpy as np
 
-from safetrack.barrier import truncated_signed_distance
 from safetrack.errors import InvalidParameterError
+from safetrack.governor.barrier import truncated_signed_distance
 from safetrack.sensor.scan import LaserScan
 from safetrack.world import Obstacles
 

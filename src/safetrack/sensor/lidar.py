@@ -15,10 +15,10 @@ import numba
 import numpy as np
 
 from safetrack.errors import InvalidParameterError, check_nonnegative
-from safetrack.movers import MovingWorld
-from safetrack.raycast import cast_discs_per_beam
 from safetrack.sensor.polygon_blocks import blocked_visible_distance, polygon_blocks
 from safetrack.sensor.scan import LaserScan, simulated_scan, sweep_motion
+from safetrack.world.movers import MovingWorld
+from safetrack.world.raycast import cast_discs_per_beam
 
 
 class RayCastable(Protocol):

@@ -24,7 +24,7 @@ import numba
 import numpy as np
 
 from safetrack.errors import InvalidParameterError
-from safetrack.world3d import _point_triangle_distance
+from safetrack.world.three_d import _point_triangle_distance
 
 
 class Scan3D(NamedTuple):

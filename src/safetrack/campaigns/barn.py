@@ -1,6 +1,6 @@
 """The BARN challenge protocol (Perille et al. 2020; its run.py): where a run starts and ends,
 its time limit, and the navigation score. The campaign over many worlds is
-:func:`safetrack.audit.run_barn` (an audit of kind "barn").
+:func:`safetrack.campaigns.audit.run_barn` (an audit of kind "barn").
 
 Outcomes use the run vocabulary (:class:`~safetrack.simulator.Outcome`): the challenge's
 "success" is ``reached``; a collision ends a run (``collision``); everything else scores 0.

@@ -11,7 +11,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from safetrack.errors import AssumptionViolatedError, DesignError
-from safetrack.system import LTISystem, as_matrix
+from safetrack.regulator.system import LTISystem, as_matrix
 
 _TOL = 1e-9
 

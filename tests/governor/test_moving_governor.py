@@ -9,9 +9,8 @@ import pytest
 
 import safetrack.safety.moving as moving_layer
 from safetrack.config import build, parse_scenario
-from safetrack.design import design_output_regulator, moving_equilibrium, sampled_error_bounds
 from safetrack.errors import DesignError, InvalidParameterError
-from safetrack.moving_governor import (
+from safetrack.governor.moving import (
     advance,
     braking_acceleration,
     braking_distance,
@@ -22,8 +21,13 @@ from safetrack.moving_governor import (
 from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV
 from safetrack.plant.base import output_maps
 from safetrack.plant.omni import omni_lti_system
+from safetrack.regulator.design import (
+    design_output_regulator,
+    moving_equilibrium,
+    sampled_error_bounds,
+)
+from safetrack.regulator.system import LTISystem
 from safetrack.simulator import Outcome, simulate
-from safetrack.system import LTISystem
 from safetrack.world import World
 
 LIMITS = {"max_speed": 2.0, "max_acceleration": 4.0}

@@ -17,10 +17,10 @@ from collections.abc import Callable
 import numpy as np
 import scipy.linalg as sla
 
-from safetrack.design import RegulatorDesign, zero_order_hold
 from safetrack.governor import governor_flow
 from safetrack.plant.base import LinearPlant, Plant
 from safetrack.regulator import output_regulator_input
+from safetrack.regulator.design import RegulatorDesign, zero_order_hold
 
 #: (x, g, ḡ, u_held or None[, disturbance]) -> (x and g after one period, outputs (substeps, m)
 #: at sub-step ends). With ``u_held`` the input is that constant over the period instead of

@@ -28,12 +28,12 @@ so the rows stored before had been computed with a stale estimate; a clean clone
 import csv
 from pathlib import Path
 
-from safetrack.audit import AuditSettings, run_audit
+from safetrack.campaigns.audit import AuditSettings, run_audit
 
 #: The audit of 84719e1: the paper's governor on a robot without speed or acceleration limits.
 PAPER_SETTINGS = (("robot.max_speed", None), ("robot.max_acceleration", None))
 
-STORED = Path(__file__).parent / "data" / "audit_pbf_seed0_24.csv"
+STORED = Path(__file__).parents[1] / "data" / "audit_pbf_seed0_24.csv"
 
 
 def test_pbf_audit_rows_unchanged(tmp_path):

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from safetrack.barrier import (
+from safetrack.governor.barrier import (
     constrained_coordinates,
     local_safe_zone_radius,
     lyapunov_value,

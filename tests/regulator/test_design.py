@@ -1,15 +1,15 @@
 import numpy as np
 import pytest
 
-from safetrack.design import (
+from safetrack.errors import AssumptionViolatedError, DesignError, InvalidParameterError
+from safetrack.plant import omni_lti_system
+from safetrack.regulator.design import (
     check_assumption_1,
     design_output_regulator,
     lipschitz_constant,
     solve_regulator_equations,
 )
-from safetrack.errors import AssumptionViolatedError, DesignError, InvalidParameterError
-from safetrack.plant import omni_lti_system
-from safetrack.system import LTISystem
+from safetrack.regulator.system import LTISystem
 
 
 def test_paper_constants_give_x_ct_u_zero_and_l(paper_design):
@@ -104,9 +104,9 @@ def test_from_python_control_statespace():
 
 def test_speed_cost_sdp_makes_motion_cheaper_within_the_input_limit():
     pytest.importorskip("cvxpy", reason="the speed-cost SDP needs the 'sdp' extra (cvxpy)")
-    from safetrack.design import speed_cost_design
     from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV
     from safetrack.plant.omni import omni_lti_system
+    from safetrack.regulator.design import speed_cost_design
 
     system = omni_lti_system()
     K, P = speed_cost_design(system, 2, decay_rate=0.5, input_limit=4.0, distance=1.0)
@@ -130,9 +130,9 @@ def test_speed_cost_sdp_makes_motion_cheaper_within_the_input_limit():
 
 
 def test_saturation_cap_keeps_the_robot_inside_its_speed_and_acceleration_limits():
-    from safetrack.design import saturation_distance_cap
     from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV
     from safetrack.plant.base import output_maps
+    from safetrack.regulator.design import saturation_distance_cap
 
     design = design_output_regulator(omni_lti_system(), K=PAPER_GAIN, P=PAPER_LYAPUNOV)
     maps = output_maps(design.system, 2)

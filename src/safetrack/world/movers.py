@@ -25,8 +25,8 @@ from typing import Literal
 import numpy as np
 
 from safetrack.errors import InvalidParameterError
-from safetrack.raycast import cast_shapes
 from safetrack.world import Obstacles, World
+from safetrack.world.raycast import cast_shapes
 
 #: Samples per keyframe segment when a spline's top speed is measured.
 _SPEED_SAMPLES = 64

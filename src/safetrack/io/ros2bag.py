@@ -1,5 +1,5 @@
 """A run as a ROS 2 bag (rosbag2: MCAP storage, CDR serialisation), with the message types ROS
-users know; ``ros2 bag play`` plays it. At the file edge, like :mod:`safetrack.record` (the
+users know; ``ros2 bag play`` plays it. At the file edge, like :mod:`safetrack.io.record` (the
 Foxglove MCAP, still the default of ``--record``). Written with ``rosbags`` (extra ``ros2``).
 
 Frames: ``map`` → ``odom`` (identity: the simulator's pose is exact, or the estimate's error

@@ -10,7 +10,7 @@ import pytest
 
 from safetrack.config import build, parse_scenario
 from safetrack.errors import InvalidParameterError, ScenarioError
-from safetrack.localization import LocalizationParams, next_error
+from safetrack.sensor.localization import LocalizationParams, next_error
 from safetrack.simulator import simulate
 
 BOUNDS = {"position_error": 0.05, "heading_error": math.radians(1.0)}

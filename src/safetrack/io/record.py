@@ -30,11 +30,11 @@ from typing import Any
 import numpy as np
 
 from safetrack.errors import SafetrackError
-from safetrack.movers import static_part
 from safetrack.plant.diffdrive import HEADING
 from safetrack.simulator import SimulationResult
 from safetrack.world import Obstacles, World
-from safetrack.world3d import World3D
+from safetrack.world.movers import static_part
+from safetrack.world.three_d import World3D
 
 FRAME = "world"
 ROBOT_FRAME = "robot"
@@ -77,7 +77,7 @@ def write_mcap(
     each topic. ``heading`` says where the robot's yaw is: "output" (the omni robot's third
     output θ), "state" (the differential drive's heading, its place HEADING in the recorded state),
     "none" (a point in 3-D), or "auto" (from the world and the outputs)."""
-    from safetrack.output import _atomic_write
+    from safetrack.io.output import _atomic_write
 
     counts: dict[str, int] = {}
 

@@ -1,11 +1,13 @@
-"""The output regulator of Theorem 1: k(x, g) = Kx + (U - KX)g, eq. (5)."""
+"""The output regulator of Theorem 1: k(x, g) = Kx + (U - KX)g, eq. (5). The LTI system (1)
+is :mod:`~safetrack.regulator.system`; the regulator equations (3)–(4), the Lyapunov function
+and the error bounds are :mod:`~safetrack.regulator.design`."""
 
 from __future__ import annotations
 
 import numba
 import numpy as np
 
-from safetrack.design import RegulatorDesign
+from safetrack.regulator.design import RegulatorDesign
 
 
 def regulator_law(
@@ -22,5 +24,5 @@ regulator_law_jit = numba.njit(cache=True)(regulator_law)
 
 
 def output_regulator_input(x: np.ndarray, g: np.ndarray, design: RegulatorDesign) -> np.ndarray:
-    """Eq. (5) for a :class:`~safetrack.design.RegulatorDesign`."""
+    """Eq. (5) for a :class:`~safetrack.regulator.design.RegulatorDesign`."""
     return regulator_law(design.K, design.feedforward, x, g)

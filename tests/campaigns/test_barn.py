@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from conftest import SHARED, requires_shared
 
-from safetrack.barn import BARN_GOAL, BARN_START, barn_reference_path, barn_score
+from safetrack.campaigns.barn import BARN_GOAL, BARN_START, barn_reference_path, barn_score
 from safetrack.mapping.formats import load_barn_world
 from safetrack.world import World
 
@@ -37,7 +37,7 @@ def test_barn_score_formula():
 
 
 def test_barn_aggregates_as_the_challenge_reports_them():
-    from safetrack.barn import barn_aggregates, format_barn_aggregates
+    from safetrack.campaigns.barn import barn_aggregates, format_barn_aggregates
 
     rows = [
         {"outcome": "reached", "run_time": 10.0, "barn_score": 0.5},

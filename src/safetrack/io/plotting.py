@@ -15,11 +15,11 @@ from matplotlib.axes import Axes
 from matplotlib.collections import PatchCollection
 from matplotlib.patches import Circle, Polygon
 
-from safetrack.movers import MovingWorld
 from safetrack.planner.reference import FixedReference
 from safetrack.simulator import recorded_scan
 from safetrack.world import Obstacles, RasterWorld
-from safetrack.world3d import World3D
+from safetrack.world.movers import MovingWorld
+from safetrack.world.three_d import World3D
 
 
 def draw_world(ax: Axes, world: Obstacles, color: str = "0.55") -> None:

@@ -12,7 +12,7 @@ from scipy import ndimage
 
 from safetrack.mapping.occupancy import disk
 from safetrack.world import Obstacles, RasterWorld, World
-from safetrack.world3d import World3D, rotation_from_euler
+from safetrack.world.three_d import World3D, rotation_from_euler
 
 #: Arena of every generated world, and its start and goal positions.
 ARENA = (0.0, 0.0, 24.0, 16.0)
@@ -71,7 +71,7 @@ POLYGON_MIN_WIDTH = 0.3
 def random_polygons(rng: np.random.Generator) -> GeneratedWorld:
     """8-14 random star-shaped non-convex polygons of radius 1-3 m away from start and goal,
     each with corners >= 45° and 0.3 m wide (:data:`POLYGON_MIN_CORNER_DEG`)."""
-    from safetrack.world_assumption import polygon_violation
+    from safetrack.world.assumption import polygon_violation
 
     n = int(rng.integers(8, 15))
     polys = []
@@ -167,7 +167,7 @@ def random_dynamic(rng: np.random.Generator) -> GeneratedWorld:
     :data:`DYNAMIC_MAX_SPEED` (the bound the certificate is told). Half the movers (rounded
     up) cross the start-goal line back and forth at v̄_o exactly (a closed loop: no jump), the
     others take seeded bounded random walks; none starts within 2 m of the start."""
-    from safetrack.movers import KeyframeTrajectory, Mover, MovingWorld, random_walk
+    from safetrack.world.movers import KeyframeTrajectory, Mover, MovingWorld, random_walk
 
     n = int(rng.integers(6, 15))
     static = _circles(rng, n, 1.2)

@@ -1,5 +1,8 @@
 """The reference governor: Def. 2 (eq. 12), the local projected goal (Def. 5, eq. 15) and the
-sampled-data guard that keeps ΔE >= 0 between control samples.
+sampled-data guard that keeps ΔE >= 0 between control samples. The barrier function itself
+(eqs. 9–11) is :mod:`~safetrack.governor.barrier`; the moving governor's stopping trajectories
+and chains are :mod:`~safetrack.governor.moving` (the safety layers that use them are in
+:mod:`safetrack.safety`).
 """
 
 from __future__ import annotations
@@ -11,8 +14,8 @@ from enum import IntEnum
 import numba
 import numpy as np
 
-from safetrack.barrier import local_safe_zone_radius, parameterized_barrier
 from safetrack.errors import InvalidParameterError, PathOutsideSafeZoneError
+from safetrack.governor.barrier import local_safe_zone_radius, parameterized_barrier
 
 
 class Status(IntEnum):
@@ -30,7 +33,7 @@ class GovernorParams:
 
     ``sampled_data_guard`` limits each governor step so that ΔE stays >= 0 for the whole control
     period, not only at the samples (see :func:`sampled_data_step_limit`). ``distance_cap``
-    caps the measured distance (see :func:`safetrack.design.saturation_distance_cap`).
+    caps the measured distance (see :func:`safetrack.regulator.design.saturation_distance_cap`).
     ``carry_distance`` keeps the previous sample's distance certificate (see
     :func:`carried_distance`).
     """

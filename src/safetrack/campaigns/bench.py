@@ -10,7 +10,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from safetrack.audit import (
+from safetrack.campaigns.audit import (
     CSV_FIELDS,
     TIMING_FIELDS,
     AuditSettings,
@@ -19,7 +19,7 @@ from safetrack.audit import (
     run_audit,
     write_rows,
 )
-from safetrack.output import write_summary
+from safetrack.io.output import write_summary
 
 
 def run_bench(

@@ -18,8 +18,8 @@ import shapely
 import shapely.ops
 from shapely.geometry.polygon import orient
 
-from safetrack.movers import MovingWorld
 from safetrack.world import RasterWorld, World
+from safetrack.world.movers import MovingWorld
 
 #: Relative slack of the angle comparisons: rounding only (a world drawn at exactly the assumed
 #: angle passes).

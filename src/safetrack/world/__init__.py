@@ -1,6 +1,10 @@
 """Known obstacle worlds in the constrained output plane: circles and (non-convex) polygons.
 
-This is the ground truth: sensors measure it, the audit checks clearance against it.
+This is the ground truth: sensors measure it, the audit checks clearance against it. The
+package also holds the 3-D worlds (:mod:`~safetrack.world.three_d`), moving obstacles
+(:mod:`~safetrack.world.movers`), ray casting (:mod:`~safetrack.world.raycast`), the world
+assumption the lidar estimate needs (:mod:`~safetrack.world.assumption`) and the audit's world
+generators (:mod:`~safetrack.world.generate`).
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ import shapely
 from scipy import ndimage
 
 from safetrack.errors import InvalidParameterError
-from safetrack.raycast import cast_grid, cast_shapes
+from safetrack.world.raycast import cast_grid, cast_shapes
 
 SQRT2 = math.sqrt(2.0)
 

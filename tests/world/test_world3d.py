@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from safetrack.world3d import World3D, load_mesh_world, rotation_from_euler
+from safetrack.world.three_d import World3D, load_mesh_world, rotation_from_euler
 
 trimesh = pytest.importorskip("trimesh", reason="the 3d extra (trimesh) is not installed")
 

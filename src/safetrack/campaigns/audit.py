@@ -26,13 +26,13 @@ import yaml
 
 from safetrack.config.variants import robot_variant
 from safetrack.errors import SafetrackError, ScenarioError
-from safetrack.generate import GOAL, KINDS, KINDS_3D, START, generate
 from safetrack.governor import Status
+from safetrack.io.output import write_summary
 from safetrack.mapping.formats import is_dynabarn_world
-from safetrack.output import write_summary
 from safetrack.safety import DEFAULT_LAYER
 from safetrack.safety.registry import layer_class, make_layer
 from safetrack.simulator import Outcome
+from safetrack.world.generate import GOAL, KINDS, KINDS_3D, START, generate
 
 log = logging.getLogger(__name__)
 
@@ -179,7 +179,7 @@ def _kind_scenario(
 ) -> Any:
     """The scenario of run ``slot`` of ``kind``, --set applied; a file world's name goes into
     ``row`` first (so that a row names it when its scenario fails)."""
-    from safetrack.barn import barn_scenario
+    from safetrack.campaigns.barn import barn_scenario
     from safetrack.config import parse_scenario
 
     row = {} if row is None else row
@@ -227,7 +227,7 @@ def _empty_world(scenario: Any, dims: int) -> Any:
     """A world without obstacles just around the scenario's start and goal: the most lenient
     one, so that what fails on it fails on every world."""
     from safetrack.world import World
-    from safetrack.world3d import World3D
+    from safetrack.world.three_d import World3D
 
     points = [p[:dims] for p in (scenario.start, scenario.goal) if p and len(p) >= dims]
     bounds = None
@@ -263,7 +263,7 @@ def check_settings(settings: AuditSettings) -> None:
 
 def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
     """One run: generate world ``index`` from (seed, index), simulate, check, explain."""
-    from safetrack.barn import barn_verdict
+    from safetrack.campaigns.barn import barn_verdict
     from safetrack.config import build
     from safetrack.simulator import simulate
 
@@ -554,7 +554,7 @@ def run_barn(
     of kind "barn": resumable, nothing lost on an interrupt); out/runs.csv holds every run and
     out/summary.json the aggregates per method. Every method's settings are checked before the
     first run (:func:`check_settings`)."""
-    from safetrack.barn import barn_aggregates, check_footprint
+    from safetrack.campaigns.barn import barn_aggregates, check_footprint
 
     check_footprint(footprint)
     table: dict[str, dict[str, float | int]] = {}

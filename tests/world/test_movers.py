@@ -12,13 +12,13 @@ from conftest import SHARED
 
 from safetrack.config import build, parse_scenario
 from safetrack.errors import InvalidParameterError, MapFormatError, ScenarioError
+from safetrack.governor.moving import braking_distance, chain_times, moved_obstacle_distances
 from safetrack.mapping.formats import is_dynabarn_world, load_dynabarn_world
 from safetrack.mapping.occupancy import GridParams, OccupancyGrid
-from safetrack.movers import KeyframeTrajectory, Mover, MovingWorld, random_walk
-from safetrack.moving_governor import braking_distance, chain_times, moved_obstacle_distances
 from safetrack.sensor.lidar import LidarParams, scan
 from safetrack.sensor.scan import LaserScan
 from safetrack.simulator import simulate
+from safetrack.world.movers import KeyframeTrajectory, Mover, MovingWorld, random_walk
 
 DYNABARN = SHARED / "data/dynabarn"
 requires_dynabarn = pytest.mark.skipif(

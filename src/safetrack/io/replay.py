@@ -3,9 +3,9 @@ drive (a ROS 2 bag, MCAP or sqlite3, read with ``rosbags``).
 
 At every pose sample the robot's recorded position p (the lidar's point) and velocity v give
 its stopping trajectory — coasting one period, then braking straight along v at the
-deceleration a_b to rest (:func:`~safetrack.moving_governor.stopping_trajectory`) — and the
+deceleration a_b to rest (:func:`~safetrack.governor.moving.stopping_trajectory`) — and the
 newest scan at or before that time certifies it or not
-(:func:`~safetrack.moving_governor.chain_slack` ≥ 0 on the lidar estimate d̂ of
+(:func:`~safetrack.governor.moving.chain_slack` ≥ 0 on the lidar estimate d̂ of
 :class:`~safetrack.sensor.lidar.LidarDistanceSensor`, docs/moving_governor.md). The moments
 where it is not are what a moving governor would have refused: the report lists them (start,
 end, least slack and when, the scan then) and draws the slack over time.
@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from safetrack.errors import SafetrackError, check_nonnegative
-from safetrack.moving_governor import chain_slack, stopping_trajectory
+from safetrack.governor.moving import chain_slack, stopping_trajectory
 from safetrack.sensor.lidar import LidarDistanceSensor, LidarParams
 from safetrack.sensor.scan import LaserScan
 
@@ -342,7 +342,7 @@ def replay(
     figure: bool = True,
 ) -> dict[str, Any]:
     """Read, certify, and write ``replay.json`` (and ``replay.png``) into ``out``."""
-    from safetrack.output import write_summary
+    from safetrack.io.output import write_summary
 
     recording = read_bag(bag, scan_topic, pose_topic)
     series = certify_recording(recording, limits)
@@ -437,7 +437,7 @@ def bag_limits(bag: str | Path) -> dict[str, Any] | None:
     """The limits a safetrack bag keeps in its metadata (None for another bag)."""
     import yaml
 
-    from safetrack.ros2bag import LIMITS_KEY
+    from safetrack.io.ros2bag import LIMITS_KEY
 
     p = Path(bag)
     meta = (p if p.is_dir() else p.parent) / "metadata.yaml"
@@ -455,7 +455,7 @@ def read_limits(path: str | None) -> dict[str, Any] | None:
     """The YAML mapping of ``--limits`` (None: none given)."""
     if path is None:
         return None
-    from safetrack.safe_yaml import load_yaml, read_text
+    from safetrack.io.safe_yaml import load_yaml, read_text
 
     text = read_text(Path(path), SafetrackError, "--limits file")
     data = load_yaml(text, path, SafetrackError)
