@@ -71,3 +71,22 @@ def test_the_cli_flag_runs_the_moving_governor(tmp_path):
     assert main(["run", str(scenario), "--realistic", "--out", str(out), "--no-figure"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["certified"] is True and summary["collisions"] == 0
+
+
+@pytest.mark.parametrize("realistic", [False, True])
+def test_the_planner_can_take_the_certificates_margin(realistic):
+    """planner.certificate_margin: the planner's impassable radius grows by exactly what the
+    moving governor keeps beyond the sensor's margins (its settled tube reach): 0 for the ideal
+    fig4, over 0.2 m under the profile (issue 19, item 3)."""
+    base = with_realistic(_fig4(), keep_given=False) if realistic else _fig4()
+    radii = []
+    for on in (False, True):
+        data = {**base, "planner": {**base["planner"], "certificate_margin": on}}
+        loop, _ = build(parse_scenario(data))
+        radii.append(loop.reference.grid.lethal_radius)
+    margin = loop.safety.planning_margin(loop.layer_context())
+    assert radii[1] - radii[0] == pytest.approx(margin, abs=1e-12)
+    if realistic:
+        assert margin > 0.2
+    else:
+        assert margin == 0.0

@@ -147,6 +147,31 @@ class SimulationConfig:
         return math.ceil(self.t_max / self.dt - 1e-9)
 
 
+def layer_context(
+    plant: Plant, design: RegulatorDesign, sensor: DistanceSensor, config: SimulationConfig
+) -> LayerContext:
+    """What a safety layer is told of the loop it runs in (the reference is not part of it)."""
+    return LayerContext(
+        design,
+        plant.maps,
+        plant.input_limit,
+        sensor,
+        config.dt,
+        config.footprint_radius,
+        plant.speed_limit,
+        plant.acceleration_limit,
+        config.control_delay_steps,
+        getattr(plant, "diffdrive_params", None),
+        float(getattr(plant, "disturbance", 0.0)),
+        tuple(getattr(plant, "input_gain", (1.0, 1.0))),
+        config.control_delay,
+        config.localization.position_error,
+        config.localization.heading_error,
+        float(getattr(sensor, "obstacle_speed", 0.0)),
+        float(getattr(plant, "actuator_time_constant", 0.0)),
+    )
+
+
 @dataclass(frozen=True, eq=False)
 class ClosedLoop:
     """The block diagram of Fig. 1: plant, regulator design, safety layer, sensor, reference;
@@ -168,25 +193,7 @@ class ClosedLoop:
         return self.plant.maps.n_constrained
 
     def layer_context(self) -> LayerContext:
-        return LayerContext(
-            self.design,
-            self.plant.maps,
-            self.plant.input_limit,
-            self.sensor,
-            self.config.dt,
-            self.config.footprint_radius,
-            self.plant.speed_limit,
-            self.plant.acceleration_limit,
-            self.config.control_delay_steps,
-            getattr(self.plant, "diffdrive_params", None),
-            float(getattr(self.plant, "disturbance", 0.0)),
-            tuple(getattr(self.plant, "input_gain", (1.0, 1.0))),
-            self.config.control_delay,
-            self.config.localization.position_error,
-            self.config.localization.heading_error,
-            float(getattr(self.sensor, "obstacle_speed", 0.0)),
-            float(getattr(self.plant, "actuator_time_constant", 0.0)),
-        )
+        return layer_context(self.plant, self.design, self.sensor, self.config)
 
     def begin(self, x0: np.ndarray, g0: np.ndarray | None = None) -> LoopRun:
         """A run from x0 with g0 = y(t0) (eq. 17) unless given; call :meth:`LoopRun.reset`."""

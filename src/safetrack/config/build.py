@@ -57,7 +57,7 @@ from safetrack.sensor.distance import DistanceSensor, ExactDistanceSensor
 from safetrack.sensor.lidar import LidarDistanceSensor, LidarParams
 from safetrack.sensor.localization import LocalizationParams
 from safetrack.sensor.range3d import RangeSensor3D, RangeSensor3DParams
-from safetrack.simulator import ClosedLoop, SimulationConfig
+from safetrack.simulator import ClosedLoop, SimulationConfig, layer_context
 from safetrack.world import Obstacles, RasterWorld, World
 from safetrack.world.movers import (
     KeyframeTrajectory,
@@ -782,7 +782,16 @@ def build_loop(
     # the paper's planner, and among movers a standstill is mostly waiting for one to pass
     # (on DynaBARN the rule cost a medium world: 8 -> 7 of 15 reached).
     stuck = STUCK_TIME if getattr(safety, "unsticks", False) and moving is None else 0.0
-    reference = build_reference(scenario, start, m, m1, world, sensor.nominal_margin, noise, stuck)
+    config = build_simulation_config(scenario, footprint)
+    # The planner's impassable zone: the sensor's margins and what the layer's certificate
+    # keeps beyond them (so that the gaps it plans through are ones the layer can clear).
+    margin = sensor.nominal_margin
+    planning_margin = getattr(safety, "planning_margin", None)
+    wanted = getattr(scenario.planner, "certificate_margin", False)
+    if wanted and planning_margin is not None:
+        with fields_of("safety"):
+            margin += planning_margin(layer_context(plant, design, sensor, config))
+    reference = build_reference(scenario, start, m, m1, world, margin, noise, stuck)
     # The start is checked against the world at t = 0, the goal against the static part (a
     # mover may pass it).
     still = world if moving is None else moving.at(0.0)
@@ -808,7 +817,6 @@ def build_loop(
             check_free(still, centre, plant.body.radius, m1, "start")
     if moving is None or moving.static is not None:
         check_free(static_part(world), reference.goal, footprint, m1, "goal")
-    config = build_simulation_config(scenario, footprint)
     if config.localization.active:
         if not hasattr(plant, "estimated_state"):
             raise ScenarioError(

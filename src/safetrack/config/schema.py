@@ -399,6 +399,12 @@ class AstarPlannerConfig(_Strict):
     stuck_progress: float = 0.1
     stuck_block: float = 1.0
     stuck_memory: float = 30.0
+    #: Also make impassable what the layer's certificate keeps beyond the sensor's margins once
+    #: its error has settled (the moving governor's robust-tube reach and lag trail; nothing
+    #: for an exact model), so that the planner's gaps are ones the certificate can clear. Off
+    #: by default: on the 50 BARN worlds under --realistic it lowers the omni score from
+    #: 0.2496 to 0.23 (the grid's half-cell binning on top blocks gaps the layer can pass).
+    certificate_margin: bool = False
 
 
 PlannerConfig = Annotated[

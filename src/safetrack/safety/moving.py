@@ -178,6 +178,17 @@ class MovingGovernor(SetsSetpoint):
                 "period_samples", "must be a whole number >= 1", self.period_samples, "e.g. 2"
             )
 
+    def planning_margin(self, context: LayerContext) -> float:
+        """How far beyond the sensor's margins the certified motions keep the output from every
+        obstacle once the error has settled: the robust tube's forced reach (the error bound
+        r never falls below it) and an actuator lag's trail; 0 for an exact model and state.
+        The planner makes cells that close to a hit impassable, so that the gaps it plans
+        through are ones the certificate can clear (docs/moving_governor.md, "planning")."""
+        speed, _, accel = self.limits_in(context)
+        tube = robust_tube(context, accel)
+        reach = 0.0 if tube is None else tube.position + tube.offset_position
+        return reach + context.actuator_time_constant * speed
+
     def limits_in(self, context: LayerContext) -> tuple[float, float, float]:
         """(speed limit of the governor, braking deceleration, the robot's acceleration limit)."""
         speed = self.max_speed if self.max_speed is not None else context.speed_limit
