@@ -88,24 +88,26 @@ def clearance_costs(occupied: np.ndarray, resolution: float, distance: float) ->
 
 
 def escape_start(
-    cost: np.ndarray, start: tuple[int, int], radius_cells: float, escape_cost: float
+    cost: np.ndarray, start: tuple[int, ...], radius_cells: float, escape_cost: float
 ) -> np.ndarray | None:
     """A copy of ``cost`` with the impassable cells within ``radius_cells`` of ``start`` made
     passable at ``escape_cost`` per metre — or None when the start cell is not impassable (or
     off the grid): a governor that rests inside the lethal zone (it may: only its certificate
     decides where it goes) is planned out of it by the cheapest way instead of the search
     failing next to its first cell. Used only when the plain search fails, so plans that
-    succeed are unchanged."""
-    i0, j0 = start
-    if not (0 <= i0 < cost.shape[0] and 0 <= j0 < cost.shape[1]) or np.isfinite(cost[i0, j0]):
+    succeed are unchanged. Any number of dimensions (the grid's cells or the voxels)."""
+    inside = all(0 <= s < n for s, n in zip(start, cost.shape, strict=True))
+    if not inside or np.isfinite(cost[tuple(start)]):
         return None
     cost = cost.copy()
     r = int(math.ceil(radius_cells))
-    lo_i, hi_i = max(0, i0 - r), min(cost.shape[0], i0 + r + 1)
-    lo_j, hi_j = max(0, j0 - r), min(cost.shape[1], j0 + r + 1)
-    ii, jj = np.mgrid[lo_i:hi_i, lo_j:hi_j]
-    near = (ii - i0) ** 2 + (jj - j0) ** 2 <= radius_cells * radius_cells + 1e-9
-    window = cost[lo_i:hi_i, lo_j:hi_j]
+    box = tuple(
+        slice(max(0, s - r), min(n, s + r + 1)) for s, n in zip(start, cost.shape, strict=True)
+    )
+    offsets = np.mgrid[box]
+    d2 = sum((axis - s) ** 2 for axis, s in zip(offsets, start, strict=True))
+    near = d2 <= radius_cells * radius_cells + 1e-9
+    window = cost[box]
     window[near & ~np.isfinite(window)] = escape_cost
     return cost
 
@@ -137,6 +139,25 @@ class ReplanningRun:
         self.replans = 0
         self.blocked_plans = 0
         self.history: list[tuple[float, np.ndarray]] = []
+
+    def _search(
+        self, cost: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...]
+    ) -> np.ndarray:
+        raise NotImplementedError
+
+    def _plan_cells(
+        self, cost: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...], grid: GridParams
+    ) -> np.ndarray:
+        """A* on ``cost``; when it fails from a start inside the lethal zone, once more with that
+        zone round the start opened at ten times the dearest passable cost (escape_start)."""
+        cells = self._search(cost, start, goal)
+        if len(cells) == 0:
+            radius = (grid.lethal_radius + grid.resolution) / grid.resolution
+            escape = 10.0 * float(np.max(cost[np.isfinite(cost)]))
+            opened = escape_start(cost, start, radius, escape)
+            if opened is not None:
+                cells = self._search(opened, start, goal)
+        return cells
 
     def _due(self, t: float, replan_period: float) -> bool:
         return self.path is None or t - self._last_plan >= replan_period - 1e-9
@@ -221,14 +242,7 @@ class GridPlannerRun(ReplanningRun):
         start = tuple(int(v) for v in self.grid.cells_of(g[None, :m1])[0])
         goal = tuple(int(v) for v in self.grid.cells_of(self.goal[None, :m1])[0])
         cost = self._cost()
-        cells = self._search(cost, start, goal)
-        if len(cells) == 0:
-            grid = self.config.grid
-            radius = (grid.lethal_radius + grid.resolution) / grid.resolution
-            escape = 10.0 * float(np.max(cost[np.isfinite(cost)]))
-            opened = escape_start(cost, start, radius, escape)
-            if opened is not None:
-                cells = self._search(opened, start, goal)
+        cells = self._plan_cells(cost, start, goal, self.config.grid)
         self._last_plan = t
         self.replans += 1
         if len(cells) == 0:

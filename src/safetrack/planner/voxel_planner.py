@@ -47,12 +47,17 @@ class VoxelPlannerRun(ReplanningRun):
         cost[self.grid.lethal] = np.inf
         return cost
 
+    def _search(
+        self, cost: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...]
+    ) -> np.ndarray:
+        return astar_voxels(cost, start, goal)
+
     def plan(self, t: float, g: np.ndarray) -> np.ndarray:
         m1 = self.config.n_constrained
         start = tuple(int(v) for v in self.grid.cells_of(g[None, :m1])[0])
         goal = tuple(int(v) for v in self.grid.cells_of(self.goal[None, :m1])[0])
         cost = self._cost()
-        cells = astar_voxels(cost, start, goal)
+        cells = self._plan_cells(cost, start, goal, self.config.grid)
         self._last_plan = t
         self.replans += 1
         if len(cells) == 0:
