@@ -15,7 +15,11 @@ import numba
 import numpy as np
 
 from safetrack.errors import InvalidParameterError, check_nonnegative
-from safetrack.sensor.polygon_blocks import blocked_visible_distance, polygon_blocks
+from safetrack.sensor.polygon_blocks import (
+    blocked_visible_distance,
+    edge_distance2,
+    polygon_blocks,
+)
 from safetrack.sensor.scan import LaserScan, simulated_scan, sweep_motion
 from safetrack.world.movers import MovingWorld
 from safetrack.world.raycast import cast_discs_per_beam
@@ -377,28 +381,13 @@ def _polygon_visible_distance(
     best2 = math.inf
     inside = False
     for i in range(k):
+        best2 = edge_distance2(xs, ys, k, i, qx, qy, best2)
+        # Even-odd rule for the polygon containment test.
         ax, ay = xs[i], ys[i]
         j = i + 1 if i + 1 < k else 0
         bx, by = xs[j], ys[j]
-        ex, ey = bx - ax, by - ay
-        # The edge's bounding box bounds its distance from below: skip edges that cannot be
-        # nearer than the nearest so far (the result is unchanged, bit for bit).
-        gx = max(min(ax, bx) - qx, qx - max(ax, bx), 0.0)
-        gy = max(min(ay, by) - qy, qy - max(ay, by), 0.0)
-        if gx * gx + gy * gy < best2:
-            len2 = ex * ex + ey * ey
-            if len2 > 0.0:
-                u = ((qx - ax) * ex + (qy - ay) * ey) / len2
-                u = min(max(u, 0.0), 1.0)
-            else:
-                u = 0.0
-            dx, dy = qx - (ax + u * ex), qy - (ay + u * ey)
-            d2 = dx * dx + dy * dy
-            if d2 < best2:
-                best2 = d2
-        # Even-odd rule for the polygon containment test.
         if (ay > qy) != (by > qy):
-            x_cross = ax + (qy - ay) * ex / ey
+            x_cross = ax + (qy - ay) * (bx - ax) / (by - ay)
             if qx < x_cross:
                 inside = not inside
     return min(cap, math.sqrt(best2)) if inside else 0.0

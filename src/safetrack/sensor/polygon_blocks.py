@@ -90,16 +90,17 @@ def blocked_visible_distance(
         if _box_distance2(boxes[b], qx, qy) >= min(best2, cap2):
             continue
         for i in range(b * BLOCK, min((b + 1) * BLOCK, k)):
-            best2 = _edge_distance2(xs, ys, k, i, qx, qy, best2)
+            best2 = edge_distance2(xs, ys, k, i, qx, qy, best2)
     return min(cap, math.sqrt(best2))
 
 
 @numba.njit(cache=True)
-def _edge_distance2(
+def edge_distance2(
     xs: np.ndarray, ys: np.ndarray, k: int, i: int, qx: float, qy: float, best2: float
 ) -> float:
-    """min(best2, the squared distance from q to edge i), as the loop over every edge computes
-    it (the edge's bounding box first)."""
+    """min(best2, the squared distance from q to edge i): the edge's bounding box first, which
+    bounds its distance from below, so an edge that cannot be nearer than ``best2`` is skipped
+    (one square root at the end: sqrt is monotone and correctly rounded)."""
     j = i + 1 if i + 1 < k else 0
     ax, ay = xs[i], ys[i]
     bx, by = xs[j], ys[j]
