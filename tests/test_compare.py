@@ -61,9 +61,10 @@ def test_cbf_qp_keeps_clear_of_the_wall_and_rows_are_hocbf():
 
 
 def test_bench_compares_methods_on_the_same_worlds(tmp_path):
-    # Seed 1: the unguarded layer hits an obstacle in one of its three worlds (seed 2, used
-    # before, hit none, so the at-fault count below was tested vacuously).
-    base = AuditSettings(runs=3, seed=1, overrides=(("simulation.t_max", 25.0),))
+    # Seed 4: the unguarded layer hits an obstacle in one of its three worlds (seed 2 hit none,
+    # so the at-fault count below was tested vacuously; seed 1's hit came from an escape plan
+    # smoothed straight through a wall, which the planner no longer makes).
+    base = AuditSettings(runs=3, seed=4, overrides=(("simulation.t_max", 25.0),))
     rows, table = run_bench(["pbf", "unguarded"], base, tmp_path, jobs=1)
     assert {r["method"] for r in rows} == {"pbf", "unguarded"}
     worlds = {m: [r["world"] for r in rows if r["method"] == m] for m in ("pbf", "unguarded")}

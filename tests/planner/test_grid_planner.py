@@ -2,6 +2,7 @@ import numpy as np
 import shapely
 
 from safetrack.mapping.occupancy import GridParams
+from safetrack.planner.astar import _segment_max_cost
 from safetrack.planner.grid_planner import GridPlanner, GridPlannerParams
 from safetrack.sensor.lidar import LidarParams, scan
 from safetrack.world import World
@@ -110,8 +111,19 @@ def test_a_governor_resting_in_a_lethal_cell_is_planned_out():
     assert np.isfinite(opened[i, j]) and opened[i, j] == 100.0
     assert np.isinf(opened[i + 3, j]) == np.isinf(cost[i + 3, j])  # only near the start
     assert escape_start(cost, (i + 5, j + 5), 1.5, 100.0) is None  # a passable start
+    # A wall beyond, open at one end: the way out leads round it, not through it (the smoothing
+    # runs on the opened costs; on the map's own, the start's infinite cost let it cut through).
+    wall = int(grid.cells_of(np.array([[4.0, 0.0]]))[0][0])
+    grid.lethal[wall : wall + 2, 3:] = True
     path = run.update(0.0, np.array([0.0, 0.0, 0.0]), None)
-    assert run.status == "tracking" and len(path) >= 2
+    assert run.status == "tracking" and len(path) >= 3
+    x0, y0 = grid.origin
+    cost = run._cost()
+    beyond = [
+        _segment_max_cost(*path[a, :2], *path[a + 1, :2], cost, x0, y0, grid.resolution)
+        for a in range(1, len(path) - 1)
+    ]
+    assert np.isfinite(max(beyond))
 
 
 def test_a_governor_stuck_on_a_passable_path_gets_another_way():

@@ -1,10 +1,12 @@
 """The 3-D replanning reference: a governor that rests inside the lethal zone of its voxel map
-is planned out of it, as on the 2-D grid (two of the 200 forest3d audit runs ended
-map-blocked before: the governor had come to rest within the lethal radius of a trunk)."""
+is planned out of it and round what lies beyond, as on the 2-D grid (two of the 200 forest3d
+audit runs ended map-blocked before: the governor had come to rest within the lethal radius of
+a trunk)."""
 
 import numpy as np
 
 from safetrack.mapping.occupancy import GridParams
+from safetrack.planner.astar import segment_max_cost_3d
 from safetrack.planner.grid_planner import escape_start
 from safetrack.planner.voxel_planner import VoxelPlanner
 
@@ -32,9 +34,19 @@ def test_a_governor_inside_the_lethal_zone_is_planned_out_of_it():
     cells = run.grid.cells_of(g[None, :])
     i, j, k = (int(v) for v in cells[0])
     run.grid.lethal[i - 1 : i + 2, j - 1 : j + 2, k - 1 : k + 2] = True  # a trunk's lethal zone
+    # A wall beyond it, open only at the low-y edge: the way out leads round it (the smoothing
+    # runs on the opened costs, not on the start's infinite one, which let it cut through).
+    wall = int(run.grid.cells_of(np.array([[2.0, 0.0, 1.5]]))[0][0])
+    run.grid.lethal[wall : wall + 2, 2:, :] = True
     path = run.update(0.0, g, None)
-    assert run.status == "tracking" and len(path) >= 2
+    assert run.status == "tracking" and len(path) >= 3
     assert np.allclose(path[0], g) and np.allclose(path[-1], run.goal)
+    cost = run._cost()
+    beyond = [
+        segment_max_cost_3d(path[a], path[a + 1], cost, run.grid.origin, run.grid.resolution)
+        for a in range(1, len(path) - 1)
+    ]
+    assert np.isfinite(max(beyond))  # after leaving the start's zone, no impassable voxel
     # Walled in beyond the lethal ball as well: no way out, the map is blocked.
     run = _run()
     run.grid.lethal[i - 3 : i + 4, j - 3 : j + 4, :] = True

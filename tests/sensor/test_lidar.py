@@ -221,6 +221,24 @@ def test_scan_polygons_give_the_largest_estimate_of_their_scans():
         scan(world, np.array([-0.5, 0.2]), params, heading=-2.0),
     ]
     points = np.random.default_rng(2).uniform(-3.0, 3.0, (200, 2))
-    each = np.max([sensor.distances(s, points) for s in scans], axis=0)
+    # sensor.distance (one point) loops over every edge; the memory's blocks must agree.
+    each = np.max([[sensor.distance(s, p) for p in points] for s in scans], axis=0)
     assert np.array_equal(scan_polygons(sensor, scans).distances(points), each)
+    assert np.array_equal(
+        sensor.distances(scans[0], points), [sensor.distance(scans[0], p) for p in points]
+    )
     assert np.isfinite(each).all() and (each > 0).any()
+    # A memory that grows and forgets, through the cache: the same as built afresh; a cached
+    # polygon is not taken for another sensor.
+    cache: dict = {}
+    for memory in ([scans[0]], scans[:2], scans, scans[1:], [scans[2], scans[0]]):
+        held = scan_polygons(sensor, memory, cache)
+        assert np.array_equal(
+            held.distances(points), scan_polygons(sensor, memory).distances(points)
+        )
+        assert set(cache) == {id(s) for s in memory}
+    other = LidarDistanceSensor(world, params, 0.5, gap_margin=True, trusted_range=5.0)
+    assert np.array_equal(
+        scan_polygons(other, scans, cache).distances(points),
+        scan_polygons(other, scans).distances(points),
+    )

@@ -147,17 +147,20 @@ class ReplanningRun:
 
     def _plan_cells(
         self, cost: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...], grid: GridParams
-    ) -> np.ndarray:
+    ) -> tuple[np.ndarray, np.ndarray]:
         """A* on ``cost``; when it fails from a start inside the lethal zone, once more with that
-        zone round the start opened at ten times the dearest passable cost (escape_start)."""
+        zone round the start opened at ten times the dearest passable cost (escape_start).
+        Returns the cells and the costs they were found on (the opened ones after an escape:
+        smoothing on the map's own costs would see the start's infinite cost and let every
+        shortcut through)."""
         cells = self._search(cost, start, goal)
         if len(cells) == 0:
             radius = (grid.lethal_radius + grid.resolution) / grid.resolution
             escape = 10.0 * float(np.max(cost[np.isfinite(cost)]))
             opened = escape_start(cost, start, radius, escape)
             if opened is not None:
-                cells = self._search(opened, start, goal)
-        return cells
+                return self._search(opened, start, goal), opened
+        return cells, cost
 
     def _due(self, t: float, replan_period: float) -> bool:
         return self.path is None or t - self._last_plan >= replan_period - 1e-9
@@ -241,8 +244,7 @@ class GridPlannerRun(ReplanningRun):
         m1 = self.config.n_constrained
         start = tuple(int(v) for v in self.grid.cells_of(g[None, :m1])[0])
         goal = tuple(int(v) for v in self.grid.cells_of(self.goal[None, :m1])[0])
-        cost = self._cost()
-        cells = self._plan_cells(cost, start, goal, self.config.grid)
+        cells, cost = self._plan_cells(self._cost(), start, goal, self.config.grid)
         self._last_plan = t
         self.replans += 1
         if len(cells) == 0:

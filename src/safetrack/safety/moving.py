@@ -660,7 +660,7 @@ class MovingGovernorRun:
         self._recent_positions: collections.deque[np.ndarray] = collections.deque()
         self._memory: list[Any] = []
         self._polygons: ScanPolygons | None = None
-        self._polygon_cache: dict[int, tuple[Any, Any]] = {}
+        self._polygon_cache: dict[int, tuple[Any, Any, Any]] = {}
         # A heading output to turn the lidar with (the omni robot's θ; not the diff-drive's).
         self._face_travel = partial and self.diffdrive is None and design.system.n_outputs > self.m1
 

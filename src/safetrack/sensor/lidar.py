@@ -376,8 +376,8 @@ def _polygon_visible_distance(
     cap = max_range - math.sqrt(qx * qx + qy * qy)
     if cap <= 0.0 or k < 2:
         return 0.0
-    # The least squared distance, one square root at the end: sqrt is monotone and correctly
-    # rounded, so this is exactly the least of the distances, at a fraction of the cost.
+    # The least squared distance, one square root at the end (sqrt is monotone and correctly
+    # rounded), each edge's box first (edge_distance2).
     best2 = math.inf
     inside = False
     for i in range(k):
@@ -750,18 +750,20 @@ class ScanPolygons:
 def scan_polygons(
     sensor: LidarDistanceSensor,
     scans: Sequence[LaserScan],
-    cache: dict[int, tuple[LaserScan, Any]] | None = None,
+    cache: dict[int, tuple[LaserScan, Any, LidarDistanceSensor]] | None = None,
 ) -> ScanPolygons:
     """:class:`ScanPolygons` of ``scans`` (at least one) for ``sensor``'s estimate. ``cache``
-    (by the scan's identity) keeps each scan's polygon for the next call: a scan memory that
-    gains one scan builds one polygon; the caller's dict is left holding only ``scans``."""
+    (by the scan's and the sensor's identity) keeps each scan's polygon for the next call: a
+    scan memory that gains one scan builds one polygon; the caller's dict is left holding only
+    ``scans``."""
     parts = []
     for scan_ in scans:
         held = None if cache is None else cache.get(id(scan_))
-        if held is None or held[0] is not scan_:
+        if held is None or held[0] is not scan_ or held[2] is not sensor:
             c = sensor.scan_constants(scan_)
             polygon = _scan_polygon(*scan_kernel_args(scan_), _body(c))
-            held = (scan_, (polygon, c, polygon_blocks(polygon[0], polygon[1], polygon[2])))
+            blocks = polygon_blocks(polygon[0], polygon[1], polygon[2])
+            held = (scan_, (polygon, c, blocks), sensor)
         parts.append(held)
     if cache is not None:
         cache.clear()

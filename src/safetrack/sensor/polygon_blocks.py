@@ -100,7 +100,10 @@ def edge_distance2(
 ) -> float:
     """min(best2, the squared distance from q to edge i): the edge's bounding box first, which
     bounds its distance from below, so an edge that cannot be nearer than ``best2`` is skipped
-    (one square root at the end: sqrt is monotone and correctly rounded)."""
+    (one square root at the end: sqrt is monotone and correctly rounded). Rounding may put the
+    edge's nearest point ax + u·ex a few ulps outside its box; only for q within a few ulps of
+    a vertex can its computed distance then undercut the box's, and only there may the skips
+    (here and by block) make the result depend on the order of the edges, by ~1e-16 m."""
     j = i + 1 if i + 1 < k else 0
     ax, ay = xs[i], ys[i]
     bx, by = xs[j], ys[j]
