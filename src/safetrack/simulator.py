@@ -632,19 +632,14 @@ class LoopRun:
         if isinstance(scan, LaserScan) and self._scan_stride and self.k % self._scan_stride == 0:
             self.recorder.scans.append((self.k, scan))
         path = self.reference.update(t, self.g, scan if fresh else None)
+        state = self.x
+        if self._pose_error is not None:
+            # The layer sees the estimate; the step checks and records the truth.
+            self._truth = (x, y)
+            state, x, y = self._seen
         heading = getattr(loop.plant, "heading", None)
-        if self._pose_error is None:
-            theta = None if heading is None else float(heading(self.x))
-            return Observation(
-                t, self.k, x, y, self.g, path, self.reference.goal, scan, self.x, theta
-            )
-        # The layer sees the estimate; the step checks and records the truth.
-        self._truth = (x, y)
-        seen_state, seen, seen_y = self._seen
-        theta = None if heading is None else float(heading(seen_state))
-        return Observation(
-            t, self.k, seen, seen_y, self.g, path, self.reference.goal, scan, seen_state, theta
-        )
+        theta = None if heading is None else float(heading(state))
+        return Observation(t, self.k, x, y, self.g, path, self.reference.goal, scan, state, theta)
 
     def step(self, target: np.ndarray | None = None) -> StepResult:
         """Advance one control period.

@@ -194,6 +194,21 @@ def draw_stopping_certificate(ax: Axes, tr: dict[str, np.ndarray]) -> None:
     ax.set_title("moving governor: stopping certificate and speed", fontsize=10)
 
 
+def _certificate_and_save(
+    fig: Any, ax: Axes, tr: dict[str, np.ndarray], lipschitz: float, out: Path
+) -> None:
+    """The bottom panel (the moving governor's stopping certificate, else ΔE of the paper's
+    governor), then the figure written to ``out`` and closed."""
+    if "layer_speed" in tr:
+        draw_stopping_certificate(ax, tr)
+    else:
+        draw_energy(ax, tr, lipschitz)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
 def figure_run(
     out: Path,
     tr: dict[str, np.ndarray],
@@ -254,15 +269,7 @@ def figure_run(
         ax2.plot(tr["y"][:, 0], tr["y"][:, 1], color="green", lw=1)
         ax2.plot(path[:, 0], path[:, 1], "-", color="tab:blue", lw=1)
         _frame(ax2, world, f"occupancy grid ({grid['resolution']} m/cell; gray: inflated)", region)
-    ax3 = fig.add_subplot(gs[1, :])
-    if "layer_speed" in tr:
-        draw_stopping_certificate(ax3, tr)
-    else:
-        draw_energy(ax3, tr, lipschitz)
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    _certificate_and_save(fig, fig.add_subplot(gs[1, :]), tr, lipschitz, out)
 
 
 def plan_at(arrays: dict[str, np.ndarray], t: float) -> np.ndarray | None:
@@ -366,15 +373,7 @@ def figure_run_3d(
     ax.view_init(elev=35, azim=-70)
     ax.set_title(title or "paths", fontsize=11)
     ax.legend(loc="upper left", fontsize=8)
-    below = fig.add_subplot(gs[1, 0])
-    if "layer_speed" in tr:
-        draw_stopping_certificate(below, tr)
-    else:
-        draw_energy(below, tr, lipschitz)
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    _certificate_and_save(fig, fig.add_subplot(gs[1, 0]), tr, lipschitz, out)
 
 
 def figure_for_result(
