@@ -30,6 +30,7 @@ from safetrack.plant.mujoco_omni import (
     PROBE_MJCF,
     ROBOT_GROUP,
     MujocoScene,
+    SceneWorld,
     _f,
     input_at,
     require_mujoco,
@@ -126,25 +127,12 @@ def build_flyer_scene(
 
 
 @dataclass(frozen=True, eq=False)
-class MujocoWorld3D:
+class MujocoWorld3D(SceneWorld):
     """The true 3-D world as MuJoCo sees it: rays by ``mj_multiRay`` along given directions,
     signed distances by ``mj_geomDistance`` from a probe point to every obstacle geom."""
 
     scene: MujocoScene
     dimension = 3
-
-    @property
-    def bounds(self) -> tuple[float, ...]:
-        return self.scene.world.bounds
-
-    @property
-    def is_empty(self) -> bool:
-        return self.scene.world.is_empty
-
-    @property
-    def source(self) -> World3D:
-        """The world the scene was built from (what a figure draws)."""
-        return self.scene.world
 
     def raycast(self, origin: np.ndarray, directions: np.ndarray, max_range: float) -> np.ndarray:
         return self.scene.cast(origin, directions, max_range)
@@ -152,9 +140,6 @@ class MujocoWorld3D:
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         pts = np.asarray(points, dtype=float)
         return self.scene.distances(pts.reshape(-1, 3)).reshape(pts.shape[:-1])
-
-    def clearance(self, points: np.ndarray, footprint_radius: float = 0.0) -> np.ndarray:
-        return self.signed_distance(points) - footprint_radius
 
 
 @dataclass(frozen=True, eq=False)

@@ -327,17 +327,14 @@ def build_scene(
 
 
 @dataclass(frozen=True, eq=False)
-class MujocoWorld:
-    """The true world as MuJoCo sees it: rays by ``mj_multiRay``, signed distances by
-    ``mj_geomDistance`` from a probe point to every obstacle geom (in the plane of the lidar;
-    the obstacles are vertical prisms, so that is the planar distance). ``bounds`` and
-    ``is_empty`` are the source world's."""
+class SceneWorld:
+    """What every true world as MuJoCo sees it shares: ``bounds`` and ``is_empty`` are the
+    source world's, and the clearance is the signed distance less the footprint."""
 
     scene: MujocoScene
-    dimension = 2
 
     @property
-    def bounds(self) -> tuple[float, float, float, float]:
+    def bounds(self) -> tuple[float, ...]:
         return self.scene.world.bounds
 
     @property
@@ -345,9 +342,25 @@ class MujocoWorld:
         return self.scene.world.is_empty
 
     @property
-    def source(self) -> World | RasterWorld:
+    def source(self) -> Any:
         """The world the scene was built from (what a figure draws)."""
         return self.scene.world
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def clearance(self, points: np.ndarray, footprint_radius: float = 0.0) -> np.ndarray:
+        return self.signed_distance(points) - footprint_radius
+
+
+@dataclass(frozen=True, eq=False)
+class MujocoWorld(SceneWorld):
+    """The true planar world as MuJoCo sees it: rays by ``mj_multiRay``, signed distances by
+    ``mj_geomDistance`` from a probe point to every obstacle geom (in the plane of the lidar;
+    the obstacles are vertical prisms, so that is the planar distance)."""
+
+    scene: MujocoScene
+    dimension = 2
 
     def raycast(
         self, origin: np.ndarray, angle_min: float, step: float, n: int, max_range: float
@@ -362,9 +375,6 @@ class MujocoWorld:
         flat = pts.reshape(-1, 2)
         at_lidar = np.column_stack([flat, np.full(flat.shape[0], LIDAR_HEIGHT)])
         return self.scene.distances(at_lidar).reshape(pts.shape[:-1])
-
-    def clearance(self, points: np.ndarray, footprint_radius: float = 0.0) -> np.ndarray:
-        return self.signed_distance(points) - footprint_radius
 
 
 @dataclass(frozen=True, eq=False)
