@@ -32,10 +32,7 @@ from safetrack.plant.mujoco_omni import (
     MujocoScene,
     SceneWorld,
     _f,
-    input_at,
-    require_mujoco,
-    set_slide_state,
-    slide_state,
+    slide_period,
 )
 from safetrack.world.three_d import World3D
 
@@ -164,39 +161,16 @@ class MujocoFlyerPlant:
     def period_integrator(self, design: Any, k_g: float, dt: float, substeps: int) -> Any:
         """One control period of ``substeps`` MuJoCo steps; at each, the regulator's (or the
         held) u as forces m̂·u plus the hover thrust."""
-        mujoco = require_mujoco()
-        from safetrack.governor import governor_flow
-
-        s = self.scene
-        m, d = s.model, s.dynamics
-        h = s.check_step(dt, substeps)
-        mass, C = self.params.mass, design.system.C
+        mass = self.params.mass
         hover = np.array([0.0, 0.0, mass * GRAVITY])
-        limit = self.plant.input_limit
         vmax, amax = self.plant.speed_limit, self.plant.acceleration_limit
 
-        def step(
-            x: np.ndarray,
-            g: np.ndarray,
-            g_bar: np.ndarray,
-            u_held: np.ndarray | None = None,
-            push: np.ndarray | None = None,
-        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            set_slide_state(d, x)
-            outputs = np.empty((substeps, C.shape[0]))
-            state = np.array(x, dtype=float)
-            for i in range(substeps):
-                u = np.clip(input_at(state, u_held, design, g, g_bar, k_g, i * h), -limit, limit)
-                # The robot's own limits, as the safetrack plant applies them.
-                a = planar_limits(state[[1, 3, 5]], u[:3].copy(), vmax, amax)
-                d.ctrl[:] = mass * a + hover
-                mujoco.mj_step(m, d)
-                s.count_contact(d)
-                state = slide_state(d)
-                outputs[i] = C @ state
-            return state, governor_flow(g, g_bar, k_g, dt), outputs
+        def actuate(data: Any, state: np.ndarray, u: np.ndarray, push: Any) -> None:
+            # The robot's own limits, as the safetrack plant applies them.
+            a = planar_limits(state[[1, 3, 5]], u[:3].copy(), vmax, amax)
+            data.ctrl[:] = mass * a + hover
 
-        return step
+        return slide_period(self.scene, design, k_g, dt, substeps, self.plant.input_limit, actuate)
 
 
 def identified_drag(plant: LinearPlant, params: MujocoFlyerParams) -> float:

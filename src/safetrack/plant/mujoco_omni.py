@@ -25,6 +25,7 @@ bound unless given; ``benchmarks/mujoco_sysid.py`` measures it).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -399,41 +400,59 @@ class MujocoOmniPlant:
     def period_integrator(self, design: Any, k_g: float, dt: float, substeps: int) -> Any:
         """One control period of ``substeps`` MuJoCo steps; the regulator's input at each
         step (or the held one), as forces through the believed mass."""
-        mujoco = require_mujoco()
-        from safetrack.governor import governor_flow
-
-        s = self.scene
-        m, d = s.model, s.dynamics
         believed = self.plant.model_params or self.plant.params
         masses = np.array([believed.mass, believed.mass, believed.inertia])
-        C = design.system.C
-        h = s.check_step(dt, substeps)
+        body = self.scene.model.nbody - 1
+        mass = self.plant.params.mass
 
-        def step(
-            x: np.ndarray,
-            g: np.ndarray,
-            g_bar: np.ndarray,
-            u_held: np.ndarray | None = None,
-            push: np.ndarray | None = None,
-        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            set_slide_state(d, x)
-            d.xfrc_applied[:] = 0.0
-            outputs = np.empty((substeps, C.shape[0]))
-            state = np.array(x, dtype=float)
-            body = m.nbody - 1
-            for i in range(substeps):
-                u = input_at(state, u_held, design, g, g_bar, k_g, i * h)
-                u = np.clip(u, -self.plant.input_limit, self.plant.input_limit)
-                d.ctrl[:] = masses * u[:3]
-                if push is not None:
-                    d.xfrc_applied[body, :2] = self.plant.params.mass * np.asarray(push)[:2]
-                mujoco.mj_step(m, d)
-                s.count_contact(d)
-                state = slide_state(d)
-                outputs[i] = C @ state
-            return state, governor_flow(g, g_bar, k_g, dt), outputs
+        def actuate(data: Any, state: np.ndarray, u: np.ndarray, push: Any) -> None:
+            data.ctrl[:] = masses * u[:3]
+            if push is not None:
+                data.xfrc_applied[body, :2] = mass * np.asarray(push)[:2]
 
-        return step
+        return slide_period(self.scene, design, k_g, dt, substeps, self.plant.input_limit, actuate)
+
+
+def slide_period(
+    scene: MujocoScene,
+    design: Any,
+    k_g: float,
+    dt: float,
+    substeps: int,
+    limit: float,
+    actuate: Callable[[Any, np.ndarray, np.ndarray, Any], None],
+) -> Any:
+    """The period integrator of a robot on three slide/hinge joints: ``substeps`` MuJoCo steps,
+    at each the regulator's (or the held) input clipped to ``limit`` and turned into controls
+    by ``actuate(data, state, u, push)``; MuJoCo's contacts counted, the outputs C·x kept."""
+    mujoco = require_mujoco()
+    from safetrack.governor import governor_flow
+
+    m, d = scene.model, scene.dynamics
+    C = design.system.C
+    h = scene.check_step(dt, substeps)
+
+    def step(
+        x: np.ndarray,
+        g: np.ndarray,
+        g_bar: np.ndarray,
+        u_held: np.ndarray | None = None,
+        push: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        set_slide_state(d, x)
+        d.xfrc_applied[:] = 0.0
+        outputs = np.empty((substeps, C.shape[0]))
+        state = np.array(x, dtype=float)
+        for i in range(substeps):
+            u = np.clip(input_at(state, u_held, design, g, g_bar, k_g, i * h), -limit, limit)
+            actuate(d, state, u, push)
+            mujoco.mj_step(m, d)
+            scene.count_contact(d)
+            state = slide_state(d)
+            outputs[i] = C @ state
+        return state, governor_flow(g, g_bar, k_g, dt), outputs
+
+    return step
 
 
 def input_at(
