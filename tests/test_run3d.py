@@ -9,6 +9,7 @@ import pytest
 import yaml
 
 from safetrack.config import build, load_builtin, load_scenario, parse_scenario
+from safetrack.errors import ScenarioError
 from safetrack.planner.astar import HEURISTIC_WEIGHT, astar_voxels
 from safetrack.simulator import simulate
 
@@ -229,3 +230,35 @@ def test_audit_kind_forest3d(tmp_path):
     assert all(r["method"] == "moving-governor" and r["outcome"] == "reached" for r in rows)
     assert all(r["collisions"] == 0 and r["min_delta_e"] >= 0 for r in rows)
     assert all(r["invariant_violations"] == 0 for r in rows)
+
+
+def _pole(radius: float, certified: bool = True) -> dict:
+    """A vertical pole on the given path, 3 cm off its line (between the beams), at 2 m/s."""
+    return {
+        "name": "pole3d",
+        "robot": {**_double_integrator(3), "max_speed": 2.0, "max_acceleration": 4.0},
+        "controller": {"K": "lqr", "P": "lyapunov"},
+        "safety": {"method": "moving-governor", "certified": certified},
+        "sensing": RANGE3D,
+        "world": {
+            "cylinders": [{"center": [6.0, 0.03], "radius": radius, "z": [0.0, 5.0]}],
+            "bounds": [-2, -4, -2, 12, 4, 5],
+        },
+        "start": [0.0, 0.0, 1.5],
+        "path": [[0.0, 0.0, 1.5], [12.0, 0.0, 1.5]],
+        "simulation": {"dt": 0.01, "t_max": 8.0, "substeps": 4},
+    }
+
+
+def test_a_pole_thinner_than_the_beam_gap_margin_is_refused_and_would_be_hit():
+    """The 3-D estimate covers obstacles thicker than its beam-gap margin (0.354 m for forest3d's
+    grid trusted to 2.5 m). A 4 cm pole on the path is refused at build time, naming the key;
+    run without the certificate, the robot drives into it (checked against the true geometry):
+    the refusal closes a real hole. A pole thicker than the margin is passed without contact."""
+    with pytest.raises(ScenarioError, match=r"sensing\.trusted_range.*0\.04 m thick.*0\.354 m"):
+        build(parse_scenario(_pole(0.02)))
+    loop, x0 = build(parse_scenario(_pole(0.02, certified=False)))
+    assert simulate(loop, x0).summary()["min_true_clearance"] < 0
+    loop, x0 = build(parse_scenario(_pole(0.2)))
+    s = simulate(loop, x0).summary()
+    assert s["certified"] and s["collisions"] == 0 and s["min_true_clearance"] >= 0

@@ -137,11 +137,14 @@ def check_certified_sensing(sensor: DistanceSensor, world: object, certified: bo
     needs (docs/lidar_estimate.md) is refused unless ``safety.certified: false``, and so is a
     known world that breaks the estimate's world assumption. Returns ``certified``."""
     from safetrack.sensor.lidar import LidarDistanceSensor
+    from safetrack.sensor.range3d import RangeSensor3D
     from safetrack.world.assumption import world_violation
 
+    opt_out = "or set safety.certified: false to run without the certificate"
+    if certified and isinstance(sensor, RangeSensor3D):
+        _check_thickness_3d(sensor, world, opt_out)
     if not certified or not isinstance(sensor, LidarDistanceSensor):
         return certified
-    opt_out = "or set safety.certified: false to run without the certificate"
     if not sensor.gap_margin:
         raise ScenarioError(
             "sensing.gap_margin",
@@ -173,6 +176,29 @@ def check_certified_sensing(sensor: DistanceSensor, world: object, certified: bo
             f"{fix}, {opt_out}",
         )
     return True
+
+
+def _check_thickness_3d(sensor: object, world: object, opt_out: str) -> None:
+    """The 3-D estimate covers obstacles that hold a ball of the grid's gap margin m = 2R·sin θ
+    round each of their points (:func:`~safetrack.sensor.range3d.grid_gap_margin`): a known
+    world with a thinner primitive is refused (a 4 cm pole between the beams was driven
+    into)."""
+    from safetrack.sensor.range3d import grid_gap_margin
+
+    thinnest = getattr(world, "thinnest_primitive", lambda: None)()
+    if thinnest is None:
+        return
+    kind, index, thickness = thinnest
+    gap = grid_gap_margin(sensor.params, sensor.trusted)  # type: ignore[attr-defined]
+    if thickness < gap:
+        raise ScenarioError(
+            "sensing.trusted_range",
+            f"the world breaks the 3-D range estimate's assumption: world.{kind}[{index}] is "
+            f"{thickness:.3g} m thick, thinner than the beam-gap margin {gap:.3g} m the scan "
+            "needs (obstacles between beams would go unseen)",
+            round(sensor.trusted, 6),  # type: ignore[attr-defined]
+            f"trust the scan less far or use more beams (the margin is 2R·sin θ), {opt_out}",
+        )
 
 
 def check_true_gain(plant: object) -> None:

@@ -66,6 +66,32 @@ class World3D(_ClearanceQueries):
     bounds: tuple[float, float, float, float, float, float] | None = None
     dimension: ClassVar[int] = 3
 
+    def thinnest_primitive(self) -> tuple[str, int, float] | None:
+        """The primitive of least thickness (kind, index, thickness [m]): a sphere's diameter, a
+        box's least edge, a cylinder's diameter or height; None without primitives (meshes are
+        not measured)."""
+        found: list[tuple[float, str, int]] = []
+        for kind, sizes in (
+            ("spheres", 2.0 * self.sphere_radii),
+            (
+                "boxes",
+                2.0 * self.box_half_extents.min(axis=1) if len(self.box_half_extents) else [],
+            ),
+            (
+                "cylinders",
+                np.minimum(
+                    2.0 * self.cylinder_radii, self.cylinder_z[:, 1] - self.cylinder_z[:, 0]
+                ),
+            ),
+        ):
+            if len(sizes):
+                i = int(np.argmin(sizes))
+                found.append((float(sizes[i]), kind, i))
+        if not found:
+            return None
+        thickness, kind, i = min(found)
+        return kind, i, thickness
+
     def __post_init__(self) -> None:
         sc = _array(self.sphere_centers, (-1, 3), "world.spheres")
         sr = _array(self.sphere_radii, (-1,), "world.spheres")
