@@ -103,3 +103,42 @@ def test_map_file_in_scenario(tmp_path):
     result = simulate(*build(load_scenario(tmp_path / "s.yaml")))
     assert result.reached_goal
     assert np.all(result.trajectory["true_clearance"] >= 0)
+
+
+def _walled_in_goal(**planner):
+    return parse_scenario(
+        {
+            "sensing": {"type": "lidar", "n_beams": 360, "gap_margin": True},
+            # A closed room round the goal: four walls 1.5 m thick, overlapping at the corners.
+            "world": {
+                "polygons": [
+                    [[5, -4], [13, -4], [13, -2.5], [5, -2.5]],
+                    [[5, 2.5], [13, 2.5], [13, 4], [5, 4]],
+                    [[5, -4], [6.5, -4], [6.5, 4], [5, 4]],
+                    [[11.5, -4], [13, -4], [13, 4], [11.5, 4]],
+                ]
+            },
+            "start": [0, 0, 0],
+            "goal": [9, 0, 0],
+            "planner": {"type": "astar", **planner},
+            "safety": {"method": "moving-governor"},
+            "robot": {"max_speed": 2.0, "max_acceleration": 4.0},
+            "simulation": {"t_max": 40.0},
+        }
+    )
+
+
+def test_a_run_whose_goal_is_walled_in_ends_map_blocked_once_the_robot_rests():
+    result = simulate(*build(_walled_in_goal()))
+    tr = result.trajectory
+    assert result.outcome == "map-blocked"
+    assert tr["t"][-1] < 15.0  # not the 40 s limit
+    assert np.all(tr["true_clearance"] >= 0)
+    # The last sample is the robot at rest (or 5 s after the goal was lost).
+    speed = np.linalg.norm(np.diff(tr["y"][-3:, :2], axis=0), axis=1) / np.diff(tr["t"][-3:])
+    assert speed[-1] < 0.05
+    held = simulate(*build(_walled_in_goal(end_when_unreachable=False)))
+    assert held.outcome == "map-blocked"
+    assert held.trajectory["t"][-1] == pytest.approx(40.0)
+    n = len(tr["t"])
+    np.testing.assert_array_equal(held.trajectory["x"][:n], tr["x"])  # the same run up to there

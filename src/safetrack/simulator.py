@@ -69,6 +69,8 @@ def record_column(key: str) -> str:
 #: A contact while the robot moves faster than this [m/s] is the robot's fault (DynaBARN's
 #: at-fault collisions; docs/moving_obstacles.md).
 AT_FAULT_SPEED = 0.01
+#: A run whose goal is lost for good ends when the robot rests, or this long [s] after.
+LOST_GOAL_HOLD = 5.0
 
 
 class Outcome(StrEnum):
@@ -251,12 +253,13 @@ class SimulationResult:
 def run_outcome(stop: Outcome, status: np.ndarray, clearance: np.ndarray, dt: float) -> Outcome:
     """The outcome from why the loop stopped and what the record shows: a failed or
     interrupted run says so; any sample with negative true clearance is a collision; a run
-    that ends holding on a blocked map (over half of its last 5 s) is map-blocked."""
+    that ended because the goal was lost for good, or ends holding on a blocked map (over half
+    of its last 5 s), is map-blocked."""
     if stop in (Outcome.ERROR, Outcome.INTERRUPTED):
         return stop
     if np.any(clearance < 0):
         return Outcome.COLLISION
-    if stop == Outcome.REACHED:
+    if stop in (Outcome.REACHED, Outcome.MAP_BLOCKED):
         return stop
     tail = status[-max(1, int(5.0 / dt)) :]
     if len(tail) and np.mean(tail == Status.BLOCKED) > 0.5:
@@ -733,8 +736,24 @@ class LoopRun:
             return self._finish(command, status, clearance)
         if not math.isfinite(float(x_next @ x_next)):
             raise FloatingPointError(f"the plant state diverged at t = {t:.3f} s")
+        if self._goal_lost(t + cfg.dt, obs):
+            self.stop = Outcome.MAP_BLOCKED
+            return self._finish(command, status, clearance)
         self.observation = self._observe()
         return StepResult(command, status, clearance, False, self.observation)
+
+    def _goal_lost(self, t: float, obs: Observation) -> bool:
+        """Whether the planner has lost the goal for good (no later map can reopen it) and the
+        robot has come to rest, or :data:`LOST_GOAL_HOLD` has passed since: holding to the time
+        limit would change nothing but the wall time."""
+        lost = getattr(self.reference, "goal_lost", None)
+        since = None if lost is None else lost()
+        if since is None:
+            return False
+        if t - since < LOST_GOAL_HOLD and self._speed_now(obs) > AT_FAULT_SPEED:
+            return False
+        log.info("t=%.2f: the goal is unreachable for good since t=%.2f; run ends", t, since)
+        return True
 
     def _speed_now(self, obs: Observation) -> float:
         """The robot's true planar speed at this sample."""

@@ -58,6 +58,72 @@ def test_unreachable_goal_holds():
     np.testing.assert_array_equal(path, [g])
 
 
+ROOM = World(
+    polygons=(
+        shapely.Polygon(
+            [(7, -2), (11, -2), (11, 2), (7, 2)],
+            [[(7.4, -1.6), (10.6, -1.6), (10.6, 1.6), (7.4, 1.6)]],
+        ),
+    )
+)
+
+
+def test_a_goal_walled_in_on_a_map_that_only_grows_is_lost_for_good():
+    run = _planner()
+    g = np.array([0.0, 0.0, 0.0])
+    run.update(0.0, g, scan(ROOM, np.array([9.0, 0.0]), LidarParams(n_beams=720)))
+    assert run.status == "blocked"
+    assert run.goal_lost() == 0.0
+    run.update(1.0, g, None)  # still blocked from the same cell: lost since the first time
+    assert run.goal_lost() == 0.0
+    moved = np.array([-1.0, 0.0, 0.0])  # from another cell the rule starts over
+    run.update(2.0, moved, None)
+    assert run.goal_lost() == 2.0
+
+
+def test_a_goal_blocked_only_by_marks_that_expire_or_a_forgetting_map_is_not_lost():
+    g = np.array([0.0, 0.0, 0.0])
+    obs = scan(ROOM, np.array([9.0, 0.0]), LidarParams(n_beams=720))
+    forgetting = GridPlanner(
+        goal=np.array([9.0, 0.0, 0.0]),
+        bounds=(-2, -6, 12, 6),
+        grid=GridParams(0.5, 0.5, forget_after=3),
+        params=GridPlannerParams(),
+    ).begin()
+    forgetting.update(0.0, g, obs)
+    assert forgetting.status == "blocked" and forgetting.goal_lost() is None
+    marked = _planner()
+    marked._stuck_cells = np.array([[20, 12]])  # a stuck mark anywhere: it will expire
+    marked._stuck_until = np.array([99.0])
+    marked.plan(0.0, g)
+    marked.grid.integrate(obs)
+    marked.plan(0.5, g)
+    assert marked.status == "blocked" and marked.goal_lost() is None
+    kept_going = _planner(end_when_unreachable=False)
+    kept_going.update(0.0, g, obs)
+    assert kept_going.status == "blocked" and kept_going.goal_lost() is None
+
+
+def test_a_failed_search_is_final_only_if_it_fails_with_the_start_zone_opened_too():
+    """The escape opens the lethal zone round a start that comes to lie in it later: a failure
+    is final only if the search fails with that zone opened now."""
+    run = _planner()
+    grid = GridParams(1.0, 0.0, 0.5)  # opened zone: (0.5 + 1) / 1 = 1.5 cells round the start
+    start, goal = (5, 5), (12, 5)
+    thin = np.ones((20, 11))
+    thin[4:7, 4:7] = np.inf
+    thin[5, 5] = 1.0  # a passable start in a ring one cell thick: opening it finds a way
+    cells, _ = run._plan_cells(thin, start, goal, grid, 3.0)
+    assert len(cells) == 0 and run.goal_lost() is None
+    thick = np.ones((20, 11))
+    thick[2:9, 2:9] = np.inf
+    thick[5, 5] = 1.0  # a ring three cells thick: the opened zone does not reach through
+    cells, _ = run._plan_cells(thick, start, goal, grid, 3.0)
+    assert len(cells) == 0 and run.goal_lost() == 3.0
+    cells, _ = run._plan_cells(np.ones((20, 11)), start, goal, grid, 4.0)
+    assert len(cells) and run.goal_lost() is None  # a way found clears it
+
+
 def test_clearance_costs_fall_linearly_from_the_obstacles():
     from safetrack.planner.grid_planner import clearance_costs
 

@@ -495,7 +495,11 @@ def build_reference(
             lethal = margin + mapping.resolution * math.sqrt(0.75)
             grid = GridParams(mapping.resolution, lethal + mapping.inflation, lethal, False)
             params = GridPlannerParams(
-                planner.replan_period, "numba", planner.inflation_cost, planner.smooth
+                planner.replan_period,
+                "numba",
+                planner.inflation_cost,
+                planner.smooth,
+                end_when_unreachable=planner.end_when_unreachable,
             )
         return VoxelPlanner(goal, tuple(bounds), grid, params, m1)
     with fields_of("planner"):
@@ -530,6 +534,7 @@ def build_reference(
             planner.stuck_progress,
             planner.stuck_block,
             planner.stuck_memory,
+            planner.end_when_unreachable,
         )
     return GridPlanner(goal, bounds, grid, params, m1)
 

@@ -399,6 +399,10 @@ class AstarPlannerConfig(_Strict):
     stuck_progress: float = 0.1
     stuck_block: float = 1.0
     stuck_memory: float = 30.0
+    #: End the run (outcome map-blocked) once the goal is unreachable for good — no path on a
+    #: map that can only grow, from the governor's cell, even with its lethal zone opened — and
+    #: the robot is at rest (or 5 s later); false: hold until the time limit.
+    end_when_unreachable: bool = True
     #: Also make impassable what the layer's certificate keeps beyond the sensor's margins once
     #: its error has settled (the moving governor's robust-tube reach and lag trail; nothing
     #: for an exact model), so that the planner's gaps are ones the certificate can clear. Off

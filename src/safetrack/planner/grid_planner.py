@@ -42,6 +42,11 @@ class GridPlannerParams:
     ``stuck_time`` [s] (0: never) on a path the map calls passable, away from the goal, the
     gap the path runs into is what the certificate does not clear — its next ``stuck_block`` [m]
     of path cells are marked impassable for ``stuck_memory`` [s] and the planner replans.
+
+    ``end_when_unreachable``: the run may end once the goal is unreachable for good
+    (:meth:`ReplanningRun.goal_lost`): a search that fails on a map that can only grow, with
+    no temporary marks, even with the start's lethal zone opened, fails again from that cell
+    on every later map.
     """
 
     replan_period: float = 1.0
@@ -54,6 +59,7 @@ class GridPlannerParams:
     stuck_progress: float = 0.1
     stuck_block: float = 1.0
     stuck_memory: float = 30.0
+    end_when_unreachable: bool = True
 
     def __post_init__(self) -> None:
         for key in ("stuck_time", "stuck_progress", "stuck_block", "stuck_memory"):
@@ -88,16 +94,21 @@ def clearance_costs(occupied: np.ndarray, resolution: float, distance: float) ->
 
 
 def escape_start(
-    cost: np.ndarray, start: tuple[int, ...], radius_cells: float, escape_cost: float
+    cost: np.ndarray,
+    start: tuple[int, ...],
+    radius_cells: float,
+    escape_cost: float,
+    force: bool = False,
 ) -> np.ndarray | None:
     """A copy of ``cost`` with the impassable cells within ``radius_cells`` of ``start`` made
     passable at ``escape_cost`` per metre — or None when the start cell is not impassable (or
     off the grid): a governor that rests inside the lethal zone (it may: only its certificate
     decides where it goes) is planned out of it by the cheapest way instead of the search
     failing next to its first cell. Used only when the plain search fails, so plans that
-    succeed are unchanged. Any number of dimensions (the grid's cells or the voxels)."""
+    succeed are unchanged. Any number of dimensions (the grid's cells or the voxels). ``force``
+    opens the zone round a passable start too (None only off the grid)."""
     inside = all(0 <= s < n for s, n in zip(start, cost.shape, strict=True))
-    if not inside or np.isfinite(cost[tuple(start)]):
+    if not inside or (np.isfinite(cost[tuple(start)]) and not force):
         return None
     cost = cost.copy()
     r = int(math.ceil(radius_cells))
@@ -139,6 +150,9 @@ class ReplanningRun:
         self.replans = 0
         self.blocked_plans = 0
         self.history: list[tuple[float, np.ndarray]] = []
+        # Since when, and from which start cell, the goal is unreachable for good (None: not).
+        self.unreachable_since: float | None = None
+        self._unreachable_from: tuple[int, ...] | None = None
 
     def _search(
         self, cost: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...]
@@ -146,21 +160,69 @@ class ReplanningRun:
         raise NotImplementedError
 
     def _plan_cells(
-        self, cost: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...], grid: GridParams
+        self,
+        cost: np.ndarray,
+        start: tuple[int, ...],
+        goal: tuple[int, ...],
+        grid: GridParams,
+        t: float = 0.0,
     ) -> tuple[np.ndarray, np.ndarray]:
         """A* on ``cost``; when it fails from a start inside the lethal zone, once more with that
         zone round the start opened at ten times the dearest passable cost (escape_start).
         Returns the cells and the costs they were found on (the opened ones after an escape:
         smoothing on the map's own costs would see the start's infinite cost and let every
-        shortcut through)."""
+        shortcut through). A failure also settles whether the goal is lost for good (at ``t``)."""
         cells = self._search(cost, start, goal)
         if len(cells) == 0:
             radius = (grid.lethal_radius + grid.resolution) / grid.resolution
-            escape = 10.0 * float(np.max(cost[np.isfinite(cost)]))
+            finite = cost[np.isfinite(cost)]
+            escape = 10.0 * float(np.max(finite)) if finite.size else 10.0
             opened = escape_start(cost, start, radius, escape)
             if opened is not None:
-                return self._search(opened, start, goal), opened
+                cells = self._search(opened, start, goal)
+                if len(cells):
+                    self.unreachable_since = None
+                    return cells, opened
+            self._settle_unreachable(t, cost, start, goal, radius, escape, opened)
+            return cells, cost
+        self.unreachable_since = None
         return cells, cost
+
+    def _settle_unreachable(
+        self,
+        t: float,
+        cost: np.ndarray,
+        start: tuple[int, ...],
+        goal: tuple[int, ...],
+        radius: float,
+        escape: float,
+        opened: np.ndarray | None,
+    ) -> None:
+        """After a failed search: the goal is lost for good when the map can only grow, the
+        cost holds no temporary marks and the search fails even with the start's lethal zone
+        opened — every later cost is then at least as blocked outside that zone and the same
+        inside it, so every later search from this cell fails too."""
+        if not self._map_only_grows():
+            self.unreachable_since = None
+            return
+        if opened is None:
+            opened = escape_start(cost, start, radius, escape, force=True)
+            if opened is None or len(self._search(opened, start, goal)):
+                self.unreachable_since = None
+                return
+        if self.unreachable_since is None or self._unreachable_from != start:
+            self.unreachable_since, self._unreachable_from = t, start
+
+    def _map_only_grows(self) -> bool:
+        """Whether no impassable cell of the cost can become passable again."""
+        return True
+
+    def goal_lost(self) -> float | None:
+        """When the goal became unreachable for good from the governor's current cell, if the
+        run is to end then (``end_when_unreachable``); None otherwise."""
+        if not self.config.params.end_when_unreachable:  # type: ignore[attr-defined]
+            return None
+        return self.unreachable_since
 
     def _due(self, t: float, replan_period: float) -> bool:
         return self.path is None or t - self._last_plan >= replan_period - 1e-9
@@ -233,6 +295,11 @@ class GridPlannerRun(ReplanningRun):
             cost[self._stuck_cells[:, 0], self._stuck_cells[:, 1]] = np.inf
         return cost
 
+    def _map_only_grows(self) -> bool:
+        grid = self.config.grid
+        forgets = grid.forget_after > 0 or math.isfinite(grid.forget_time)
+        return not forgets and len(self._stuck_cells) == 0
+
     def _search(
         self, cost: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...]
     ) -> np.ndarray:
@@ -244,7 +311,7 @@ class GridPlannerRun(ReplanningRun):
         m1 = self.config.n_constrained
         start = tuple(int(v) for v in self.grid.cells_of(g[None, :m1])[0])
         goal = tuple(int(v) for v in self.grid.cells_of(self.goal[None, :m1])[0])
-        cells, cost = self._plan_cells(self._cost(), start, goal, self.config.grid)
+        cells, cost = self._plan_cells(self._cost(), start, goal, self.config.grid, t)
         self._last_plan = t
         self.replans += 1
         if len(cells) == 0:

@@ -56,7 +56,7 @@ class VoxelPlannerRun(ReplanningRun):
         m1 = self.config.n_constrained
         start = tuple(int(v) for v in self.grid.cells_of(g[None, :m1])[0])
         goal = tuple(int(v) for v in self.grid.cells_of(self.goal[None, :m1])[0])
-        cells, cost = self._plan_cells(self._cost(), start, goal, self.config.grid)
+        cells, cost = self._plan_cells(self._cost(), start, goal, self.config.grid, t)
         self._last_plan = t
         self.replans += 1
         if len(cells) == 0:
