@@ -204,16 +204,33 @@ def test_widest_gap_counts_dropouts_and_wrap():
     assert max_beam_gap(full) == pytest.approx(2 * math.pi / 36)
 
 
-def test_scan_polygons_give_the_largest_estimate_of_their_scans():
+@pytest.mark.parametrize(
+    "options",
+    [
+        {"gap_margin": True, "trusted_range": 5.0},
+        # the pose error's terms, a known free disc and a noise margin in the estimate
+        {
+            "gap_margin": True,
+            "trusted_range": 5.0,
+            "pose_error": (0.05, 0.0175),
+            "known_free": (0.0, 0.0, 1.0),
+            "noise_k": 3.0,
+        },
+        {"pose_error": (0.05, 0.0)},
+        {"known_free": (0.5, 0.5, 2.5)},  # a disc that outweighs most scans' estimates
+    ],
+)
+def test_scan_polygons_give_the_largest_estimate_of_their_scans(options):
     """The moving governor's memory in one call equals the maximum of the scans' estimates, bit
-    for bit (partial and full views, a swept scan among them)."""
+    for bit (partial and full views, a swept scan among them), though it stops each later scan's
+    search once an edge shows that scan cannot beat the best so far."""
     from safetrack.sensor.lidar import scan_polygons
 
     world = World.from_shapes(
         circles=[((3.0, 1.0), 0.5)], polygons=[[[-2.0, -3.0], [2.0, -3.0], [2.0, -2.0]]]
     )
     params = LidarParams(n_beams=271, fov=math.radians(270), angle_min=math.radians(-135))
-    sensor = LidarDistanceSensor(world, params, 0.2, gap_margin=True, trusted_range=5.0)
+    sensor = LidarDistanceSensor(world, params, 0.2, **options)
     poses = np.column_stack([np.linspace(-0.1, 0.0, 271), np.zeros(271), np.linspace(0, 0.1, 271)])
     scans = [
         scan(world, np.array([0.0, 0.0]), params, heading=0.1, beam_poses=poses),
@@ -237,7 +254,7 @@ def test_scan_polygons_give_the_largest_estimate_of_their_scans():
             held.distances(points), scan_polygons(sensor, memory).distances(points)
         )
         assert set(cache) == {id(s) for s in memory}
-    other = LidarDistanceSensor(world, params, 0.5, gap_margin=True, trusted_range=5.0)
+    other = LidarDistanceSensor(world, params, 0.5, **options)
     assert np.array_equal(
         scan_polygons(other, scans, cache).distances(points),
         scan_polygons(other, scans).distances(points),

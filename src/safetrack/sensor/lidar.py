@@ -905,6 +905,8 @@ def _polygons_distances_kernel(
         best = -math.inf
         for s in range(counts.shape[0]):
             o = origins[s]
+            # Only a visible distance whose estimate could beat the best so far matters: the
+            # search stops (NaN) at the first edge that proves it cannot.
             d = blocked_visible_distance(
                 xs[s],
                 ys[s],
@@ -913,10 +915,42 @@ def _polygons_distances_kernel(
                 q[0] - o[0],
                 q[1] - o[1],
                 max_ranges[s],
+                _least_useful_distance(best, o, q, constants[s]),
             )
-            best = max(best, _estimate(d, gaps[s], o, q, constants[s]))
+            if not math.isnan(d):
+                best = max(best, _estimate(d, gaps[s], o, q, constants[s]))
         out[i] = best
     return out
+
+
+@numba.njit(cache=True)
+def _least_useful_distance(
+    best: float, origin: np.ndarray, point: np.ndarray, constants: np.ndarray
+) -> float:
+    """A visible distance below which :func:`_estimate` stays under ``best``, whatever the
+    gap: the estimate is at most (d − c₁₄ − pose terms)/(1 + ε_θ) − fixed (every cap only
+    lowers it), or the known free disc's bound; −inf when nothing can be ruled out. A margin
+    of 10⁻⁹ relative keeps rounding on the safe side, so the maximum is the same bit for
+    bit."""
+    if not best > -math.inf:
+        return -math.inf
+    dx = point[0] - origin[0]
+    dy = point[1] - origin[1]
+    offset = math.sqrt(dx * dx + dy * dy)
+    need = best - 1e-9 * (1.0 + abs(best) + offset)
+    fixed = constants[0]
+    pose_p, pose_h = constants[11], constants[12]
+    if pose_p > 0.0 or pose_h > 0.0:
+        fixed = fixed - constants[13]
+    need += fixed
+    if constants[10] > 0.0:
+        kx = point[0] - constants[8]
+        ky = point[1] - constants[9]
+        if constants[10] - math.sqrt(kx * kx + ky * ky) >= need:
+            return -math.inf
+    if pose_p > 0.0 or pose_h > 0.0:
+        need = need * (1.0 + pose_h) + constants[13] + pose_p + pose_h * (offset + pose_p)
+    return need + constants[14]
 
 
 @numba.njit(cache=True)

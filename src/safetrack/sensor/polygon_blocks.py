@@ -5,9 +5,9 @@ and the same distance formula run on every edge except those a block's bounding 
 cannot matter (docs/lidar_estimate.md, "speed").
 
 A block is ``BLOCK`` consecutive edges. The even-odd containment test skips blocks whose
-y-range misses q's height (none of their edges can cross the ray from q); the distance visits
-the block nearest q first, then skips every block whose box is farther than the nearest edge
-found so far or than the cap.
+y-range misses q's height or that lie wholly left of q (none of their edges can cross the ray
+from q toward +x); the distance visits the block nearest q first, then skips every block whose
+box is farther than the nearest edge found so far or than the cap.
 """
 
 from __future__ import annotations
@@ -53,27 +53,19 @@ def blocked_visible_distance(
     qx: float,
     qy: float,
     max_range: float,
+    below: float = -math.inf,
 ) -> float:
     """The radius of the largest disc around q (relative to the origin) inside the polygon,
-    capped at β − ‖q‖; 0 outside it: the loop over every edge's answer, through the blocks."""
+    capped at β − ‖q‖; 0 outside it: the loop over every edge's answer, through the blocks.
+
+    ``below``: a caller that only needs answers of at least ``below`` gets NaN as soon as an
+    edge nearer than that is found (or the cap is below it), before the containment test."""
     cap = max_range - math.sqrt(qx * qx + qy * qy)
+    if cap < below:
+        return math.nan
     if cap <= 0.0 or k < 2:
         return 0.0
     n_blocks = boxes.shape[0]
-    # Even-odd rule: an edge crosses the ray from q only if its y-range holds qy.
-    inside = False
-    for b in range(n_blocks):
-        if boxes[b, 1] > qy or boxes[b, 3] < qy:
-            continue
-        for i in range(b * BLOCK, min((b + 1) * BLOCK, k)):
-            j = i + 1 if i + 1 < k else 0
-            ax, ay, bx, by = xs[i], ys[i], xs[j], ys[j]
-            if (ay > qy) != (by > qy):
-                x_cross = ax + (qy - ay) * (bx - ax) / (by - ay)
-                if qx < x_cross:
-                    inside = not inside
-    if not inside:
-        return 0.0
     nearest, nearest2 = 0, math.inf
     for b in range(n_blocks):
         d2 = _box_distance2(boxes[b], qx, qy)
@@ -81,6 +73,7 @@ def blocked_visible_distance(
             nearest, nearest2 = b, d2
     best2 = math.inf
     cap2 = cap * cap
+    below2 = below * below if below > 0.0 else -1.0
     for turn in range(n_blocks + 1):
         # The nearest block first (a small best2 early lets the boxes skip the rest).
         b = nearest if turn == 0 else turn - 1
@@ -91,6 +84,25 @@ def blocked_visible_distance(
             continue
         for i in range(b * BLOCK, min((b + 1) * BLOCK, k)):
             best2 = edge_distance2(xs, ys, k, i, qx, qy, best2)
+        if best2 < below2:
+            return math.nan
+    # Even-odd rule: an edge crosses the ray from q (toward +x) only if its y-range holds qy
+    # and it reaches right of qx (its crossing lies between its ends: the margin covers the
+    # rounding of the crossing's quotient).
+    inside = False
+    left = qx - 1e-9 * (1.0 + abs(qx))
+    for b in range(n_blocks):
+        if boxes[b, 1] > qy or boxes[b, 3] < qy or boxes[b, 2] < left:
+            continue
+        for i in range(b * BLOCK, min((b + 1) * BLOCK, k)):
+            j = i + 1 if i + 1 < k else 0
+            ax, ay, bx, by = xs[i], ys[i], xs[j], ys[j]
+            if (ay > qy) != (by > qy):
+                x_cross = ax + (qy - ay) * (bx - ax) / (by - ay)
+                if qx < x_cross:
+                    inside = not inside
+    if not inside:
+        return math.nan if below > 0.0 else 0.0
     return min(cap, math.sqrt(best2))
 
 
