@@ -350,3 +350,33 @@ def test_a_robot_without_an_acceleration_limit_is_refused_by_name():
     }
     with pytest.raises(ScenarioError, match=r"robot\.max_acceleration: the moving governor needs"):
         build(parse_scenario(data))
+
+
+def _stepped(loop, x0, compiled: bool):
+    from safetrack.simulator import LoopRun
+
+    run = LoopRun(loop, x0)
+    run.reset()
+    assert run.layer._compiled_search  # the omni robot, a lidar, a static world
+    run.layer._compiled_search = compiled
+    while not run.done:
+        run.step()
+    return run.result()
+
+
+@pytest.mark.parametrize("realistic", [False, True])
+def test_the_compiled_candidate_search_is_the_loop_bit_for_bit(realistic):
+    """Braking in front of a wall, refusals and holding (and under the real-robot profile:
+    a 270° lidar with its scan memory, pose error, delay): the same run either way."""
+    scenario = _wall_ahead(True)
+    if realistic:
+        scenario = {**scenario, "realistic": True}
+        scenario["sensing"] = {"type": "lidar", "gap_margin": True, "trusted_range": 8.0}
+    loop, x0 = build(parse_scenario(scenario))
+    compiled = _stepped(loop, x0, True)
+    looped = _stepped(loop, x0, False)
+    assert compiled.outcome == looped.outcome
+    for key in ("x", "g", "delta_e", "distance", "status", "true_clearance"):
+        np.testing.assert_array_equal(compiled.trajectory[key], looped.trajectory[key])
+    assert np.nanmin(compiled.trajectory["delta_e"]) >= 0
+    assert np.any(compiled.trajectory["status"] == 1)  # it held in front of the wall

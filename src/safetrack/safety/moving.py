@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+import numba
 import numpy as np
 
 from safetrack.errors import InvalidParameterError
@@ -58,7 +59,12 @@ from safetrack.safety.base import (
     check_finite,
 )
 from safetrack.safety.registry import register_layer
-from safetrack.sensor.lidar import LidarDistanceSensor, ScanPolygons, scan_polygons
+from safetrack.sensor.lidar import (
+    LidarDistanceSensor,
+    ScanPolygons,
+    _polygons_distances_kernel,
+    scan_polygons,
+)
 
 #: Fractions of the wanted speed tried in turn; 0 brakes as hard as the budget allows.
 SPEED_FACTORS = (1.0, 0.7, 0.5, 0.35, 0.25, 0.15, 0.08, 0.0)
@@ -660,6 +666,13 @@ class MovingGovernorRun:
         self._recent_positions: collections.deque[np.ndarray] = collections.deque()
         self._memory: list[Any] = []
         self._polygons: ScanPolygons | None = None
+        # The omni robot in a static world with a lidar: the candidate search in one compiled
+        # call (the same arithmetic as the loop in _search, bit for bit).
+        self._compiled_search = (
+            context.diffdrive is None
+            and isinstance(context.sensor, LidarDistanceSensor)
+            and self._obstacle_speed <= 0.0
+        )
         self._polygon_cache: dict[int, tuple[Any, Any, Any]] = {}
         # A heading output to turn the lidar with (the omni robot's θ; not the diff-drive's).
         self._face_travel = partial and self.diffdrive is None and design.system.n_outputs > self.m1
@@ -900,6 +913,10 @@ class MovingGovernorRun:
             for earlier in self._memory:
                 d = np.maximum(d, sensor.distances(earlier, points))
             return d
+        return self._held_polygons(observation).distances(points)
+
+    def _held_polygons(self, observation: Observation) -> ScanPolygons:
+        """The newest scan's and the remembered scans' polygons (a lidar's estimate)."""
         scans = (observation.scan, *self._memory)
         held = self._polygons
         if (
@@ -908,8 +925,8 @@ class MovingGovernorRun:
             or any(a is not b for a, b in zip(held.scans, scans, strict=True))
         ):
             # Built once per new scan, queried many times (each candidate, each chain).
-            held = self._polygons = scan_polygons(sensor, scans, self._polygon_cache)
-        return held.distances(points)
+            held = self._polygons = scan_polygons(self.context.sensor, scans, self._polygon_cache)
+        return held
 
     def _for_movers(self, dhat: np.ndarray, w_end: np.ndarray, period_samples: int) -> np.ndarray:
         """The chain's d̂ less what movers can close by when the governor gets to each point
@@ -986,6 +1003,42 @@ class MovingGovernorRun:
         if self.diffdrive is not None:
             theta = self._heading(observation)
             ahead = np.array([math.cos(theta), math.sin(theta)])
+        if ahead is None and self._compiled_search:
+            held = self._held_polygons(observation)
+            found, a, slack, points, lengths, dhat = first_certified_candidate(
+                np.asarray(SPEED_FACTORS),
+                unit,
+                wanted,
+                push,
+                keep,
+                wp,
+                gp,
+                v_robot,
+                np.ascontiguousarray(Ke[:m1]),
+                dt,
+                budget,
+                speed_cap,
+                self._v_end_cap,
+                self.decel,
+                p.period_samples,
+                p.spacing,
+                p.stopping,
+                d_here,
+                r,
+                held.xs,
+                held.ys,
+                held.counts,
+                held.gaps,
+                held.origins,
+                held.max_ranges,
+                held.constants,
+                held.boxes,
+                held.boxes_at,
+            )
+            if found < 0:
+                return None
+            self.cert = (points, lengths, dhat)
+            return a, slack, float(dhat[0]), SPEED_FACTORS[found] > 0
         tried: tuple[np.ndarray, float] | None = None
         for factor in SPEED_FACTORS:
             velocity = (factor * wanted) * unit + (push if factor > 0 else 0.0)
@@ -1270,3 +1323,76 @@ def _piece_index(
     beyond = max(-along, along - total, 0.0)
     piece = start + min(max(int(along / float(lengths[start])), 0), n - 2 - start)
     return piece, math.sqrt(across + beyond * beyond)
+
+
+@numba.njit(cache=True)
+def first_certified_candidate(
+    factors: np.ndarray,
+    unit: np.ndarray,
+    wanted: float,
+    push: np.ndarray,
+    keep: float,
+    wp: np.ndarray,
+    gp: np.ndarray,
+    v_robot: np.ndarray,
+    Ke_planar: np.ndarray,
+    dt: float,
+    budget: float,
+    speed_cap: float,
+    v_end_cap: float,
+    deceleration: float,
+    period_samples: int,
+    spacing: float,
+    stopping: bool,
+    d_here: float,
+    r: float,
+    xs: np.ndarray,
+    ys: np.ndarray,
+    counts: np.ndarray,
+    gaps: np.ndarray,
+    origins: np.ndarray,
+    max_ranges: np.ndarray,
+    constants: np.ndarray,
+    boxes: np.ndarray,
+    boxes_at: np.ndarray,
+) -> tuple[int, np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]:
+    """The moving governor's candidate search (MovingGovernorRun._search) for the omni robot in
+    a static world, d̂ from the scan memory's polygons (:class:`ScanPolygons`): the index of
+    the first speed factor whose stopping trajectory is certified with the slack it needs and
+    that keeps the speed limits, its acceleration, slack and chain (points, piece bounds, d̂);
+    index −1 when none is."""
+    m1 = gp.shape[0]
+    tried_velocity = np.full(m1, np.nan)
+    tried_needed = math.nan
+    for index in range(factors.shape[0]):
+        factor = factors[index]
+        velocity = np.empty(m1)
+        for i in range(m1):
+            velocity[i] = (factor * wanted) * unit[i] + (push[i] if factor > 0 else 0.0)
+        needed = keep if factor > 0 else 0.0
+        # The candidate just refused, asked again (a governor at rest on a blocked path asks
+        # the same velocity of every factor), is refused again.
+        if needed == tried_needed and np.array_equal(velocity, tried_velocity):
+            continue
+        tried_velocity, tried_needed = velocity, needed
+        a = tracking_acceleration(wp, velocity, dt, budget)
+        w_end = wp + dt * a
+        if np.dot(w_end, w_end) > speed_cap * speed_cap:
+            continue
+        v_end = v_robot + dt * (Ke_planar + a)
+        if np.dot(v_end, v_end) > v_end_cap * v_end_cap:
+            continue
+        points, lengths = stopping_trajectory(
+            gp, wp, a, dt, deceleration, period_samples, spacing, stopping
+        )
+        dhat = np.empty(points.shape[0])
+        dhat[0] = d_here
+        dhat[1:] = _polygons_distances_kernel(
+            xs, ys, counts, gaps, origins, max_ranges, constants, boxes, boxes_at, points[1:]
+        )
+        slack = chain_slack(dhat, lengths, r, 0)
+        if not slack >= needed:
+            continue
+        return index, a, slack, points, lengths, dhat
+    empty = np.zeros((0, m1))
+    return -1, np.zeros(m1), math.nan, empty, np.zeros(0), np.zeros(0)
