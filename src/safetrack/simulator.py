@@ -433,6 +433,7 @@ class LoopRun:
         self.layer = loop.safety.begin(loop.layer_context())
         self._sub_positions = np.empty((loop.config.substeps + 1, loop.n_constrained))
         self._delayed = self._delay_integrators()
+        self._substeps_held: dict[int, np.ndarray] = {}
         self._sent: list[np.ndarray] = []
         # A plant with a body (the differential drive) is checked over its covering discs.
         self._body = getattr(loop.plant, "body", None)
@@ -560,7 +561,15 @@ class LoopRun:
         self._pose_history = history[first:]
 
     def _substep_times(self, rows: int, dt: float) -> np.ndarray:
-        """The times after the sample of the integrator's output rows."""
+        """The times after the sample of the integrator's output rows (the same every period:
+        kept once computed)."""
+        held = self._substeps_held.get(rows)
+        if held is None:
+            held = self._substeps_held[rows] = self._substep_times_of(rows, dt)
+            held.setflags(write=False)
+        return held
+
+    def _substep_times_of(self, rows: int, dt: float) -> np.ndarray:
         if self._delayed is None:
             return dt * np.arange(1, rows + 1) / rows
         times, start = [], 0.0

@@ -131,11 +131,12 @@ def scan(
     newest beam's pose) and carries the motion's bound (:func:`sweep_motion`).
     """
     origin = np.asarray(position, dtype=float)[:2].copy()
-    angle_min, angles, directions = params.angle_min, params.angles, params.directions
+    angle_min, angles = params.angle_min, params.angles
+    directions: np.ndarray | None = params.directions
     if not params.full_circle and heading != 0.0:
         angle_min += heading
         angles = angle_min + params.angle_step * np.arange(params.n_beams)
-        directions = np.ascontiguousarray(np.column_stack([np.cos(angles), np.sin(angles)]))
+        directions = None  # computed below, once the beams' own turns are known
     sweep = (0.0, 0.0, 0.0, 0.0)
     beam_yaw = None
     moving = world if isinstance(world, MovingWorld) else None
@@ -153,6 +154,8 @@ def scan(
         )
     if beam_yaw is not None:
         angles = angles + beam_yaw
+        directions = None
+    if directions is None:
         directions = np.ascontiguousarray(np.column_stack([np.cos(angles), np.sin(angles)]))
     if params.noise_std > 0 or params.dropout > 0:
         rng = np.random.default_rng((params.seed if seed is None else seed, step))
@@ -243,10 +246,8 @@ def _swept_ranges(
     turns = not params.full_circle
     # Neighbours cast from one origin go in one call; their headings may turn linearly along
     # it (the beams' spacing then includes the turn).
-    moved = np.flatnonzero(np.any(beam_poses[1:, :2] != beam_poses[:-1, :2], axis=1)) + 1
-    bounds = [0, *moved.tolist(), n]
     ranges = np.empty(n)
-    for lo, hi in itertools.pairwise(bounds):
+    for lo, hi in itertools.pairwise(_shared_origin_bounds(beam_poses).tolist()):
         step = params.angle_step
         yaw = 0.0
         if turns:
@@ -262,6 +263,21 @@ def _swept_ranges(
             return ranges, sweep_motion(beam_poses, pose, turns=False), turn
         # A turn faster than the beams sweep: not de-skewed, the turn bounded instead.
     return ranges, sweep_motion(beam_poses, pose, turns), None
+
+
+@numba.njit(cache=True)
+def _shared_origin_bounds(beam_poses: np.ndarray) -> np.ndarray:
+    """0, the index of each beam cast from another origin than the one before it, and n."""
+    n = beam_poses.shape[0]
+    out = np.empty(n + 1, dtype=np.int64)
+    out[0] = 0
+    m = 1
+    for j in range(1, n):
+        if beam_poses[j, 0] != beam_poses[j - 1, 0] or beam_poses[j, 1] != beam_poses[j - 1, 1]:
+            out[m] = j
+            m += 1
+    out[m] = n
+    return out[: m + 1]
 
 
 def nearest_hit_distance(scan: LaserScan, point: np.ndarray) -> float:
