@@ -163,3 +163,22 @@ def test_the_exact_integrator_holds_an_input_exactly():
     x, _, outputs = step(np.zeros(2), np.zeros(1), np.zeros(1), np.array([1.0]))
     assert np.allclose(outputs[:, 0], 0.5 * (0.025 * np.arange(1, 5)) ** 2, rtol=1e-12)
     assert np.allclose(x, [0.005, 0.1], rtol=1e-12)
+
+
+def test_the_unwrap_shortcut_is_numpys_unwrap_bit_for_bit():
+    import math
+
+    from safetrack.simulator import _unwrapped
+
+    rng = np.random.default_rng(0)
+    for trial in range(600):
+        n = int(rng.integers(1, 40))
+        a = np.cumsum(rng.normal(0.0, float(rng.choice([0.01, 1.0, 3.0])), n))
+        if trial % 3 == 0:
+            a = np.remainder(a + math.pi, 2 * math.pi) - math.pi  # wrapped, as MuJoCo reports
+        if trial % 7 == 0:
+            a[int(rng.integers(0, n))] = -0.0
+        expected = np.unwrap(a)
+        got = _unwrapped(a)
+        assert np.array_equal(got, expected)
+        assert np.array_equal(np.signbit(got), np.signbit(expected))

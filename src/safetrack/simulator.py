@@ -250,6 +250,16 @@ class SimulationResult:
         }
 
 
+def _unwrapped(angles: np.ndarray) -> np.ndarray:
+    """``np.unwrap(angles)``, without its passes when no step reaches π (it then adds 0 to
+    every entry after the first, which this does too)."""
+    if angles.shape[0] < 2 or not np.all(np.abs(np.diff(angles)) < math.pi):
+        return np.unwrap(angles)
+    out = angles.copy()
+    out[1:] += 0.0
+    return out
+
+
 def run_outcome(stop: Outcome, status: np.ndarray, clearance: np.ndarray, dt: float) -> Outcome:
     """The outcome from why the loop stopped and what the record shows: a failed or
     interrupted run says so; any sample with negative true clearance is a collision; a run
@@ -412,6 +422,7 @@ class LoopRun:
         # (rows t, x, y, θ at every integrator sub-step), each beam cast from its own.
         self._sweep_time = float(getattr(lidar, "sweep_time", 0.0))
         self._pose_history = np.zeros((0, 4))
+        self._beam_ages: np.ndarray | None = None  # each beam's age at the scan's stamp
         self.invariant_violations = 0
         self.wheel_clipping = 0.0
         # Moving obstacles: their centres at every sample, contacts while the robot moves, and
@@ -583,15 +594,17 @@ class LoopRun:
         (the sweep ends with the newest beam), its origin from the latest sub-step at or before
         it and its heading interpolated between the sub-steps (a lidar's beams turn smoothly with
         the robot)."""
-        n = self.loop.sensor.lidar.n_beams
-        times = t - self._sweep_time * (1.0 - np.arange(n) / max(n - 1, 1))
+        if self._beam_ages is None:
+            n = self.loop.sensor.lidar.n_beams
+            self._beam_ages = self._sweep_time * (1.0 - np.arange(n) / max(n - 1, 1))
+        times = t - self._beam_ages
         history = self._pose_history
         index = np.searchsorted(history[:, 0], times + 1e-9 * self.loop.config.dt, side="right")
         poses = history[np.maximum(index - 1, 0), 1:].copy()
         # The first row stands for the start, at rest until time 0.
         known = np.where(np.isfinite(history[:, 0]), history[:, 0], 0.0)
         # (unwrapped first: a plant may report its heading in (−π, π], as MuJoCo's quaternion)
-        poses[:, 2] = np.interp(times, known, np.unwrap(history[:, 3]))
+        poses[:, 2] = np.interp(times, known, _unwrapped(history[:, 3]))
         return poses
 
     def _world_now(self) -> Any:

@@ -81,3 +81,38 @@ def test_bad_localization_is_refused_by_name():
         build(parse_scenario(data))
     with pytest.raises(InvalidParameterError, match=r"localization\.mode"):
         LocalizationParams(0.1, 0.0, "sometimes")
+
+
+def test_a_placed_scan_is_the_scan_moved_to_the_estimate_and_nothing_else():
+    import dataclasses
+    import math
+
+    from safetrack.sensor.lidar import LidarParams, scan
+    from safetrack.sensor.localization import placed_scan
+    from safetrack.world import World
+
+    world = World.from_shapes(circles=[((2.0, 0.5), 0.4)])
+    fov = math.radians(270)
+    params = LidarParams(n_beams=91, fov=fov, angle_min=-fov / 2, noise_std=0.01, dropout=0.1)
+    poses = np.column_stack([np.linspace(-0.05, 0, 91), np.zeros(91), np.linspace(0.3, 0.35, 91)])
+    raw = scan(world, np.zeros(2), params, heading=0.35, beam_poses=poses, step=3)
+    computed = (raw.directions, raw.valid, raw.hit_mask)  # before it is placed
+    assert all(len(c) == 91 for c in computed)
+    placed = placed_scan(raw, np.array([0.03, -0.02]), 0.01)
+    fresh = dataclasses.replace(raw, pose=placed.pose)  # checked and computed from scratch
+    for f in dataclasses.fields(raw):
+        a, b = getattr(placed, f.name), getattr(fresh, f.name)
+        assert np.array_equal(a, b, equal_nan=True) if isinstance(a, np.ndarray) else a == b, f.name
+    for name in ("angles", "directions", "valid", "hit_mask", "hits", "full_circle"):
+        assert np.array_equal(getattr(placed, name), getattr(fresh, name)), name
+    assert not np.array_equal(placed.angles, raw.angles)  # turned by the heading error
+    with pytest.raises(InvalidParameterError, match="scan.pose"):
+        placed_scan(raw, np.array([np.nan, 0.0]), 0.0)
+
+
+@pytest.mark.parametrize(("seed", "step"), [(0, 0), (7, 12345), (2**32 - 1, 2**32 - 1), (2**40, 3)])
+def test_the_error_generator_is_default_rng_of_the_seed_and_step(seed, step):
+    from safetrack.sensor.localization import _generator
+
+    expected = np.random.default_rng((seed, step)).random(8)
+    np.testing.assert_array_equal(_generator(seed, step).random(8), expected)

@@ -136,7 +136,7 @@ def scan(
     if not params.full_circle and heading != 0.0:
         angle_min += heading
         angles = angle_min + params.angle_step * np.arange(params.n_beams)
-        directions = None  # computed below, once the beams' own turns are known
+        directions = None  # the scan computes them if asked (a placed scan never is)
     sweep = (0.0, 0.0, 0.0, 0.0)
     beam_yaw = None
     moving = world if isinstance(world, MovingWorld) else None
@@ -155,8 +155,6 @@ def scan(
     if beam_yaw is not None:
         angles = angles + beam_yaw
         directions = None
-    if directions is None:
-        directions = np.ascontiguousarray(np.column_stack([np.cos(angles), np.sin(angles)]))
     if params.noise_std > 0 or params.dropout > 0:
         rng = np.random.default_rng((params.seed if seed is None else seed, step))
         if params.noise_std > 0:

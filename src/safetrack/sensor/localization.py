@@ -8,7 +8,7 @@ derived in docs/moving_governor.md ("pose error")."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -68,7 +68,7 @@ def next_error(
             if norm > 0:
                 out[:2] = -ep * np.asarray(toward_obstacle, dtype=float) / norm
         return out
-    rng = np.random.default_rng((params.seed, step))
+    rng = _generator(params.seed, step)
     if step == 0 or rng.random() < dt / JUMP_PERIOD:
         radius, angle = ep * math.sqrt(rng.random()), rng.uniform(0.0, 2.0 * math.pi)
         return np.array([radius * math.cos(angle), radius * math.sin(angle), rng.uniform(-eh, eh)])
@@ -80,8 +80,29 @@ def next_error(
     return out
 
 
+def _generator(seed: int, step: int) -> np.random.Generator:
+    """``np.random.default_rng((seed, step))``: the same stream, from the same uint32 words
+    (SeedSequence takes an int below 2³² as one word) without converting the tuple."""
+    if 0 <= seed < 2**32 and 0 <= step < 2**32:
+        return np.random.default_rng(np.array([seed, step], dtype=np.uint32))
+    return np.random.default_rng((seed, step))
+
+
 def placed_scan(scan: LaserScan, origin: np.ndarray, heading_error: float) -> LaserScan:
     """The scan as the robot places it: from its estimated position, turned by its heading
-    error (its ranges are what the sensor measured)."""
+    error (its ranges are what the sensor measured). Everything but the pose is the scan's,
+    already checked, with what it has computed that does not depend on the pose."""
     pose = np.array([origin[0], origin[1], scan.pose[2] + heading_error])
-    return replace(scan, pose=pose)
+    if not np.all(np.isfinite(pose)):
+        raise InvalidParameterError(
+            "scan.pose", "must be a finite (x, y, yaw)", pose, "give the sensor pose"
+        )
+    placed = object.__new__(LaserScan)
+    kept = {k: v for k, v in scan.__dict__.items() if k not in _POSE_DEPENDENT}
+    placed.__dict__.update(kept)
+    object.__setattr__(placed, "pose", pose)
+    return placed
+
+
+#: What a scan computes from its pose (LaserScan's cached properties), dropped when it is moved.
+_POSE_DEPENDENT = ("angles", "directions")

@@ -148,7 +148,7 @@ def simulated_scan(
     pose: np.ndarray,
     stamp: float,
     angles: np.ndarray,
-    directions: np.ndarray,
+    directions: np.ndarray | None,
     valid: np.ndarray | None,
     sweep: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0),
     beam_yaw: np.ndarray | None = None,
@@ -156,7 +156,8 @@ def simulated_scan(
     """A scan from the simulated sensor, which guarantees the checks of
     :meth:`LaserScan.__post_init__` and passes the world angles, directions and (when nothing
     is dropped) the valid mask it already has — equal to what the scan would compute — so a run
-    pays for them once, not once per scan (and fills in ``full_circle`` at once)."""
+    pays for them once, not once per scan (and fills in ``full_circle`` at once). ``directions``
+    None: computed from ``angles`` if asked."""
     scan = object.__new__(LaserScan)
     for key, value in (
         ("ranges", ranges),
@@ -171,7 +172,8 @@ def simulated_scan(
     ):
         object.__setattr__(scan, key, value)
     scan.__dict__["angles"] = angles
-    scan.__dict__["directions"] = directions
+    if directions is not None:
+        scan.__dict__["directions"] = directions
     scan.__dict__["full_circle"] = covers_full_circle(len(ranges), angle_increment)
     if valid is not None:
         scan.__dict__["valid"] = valid
