@@ -352,29 +352,36 @@ def test_a_robot_without_an_acceleration_limit_is_refused_by_name():
         build(parse_scenario(data))
 
 
-def _stepped(loop, x0, compiled: bool):
+def _stepped(loop, x0, compiled: bool, monkeypatch):
     from safetrack.simulator import LoopRun
 
+    calls = []
+    kernel = moving_layer.first_certified_candidate
+    monkeypatch.setattr(
+        moving_layer, "first_certified_candidate", lambda *a: calls.append(1) or kernel(*a)
+    )
     run = LoopRun(loop, x0)
     run.reset()
     assert run.layer._compiled_search  # the omni robot, a lidar, a static world
     run.layer._compiled_search = compiled
     while not run.done:
         run.step()
+    assert (len(calls) > 100) == compiled  # taken at most samples (once the memory holds one)
     return run.result()
 
 
 @pytest.mark.parametrize("realistic", [False, True])
-def test_the_compiled_candidate_search_is_the_loop_bit_for_bit(realistic):
-    """Braking in front of a wall, refusals and holding (and under the real-robot profile:
-    a 270° lidar with its scan memory, pose error, delay): the same run either way."""
+def test_the_compiled_candidate_search_is_the_loop_bit_for_bit(realistic, monkeypatch):
+    """Braking in front of a wall, refusals and holding, with a scan memory (and under the
+    real-robot profile: a 270° lidar, pose error, delay): the same run either way."""
     scenario = _wall_ahead(True)
+    scenario["safety"] = {**scenario["safety"], "scan_memory": 3}
     if realistic:
         scenario = {**scenario, "realistic": True}
         scenario["sensing"] = {"type": "lidar", "gap_margin": True, "trusted_range": 8.0}
     loop, x0 = build(parse_scenario(scenario))
-    compiled = _stepped(loop, x0, True)
-    looped = _stepped(loop, x0, False)
+    compiled = _stepped(loop, x0, True, monkeypatch)
+    looped = _stepped(loop, x0, False, monkeypatch)
     assert compiled.outcome == looped.outcome
     for key in ("x", "g", "delta_e", "distance", "status", "true_clearance"):
         np.testing.assert_array_equal(compiled.trajectory[key], looped.trajectory[key])

@@ -666,8 +666,8 @@ class MovingGovernorRun:
         self._recent_positions: collections.deque[np.ndarray] = collections.deque()
         self._memory: list[Any] = []
         self._polygons: ScanPolygons | None = None
-        # The omni robot in a static world with a lidar: the candidate search in one compiled
-        # call (the same arithmetic as the loop in _search, bit for bit).
+        # The omni robot in a static world with a lidar and a scan memory: the candidate search
+        # in one compiled call (the same arithmetic as the loop in _search, bit for bit).
         self._compiled_search = (
             context.diffdrive is None
             and isinstance(context.sensor, LidarDistanceSensor)
@@ -1003,7 +1003,9 @@ class MovingGovernorRun:
         if self.diffdrive is not None:
             theta = self._heading(observation)
             ahead = np.array([math.cos(theta), math.sin(theta)])
-        if ahead is None and self._compiled_search:
+        # (with a scan memory: a memoryless lidar's one polygon is built more cheaply inside
+        # each distance call than held, measured on fig4: 71 against 80 µs a step)
+        if ahead is None and self._compiled_search and self._memory:
             held = self._held_polygons(observation)
             found, a, slack, points, lengths, dhat = first_certified_candidate(
                 np.asarray(SPEED_FACTORS),
