@@ -1027,15 +1027,7 @@ class MovingGovernorRun:
                 p.stopping,
                 d_here,
                 r,
-                held.xs,
-                held.ys,
-                held.counts,
-                held.gaps,
-                held.origins,
-                held.max_ranges,
-                held.constants,
-                held.boxes,
-                held.boxes_at,
+                held.arrays,
             )
             if found < 0:
                 return None
@@ -1348,18 +1340,10 @@ def first_certified_candidate(
     stopping: bool,
     d_here: float,
     r: float,
-    xs: np.ndarray,
-    ys: np.ndarray,
-    counts: np.ndarray,
-    gaps: np.ndarray,
-    origins: np.ndarray,
-    max_ranges: np.ndarray,
-    constants: np.ndarray,
-    boxes: np.ndarray,
-    boxes_at: np.ndarray,
+    polygons: tuple[np.ndarray, ...],
 ) -> tuple[int, np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]:
     """The moving governor's candidate search (MovingGovernorRun._search) for the omni robot in
-    a static world, d̂ from the scan memory's polygons (:class:`ScanPolygons`): the index of
+    a static world, d̂ from the scan memory's polygons (``ScanPolygons.arrays``): the index of
     the first speed factor whose stopping trajectory is certified with the slack it needs and
     that keeps the speed limits, its acceleration, slack and chain (points, piece bounds, d̂);
     index −1 when none is."""
@@ -1389,9 +1373,7 @@ def first_certified_candidate(
         )
         dhat = np.empty(points.shape[0])
         dhat[0] = d_here
-        dhat[1:] = _polygons_distances_kernel(
-            xs, ys, counts, gaps, origins, max_ranges, constants, boxes, boxes_at, points[1:]
-        )
+        dhat[1:] = _polygons_distances_kernel(*polygons, points[1:])
         slack = chain_slack(dhat, lengths, r, 0)
         if not slack >= needed:
             continue

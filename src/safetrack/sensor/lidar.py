@@ -746,8 +746,10 @@ class ScanPolygons:
     boxes: np.ndarray
     boxes_at: np.ndarray
 
-    def distances(self, points: np.ndarray) -> np.ndarray:
-        return _polygons_distances_kernel(
+    @property
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """The arrays as the compiled kernels take them (before the query points)."""
+        return (
             self.xs,
             self.ys,
             self.counts,
@@ -757,8 +759,10 @@ class ScanPolygons:
             self.constants,
             self.boxes,
             self.boxes_at,
-            np.ascontiguousarray(points, dtype=float),
         )
+
+    def distances(self, points: np.ndarray) -> np.ndarray:
+        return _polygons_distances_kernel(*self.arrays, np.ascontiguousarray(points, dtype=float))
 
 
 def scan_polygons(
