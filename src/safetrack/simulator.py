@@ -769,7 +769,7 @@ class LoopRun:
         robot has come to rest, or :data:`LOST_GOAL_HOLD` has passed since: holding to the time
         limit would change nothing but the wall time."""
         lost = getattr(self.reference, "goal_lost", None)
-        since = None if lost is None else lost()
+        since = None if lost is None else lost(self.g)
         if since is None:
             return False
         if t - since < LOST_GOAL_HOLD and self._speed_now(obs) > AT_FAULT_SPEED:

@@ -76,9 +76,10 @@ def test_a_goal_walled_in_on_a_map_that_only_grows_is_lost_for_good():
     assert run.goal_lost() == 0.0
     run.update(1.0, g, None)  # still blocked from the same cell: lost since the first time
     assert run.goal_lost() == 0.0
-    moved = np.array([-1.0, 0.0, 0.0])  # from another cell the rule starts over
-    run.update(2.0, moved, None)
-    assert run.goal_lost() == 2.0
+    moved = np.array([-1.0, 0.0, 0.0])  # from another cell the verdict does not hold ...
+    assert run.goal_lost(g) == 0.0 and run.goal_lost(moved) is None
+    run.update(2.0, moved, None)  # ... until a plan from there gives its own
+    assert run.goal_lost(moved) == 2.0 and run.goal_lost(g) is None
 
 
 def test_a_goal_blocked_only_by_marks_that_expire_or_a_forgetting_map_is_not_lost():

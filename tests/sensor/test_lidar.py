@@ -237,7 +237,9 @@ def test_scan_polygons_give_the_largest_estimate_of_their_scans(options):
         scan(world, np.array([0.5, 0.5]), params, heading=1.0),
         scan(world, np.array([-0.5, 0.2]), params, heading=-2.0),
     ]
-    points = np.random.default_rng(2).uniform(-3.0, 3.0, (200, 2))
+    rng = np.random.default_rng(2)
+    # Round the scans, and beyond their range (where a scan's answer is 0, not its cap).
+    points = np.vstack([rng.uniform(-3.0, 3.0, (200, 2)), rng.uniform(-40.0, 40.0, (100, 2))])
     # sensor.distance (one point) loops over every edge; the memory's blocks must agree.
     each = np.max([[sensor.distance(s, p) for p in points] for s in scans], axis=0)
     assert np.array_equal(scan_polygons(sensor, scans).distances(points), each)

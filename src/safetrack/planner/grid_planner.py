@@ -217,11 +217,19 @@ class ReplanningRun:
         """Whether no impassable cell of the cost can become passable again."""
         return True
 
-    def goal_lost(self) -> float | None:
-        """When the goal became unreachable for good from the governor's current cell, if the
-        run is to end then (``end_when_unreachable``); None otherwise."""
-        if not self.config.params.end_when_unreachable:  # type: ignore[attr-defined]
+    def goal_lost(self, g: np.ndarray | None = None) -> float | None:
+        """When the goal became unreachable for good from the cell of the last plan, if the run
+        is to end then (``end_when_unreachable``) and the governor ``g`` (when given) is still
+        in that cell; None otherwise (a governor that braked into another cell waits for the
+        next plan's verdict)."""
+        config = self.config  # type: ignore[attr-defined]
+        if not config.params.end_when_unreachable or self.unreachable_since is None:
             return None
+        if g is not None:
+            m1 = config.n_constrained
+            here = tuple(int(v) for v in self.grid.cells_of(np.asarray(g)[None, :m1])[0])  # type: ignore[attr-defined]
+            if here != self._unreachable_from:
+                return None
         return self.unreachable_since
 
     def _due(self, t: float, replan_period: float) -> bool:

@@ -61,7 +61,7 @@ def blocked_visible_distance(
     ``below``: a caller that only needs answers of at least ``below`` gets NaN as soon as an
     edge nearer than that is found (or the cap is below it), before the containment test."""
     cap = max_range - math.sqrt(qx * qx + qy * qy)
-    if cap < below:
+    if max(cap, 0.0) < below:  # the answer is at most cap, or 0 beyond the range
         return math.nan
     if cap <= 0.0 or k < 2:
         return 0.0
