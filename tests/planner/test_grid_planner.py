@@ -108,20 +108,25 @@ def test_a_goal_blocked_only_by_marks_that_expire_or_a_forgetting_map_is_not_los
 def test_a_failed_search_is_final_only_if_it_fails_with_the_start_zone_opened_too():
     """The escape opens the lethal zone round a start that comes to lie in it later: a failure
     is final only if the search fails with that zone opened now."""
-    run = _planner()
-    grid = GridParams(1.0, 0.0, 0.5)  # opened zone: (0.5 + 1) / 1 = 1.5 cells round the start
+    # Opened zone: (0.5 + 1) / 1 = 1.5 cells round the start.
+    run = GridPlanner(
+        goal=np.array([12.0, 5.0, 0.0]),
+        bounds=(0, 0, 20, 11),
+        grid=GridParams(1.0, 0.0, 0.5),
+        params=GridPlannerParams(),
+    ).begin()
     start, goal = (5, 5), (12, 5)
     thin = np.ones((20, 11))
     thin[4:7, 4:7] = np.inf
     thin[5, 5] = 1.0  # a passable start in a ring one cell thick: opening it finds a way
-    cells, _ = run._plan_cells(thin, start, goal, grid, 3.0)
+    cells, _ = run._plan_cells(thin, start, goal, 3.0)
     assert len(cells) == 0 and run.goal_lost() is None
     thick = np.ones((20, 11))
     thick[2:9, 2:9] = np.inf
     thick[5, 5] = 1.0  # a ring three cells thick: the opened zone does not reach through
-    cells, _ = run._plan_cells(thick, start, goal, grid, 3.0)
+    cells, _ = run._plan_cells(thick, start, goal, 3.0)
     assert len(cells) == 0 and run.goal_lost() == 3.0
-    cells, _ = run._plan_cells(np.ones((20, 11)), start, goal, grid, 4.0)
+    cells, _ = run._plan_cells(np.ones((20, 11)), start, goal, 4.0)
     assert len(cells) and run.goal_lost() is None  # a way found clears it
 
 

@@ -141,6 +141,10 @@ class ReplanningRun:
     """What every replanning reference keeps (the grid planner's and the voxel planner's): the
     current path and its cells, when it last planned, its status, counters and every plan."""
 
+    #: Set by the subclass: its configuration (grid, params, n_constrained) and its map.
+    config: Any
+    grid: Any
+
     def __init__(self, goal: np.ndarray, n_cells: int) -> None:
         self.goal = np.asarray(goal, dtype=float)
         self.path: np.ndarray | None = None
@@ -159,13 +163,13 @@ class ReplanningRun:
     ) -> np.ndarray:
         raise NotImplementedError
 
+    def _cell_of(self, point: np.ndarray) -> tuple[int, ...]:
+        """The map cell of a point (its constrained coordinates)."""
+        m1 = self.config.n_constrained
+        return tuple(int(v) for v in self.grid.cells_of(np.asarray(point)[None, :m1])[0])
+
     def _plan_cells(
-        self,
-        cost: np.ndarray,
-        start: tuple[int, ...],
-        goal: tuple[int, ...],
-        grid: GridParams,
-        t: float = 0.0,
+        self, cost: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...], t: float
     ) -> tuple[np.ndarray, np.ndarray]:
         """A* on ``cost``; when it fails from a start inside the lethal zone, once more with that
         zone round the start opened at ten times the dearest passable cost (escape_start).
@@ -173,45 +177,45 @@ class ReplanningRun:
         smoothing on the map's own costs would see the start's infinite cost and let every
         shortcut through). A failure also settles whether the goal is lost for good (at ``t``)."""
         cells = self._search(cost, start, goal)
-        if len(cells) == 0:
-            radius = (grid.lethal_radius + grid.resolution) / grid.resolution
-            finite = cost[np.isfinite(cost)]
-            escape = 10.0 * float(np.max(finite)) if finite.size else 10.0
-            opened = escape_start(cost, start, radius, escape)
-            if opened is not None:
-                cells = self._search(opened, start, goal)
-                if len(cells):
-                    self.unreachable_since = None
-                    return cells, opened
-            self._settle_unreachable(t, cost, start, goal, radius, escape, opened)
+        if len(cells):
+            self.unreachable_since = None
             return cells, cost
-        self.unreachable_since = None
+        grid = self.config.grid
+        radius = (grid.lethal_radius + grid.resolution) / grid.resolution
+        finite = cost[np.isfinite(cost)]
+        escape = 10.0 * float(np.max(finite)) if finite.size else 10.0
+        opened = escape_start(cost, start, radius, escape)
+        if opened is not None:
+            cells = self._search(opened, start, goal)
+            if len(cells):
+                self.unreachable_since = None
+                return cells, opened
+        if not self._lost_for_good(cost, start, goal, radius, escape, opened):
+            self.unreachable_since = None
+        elif self.unreachable_since is None or self._unreachable_from != start:
+            self.unreachable_since, self._unreachable_from = t, start
         return cells, cost
 
-    def _settle_unreachable(
+    def _lost_for_good(
         self,
-        t: float,
         cost: np.ndarray,
         start: tuple[int, ...],
         goal: tuple[int, ...],
         radius: float,
         escape: float,
         opened: np.ndarray | None,
-    ) -> None:
-        """After a failed search: the goal is lost for good when the map can only grow, the
-        cost holds no temporary marks and the search fails even with the start's lethal zone
-        opened — every later cost is then at least as blocked outside that zone and the same
-        inside it, so every later search from this cell fails too."""
+    ) -> bool:
+        """After a failed search (and a failed escape when ``opened``): the goal is lost for
+        good when the map can only grow, the cost holds no temporary marks and the search fails
+        even with the start's lethal zone opened — every later cost is then at least as blocked
+        outside that zone and the same inside it, so every later search from this cell fails
+        too."""
         if not self._map_only_grows():
-            self.unreachable_since = None
-            return
+            return False
         if opened is None:
             opened = escape_start(cost, start, radius, escape, force=True)
-            if opened is None or len(self._search(opened, start, goal)):
-                self.unreachable_since = None
-                return
-        if self.unreachable_since is None or self._unreachable_from != start:
-            self.unreachable_since, self._unreachable_from = t, start
+            return opened is not None and len(self._search(opened, start, goal)) == 0
+        return True
 
     def _map_only_grows(self) -> bool:
         """Whether no impassable cell of the cost can become passable again."""
@@ -222,14 +226,10 @@ class ReplanningRun:
         is to end then (``end_when_unreachable``) and the governor ``g`` (when given) is still
         in that cell; None otherwise (a governor that braked into another cell waits for the
         next plan's verdict)."""
-        config = self.config  # type: ignore[attr-defined]
-        if not config.params.end_when_unreachable or self.unreachable_since is None:
+        if not self.config.params.end_when_unreachable or self.unreachable_since is None:
             return None
-        if g is not None:
-            m1 = config.n_constrained
-            here = tuple(int(v) for v in self.grid.cells_of(np.asarray(g)[None, :m1])[0])  # type: ignore[attr-defined]
-            if here != self._unreachable_from:
-                return None
+        if g is not None and self._cell_of(g) != self._unreachable_from:
+            return None
         return self.unreachable_since
 
     def _due(self, t: float, replan_period: float) -> bool:
@@ -317,9 +317,8 @@ class GridPlannerRun(ReplanningRun):
 
     def plan(self, t: float, g: np.ndarray) -> np.ndarray:
         m1 = self.config.n_constrained
-        start = tuple(int(v) for v in self.grid.cells_of(g[None, :m1])[0])
-        goal = tuple(int(v) for v in self.grid.cells_of(self.goal[None, :m1])[0])
-        cells, cost = self._plan_cells(self._cost(), start, goal, self.config.grid, t)
+        start, goal = self._cell_of(g), self._cell_of(self.goal)
+        cells, cost = self._plan_cells(self._cost(), start, goal, t)
         self._last_plan = t
         self.replans += 1
         if len(cells) == 0:

@@ -54,9 +54,8 @@ class VoxelPlannerRun(ReplanningRun):
 
     def plan(self, t: float, g: np.ndarray) -> np.ndarray:
         m1 = self.config.n_constrained
-        start = tuple(int(v) for v in self.grid.cells_of(g[None, :m1])[0])
-        goal = tuple(int(v) for v in self.grid.cells_of(self.goal[None, :m1])[0])
-        cells, cost = self._plan_cells(self._cost(), start, goal, self.config.grid, t)
+        start, goal = self._cell_of(g), self._cell_of(self.goal)
+        cells, cost = self._plan_cells(self._cost(), start, goal, t)
         self._last_plan = t
         self.replans += 1
         if len(cells) == 0:
