@@ -103,7 +103,17 @@ def test_a_placed_scan_is_the_scan_moved_to_the_estimate_and_nothing_else():
     for f in dataclasses.fields(raw):
         a, b = getattr(placed, f.name), getattr(fresh, f.name)
         assert np.array_equal(a, b, equal_nan=True) if isinstance(a, np.ndarray) else a == b, f.name
-    for name in ("angles", "directions", "valid", "hit_mask", "hits", "full_circle"):
+    # Every cached property (a new pose-dependent one must join LaserScan.POSE_DEPENDENT).
+    from functools import cached_property
+
+    from safetrack.sensor.scan import LaserScan
+
+    cached = [n for n, v in vars(LaserScan).items() if isinstance(v, cached_property)]
+    assert {"angles", "directions", "valid", "hit_mask", "full_circle"} <= set(cached)
+    for name in (*cached, "hits"):
+        getattr(raw, name)  # computed on the raw scan before it was placed, if not already
+    placed = placed_scan(raw, np.array([0.03, -0.02]), 0.01)
+    for name in (*cached, "hits"):
         assert np.array_equal(getattr(placed, name), getattr(fresh, name)), name
     assert not np.array_equal(placed.angles, raw.angles)  # turned by the heading error
     with pytest.raises(InvalidParameterError, match="scan.pose"):

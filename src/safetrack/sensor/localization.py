@@ -90,19 +90,5 @@ def _generator(seed: int, step: int) -> np.random.Generator:
 
 def placed_scan(scan: LaserScan, origin: np.ndarray, heading_error: float) -> LaserScan:
     """The scan as the robot places it: from its estimated position, turned by its heading
-    error (its ranges are what the sensor measured). Everything but the pose is the scan's,
-    already checked, with what it has computed that does not depend on the pose."""
-    pose = np.array([origin[0], origin[1], scan.pose[2] + heading_error])
-    if not np.all(np.isfinite(pose)):
-        raise InvalidParameterError(
-            "scan.pose", "must be a finite (x, y, yaw)", pose, "give the sensor pose"
-        )
-    placed = object.__new__(LaserScan)
-    kept = {k: v for k, v in scan.__dict__.items() if k not in _POSE_DEPENDENT}
-    placed.__dict__.update(kept)
-    object.__setattr__(placed, "pose", pose)
-    return placed
-
-
-#: What a scan computes from its pose (LaserScan's cached properties), dropped when it is moved.
-_POSE_DEPENDENT = ("angles", "directions")
+    error (its ranges are what the sensor measured)."""
+    return scan.moved_to(np.array([origin[0], origin[1], scan.pose[2] + heading_error]))

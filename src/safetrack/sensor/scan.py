@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import ClassVar
 
 import numpy as np
 
@@ -88,6 +89,23 @@ class LaserScan:
                     "give the robot's turn at each beam's time from odometry, or None",
                 )
             object.__setattr__(self, "beam_yaw", yaw)
+
+    #: What the scan computes from its pose (the cached properties below that use it).
+    POSE_DEPENDENT: ClassVar[tuple[str, ...]] = ("angles", "directions")
+
+    def moved_to(self, pose: np.ndarray) -> LaserScan:
+        """The same readings from another (finite) pose: the checked fields and what the scan
+        has computed that does not depend on the pose are kept, not checked or computed again."""
+        pose = np.asarray(pose, dtype=float)
+        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+            raise InvalidParameterError(
+                "scan.pose", "must be a finite (x, y, yaw)", pose, "give the sensor pose"
+            )
+        moved = object.__new__(LaserScan)
+        kept = {k: v for k, v in self.__dict__.items() if k not in self.POSE_DEPENDENT}
+        moved.__dict__.update(kept)
+        object.__setattr__(moved, "pose", pose)
+        return moved
 
     @property
     def n_beams(self) -> int:
