@@ -68,6 +68,8 @@ from safetrack.sensor.lidar import (
 
 #: Fractions of the wanted speed tried in turn; 0 brakes as hard as the budget allows.
 SPEED_FACTORS = (1.0, 0.7, 0.5, 0.35, 0.25, 0.15, 0.08, 0.0)
+_SPEED_FACTOR_ARRAY = np.array(SPEED_FACTORS)  # as the compiled search takes them
+_SPEED_FACTOR_ARRAY.setflags(write=False)
 #: The governor keeps this fraction below its speed and acceleration limits, so that rounding
 #: never meets them.
 _LIMIT_MARGIN = 1e-9
@@ -1008,7 +1010,7 @@ class MovingGovernorRun:
         if ahead is None and self._compiled_search and self._memory:
             held = self._held_polygons(observation)
             found, a, slack, points, lengths, dhat = first_certified_candidate(
-                np.asarray(SPEED_FACTORS),
+                _SPEED_FACTOR_ARRAY,
                 unit,
                 wanted,
                 push,

@@ -956,17 +956,15 @@ def _least_useful_distance(
     dy = point[1] - origin[1]
     offset = math.sqrt(dx * dx + dy * dy)
     need = best - 1e-9 * (1.0 + abs(best) + offset)
-    fixed = constants[0]
     pose_p, pose_h = constants[11], constants[12]
-    if pose_p > 0.0 or pose_h > 0.0:
-        fixed = fixed - constants[13]
-    need += fixed
+    placed = pose_p > 0.0 or pose_h > 0.0
+    need += constants[0] - constants[13] if placed else constants[0]
     if constants[10] > 0.0:
         kx = point[0] - constants[8]
         ky = point[1] - constants[9]
         if constants[10] - math.sqrt(kx * kx + ky * ky) >= need:
             return -math.inf
-    if pose_p > 0.0 or pose_h > 0.0:
+    if placed:
         need = need * (1.0 + pose_h) + constants[13] + pose_p + pose_h * (offset + pose_p)
     return need + constants[14]
 
