@@ -433,6 +433,12 @@ class LoopRun:
         self._contact_moving: list[bool] = []
         self.obstacle_speed_violations = 0
         self.obstacle_speed_seen = 0.0
+        # When each mover last broke its bound, and at-fault contact samples with a mover that
+        # had broken it in the second before (outside the claim: a violated assumption).
+        self._mover_broke_at = np.full(
+            0 if self._moving is None else len(self._moving.movers), -math.inf
+        )
+        self.at_fault_after_violation = 0
         self._started = time.perf_counter()
         self._wall = 0.0
 
@@ -746,7 +752,7 @@ class LoopRun:
             record = {**record, **estimate}
         self.recorder.add((t, self.x, y, g, command.g_bar, clearance, int(status)), record)
         speed = max(moved, self._speed_now(obs)) if clearance < 0 else 0.0
-        self._record_movers(t, clearance, speed)
+        self._record_movers(t, clearance, speed, y)
         if last:
             if at_goal:
                 self.stop, self.time_to_goal = Outcome.REACHED, t
@@ -783,11 +789,13 @@ class LoopRun:
         v = self.loop.plant.maps.velocity @ x
         return math.sqrt(float(v @ v))
 
-    def _record_movers(self, t: float, clearance: float, speed: float) -> None:
+    def _record_movers(self, t: float, clearance: float, speed: float, y: np.ndarray) -> None:
         """A contact while the robot moves (> :data:`AT_FAULT_SPEED`) is at fault; in a moving
-        world, the movers' centres at this sample, and whether one broke its speed bound since
-        the last sample (a violated assumption, reported)."""
-        self._contact_moving.append(bool(clearance < 0 and speed > AT_FAULT_SPEED))
+        world, the movers' centres at this sample, whether one broke its speed bound since the
+        last sample (a violated assumption, reported), and whether an at-fault contact's nearest
+        mover broke it in the second before."""
+        at_fault = bool(clearance < 0 and speed > AT_FAULT_SPEED)
+        self._contact_moving.append(at_fault)
         world = self._moving
         if world is None:
             return
@@ -797,6 +805,12 @@ class LoopRun:
             step = np.hypot(*(centres - self._mover_rows[-1]).T) / dt
             fastest = float(step.max())
             self.obstacle_speed_seen = max(self.obstacle_speed_seen, fastest)
+            broke = step > world.speed_bound * (1.0 + 1e-9) + 1e-12
+            self._mover_broke_at[broke] = t
+            if at_fault:
+                gaps = np.hypot(*(centres - y[:2]).T) - world.radii
+                if t - self._mover_broke_at[int(np.argmin(gaps))] <= 1.0:
+                    self.at_fault_after_violation += 1
             if fastest > world.speed_bound * (1.0 + 1e-9) + 1e-12:
                 if self.obstacle_speed_violations == 0:
                     log.warning(
@@ -947,6 +961,7 @@ class LoopRun:
                 "speed_bound": self._moving.speed_bound,
                 "fastest_seen": self.obstacle_speed_seen,
                 "speed_violations": self.obstacle_speed_violations,
+                "at_fault_after_violation": self.at_fault_after_violation,
             }
         return result
 

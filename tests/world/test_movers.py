@@ -12,6 +12,7 @@ from conftest import SHARED
 
 from safetrack.config import build, parse_scenario
 from safetrack.errors import InvalidParameterError, MapFormatError, ScenarioError
+from safetrack.governor import Status
 from safetrack.governor.moving import braking_distance, chain_times, moved_obstacle_distances
 from safetrack.mapping.formats import is_dynabarn_world, load_dynabarn_world
 from safetrack.mapping.occupancy import GridParams, OccupancyGrid
@@ -130,7 +131,12 @@ def test_the_lidar_sees_each_mover_where_it_is_at_each_beams_time():
     assert at_once.ranges[0] == pytest.approx(6.0 - 2.0 - 0.5)
 
 
-def _mover_scenario(method: str, world_extra: dict, t_max: float = 8.0) -> dict:
+def _mover_scenario(
+    method: str, world_extra: dict, t_max: float = 8.0, evasion: bool = True
+) -> dict:
+    """A straight run among movers; without ``evasion`` the moving governor only brakes for
+    them (passive safety alone)."""
+    safety = {"method": method} if evasion else {"method": method, "evasion_horizon": 0.0}
     return {
         "name": "head-on",
         "robot": {
@@ -139,7 +145,7 @@ def _mover_scenario(method: str, world_extra: dict, t_max: float = 8.0) -> dict:
             "max_speed": 2.0,
             "max_acceleration": 4.0,
         },
-        "safety": {"method": method},
+        "safety": safety,
         "sensing": {
             "type": "lidar",
             "sensing_range": 10.0,
@@ -171,29 +177,50 @@ def _head_on(speed: float, told: float | None = None) -> dict:
     return extra
 
 
+def _gaps(result) -> tuple[np.ndarray, np.ndarray]:
+    """The true gap between the robot's disc and the cart's at every sample, and the robot's
+    true speed."""
+    tr = result.trajectory
+    positions = result.arrays["obstacle_positions"]
+    assert positions.shape == (len(tr["t"]), 1, 2)
+    speed_robot = np.hypot(tr["x"][:, 1], tr["x"][:, 3])
+    return np.hypot(*(tr["y"][:, :2] - positions[:, 0, :]).T) - 0.5 - 0.2, speed_robot
+
+
 @pytest.mark.parametrize("speed", [1.0, 1.95])
 def test_a_mover_at_its_speed_bound_never_meets_a_moving_robot(speed):
-    loop, x0 = build(parse_scenario(_mover_scenario("moving-governor", _head_on(speed))))
+    scenario = _mover_scenario("moving-governor", _head_on(speed), evasion=False)
+    loop, x0 = build(parse_scenario(scenario))
     result = simulate(loop, x0)
     s = result.summary()
     assert s["invariant_violations"] == 0
     assert s["moving_obstacles"]["speed_violations"] == 0
     # The cart runs into the robot (it does not stop), but only once the robot rests.
     assert s["at_fault_collisions"] == 0
-    tr = result.trajectory
-    positions = result.arrays["obstacle_positions"]
-    assert positions.shape == (len(tr["t"]), 1, 2)
     # Against the true geometry, at every sample where the robot moves (> 1 cm/s).
-    speed_robot = np.hypot(tr["x"][:, 1], tr["x"][:, 3])
-    gap = np.hypot(*(tr["y"][:, :2] - positions[:, 0, :]).T) - 0.5 - 0.2
+    gap, speed_robot = _gaps(result)
     assert np.all(gap[speed_robot > 0.01] >= 0)
     assert np.any(gap < 0)  # the cart did reach it
+
+
+@pytest.mark.parametrize("speed", [1.0, 1.95])
+def test_the_governor_steps_out_of_a_tracked_movers_way(speed):
+    # The same cart at its bound, head-on down the path: tracked, it is evaded (status
+    # evading), never touches the robot, and the robot still reaches its goal.
+    result = simulate(*build(parse_scenario(_mover_scenario("moving-governor", _head_on(speed)))))
+    s = result.summary()
+    assert s["outcome"] == "reached"
+    assert s["invariant_violations"] == 0 and s["collisions"] == 0
+    gap, _ = _gaps(result)
+    assert np.all(gap > 0.0)
+    assert np.any(result.trajectory["status"] == int(Status.EVADING))
 
 
 def test_the_diffdrive_body_is_never_met_while_it_moves():
     from safetrack.config.variants import robot_variant
 
-    data = robot_variant(_mover_scenario("moving-governor", _head_on(1.5)), "diffdrive")
+    scenario = _mover_scenario("moving-governor", _head_on(1.5), evasion=False)
+    data = robot_variant(scenario, "diffdrive")
     data["start"] = [-3.0, 0.0, 0.0]
     data["planner"] = {"type": "astar", "replan_period": 0.5}
     data["goal"] = [5.0, 0.0]
@@ -208,7 +235,8 @@ def test_the_diffdrive_body_is_never_met_while_it_moves():
 def test_a_certificate_told_the_wrong_bound_is_caught():
     # Told 0.5 m/s, the cart does 1.95: the simulator reports the broken assumption, and
     # the robot, still moving when the cart arrives, is hit at fault.
-    loop, x0 = build(parse_scenario(_mover_scenario("moving-governor", _head_on(1.95, 0.5))))
+    told = _mover_scenario("moving-governor", _head_on(1.95, 0.5), evasion=False)
+    loop, x0 = build(parse_scenario(told))
     s = simulate(loop, x0).summary()
     assert s["moving_obstacles"]["speed_violations"] > 0
     assert s["moving_obstacles"]["fastest_seen"] == pytest.approx(1.95, rel=1e-6)

@@ -4,6 +4,7 @@ library classes themselves; their errors are reported under the scenario field."
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -256,6 +257,22 @@ def build_world(world: WorldConfig, base_dir: str | None = None) -> Obstacles | 
     or a mesh file make a :class:`~safetrack.world.three_d.World3D`."""
     if _is_3d(world):
         return build_world_3d(world, base_dir)
+    planar = _build_planar_world(world, base_dir)
+    if world.mover_time_offset != 0.0:
+        if not isinstance(planar, MovingWorld):
+            raise ScenarioError(
+                "world.mover_time_offset",
+                "needs movers",
+                world.mover_time_offset,
+                "drop it, or give world.movers",
+            )
+        with fields_of("world"):
+            planar = dataclasses.replace(planar, time_offset=world.mover_time_offset)
+    return planar
+
+
+def _build_planar_world(world: WorldConfig, base_dir: str | None) -> Obstacles:
+    """The planar world of :func:`build_world`, its movers' clock not yet offset."""
     if world.bounds is not None and len(world.bounds) != 4:
         raise ScenarioError(
             "world.bounds",

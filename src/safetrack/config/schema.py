@@ -289,9 +289,11 @@ class WorldConfig(_Strict):
     #: Moving obstacles (docs/moving_obstacles.md), and the speed bound v̄_o [m/s] the
     #: certificate is told (None: the movers' own top speed). ``interpolation`` of keyframes:
     #: "linear", or "spline" as Gazebo's PoseAnimation (a DynaBARN world's file included).
+    #: ``mover_time_offset`` [s]: how far the movers' clock leads the robot's.
     movers: list[MoverConfig] = []
     max_obstacle_speed: float | None = None
     interpolation: Literal["linear", "spline"] = "linear"
+    mover_time_offset: float = 0.0
 
 
 class ExactSensingConfig(_Strict):

@@ -25,6 +25,7 @@ class Status(IntEnum):
     HOLDING = 1
     GOAL_REACHED = 2
     BLOCKED = 3  # holding because the planner finds no path to the goal on the map
+    EVADING = 4  # moving out of a tracked mover's way, off the path (liveness)
 
 
 @dataclass(frozen=True)

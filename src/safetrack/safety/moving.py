@@ -65,6 +65,7 @@ from safetrack.sensor.lidar import (
     _polygons_distances_kernel,
     scan_polygons,
 )
+from safetrack.sensor.tracking import MoverTracker, TrackerParams, evasive_velocity
 
 #: Fractions of the wanted speed tried in turn; 0 brakes as hard as the budget allows.
 SPEED_FACTORS = (1.0, 0.7, 0.5, 0.35, 0.25, 0.15, 0.08, 0.0)
@@ -87,6 +88,8 @@ _FORWARD_SLACK = 1e-9
 _MOVING_SPEED = 0.01
 #: A governor slower than this [m/s] that also covered less than half of it on average over the
 #: last half second creeps at the edge of its certificate: it reports holding.
+#: Tracks slower than this [m/s] are left to the map (static, or nearly).
+_TRACKED_SPEED = 0.3
 _CREEP_SPEED = 0.1
 _EPS = float(np.finfo(float).eps)
 #: Rounding allowance in ulps of the coordinates (ε·max(1 m, |coordinate|, line length)) for
@@ -117,7 +120,11 @@ class MovingGovernor(SetsSetpoint):
     if less), so that the governor does not creep into a corner it cannot leave (at zero
     clearance no chain can start). Among movers the comfort distance is at least
     ``mover_comfort_time`` × the obstacles' speed bound: the governor steps out of a mover's
-    way while a certified motion still exists."""
+    way while a certified motion still exists. Among movers the layer also tracks the scan's
+    compact clusters (:mod:`safetrack.sensor.tracking`) and, when a tracked mover would meet
+    the robot within ``evasion_horizon`` [s] (0: never) at the wanted velocity, wants the
+    velocity nearest it that no mover meets, ``evasion_margin`` [m] beyond the footprint and
+    the mover's radius; the certificate still decides every motion."""
 
     deceleration: float | None = None
     max_speed: float | None = None
@@ -130,6 +137,8 @@ class MovingGovernor(SetsSetpoint):
     mover_comfort_time: float = 1.0
     repulsion_gain: float = 4.0
     keep_margin: float = 0.02
+    evasion_horizon: float = 1.5
+    evasion_margin: float = 0.2
     stopping: bool = True
     scan_memory: int | None = None
     memory_spacing: float = 0.25
@@ -168,6 +177,8 @@ class MovingGovernor(SetsSetpoint):
                 "mover_comfort_time",
                 "repulsion_gain",
                 "keep_margin",
+                "evasion_horizon",
+                "evasion_margin",
             ),
             strictly_positive=False,
         )
@@ -663,6 +674,13 @@ class MovingGovernorRun:
         if self._obstacle_speed > 0.0:
             self._memory_size = 0
         self._age = 0.0
+        self._tracker = (
+            MoverTracker(TrackerParams(max_speed=self._obstacle_speed))
+            if self._obstacle_speed > 0.0 and params.evasion_horizon > 0.0
+            else None
+        )
+        self._evading = False
+        self._evasive: np.ndarray | None = None
         # The governor's positions over the last half second, for the status.
         self._creep_window = max(1, round(0.5 / context.dt))
         self._recent_positions: collections.deque[np.ndarray] = collections.deque()
@@ -701,6 +719,8 @@ class MovingGovernorRun:
             # How old the scan is when the input computed now starts to act.
             stamp = getattr(observation.scan, "stamp", observation.t)
             self._age = max(observation.t + ctx.control_delay - float(stamp), 0.0)
+            if self._tracker is not None:
+                self._tracker.update(observation.scan)
         if self._predictor is not None:
             # The input computed now acts only after the delay: decide for the state then,
             # predicted from the inputs already in flight (the simulator's convention); the
@@ -793,6 +813,8 @@ class MovingGovernorRun:
             moving = float(w_next @ w_next) > _MOVING_SPEED * _MOVING_SPEED
             creeping = speed_now < _CREEP_SPEED and self._crept(gp)
             status = Status.TRACKING if heading_on and moving and not creeping else Status.HOLDING
+            if status == Status.TRACKING and self._evading:
+                status = Status.EVADING
         else:
             a, slack, dhat0 = self._fallback(observation, gp, wp, r_clear, Ke, (spread, kick))
             status = Status.HOLDING
@@ -992,6 +1014,9 @@ class MovingGovernorRun:
         # No direction where the carrot is the governor's position to rounding.
         scale = max(float(np.max(np.abs(gp))), float(np.max(np.abs(carrot[:m1]))))
         unit = heading / distance if distance > max(1e-12, _rounding(scale)) else np.zeros(m1)
+        self._evading = False
+        if self._tracker is not None:
+            unit, wanted = self._evasion(observation, unit, wanted, speed_cap)
         # d̂ at g once: every candidate's chain starts there (its first point is g exactly).
         d_here = float(self._distances(observation, gp[None, :])[0])
         here = d_here - r
@@ -1076,6 +1101,36 @@ class MovingGovernorRun:
                 self.body_cert, self._committed_step = body[1], observation.step
             return a, slack, float(dhat[0]), factor > 0
         return None
+
+    def _evasion(
+        self, observation: Observation, unit: np.ndarray, wanted: float, speed_cap: float
+    ) -> tuple[np.ndarray, float]:
+        """The wanted direction and speed, turned out of the way of a tracked mover that would
+        meet the robot within ``evasion_horizon`` (liveness; unchanged when none would)."""
+        p, m1 = self.params, self.m1
+        centres, velocities, radii = self._tracker.movers(observation.t, _TRACKED_SPEED)
+        if centres.shape[0] == 0:
+            self._evasive = None
+            return unit, wanted
+        reach = radii + self.context.footprint_radius + p.evasion_margin
+        chosen = evasive_velocity(
+            np.asarray(observation.y[:m1], dtype=float),
+            wanted * unit,
+            centres,
+            velocities,
+            reach,
+            p.evasion_horizon,
+            speed_cap * (1.0 - 1e-6),
+            self._evasive,
+        )
+        self._evasive = chosen
+        if chosen is None:
+            return unit, wanted
+        self._evading = True
+        speed = math.sqrt(float(chosen @ chosen))
+        if speed == 0.0:
+            return np.zeros(m1), 0.0
+        return chosen / speed, speed
 
     def _heading(self, observation: Observation) -> float:
         """The differential drive's heading when the input computed now acts: measured, or

@@ -302,6 +302,8 @@ class MovingWorld:
     ``max_obstacle_speed`` is the bound v̄_o the certificate is told (docs/moving_obstacles.md);
     None takes the movers' own top speed (:attr:`top_speed`). The simulator reports a mover
     that moves faster than the bound (a violated assumption), e.g. a loop's jump back.
+    ``time_offset`` [s]: the movers' clock leads the robot's by this much (a DynaBARN world's
+    animations start when Gazebo loads it, before the robot's clock).
     """
 
     static: Obstacles | None
@@ -309,6 +311,7 @@ class MovingWorld:
     max_obstacle_speed: float | None = None
     bounds: tuple[float, float, float, float] | None = None
     name: str = "world"
+    time_offset: float = 0.0
 
     dimension = 2
 
@@ -321,6 +324,13 @@ class MovingWorld:
                 "must be a finite number >= 0 [m/s]",
                 self.max_obstacle_speed,
                 "the fastest any obstacle moves, e.g. 2.0",
+            )
+        if not (math.isfinite(self.time_offset) and self.time_offset >= 0):
+            raise InvalidParameterError(
+                "world.mover_time_offset",
+                "must be a finite number >= 0 [s]",
+                self.time_offset,
+                "how far the movers' clock leads the robot's, e.g. 5.0",
             )
         object.__setattr__(self, "movers", tuple(self.movers))
         object.__setattr__(
@@ -351,11 +361,12 @@ class MovingWorld:
         """Every mover's centre (movers, 2) at time ``t``."""
         if not self.movers:
             return np.zeros((0, 2))
+        t = t + self.time_offset
         return np.vstack([m.trajectory.positions(np.array([t]))[0] for m in self.movers])
 
     def positions_at(self, times: np.ndarray) -> np.ndarray:
         """Centres (len(times), movers, 2)."""
-        times = np.atleast_1d(np.asarray(times, dtype=float))
+        times = np.atleast_1d(np.asarray(times, dtype=float)) + self.time_offset
         out = np.empty((times.shape[0], len(self.movers), 2))
         for j, m in enumerate(self.movers):
             out[:, j, :] = m.trajectory.positions(times)

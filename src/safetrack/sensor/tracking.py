@@ -1,0 +1,235 @@
+"""Moving obstacles seen by the lidar: compact clusters of a scan's hits, followed from scan to
+scan by nearest-neighbour association, their velocities fitted over a short window.
+
+Liveness, not safety: the certificate never reads a track (it assumes only the speed bound
+v̄_o, docs/moving_obstacles.md); the moving governor uses tracks to choose which way to go when
+a mover is about to meet it (:func:`evasive_velocity`)."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from safetrack.sensor.scan import LaserScan
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """``max_extent`` [m]: a cluster wider than this is a wall, not tracked; ``gate`` [m]:
+    how far a track's predicted centre may be from the cluster it takes; ``window`` [s]: the
+    velocity is the least-squares slope of the centres seen over this long; ``lost_after``
+    [s]: a track not seen for this long is dropped; ``max_speed`` [m/s]: fitted speeds are
+    clipped to it (the obstacles' bound; inf: none)."""
+
+    max_extent: float = 1.4
+    gate: float = 0.6
+    window: float = 0.3
+    lost_after: float = 0.3
+    max_speed: float = math.inf
+
+
+def scan_clusters(scan: LaserScan, max_extent: float) -> tuple[np.ndarray, np.ndarray]:
+    """Compact clusters of the scan's hits: runs of neighbouring beams whose hit points are
+    closer than 0.3 m or 2.5 beam spacings at their range, at most ``max_extent`` across.
+    Returns each one's centre (k, 2) and radius (k,): a disc seen from the sensor, its radius
+    half the cluster's width, its centre that far beyond the nearest hit."""
+    mask = scan.hit_mask
+    if not np.any(mask):
+        return np.zeros((0, 2)), np.zeros(0)
+    index = np.flatnonzero(mask)
+    ranges = scan.ranges[index]
+    points = scan.hits
+    step = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    limit = np.maximum(0.3, 2.5 * np.minimum(ranges[1:], ranges[:-1]) * abs(scan.angle_increment))
+    # A new run starts at a jump in space or a gap in the beams (a missing return between).
+    breaks = np.flatnonzero((step > limit) | (np.diff(index) > 1)) + 1
+    runs = np.split(np.arange(index.shape[0]), breaks)
+    if (
+        scan.full_circle
+        and len(runs) > 1
+        and index[0] == 0
+        and index[-1] == scan.n_beams - 1
+        and float(np.linalg.norm(points[0] - points[-1]))
+        <= max(0.3, 2.5 * min(ranges[0], ranges[-1]) * abs(scan.angle_increment))
+    ):
+        # The run through the last beam goes on into the first one.
+        runs = [np.r_[runs[-1], runs[0]], *runs[1:-1]]
+    centres, radii = [], []
+    origin = scan.origin
+    for run in runs:
+        width = float(np.linalg.norm(points[run[-1]] - points[run[0]]))
+        if width > max_extent:
+            continue
+        nearest = points[run[int(np.argmin(ranges[run]))]]
+        bearing = nearest - origin
+        norm = float(np.linalg.norm(bearing))
+        if norm == 0.0:
+            continue
+        radius = 0.5 * width
+        centres.append(nearest + radius * bearing / norm)
+        radii.append(radius)
+    if not centres:
+        return np.zeros((0, 2)), np.zeros(0)
+    return np.array(centres), np.array(radii)
+
+
+@dataclass
+class _Track:
+    times: deque[float] = field(default_factory=deque)
+    centres: deque[np.ndarray] = field(default_factory=deque)
+    radius: float = 0.0
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    def predicted(self, t: float) -> np.ndarray:
+        return self.centres[-1] + self.velocity * (t - self.times[-1])
+
+
+class MoverTracker:
+    """Follows the scan's compact clusters over time (see :func:`scan_clusters`)."""
+
+    def __init__(self, params: TrackerParams) -> None:
+        self.params = params
+        self._tracks: list[_Track] = []
+        self._last_stamp = -math.inf
+
+    def update(self, scan: LaserScan | None) -> None:
+        """Take one scan (a scan already taken, or None, changes nothing)."""
+        if scan is None or scan.stamp <= self._last_stamp:
+            return
+        t = float(scan.stamp)
+        self._last_stamp = t
+        p = self.params
+        centres, radii = scan_clusters(scan, p.max_extent)
+        tracks = [k for k in self._tracks if t - k.times[-1] <= p.lost_after]
+        taken = np.zeros(len(centres), dtype=bool)
+        if tracks and len(centres):
+            predicted = np.array([k.predicted(t) for k in tracks])
+            gaps = np.linalg.norm(predicted[:, None, :] - centres[None, :, :], axis=2)
+            # Greedy: the closest pairs first.
+            for flat in np.argsort(gaps, axis=None):
+                i, j = divmod(int(flat), len(centres))
+                if gaps[i, j] > p.gate:
+                    break
+                if taken[j] or tracks[i].times[-1] == t:
+                    continue
+                taken[j] = True
+                self._extend(tracks[i], t, centres[j], float(radii[j]))
+        for j in np.flatnonzero(~taken):
+            track = _Track(radius=float(radii[j]))
+            track.times.append(t)
+            track.centres.append(centres[j].copy())
+            tracks.append(track)
+        self._tracks = tracks
+
+    def _extend(self, track: _Track, t: float, centre: np.ndarray, radius: float) -> None:
+        p = self.params
+        track.times.append(t)
+        track.centres.append(centre.copy())
+        track.radius = max(track.radius, radius)
+        while t - track.times[0] > p.window:
+            track.times.popleft()
+            track.centres.popleft()
+        if len(track.times) < 3:
+            return
+        times = np.array(track.times) - t
+        xy = np.array(track.centres)
+        spread = times - times.mean()
+        velocity = spread @ (xy - xy.mean(axis=0)) / float(spread @ spread)
+        speed = float(np.linalg.norm(velocity))
+        if speed > p.max_speed:
+            velocity *= p.max_speed / speed
+        track.velocity = velocity
+
+    def movers(self, t: float, min_speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Tracks seen in the last ``lost_after`` and faster than ``min_speed``: their centres
+        predicted to time t (k, 2), velocities (k, 2) and radii (k,)."""
+        chosen = [
+            k
+            for k in self._tracks
+            if len(k.times) >= 3 and float(k.velocity @ k.velocity) > min_speed * min_speed
+        ]
+        if not chosen:
+            return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)
+        return (
+            np.array([k.predicted(t) for k in chosen]),
+            np.array([k.velocity for k in chosen]),
+            np.array([k.radius for k in chosen]),
+        )
+
+
+def closest_approach(
+    offset: np.ndarray, relative_velocity: np.ndarray, t0: float, t1: float
+) -> np.ndarray:
+    """min over t in [t0, t1] of ‖offset + relative_velocity·t‖, elementwise over the leading
+    axes of (…, 2) arrays."""
+    a = np.einsum("...d,...d->...", relative_velocity, relative_velocity)
+    b = np.einsum("...d,...d->...", offset, relative_velocity)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(a > 0.0, -b / a, t0)
+    t = np.clip(t, t0, t1)
+    nearest = offset + relative_velocity * t[..., None]
+    return np.sqrt(np.einsum("...d,...d->...", nearest, nearest))
+
+
+def mover_danger(
+    position: np.ndarray,
+    velocities: np.ndarray,
+    go_time: float,
+    horizon: float,
+    centres: np.ndarray,
+    mover_velocities: np.ndarray,
+    reach: np.ndarray,
+) -> np.ndarray:
+    """How far [m] the nearest tracked mover comes inside its ``reach`` (k,) of a robot that
+    leaves ``position`` at each of ``velocities`` (n, 2), holds it for ``go_time`` and then
+    stands until ``horizon`` (the certificate may stop it any time: a motion that outruns a
+    mover is no escape), the movers at constant velocity: (n,), 0 where none does."""
+    offset = centres[None, :, :] - position[None, None, :]
+    relative = mover_velocities[None, :, :] - velocities[:, None, :]
+    going = closest_approach(np.broadcast_to(offset, relative.shape), relative, 0.0, go_time)
+    # Standing at position + v·go_time: the offset is c − p − v·go_time + v_m·t.
+    parked = offset - go_time * velocities[:, None, :]
+    moving = np.broadcast_to(mover_velocities[None], relative.shape)
+    standing = closest_approach(parked, moving, go_time, horizon)
+    return np.max(np.maximum(reach[None, :] - np.minimum(going, standing), 0.0), axis=1)
+
+
+def evasive_velocity(
+    position: np.ndarray,
+    wanted: np.ndarray,
+    centres: np.ndarray,
+    mover_velocities: np.ndarray,
+    reach: np.ndarray,
+    horizon: float,
+    speed: float,
+    previous: np.ndarray | None = None,
+    directions: int = 24,
+) -> np.ndarray | None:
+    """A velocity that keeps the robot out of every tracked mover's way (a sampled velocity
+    obstacle), or None to go on at ``wanted``. Candidates are ``wanted``, rest and
+    ``directions`` headings at ¼…1 × ``speed``, each held for half the ``horizon`` and then
+    stopped, checked until twice the horizon (:func:`mover_danger`). Of those within 5 cm of
+    the least danger, the nearest to the ``previous`` evasive velocity wins (so that the choice
+    does not flip from sample to sample), else the nearest to ``wanted``; None when ``wanted``
+    is among them (after an evasion: only when it meets no mover at all)."""
+    if centres.shape[0] == 0:
+        return None
+    angles = 2.0 * np.pi * np.arange(directions) / directions
+    unit = np.column_stack([np.cos(angles), np.sin(angles)])
+    speeds = speed * np.array([0.25, 0.5, 0.75, 1.0])
+    candidates = np.vstack(
+        [wanted[None, :], np.zeros((1, 2)), (speeds[:, None, None] * unit[None]).reshape(-1, 2)]
+    )
+    danger = mover_danger(
+        position, candidates, 0.5 * horizon, 2.0 * horizon, centres, mover_velocities, reach
+    )
+    near = danger <= float(np.min(danger)) + 0.05
+    target = wanted if previous is None else previous
+    cost = np.where(near, np.linalg.norm(candidates - target, axis=1), np.inf)
+    if near[0] and (previous is None or danger[0] <= 0.0):
+        return None
+    best = int(np.argmin(cost))
+    return None if best == 0 else candidates[best]
