@@ -752,7 +752,7 @@ class LoopRun:
             record = {**record, **estimate}
         self.recorder.add((t, self.x, y, g, command.g_bar, clearance, int(status)), record)
         speed = max(moved, self._speed_now(obs)) if clearance < 0 else 0.0
-        self._record_movers(t, clearance, speed, y)
+        self._record_movers(t, clearance, speed, y, last)
         if last:
             if at_goal:
                 self.stop, self.time_to_goal = Outcome.REACHED, t
@@ -789,38 +789,48 @@ class LoopRun:
         v = self.loop.plant.maps.velocity @ x
         return math.sqrt(float(v @ v))
 
-    def _record_movers(self, t: float, clearance: float, speed: float, y: np.ndarray) -> None:
+    def _record_movers(
+        self, t: float, clearance: float, speed: float, y: np.ndarray, last: bool
+    ) -> None:
         """A contact while the robot moves (> :data:`AT_FAULT_SPEED`) is at fault; in a moving
-        world, the movers' centres at this sample, whether one broke its speed bound since the
-        last sample (a violated assumption, reported), and whether an at-fault contact's nearest
-        mover broke it in the second before."""
+        world, the movers' centres at this sample, whether one breaks its speed bound over the
+        period the clearance covered (to the next sample; a violated assumption, reported),
+        and whether an at-fault contact's nearest mover broke it in the second before."""
         at_fault = bool(clearance < 0 and speed > AT_FAULT_SPEED)
         self._contact_moving.append(at_fault)
         world = self._moving
         if world is None:
             return
-        centres = world.positions(t)
-        if self._mover_rows and centres.shape[0]:
-            dt = self.loop.config.dt
-            step = np.hypot(*(centres - self._mover_rows[-1]).T) / dt
-            fastest = float(step.max())
-            self.obstacle_speed_seen = max(self.obstacle_speed_seen, fastest)
-            broke = step > world.speed_bound * (1.0 + 1e-9) + 1e-12
-            self._mover_broke_at[broke] = t
-            if at_fault:
-                gaps = np.hypot(*(centres - y[:2]).T) - world.radii
-                if t - self._mover_broke_at[int(np.argmin(gaps))] <= 1.0:
-                    self.at_fault_after_violation += 1
-            if fastest > world.speed_bound * (1.0 + 1e-9) + 1e-12:
-                if self.obstacle_speed_violations == 0:
-                    log.warning(
-                        "a mover moved at %.3g m/s > the bound %.3g m/s at t = %.3f s",
-                        fastest,
-                        world.speed_bound,
-                        t,
-                    )
-                self.obstacle_speed_violations += 1
+        dt = self.loop.config.dt
+        if last:
+            centres, seen = world.positions(t), []
+        else:
+            centres, after = world.positions_at(np.array([t, t + dt]))
+            seen = [after]
+        # Since the last sample, and over the period to the next one (its sub-steps were
+        # checked against where the movers are then).
+        seen += [self._mover_rows[-1]] if self._mover_rows else []
         self._mover_rows.append(centres)
+        if not seen or not centres.shape[0]:
+            return
+        step = np.max([np.hypot(*(c - centres).T) for c in seen], axis=0) / dt
+        fastest = float(step.max())
+        self.obstacle_speed_seen = max(self.obstacle_speed_seen, fastest)
+        broke = step > world.speed_bound * (1.0 + 1e-9) + 1e-12
+        self._mover_broke_at[broke] = t
+        if at_fault:
+            gaps = np.hypot(*(centres - y[:2]).T) - world.radii
+            if t - self._mover_broke_at[int(np.argmin(gaps))] <= 1.0:
+                self.at_fault_after_violation += 1
+        if np.any(broke):
+            if self.obstacle_speed_violations == 0:
+                log.warning(
+                    "a mover moved at %.3g m/s > the bound %.3g m/s at t = %.3f s",
+                    fastest,
+                    world.speed_bound,
+                    t,
+                )
+            self.obstacle_speed_violations += 1
 
     def _check_invariants(self, command: SafetyCommand, t: float) -> None:
         """Every invariant the layer's guarantee rests on is >= 0 at this sample (a missing or

@@ -2,6 +2,7 @@
 where they are, the map that forgets, and the moving governor's passive safety, checked
 against the true geometry."""
 
+import dataclasses
 import json
 import math
 import shutil
@@ -421,3 +422,43 @@ def test_a_full_circle_sweep_insets_its_seam_by_the_whole_sweep():
     # The seam (last beam to first) moved by the whole 0.2 m, not 0.2/359.
     assert inset == pytest.approx(0.2 * (1 + 1 / math.sin(corner / 2)))
     assert sensor.scan_constants(still)[14] == 0.0
+
+
+@pytest.mark.parametrize("duration", [2.4, 2.6])
+def test_a_loop_jump_onto_the_moving_robot_is_blamed_on_the_broken_bound(duration):
+    # The mover leaves the path at its bound and, when its loop restarts, jumps back onto it
+    # in front of the robot driving at 2 m/s: contact at speed, outside the claim. The jump
+    # lands at a sample (2.6 s) or inside a period's sub-steps (2.4 s).
+    mover = {
+        "name": "jumper",
+        "radius": 0.5,
+        "keyframes": [[0.0, 1.5, 0.0], [2.0, 1.5, 4.0]],
+        "duration": duration,
+        "loop": True,
+    }
+    data = _mover_scenario("moving-governor", {"movers": [mover], "max_obstacle_speed": 2.0})
+    data["simulation"]["stop_on_collision"] = True
+    s = simulate(*build(parse_scenario(data))).summary()
+    assert s["outcome"] == "collision" and s["at_fault_collisions"] == 1
+    assert s["moving_obstacles"]["speed_violations"] >= 1
+    assert s["moving_obstacles"]["at_fault_after_violation"] == 1
+
+
+def test_all_movers_at_once_are_each_mover_on_its_own_bit_for_bit():
+    movers = (
+        Mover(0.5, KeyframeTrajectory([0.0, 1.5, 4.0], [[0, 0], [3, 1], [-2, 2]], 5.0)),
+        Mover(0.3, KeyframeTrajectory([0.0, 2.0], [[1, 1], [4, -1]], None, loop=False)),
+        Mover(0.4, random_walk((0.0, 0.0), 1.2, (-5.0, -5.0, 5.0, 5.0), 7, 60.0)),
+    )
+    linear = tuple(
+        Mover(m.radius, dataclasses.replace(m.trajectory, interpolation="linear")) for m in movers
+    )
+    times = np.linspace(-1.0, 40.0, 4097)[::300]  # few times: the packed path
+    for world in (MovingWorld(None, linear, None), MovingWorld(None, movers, None)):
+        one_by_one = np.stack([m.trajectory.positions(times) for m in world.movers], axis=1)
+        assert np.array_equal(world.positions_at(times), one_by_one)
+        assert np.array_equal(
+            world.positions(12.345),
+            one_by_one[0] * 0
+            + np.stack([m.trajectory.positions(np.array([12.345]))[0] for m in world.movers]),
+        )

@@ -681,6 +681,7 @@ class MovingGovernorRun:
         )
         self._evading = False
         self._evasive: np.ndarray | None = None
+        self._tracked_anew = False
         # The governor's positions over the last half second, for the status.
         self._creep_window = max(1, round(0.5 / context.dt))
         self._recent_positions: collections.deque[np.ndarray] = collections.deque()
@@ -720,7 +721,7 @@ class MovingGovernorRun:
             stamp = getattr(observation.scan, "stamp", observation.t)
             self._age = max(observation.t + ctx.control_delay - float(stamp), 0.0)
             if self._tracker is not None:
-                self._tracker.update(observation.scan)
+                self._tracked_anew = self._tracker.update(observation.scan)
         if self._predictor is not None:
             # The input computed now acts only after the delay: decide for the state then,
             # predicted from the inputs already in flight (the simulator's convention); the
@@ -1106,24 +1107,12 @@ class MovingGovernorRun:
         self, observation: Observation, unit: np.ndarray, wanted: float, speed_cap: float
     ) -> tuple[np.ndarray, float]:
         """The wanted direction and speed, turned out of the way of a tracked mover that would
-        meet the robot within ``evasion_horizon`` (liveness; unchanged when none would)."""
-        p, m1 = self.params, self.m1
-        centres, velocities, radii = self._tracker.movers(observation.t, _TRACKED_SPEED)
-        if centres.shape[0] == 0:
-            self._evasive = None
-            return unit, wanted
-        reach = radii + self.context.footprint_radius + p.evasion_margin
-        chosen = evasive_velocity(
-            np.asarray(observation.y[:m1], dtype=float),
-            wanted * unit,
-            centres,
-            velocities,
-            reach,
-            p.evasion_horizon,
-            speed_cap * (1.0 - 1e-6),
-            self._evasive,
-        )
-        self._evasive = chosen
+        meet the robot within ``evasion_horizon`` (liveness; unchanged when none would),
+        decided anew when the tracker has taken a scan."""
+        m1 = self.m1
+        if self._tracked_anew:
+            self._evasive = self._evasive_velocity(observation, unit * wanted, speed_cap)
+        chosen = self._evasive
         if chosen is None:
             return unit, wanted
         self._evading = True
@@ -1131,6 +1120,26 @@ class MovingGovernorRun:
         if speed == 0.0:
             return np.zeros(m1), 0.0
         return chosen / speed, speed
+
+    def _evasive_velocity(
+        self, observation: Observation, wanted: np.ndarray, speed_cap: float
+    ) -> np.ndarray | None:
+        """:func:`~safetrack.sensor.tracking.evasive_velocity` for the tracks now."""
+        p, m1 = self.params, self.m1
+        centres, velocities, radii = self._tracker.movers(observation.t, _TRACKED_SPEED)
+        if centres.shape[0] == 0:
+            return None
+        reach = radii + self.context.footprint_radius + p.evasion_margin
+        return evasive_velocity(
+            np.asarray(observation.y[:m1], dtype=float),
+            wanted,
+            centres,
+            velocities,
+            reach,
+            p.evasion_horizon,
+            speed_cap * (1.0 - 1e-6),
+            self._evasive,
+        )
 
     def _heading(self, observation: Observation) -> float:
         """The differential drive's heading when the input computed now acts: measured, or

@@ -18,12 +18,14 @@ from safetrack.sensor.scan import LaserScan
 
 @dataclass(frozen=True)
 class TrackerParams:
-    """``max_extent`` [m]: a cluster wider than this is a wall, not tracked; ``gate`` [m]:
-    how far a track's predicted centre may be from the cluster it takes; ``window`` [s]: the
-    velocity is the least-squares slope of the centres seen over this long; ``lost_after``
-    [s]: a track not seen for this long is dropped; ``max_speed`` [m/s]: fitted speeds are
-    clipped to it (the obstacles' bound; inf: none)."""
+    """``period`` [s]: a scan is taken at most this often (0: every one); ``max_extent`` [m]:
+    a cluster wider than this is a wall, not tracked; ``gate`` [m]: how far a track's
+    predicted centre may be from the cluster it takes; ``window`` [s]: the velocity is the mean
+    one over the centres seen this long (once they span half of it); ``lost_after`` [s]: a
+    track not seen for this long is dropped; ``max_speed`` [m/s]: fitted speeds are clipped to
+    it (the obstacles' bound; inf: none)."""
 
+    period: float = 0.0
     max_extent: float = 1.4
     gate: float = 0.6
     window: float = 0.3
@@ -95,10 +97,11 @@ class MoverTracker:
         self._tracks: list[_Track] = []
         self._last_stamp = -math.inf
 
-    def update(self, scan: LaserScan | None) -> None:
-        """Take one scan (a scan already taken, or None, changes nothing)."""
-        if scan is None or scan.stamp <= self._last_stamp:
-            return
+    def update(self, scan: LaserScan | None) -> bool:
+        """Take one scan, if one is due (None, or one within ``period`` of the last taken,
+        changes nothing); whether it was taken."""
+        if scan is None or scan.stamp < self._last_stamp + self.params.period - 1e-9:
+            return False
         t = float(scan.stamp)
         self._last_stamp = t
         p = self.params
@@ -123,6 +126,7 @@ class MoverTracker:
             track.centres.append(centres[j].copy())
             tracks.append(track)
         self._tracks = tracks
+        return True
 
     def _extend(self, track: _Track, t: float, centre: np.ndarray, radius: float) -> None:
         p = self.params
@@ -132,12 +136,10 @@ class MoverTracker:
         while t - track.times[0] > p.window:
             track.times.popleft()
             track.centres.popleft()
-        if len(track.times) < 3:
+        span = t - track.times[0]
+        if span < 0.5 * p.window:
             return
-        times = np.array(track.times) - t
-        xy = np.array(track.centres)
-        spread = times - times.mean()
-        velocity = spread @ (xy - xy.mean(axis=0)) / float(spread @ spread)
+        velocity = (centre - track.centres[0]) / span
         speed = float(np.linalg.norm(velocity))
         if speed > p.max_speed:
             velocity *= p.max_speed / speed
@@ -146,11 +148,7 @@ class MoverTracker:
     def movers(self, t: float, min_speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Tracks seen in the last ``lost_after`` and faster than ``min_speed``: their centres
         predicted to time t (k, 2), velocities (k, 2) and radii (k,)."""
-        chosen = [
-            k
-            for k in self._tracks
-            if len(k.times) >= 3 and float(k.velocity @ k.velocity) > min_speed * min_speed
-        ]
+        chosen = [k for k in self._tracks if float(k.velocity @ k.velocity) > min_speed * min_speed]
         if not chosen:
             return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)
         return (
@@ -213,10 +211,20 @@ def evasive_velocity(
     ``directions`` headings at ¼…1 × ``speed``, each held for half the ``horizon`` and then
     stopped, checked until twice the horizon (:func:`mover_danger`). Of those within 5 cm of
     the least danger, the nearest to the ``previous`` evasive velocity wins (so that the choice
-    does not flip from sample to sample), else the nearest to ``wanted``; None when ``wanted``
-    is among them (after an evasion: only when it meets no mover at all)."""
-    if centres.shape[0] == 0:
+    does not flip from decision to decision), else the nearest to ``wanted``; None when
+    ``wanted`` is among them (after an evasion: only when it meets no mover at all)."""
+    # A mover farther than it and the robot can close in the checked time endangers no
+    # candidate: leaving it out changes nothing.
+    reach_out = (
+        reach
+        + 2.0 * horizon * np.linalg.norm(mover_velocities, axis=1)
+        + 0.5 * horizon * max(speed, float(np.linalg.norm(wanted)))
+    )
+    near_enough = np.linalg.norm(centres - position, axis=1) <= reach_out * (1.0 + 1e-9)
+    if not np.any(near_enough):
         return None
+    centres, mover_velocities = centres[near_enough], mover_velocities[near_enough]
+    reach = reach[near_enough]
     angles = 2.0 * np.pi * np.arange(directions) / directions
     unit = np.column_stack([np.cos(angles), np.sin(angles)])
     speeds = speed * np.array([0.25, 0.5, 0.75, 1.0])
@@ -228,7 +236,8 @@ def evasive_velocity(
     )
     near = danger <= float(np.min(danger)) + 0.05
     target = wanted if previous is None else previous
-    cost = np.where(near, np.linalg.norm(candidates - target, axis=1), np.inf)
+    cost = np.linalg.norm(candidates - target, axis=1)
+    cost = np.where(near, cost, np.inf)
     if near[0] and (previous is None or danger[0] <= 0.0):
         return None
     best = int(np.argmin(cost))

@@ -287,6 +287,21 @@ class WorldAt:
 _NO_EDGES = np.zeros((0, 4))
 
 
+def _linear_positions(
+    t: np.ndarray, times: np.ndarray, points: np.ndarray, counts: np.ndarray, durations: np.ndarray
+) -> np.ndarray:
+    """:meth:`KeyframeTrajectory.positions` of linear keyframes for all movers at once, with
+    the same arithmetic (so the same numbers): (len(t), movers, 2)."""
+    local = np.where(np.isnan(durations)[None, :], t[:, None], np.mod(t[:, None], durations))
+    seg = np.count_nonzero(times[None, :, :] <= local[:, :, None], axis=2) - 1
+    seg = np.clip(seg, 0, counts[None, :] - 2)
+    rows = np.arange(times.shape[0])[None, :]
+    t0, t1 = times[rows, seg], times[rows, seg + 1]
+    s = np.clip((local - t0) / (t1 - t0), 0.0, 1.0)
+    p0, p1 = points[rows, seg], points[rows, seg + 1]
+    return p0 + s[:, :, None] * (p1 - p0)
+
+
 def _disc_distance(points: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """Per point: the least signed distance to the discs (inf without discs)."""
     if centers.shape[0] == 0:
@@ -361,16 +376,41 @@ class MovingWorld:
         """Every mover's centre (movers, 2) at time ``t``."""
         if not self.movers:
             return np.zeros((0, 2))
-        t = t + self.time_offset
-        return np.vstack([m.trajectory.positions(np.array([t]))[0] for m in self.movers])
+        return self.positions_at(np.array([t]))[0]
 
     def positions_at(self, times: np.ndarray) -> np.ndarray:
         """Centres (len(times), movers, 2)."""
         times = np.atleast_1d(np.asarray(times, dtype=float)) + self.time_offset
+        # All movers at once pays for few times (a sample, its sub-steps); for many (a scan's
+        # beams) each mover's own search is cheaper.
+        packed = self._packed if times.shape[0] <= 16 else None
+        if packed is not None:
+            return _linear_positions(times, *packed)
         out = np.empty((times.shape[0], len(self.movers), 2))
         for j, m in enumerate(self.movers):
             out[:, j, :] = m.trajectory.positions(times)
         return out
+
+    @property
+    def _packed(self) -> tuple[np.ndarray, ...] | None:
+        """Every mover's keyframes side by side when all interpolate linearly (padded with
+        +inf times), for :func:`_linear_positions`; None otherwise."""
+        packed = self.__dict__.get("_packed_keyframes", False)
+        if packed is False:
+            trajectories = [m.trajectory for m in self.movers]
+            packed = None
+            if trajectories and all(k.interpolation == "linear" for k in trajectories):
+                width = max(k.times.shape[0] for k in trajectories)
+                times = np.full((len(trajectories), width), np.inf)
+                points = np.zeros((len(trajectories), width, 2))
+                for j, k in enumerate(trajectories):
+                    times[j, : k.times.shape[0]] = k.times
+                    points[j, : k.times.shape[0]] = k.points
+                counts = np.array([k.times.shape[0] for k in trajectories])
+                durations = np.array([k.duration if k.loop else np.nan for k in trajectories])
+                packed = (times, points, counts, durations)
+            object.__setattr__(self, "_packed_keyframes", packed)
+        return packed
 
     def at(self, t: float) -> WorldAt:
         """The world at time ``t``: what a beam cast then sees."""
