@@ -215,10 +215,15 @@ def _mover_ranges(
         world_angles = params.angle_min + params.angle_step * np.arange(n)
         if not params.full_circle:
             world_angles = world_angles + beam_poses[:, 2]
+    if params.sweep_time == 0.0:
+        # Every beam at the stamp: the movers' positions once.
+        centres = np.repeat(world.positions_at(times[:1]), n, axis=0)
+    else:
+        centres = np.ascontiguousarray(world.positions_at(times))
     return cast_discs_per_beam(
         origins,
         np.ascontiguousarray(world_angles),
-        np.ascontiguousarray(world.positions_at(times)),
+        centres,
         world.radii,
         params.max_range,
     )

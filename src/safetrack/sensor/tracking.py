@@ -48,34 +48,35 @@ def scan_clusters(scan: LaserScan, max_extent: float) -> tuple[np.ndarray, np.nd
     limit = np.maximum(0.3, 2.5 * np.minimum(ranges[1:], ranges[:-1]) * abs(scan.angle_increment))
     # A new run starts at a jump in space or a gap in the beams (a missing return between).
     breaks = np.flatnonzero((step > limit) | (np.diff(index) > 1)) + 1
-    runs = np.split(np.arange(index.shape[0]), breaks)
+    n = index.shape[0]
+    starts, ends = np.r_[0, breaks], np.r_[breaks, n] - 1  # each run's first and last
     if (
         scan.full_circle
-        and len(runs) > 1
+        and len(starts) > 1
         and index[0] == 0
         and index[-1] == scan.n_beams - 1
         and float(np.linalg.norm(points[0] - points[-1]))
         <= max(0.3, 2.5 * min(ranges[0], ranges[-1]) * abs(scan.angle_increment))
     ):
-        # The run through the last beam goes on into the first one.
-        runs = [np.r_[runs[-1], runs[0]], *runs[1:-1]]
-    centres, radii = [], []
-    origin = scan.origin
-    for run in runs:
-        width = float(np.linalg.norm(points[run[-1]] - points[run[0]]))
-        if width > max_extent:
-            continue
-        nearest = points[run[int(np.argmin(ranges[run]))]]
-        bearing = nearest - origin
-        norm = float(np.linalg.norm(bearing))
-        if norm == 0.0:
-            continue
-        radius = 0.5 * width
-        centres.append(nearest + radius * bearing / norm)
-        radii.append(radius)
-    if not centres:
-        return np.zeros((0, 2)), np.zeros(0)
-    return np.array(centres), np.array(radii)
+        # The run through the last beam goes on into the first one: roll it to the front.
+        shift = n - int(starts[-1])
+        points, ranges = np.roll(points, shift, axis=0), np.roll(ranges, shift)
+        starts = np.r_[0, starts[1:-1] + shift]
+        ends = np.r_[ends[0] + shift, ends[1:-1] + shift]
+    widths = np.linalg.norm(points[ends] - points[starts], axis=1)
+    # Each run's nearest hit (the first of equal ones, as argmin).
+    lengths = ends - starts + 1
+    run_of = np.repeat(np.arange(starts.shape[0]), lengths)
+    least = np.minimum.reduceat(ranges, starts)
+    candidates = np.flatnonzero(ranges == least[run_of])
+    _, first = np.unique(run_of[candidates], return_index=True)
+    nearest = points[candidates[first]]
+    bearing = nearest - scan.origin
+    norms = np.linalg.norm(bearing, axis=1)
+    keep = (widths <= max_extent) & (norms > 0.0)
+    radii = 0.5 * widths[keep]
+    centres = nearest[keep] + radii[:, None] * bearing[keep] / norms[keep, None]
+    return centres, radii
 
 
 @dataclass
