@@ -55,7 +55,10 @@ RECORD_FIELDS: dict[str, str] = {
     "lyapunov": "V(x; g), eq. (8) (moving governor: V of the sampled error)",
     "radius": "local safe zone radius √(ΔE/l), eq. (14) (moving governor: error bound c_p√V)",
     "true_clearance": "least true clearance of y over the period that starts at the sample",
-    "status": "0 tracking, 1 holding, 2 goal reached, 3 blocked (no path on the map)",
+    "status": (
+        "0 tracking, 1 holding, 2 goal reached, 3 blocked (no path on the map), "
+        "4 evading (out of a tracked mover's way)"
+    ),
 }
 #: The record fields a safety layer fills through :attr:`SafetyCommand.record` (NaN otherwise).
 LAYER_FIELDS = ("sigma", "delta_e", "distance", "lyapunov", "radius")

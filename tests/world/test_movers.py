@@ -462,3 +462,24 @@ def test_all_movers_at_once_are_each_mover_on_its_own_bit_for_bit():
             one_by_one[0] * 0
             + np.stack([m.trajectory.positions(np.array([12.345]))[0] for m in world.movers]),
         )
+
+
+def test_the_movers_clock_can_lead_the_robots():
+    data = _mover_scenario("moving-governor", _head_on(1.0))
+    data["world"]["mover_time_offset"] = 2.5
+    loop, _ = build(parse_scenario(data))
+    # The cart drives from x = 6 at 1 m/s: 2.5 s ahead it is at x = 3.5 when the robot starts.
+    np.testing.assert_allclose(loop.world.positions(0.0), [[3.5, 0.0]])
+    np.testing.assert_allclose(loop.world.positions_at(np.array([1.0]))[0], [[2.5, 0.0]])
+
+
+@pytest.mark.parametrize(
+    ("offset", "movers", "message"),
+    [(-1.0, True, "must be a finite number >= 0"), (3.0, False, "needs movers")],
+)
+def test_a_bad_mover_time_offset_is_refused(offset, movers, message):
+    data = _mover_scenario("moving-governor", _head_on(1.0) if movers else {})
+    data["world"]["mover_time_offset"] = offset
+    with pytest.raises((ScenarioError, InvalidParameterError), match=message) as err:
+        build(parse_scenario(data))
+    assert err.value.field.endswith("mover_time_offset")

@@ -47,7 +47,7 @@ float64 distance         # the certified distance d_hat at the governor [m]
 float64 lyapunov         # V of the error
 float64 radius           # the local safe zone radius (pbf) or the error bound c_p sqrt(V) [m]
 float64 true_clearance   # the least true clearance over the period [m]
-uint8 status             # 0 tracking, 1 holding, 2 goal reached, 3 blocked
+uint8 status             # 0 tracking, 1 holding, 2 goal reached, 3 blocked, 4 evading
 """
 SAFETY_TYPE = "safetrack_msgs/msg/Safety"
 #: The bag metadata's custom_data key of the limits a run was certified with (JSON).
