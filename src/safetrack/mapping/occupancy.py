@@ -347,12 +347,20 @@ def _pass_through(
             continue
         c, s = math.cos(angles[j]), math.sin(angles[j])
         n_samples = int(r / step)
+        entered = False
         for i in range(n_samples):
             t = i * step
             fx = (origin[0] + t * c - grid_origin[0]) / res
             fy = (origin[1] + t * s - grid_origin[1]) / res
             ix, iy = int(math.floor(fx)), int(math.floor(fy))
-            if not (0 <= ix < nx and 0 <= iy < ny) or state[ix, iy] != 1:
+            if not (0 <= ix < nx and 0 <= iy < ny):
+                # fx and fy are monotone along the beam, so the grid's box is one interval
+                # of the samples: once left, it is not entered again.
+                if entered:
+                    break
+                continue
+            entered = True
+            if state[ix, iy] != 1:
                 continue
             if abs(fx - ix - 0.5) > inner or abs(fy - iy - 0.5) > inner:
                 continue
