@@ -69,7 +69,8 @@ def scan_clusters(scan: LaserScan, max_extent: float) -> tuple[np.ndarray, np.nd
     run_of = np.repeat(np.arange(starts.shape[0]), lengths)
     least = np.minimum.reduceat(ranges, starts)
     candidates = np.flatnonzero(ranges == least[run_of])
-    _, first = np.unique(run_of[candidates], return_index=True)
+    owners = run_of[candidates]  # non-decreasing: each run's first is where it changes
+    first = np.flatnonzero(np.r_[True, owners[1:] != owners[:-1]])
     nearest = points[candidates[first]]
     bearing = nearest - scan.origin
     norms = np.linalg.norm(bearing, axis=1)
