@@ -57,14 +57,28 @@ def test_a_tracked_movers_velocity_is_its_own():
     # (the chord caught by the beams, and so the centre, jitters by a few cm)
     np.testing.assert_allclose(velocities[0], velocity, atol=0.15)
     assert np.linalg.norm(centres[0] - world.positions(0.59)[0]) < 0.1
-    # A scan taken twice changes nothing, and a static one is not a mover.
+    # A static disc is not a mover.
     still = MoverTracker(TrackerParams())
     fixed = World.from_shapes(circles=[((3.0, 2.0), 0.3)], bounds=(-10.0, -10.0, 10.0, 10.0))
     for k in range(30):
-        seen = scan(fixed, np.zeros(2), params, step=k, stamp=0.01 * k)
-        still.update(seen)
-        still.update(seen)
+        still.update(scan(fixed, np.zeros(2), params, step=k, stamp=0.01 * k))
     assert still.movers(0.3, min_speed=0.3)[0].shape == (0, 2)
+
+
+def test_the_scan_that_stands_between_a_slow_lidars_scans_is_taken_once():
+    # A 20 Hz lidar under a 100 Hz loop: the layer sees each scan five times.
+    cart = Mover(0.5, constant_velocity((5.0, -1.0), (-1.5, 0.5), 10.0, "cart"))
+    world = MovingWorld(None, (cart,), None, (-10.0, -10.0, 10.0, 10.0))
+    params = LidarParams(n_beams=360, max_range=12.0)
+    once, repeated = MoverTracker(TrackerParams()), MoverTracker(TrackerParams())
+    for k in range(12):
+        t = 0.05 * k
+        seen = scan(world.at(t), np.zeros(2), params, step=k, stamp=t)
+        assert once.update(seen)
+        assert [repeated.update(seen) for _ in range(5)] == [True, False, False, False, False]
+    for got, want in zip(repeated.movers(0.6, 0.3), once.movers(0.6, 0.3), strict=True):
+        assert np.array_equal(got, want)
+    assert once.movers(0.6, 0.3)[0].shape == (1, 2)
 
 
 def test_closest_approach_by_hand():

@@ -459,8 +459,7 @@ def test_all_movers_at_once_are_each_mover_on_its_own_bit_for_bit():
         assert np.array_equal(world.positions_at(times), one_by_one)
         assert np.array_equal(
             world.positions(12.345),
-            one_by_one[0] * 0
-            + np.stack([m.trajectory.positions(np.array([12.345]))[0] for m in world.movers]),
+            np.stack([m.trajectory.positions(np.array([12.345]))[0] for m in world.movers]),
         )
 
 

@@ -88,9 +88,9 @@ _FORWARD_SLACK = 1e-9
 _MOVING_SPEED = 0.01
 #: A governor slower than this [m/s] that also covered less than half of it on average over the
 #: last half second creeps at the edge of its certificate: it reports holding.
+_CREEP_SPEED = 0.1
 #: Tracks slower than this [m/s] are left to the map (static, or nearly).
 _TRACKED_SPEED = 0.3
-_CREEP_SPEED = 0.1
 _EPS = float(np.finfo(float).eps)
 #: Rounding allowance in ulps of the coordinates (ε·max(1 m, |coordinate|, line length)) for
 #: "the braking governor lies on its committed straight line": each period rounds the
@@ -121,10 +121,11 @@ class MovingGovernor(SetsSetpoint):
     clearance no chain can start). Among movers the comfort distance is at least
     ``mover_comfort_time`` × the obstacles' speed bound: the governor steps out of a mover's
     way while a certified motion still exists. Among movers the layer also tracks the scan's
-    compact clusters (:mod:`safetrack.sensor.tracking`) and, when a tracked mover would meet
-    the robot within ``evasion_horizon`` [s] (0: never) at the wanted velocity, wants the
-    velocity nearest it that no mover meets, ``evasion_margin`` [m] beyond the footprint and
-    the mover's radius; the certificate still decides every motion."""
+    compact clusters (:mod:`safetrack.sensor.tracking`) and, at every new scan, wants the
+    velocity of :func:`~safetrack.sensor.tracking.evasive_velocity` over ``evasion_horizon``
+    [s] (0: never) with ``evasion_margin`` [m] beyond the footprint and each mover's radius —
+    the wanted one unless going on so would leave the robot in a tracked mover's way; the
+    certificate still decides every motion (docs/moving_obstacles.md, "Liveness")."""
 
     deceleration: float | None = None
     max_speed: float | None = None

@@ -18,14 +18,12 @@ from safetrack.sensor.scan import LaserScan
 
 @dataclass(frozen=True)
 class TrackerParams:
-    """``period`` [s]: a scan is taken at most this often (0: every one); ``max_extent`` [m]:
-    a cluster wider than this is a wall, not tracked; ``gate`` [m]: how far a track's
-    predicted centre may be from the cluster it takes; ``window`` [s]: the velocity is the mean
-    one over the centres seen this long (once they span half of it); ``lost_after`` [s]: a
-    track not seen for this long is dropped; ``max_speed`` [m/s]: fitted speeds are clipped to
-    it (the obstacles' bound; inf: none)."""
+    """``max_extent`` [m]: a cluster wider than this is a wall, not tracked; ``gate`` [m]: how
+    far a track's predicted centre may be from the cluster it takes; ``window`` [s]: the
+    velocity is the mean one over the centres seen this long (once they span half of it);
+    ``lost_after`` [s]: a track not seen for this long is dropped; ``max_speed`` [m/s]: fitted
+    speeds are clipped to it (the obstacles' bound; inf: none)."""
 
-    period: float = 0.0
     max_extent: float = 1.4
     gate: float = 0.6
     window: float = 0.3
@@ -100,9 +98,9 @@ class MoverTracker:
         self._last_stamp = -math.inf
 
     def update(self, scan: LaserScan | None) -> bool:
-        """Take one scan, if one is due (None, or one within ``period`` of the last taken,
-        changes nothing); whether it was taken."""
-        if scan is None or scan.stamp < self._last_stamp + self.params.period - 1e-9:
+        """Take a new scan; whether it was new (None, or a scan no newer than the last taken —
+        the one that stands between a slow lidar's scans — changes nothing)."""
+        if scan is None or scan.stamp <= self._last_stamp:
             return False
         t = float(scan.stamp)
         self._last_stamp = t

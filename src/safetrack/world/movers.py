@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -391,26 +392,22 @@ class MovingWorld:
             out[:, j, :] = m.trajectory.positions(times)
         return out
 
-    @property
+    @cached_property
     def _packed(self) -> tuple[np.ndarray, ...] | None:
         """Every mover's keyframes side by side when all interpolate linearly (padded with
         +inf times), for :func:`_linear_positions`; None otherwise."""
-        packed = self.__dict__.get("_packed_keyframes", False)
-        if packed is False:
-            trajectories = [m.trajectory for m in self.movers]
-            packed = None
-            if trajectories and all(k.interpolation == "linear" for k in trajectories):
-                width = max(k.times.shape[0] for k in trajectories)
-                times = np.full((len(trajectories), width), np.inf)
-                points = np.zeros((len(trajectories), width, 2))
-                for j, k in enumerate(trajectories):
-                    times[j, : k.times.shape[0]] = k.times
-                    points[j, : k.times.shape[0]] = k.points
-                counts = np.array([k.times.shape[0] for k in trajectories])
-                durations = np.array([k.duration if k.loop else np.nan for k in trajectories])
-                packed = (times, points, counts, durations)
-            object.__setattr__(self, "_packed_keyframes", packed)
-        return packed
+        trajectories = [m.trajectory for m in self.movers]
+        if not trajectories or any(k.interpolation != "linear" for k in trajectories):
+            return None
+        width = max(k.times.shape[0] for k in trajectories)
+        times = np.full((len(trajectories), width), np.inf)
+        points = np.zeros((len(trajectories), width, 2))
+        for j, k in enumerate(trajectories):
+            times[j, : k.times.shape[0]] = k.times
+            points[j, : k.times.shape[0]] = k.points
+        counts = np.array([k.times.shape[0] for k in trajectories])
+        durations = np.array([k.duration if k.loop else np.nan for k in trajectories])
+        return times, points, counts, durations
 
     def at(self, t: float) -> WorldAt:
         """The world at time ``t``: what a beam cast then sees."""
