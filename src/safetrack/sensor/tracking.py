@@ -225,20 +225,20 @@ def evasive_velocity(
         return None
     centres, mover_velocities = centres[near_enough], mover_velocities[near_enough]
     reach = reach[near_enough]
+    checked = (0.5 * horizon, 2.0 * horizon, centres, mover_velocities, reach)
+    # Going on as wanted endangers nothing: no other candidate can do better.
+    if float(mover_danger(position, wanted[None, :], *checked)[0]) <= 0.0:
+        return None
     angles = 2.0 * np.pi * np.arange(directions) / directions
     unit = np.column_stack([np.cos(angles), np.sin(angles)])
     speeds = speed * np.array([0.25, 0.5, 0.75, 1.0])
     candidates = np.vstack(
         [wanted[None, :], np.zeros((1, 2)), (speeds[:, None, None] * unit[None]).reshape(-1, 2)]
     )
-    danger = mover_danger(
-        position, candidates, 0.5 * horizon, 2.0 * horizon, centres, mover_velocities, reach
-    )
+    danger = mover_danger(position, candidates, *checked)
     near = danger <= float(np.min(danger)) + 0.05
     target = wanted if previous is None else previous
-    cost = np.linalg.norm(candidates - target, axis=1)
-    cost = np.where(near, cost, np.inf)
-    if near[0] and (previous is None or danger[0] <= 0.0):
-        return None
+    cost = np.where(near, np.linalg.norm(candidates - target, axis=1), np.inf)
+    # (without a previous choice the wanted velocity, when near the least danger, costs 0)
     best = int(np.argmin(cost))
     return None if best == 0 else candidates[best]
