@@ -11,6 +11,7 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from safetrack.sensor.scan import LaserScan
@@ -42,40 +43,84 @@ def scan_clusters(scan: LaserScan, max_extent: float) -> tuple[np.ndarray, np.nd
     index = np.flatnonzero(mask)
     ranges = scan.ranges[index]
     points = scan.hits
-    step = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    limit = np.maximum(0.3, 2.5 * np.minimum(ranges[1:], ranges[:-1]) * abs(scan.angle_increment))
-    # A new run starts at a jump in space or a gap in the beams (a missing return between).
-    breaks = np.flatnonzero((step > limit) | (np.diff(index) > 1)) + 1
-    n = index.shape[0]
-    starts, ends = np.r_[0, breaks], np.r_[breaks, n] - 1  # each run's first and last
-    if (
+    increment = abs(scan.angle_increment)
+    # The run through the last beam may go on into the first one (decided here, with numpy's
+    # norm, so that the kernel needs no BLAS).
+    wraps = bool(
         scan.full_circle
-        and len(starts) > 1
         and index[0] == 0
         and index[-1] == scan.n_beams - 1
         and float(np.linalg.norm(points[0] - points[-1]))
-        <= max(0.3, 2.5 * min(ranges[0], ranges[-1]) * abs(scan.angle_increment))
-    ):
-        # The run through the last beam goes on into the first one: roll it to the front.
-        shift = n - int(starts[-1])
-        points, ranges = np.roll(points, shift, axis=0), np.roll(ranges, shift)
-        starts = np.r_[0, starts[1:-1] + shift]
-        ends = np.r_[ends[0] + shift, ends[1:-1] + shift]
-    widths = np.linalg.norm(points[ends] - points[starts], axis=1)
-    # Each run's nearest hit (the first of equal ones, as argmin).
-    lengths = ends - starts + 1
-    run_of = np.repeat(np.arange(starts.shape[0]), lengths)
-    least = np.minimum.reduceat(ranges, starts)
-    candidates = np.flatnonzero(ranges == least[run_of])
-    owners = run_of[candidates]  # non-decreasing: each run's first is where it changes
-    first = np.flatnonzero(np.r_[True, owners[1:] != owners[:-1]])
-    nearest = points[candidates[first]]
-    bearing = nearest - scan.origin
-    norms = np.linalg.norm(bearing, axis=1)
-    keep = (widths <= max_extent) & (norms > 0.0)
-    radii = 0.5 * widths[keep]
-    centres = nearest[keep] + radii[:, None] * bearing[keep] / norms[keep, None]
-    return centres, radii
+        <= max(0.3, 2.5 * min(ranges[0], ranges[-1]) * increment)
+    )
+    origin = np.asarray(scan.origin, dtype=float)
+    return _clusters(points, ranges, index, increment, wraps, origin, max_extent)
+
+
+@numba.njit(cache=True)
+def _clusters(
+    points: np.ndarray,
+    ranges: np.ndarray,
+    index: np.ndarray,
+    increment: float,
+    wraps: bool,
+    origin: np.ndarray,
+    max_extent: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`scan_clusters` over the hits (n, 2), their ranges and beam indices."""
+    n = index.shape[0]
+    starts = np.empty(n, dtype=np.int64)
+    runs = 1
+    starts[0] = 0
+    for i in range(n - 1):
+        dx = points[i + 1, 0] - points[i, 0]
+        dy = points[i + 1, 1] - points[i, 1]
+        limit = max(0.3, 2.5 * min(ranges[i + 1], ranges[i]) * increment)
+        # A new run starts at a jump in space or a gap in the beams (a missing return between).
+        if np.sqrt(dx * dx + dy * dy) > limit or index[i + 1] - index[i] > 1:
+            starts[runs] = i + 1
+            runs += 1
+    merged = wraps and runs > 1
+    # Each run as (first, last, length) in the order they are reported: with a wrap-around the
+    # run through the last beam (rolled to the front) joined to the first run, then the rest.
+    count = runs - 1 if merged else runs
+    first = np.empty(count, dtype=np.int64)
+    last = np.empty(count, dtype=np.int64)
+    length = np.empty(count, dtype=np.int64)
+    if merged:
+        end0 = starts[1] - 1 if runs > 1 else n - 1
+        first[0], last[0], length[0] = starts[runs - 1], end0, n - starts[runs - 1] + end0 + 1
+        for r in range(1, runs - 1):
+            first[r], last[r] = starts[r], starts[r + 1] - 1
+            length[r] = last[r] - first[r] + 1
+    else:
+        for r in range(runs):
+            first[r] = starts[r]
+            last[r] = starts[r + 1] - 1 if r + 1 < runs else n - 1
+            length[r] = last[r] - first[r] + 1
+    centres = np.empty((count, 2))
+    radii = np.empty(count)
+    kept = 0
+    for r in range(count):
+        dx = points[last[r], 0] - points[first[r], 0]
+        dy = points[last[r], 1] - points[first[r], 1]
+        width = np.sqrt(dx * dx + dy * dy)
+        # The run's nearest hit, the first of equal ones.
+        best = first[r]
+        for m in range(1, length[r]):
+            k = (first[r] + m) % n
+            if ranges[k] < ranges[best]:
+                best = k
+        bx = points[best, 0] - origin[0]
+        by = points[best, 1] - origin[1]
+        norm = np.sqrt(bx * bx + by * by)
+        if width <= max_extent and norm > 0.0:
+            radius = 0.5 * width
+            centres[kept, 0] = points[best, 0] + radius * bx / norm
+            centres[kept, 1] = points[best, 1] + radius * by / norm
+            radii[kept] = radius
+            kept += 1
+    return centres[:kept], radii[:kept]
 
 
 @dataclass

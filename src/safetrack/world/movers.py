@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Literal
 
+import numba
 import numpy as np
 
 from safetrack.errors import InvalidParameterError
@@ -288,19 +289,30 @@ class WorldAt:
 _NO_EDGES = np.zeros((0, 4))
 
 
+@numba.njit(cache=True)
 def _linear_positions(
     t: np.ndarray, times: np.ndarray, points: np.ndarray, counts: np.ndarray, durations: np.ndarray
 ) -> np.ndarray:
     """:meth:`KeyframeTrajectory.positions` of linear keyframes for all movers at once, with
-    the same arithmetic (so the same numbers): (len(t), movers, 2)."""
-    local = np.where(np.isnan(durations)[None, :], t[:, None], np.mod(t[:, None], durations))
-    seg = np.count_nonzero(times[None, :, :] <= local[:, :, None], axis=2) - 1
-    seg = np.clip(seg, 0, counts[None, :] - 2)
-    rows = np.arange(times.shape[0])[None, :]
-    t0, t1 = times[rows, seg], times[rows, seg + 1]
-    s = np.clip((local - t0) / (t1 - t0), 0.0, 1.0)
-    p0, p1 = points[rows, seg], points[rows, seg + 1]
-    return p0 + s[:, :, None] * (p1 - p0)
+    the same arithmetic (so the same numbers): (len(t), movers, 2). ``times`` (movers, width)
+    are each mover's increasing keyframe times padded with +inf, ``durations`` NaN for no loop."""
+    out = np.empty((t.shape[0], times.shape[0], 2))
+    for j in range(times.shape[0]):
+        count = counts[j]
+        for i in range(t.shape[0]):
+            local = t[i] if np.isnan(durations[j]) else np.mod(t[i], durations[j])
+            # The last keyframe at or before local (searchsorted right, minus one), clipped.
+            seg = -1
+            while seg + 1 < count and times[j, seg + 1] <= local:
+                seg += 1
+            seg = min(max(seg, 0), count - 2)
+            t0 = times[j, seg]
+            s = (local - t0) / (times[j, seg + 1] - t0)
+            s = min(max(s, 0.0), 1.0)
+            for d in range(2):
+                p0 = points[j, seg, d]
+                out[i, j, d] = p0 + s * (points[j, seg + 1, d] - p0)
+    return out
 
 
 def _disc_distance(points: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
@@ -382,9 +394,7 @@ class MovingWorld:
     def positions_at(self, times: np.ndarray) -> np.ndarray:
         """Centres (len(times), movers, 2)."""
         times = np.atleast_1d(np.asarray(times, dtype=float)) + self.time_offset
-        # All movers at once pays for few times (a sample, its sub-steps); for many (a scan's
-        # beams) each mover's own search is cheaper.
-        packed = self._packed if times.shape[0] <= 16 else None
+        packed = self._packed
         if packed is not None:
             return _linear_positions(times, *packed)
         out = np.empty((times.shape[0], len(self.movers), 2))
