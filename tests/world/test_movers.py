@@ -453,10 +453,11 @@ def test_all_movers_at_once_are_each_mover_on_its_own_bit_for_bit():
     linear = tuple(
         Mover(m.radius, dataclasses.replace(m.trajectory, interpolation="linear")) for m in movers
     )
-    times = np.linspace(-1.0, 40.0, 4097)[::300]  # few times: the packed path
+    few, many = np.linspace(-1.0, 40.0, 4097)[::300], np.linspace(-1.0, 40.0, 4097)
     for world in (MovingWorld(None, linear, None), MovingWorld(None, movers, None)):
-        one_by_one = np.stack([m.trajectory.positions(times) for m in world.movers], axis=1)
-        assert np.array_equal(world.positions_at(times), one_by_one)
+        for times in (few, many):  # a sample's sub-steps, a scan's beams
+            one_by_one = np.stack([m.trajectory.positions(times) for m in world.movers], axis=1)
+            assert np.array_equal(world.positions_at(times), one_by_one)
         assert np.array_equal(
             world.positions(12.345),
             np.stack([m.trajectory.positions(np.array([12.345]))[0] for m in world.movers]),
