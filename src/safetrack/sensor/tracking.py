@@ -125,13 +125,16 @@ def _clusters(
 
 @dataclass
 class _Track:
+    # Plain floats: a track's arithmetic is a few scalar operations, which numpy's small
+    # arrays would make slower, not different.
     times: deque[float] = field(default_factory=deque)
-    centres: deque[np.ndarray] = field(default_factory=deque)
+    centres: deque[tuple[float, float]] = field(default_factory=deque)
     radius: float = 0.0
-    velocity: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    velocity: tuple[float, float] = (0.0, 0.0)
 
-    def predicted(self, t: float) -> np.ndarray:
-        return self.centres[-1] + self.velocity * (t - self.times[-1])
+    def predicted(self, t: float) -> tuple[float, float]:
+        (cx, cy), (vx, vy), dt = self.centres[-1], self.velocity, t - self.times[-1]
+        return cx + vx * dt, cy + vy * dt
 
 
 class MoverTracker:
@@ -168,15 +171,16 @@ class MoverTracker:
         for j in np.flatnonzero(~taken):
             track = _Track(radius=float(radii[j]))
             track.times.append(t)
-            track.centres.append(centres[j].copy())
+            track.centres.append((float(centres[j, 0]), float(centres[j, 1])))
             tracks.append(track)
         self._tracks = tracks
         return True
 
     def _extend(self, track: _Track, t: float, centre: np.ndarray, radius: float) -> None:
         p = self.params
+        cx, cy = float(centre[0]), float(centre[1])
         track.times.append(t)
-        track.centres.append(centre.copy())
+        track.centres.append((cx, cy))
         track.radius = max(track.radius, radius)
         while t - track.times[0] > p.window:
             track.times.popleft()
@@ -184,16 +188,22 @@ class MoverTracker:
         span = t - track.times[0]
         if span < 0.5 * p.window:
             return
-        velocity = (centre - track.centres[0]) / span
-        speed = float(np.linalg.norm(velocity))
+        first = track.centres[0]
+        vx, vy = (cx - first[0]) / span, (cy - first[1]) / span
+        speed = math.sqrt(vx * vx + vy * vy)
         if speed > p.max_speed:
-            velocity *= p.max_speed / speed
-        track.velocity = velocity
+            scale = p.max_speed / speed
+            vx, vy = vx * scale, vy * scale
+        track.velocity = (vx, vy)
 
     def movers(self, t: float, min_speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Tracks seen in the last ``lost_after`` and faster than ``min_speed``: their centres
         predicted to time t (k, 2), velocities (k, 2) and radii (k,)."""
-        chosen = [k for k in self._tracks if float(k.velocity @ k.velocity) > min_speed * min_speed]
+        chosen = [
+            k
+            for k in self._tracks
+            if k.velocity[0] * k.velocity[0] + k.velocity[1] * k.velocity[1] > min_speed * min_speed
+        ]
         if not chosen:
             return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)
         return (
