@@ -1,5 +1,6 @@
 """MuJoCo's real-time factor beside safetrack's own integrator, one core: fig4 (omni robot)
-and BARN world 0 (omni and the diff-drive multibody), median wall of 3 runs each.
+and BARN world 0 (omni and the diff-drive multibody), median wall of 3 runs each; then the
+cost of MuJoCo's queries in the fig4 scene (a 360-ray cast, a distance), median of 200.
 
 Run: python benchmarks/bench_mujoco.py
 """
@@ -7,6 +8,9 @@ Run: python benchmarks/bench_mujoco.py
 from __future__ import annotations
 
 import statistics
+import time
+
+import numpy as np
 
 from safetrack.campaigns.barn import barn_scenario
 from safetrack.config import build, load_builtin
@@ -32,6 +36,30 @@ def main() -> None:
             sim = float(runs[0].trajectory["t"][-1])
             line.append(f"{physics} {sim:.2f} s in {wall:.2f} s = {sim / wall:.0f}x")
         print(f"{name}: " + "; ".join(line), flush=True)
+    queries()
+
+
+def queries() -> None:
+    loop, _ = build(load_builtin("fig4").model_copy(update={"physics": "mujoco"}))
+    scene = loop.plant.scene
+    angles = np.linspace(0.0, 2.0 * np.pi, 360, endpoint=False)
+    directions = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(360)])
+    points = np.array([[2, 2, 0.3], [18, 10, 0.3], [25, 20, 0.3], [35, 15, 0.3], [42, 28, 0.3]])
+    casts, distances = [], []
+    for _ in range(200):
+        t0 = time.perf_counter()
+        for p in points:
+            scene.cast(p, directions, 10.0)
+        t1 = time.perf_counter()
+        scene.distances(points)
+        t2 = time.perf_counter()
+        casts.append((t1 - t0) / len(points))
+        distances.append((t2 - t1) / len(points))
+    print(
+        f"fig4 scene ({scene.model.ngeom} geoms): a 360-ray cast "
+        f"{statistics.median(casts) * 1e6:.1f} us, a distance "
+        f"{statistics.median(distances) * 1e6:.1f} us per point (5 a call)"
+    )
 
 
 if __name__ == "__main__":

@@ -101,3 +101,24 @@ def test_mujoco_refuses_what_it_does_not_build(tmp_path, capsys):
     code = main(["run", "--physics", "mujoco", "--method", "pbf", "--out", str(tmp_path)])
     assert code == 2
     assert "robot.disturbance" in capsys.readouterr().err
+
+
+def test_polygons_become_few_convex_pieces_that_cover_them_exactly():
+    import shapely
+
+    from safetrack.plant.mujoco_omni import _prisms, _rectangle
+
+    comb = shapely.Polygon(load_builtin("fig4").world.polygons[3])  # rectilinear, 12 corners
+    ring = shapely.Polygon([(0, 0), (10, 0), (10, 10), (0, 10)], [[(2, 2), (8, 2), (8, 8), (2, 8)]])
+    zigzag = shapely.Polygon(load_builtin("fig4").world.polygons[2])
+    for polygon, count, rectangles in ((comb, 5, 5), (ring, 4, 4), (zigzag, 3, 0)):
+        pieces = [shapely.Polygon(p) for p in _prisms(polygon)]
+        assert len(pieces) == count
+        assert sum(_rectangle(np.asarray(p.exterior.coords)[:-1]) is not None for p in pieces) == (
+            rectangles
+        )
+        # They cover the polygon and do not overlap (their areas add up to its area).
+        assert shapely.union_all(pieces).symmetric_difference(polygon).area < 1e-12
+        assert sum(p.area for p in pieces) == pytest.approx(polygon.area, rel=1e-12)
+        for p in pieces:
+            assert p.exterior.is_ccw and p.convex_hull.area == pytest.approx(p.area, rel=1e-12)

@@ -1,8 +1,9 @@
 """The omni robot and its world in MuJoCo (``physics: mujoco``; extra ``mujoco``).
 
 A physics engine no one on this team wrote stands in for the plant (20): the world's obstacles
-are MJCF geoms (circles and BARN cylinders as cylinders, polygons as convex prisms from a
-constrained Delaunay triangulation, raster cells as boxes merged along rows), the robot is a
+are MJCF geoms (circles and BARN cylinders as cylinders, polygons as convex prisms — cut into
+slabs at their vertices and merged into convex pieces, rectangles as boxes — raster cells as
+boxes merged along rows), the robot is a
 rigid body on a planar joint set (slide x, slide y, hinge z) driven by force- and
 torque-limited motors, with viscous damping and Coulomb friction on each joint for the floor.
 The lidar is MuJoCo's ray casting (``mj_multiRay`` from the robot's lidar site), and the true
@@ -24,6 +25,7 @@ bound unless given; ``benchmarks/mujoco_sysid.py`` measures it).
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -92,13 +94,90 @@ def _f(value: float) -> str:
 
 
 def _prisms(polygon: shapely.Polygon) -> list[np.ndarray]:
-    """Convex pieces (triangles) of a polygon, inside it (constrained Delaunay)."""
-    triangles = shapely.constrained_delaunay_triangles(polygon)
+    """Convex pieces of a polygon that cover it exactly, each (k, 2) counter-clockwise: the
+    polygon cut into vertical slabs at its vertices' x (each slab's parts are trapezoids, so a
+    rectilinear polygon gives rectangles: boxes, whose rays MuJoCo solves analytically), then
+    merged across shared edges (Hertel–Mehlhorn) — into rectangles first, then the rest while
+    the union stays convex. Fewer pieces make fewer geoms for every ray and distance."""
+    xs = np.unique(np.concatenate([np.asarray(ring.coords)[:, 0] for ring in _rings(polygon)]))
+    _, miny, _, maxy = polygon.bounds
     pieces = []
-    for tri in shapely.get_parts(triangles):
-        xy = np.asarray(tri.exterior.coords)[:3]
-        pieces.append(xy)
+    for x0, x1 in itertools.pairwise(xs):
+        slab = shapely.intersection(polygon, shapely.box(x0, miny - 1.0, x1, maxy + 1.0))
+        for part in shapely.get_parts(slab):
+            if part.geom_type != "Polygon" or part.area <= 0.0:
+                continue
+            hull = shapely.convex_hull(part)
+            if hull.area - part.area > 1e-12 * hull.area:
+                # (not convex after all, by rounding: its triangles instead)
+                triangles = shapely.get_parts(shapely.constrained_delaunay_triangles(part))
+                pieces.extend(_ccw(t) for t in triangles)
+            else:
+                pieces.append(_ccw(hull))
+    pieces = _merged(pieces, lambda union: _rectangle(union) is not None)
+    return _merged(pieces, lambda union: True, keep=lambda piece: _rectangle(piece) is not None)
+
+
+def _rings(polygon: shapely.Polygon) -> list[Any]:
+    return [polygon.exterior, *polygon.interiors]
+
+
+def _ccw(piece: shapely.Polygon) -> np.ndarray:
+    """A convex piece's vertices (k, 2), counter-clockwise."""
+    return np.asarray(shapely.orient_polygons(piece).exterior.coords)[:-1]
+
+
+def _merged(
+    pieces: list[np.ndarray],
+    accept: Callable[[np.ndarray], bool],
+    keep: Callable[[np.ndarray], bool] = lambda piece: False,
+) -> list[np.ndarray]:
+    """Pieces merged pairwise across shared edges while their union is convex and accepted;
+    pieces ``keep`` says to keep are left alone."""
+    pieces = list(pieces)
+    merged = True
+    while merged:
+        merged = False
+        for i in range(len(pieces)):
+            for j in range(i + 1, len(pieces)):
+                if keep(pieces[i]) or keep(pieces[j]):
+                    continue
+                union = _convex_union(pieces[i], pieces[j])
+                if union is not None and accept(union):
+                    pieces[i] = union
+                    del pieces[j]
+                    merged = True
+                    break
+            if merged:
+                break
     return pieces
+
+
+def _convex_union(a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """The union (k, 2) of two convex pieces that share an edge, counter-clockwise and without
+    collinear vertices, if it is convex; else None."""
+    pa, pb = shapely.Polygon(a), shapely.Polygon(b)
+    if shapely.intersection(pa.boundary, pb.boundary).length <= 0.0:
+        return None
+    union = shapely.union(pa, pb)
+    hull = shapely.convex_hull(union)
+    if union.geom_type != "Polygon" or hull.area - union.area > 1e-12 * hull.area:
+        return None
+    return _ccw(hull)
+
+
+def _rectangle(piece: np.ndarray) -> tuple[float, float, float, float, float] | None:
+    """A piece that is a rectangle as (cx, cy, half length, half width, yaw), else None."""
+    if piece.shape[0] != 4:
+        return None
+    edges = np.roll(piece, -1, axis=0) - piece
+    lengths = np.linalg.norm(edges, axis=1)
+    cosines = np.sum(edges * np.roll(edges, -1, axis=0), axis=1) / (lengths * np.roll(lengths, -1))
+    if np.max(np.abs(cosines)) > 1e-12:
+        return None
+    centre = piece.mean(axis=0)
+    yaw = math.atan2(edges[0, 1], edges[0, 0])
+    return float(centre[0]), float(centre[1]), 0.5 * lengths[0], 0.5 * lengths[1], yaw
 
 
 def _raster_boxes(world: RasterWorld) -> list[tuple[float, float, float, float]]:
@@ -142,9 +221,19 @@ def world_mjcf(world: World | RasterWorld) -> tuple[str, str]:
             f'size="{_f(r)} {half}" {group}/>'
         )
     for n, polygon in enumerate(world.polygons):
-        for k, tri in enumerate(_prisms(polygon)):
+        for k, piece in enumerate(_prisms(polygon)):
+            box = _rectangle(piece)
+            if box is not None:
+                # A rectangle is a box: MuJoCo's rays and distances are analytic for it.
+                cx, cy, hx, hy, yaw = box
+                geoms.append(
+                    f'<geom name="poly{n}_{k}" type="box" pos="{_f(cx)} {_f(cy)} {half}" '
+                    f'size="{_f(hx)} {_f(hy)} {half}" '
+                    f'quat="{_f(math.cos(0.5 * yaw))} 0 0 {_f(math.sin(0.5 * yaw))}" {group}/>'
+                )
+                continue
             vertices = " ".join(
-                f"{_f(x)} {_f(y)} {z}" for z in (0.0, OBSTACLE_HEIGHT) for x, y in tri
+                f"{_f(x)} {_f(y)} {z}" for z in (0.0, OBSTACLE_HEIGHT) for x, y in piece
             )
             assets.append(f'<mesh name="poly{n}_{k}" vertex="{vertices}"/>')
             geoms.append(f'<geom name="poly{n}_{k}" type="mesh" mesh="poly{n}_{k}" {group}/>')
@@ -214,6 +303,12 @@ class MujocoScene:
         self.queries = mujoco.MjData(m)
         mujoco.mj_forward(m, self.queries)
         self.obstacle_geoms = np.flatnonzero(m.geom_group == OBSTACLE_GROUP).astype(np.int32)
+        self._obstacle_list = self.obstacle_geoms.tolist()
+        #: Each obstacle geom's bounding sphere (centres (g, 3), radii (g,)): they do not move.
+        self._bounding_spheres = (
+            self.queries.geom_xpos[self.obstacle_geoms].copy(),
+            self.model.geom_rbound[self.obstacle_geoms].copy(),
+        )
         self.probe_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "probe")
         self.probe_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "probe")
         self.robot_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "body")
@@ -291,28 +386,26 @@ class MujocoScene:
         out = np.full(flat.shape[0], np.inf)
         if self.obstacle_geoms.size == 0:
             return out
-        mocap = self.model.body_mocapid[self.probe_body]
         # The obstacles are static: each geom lies within its bounding sphere (centre, rbound),
-        # so ‖p − centre‖ − rbound bounds its distance from below; geoms are measured nearest
-        # bound first until the bound passes the best distance (the least is unchanged).
-        centres = self.queries.geom_xpos[self.obstacle_geoms]
-        rbound = self.model.geom_rbound[self.obstacle_geoms]
-        for i, p in enumerate(flat):
-            self.queries.mocap_pos[mocap] = p
-            mujoco.mj_kinematics(self.model, self.queries)
-            lower = np.linalg.norm(centres - p, axis=1) - rbound
-            best = math.inf
-            for j in np.argsort(lower):
-                if lower[j] - PROBE_RADIUS >= best:
-                    break
-                g = int(self.obstacle_geoms[j])
-                best = min(
-                    best,
-                    mujoco.mj_geomDistance(
-                        self.model, self.queries, self.probe_geom, g, 50.0, None
-                    ),
-                )
-            out[i] = best + PROBE_RADIUS
+        # so its distance from p is within ‖p − centre‖ ± rbound; only geoms whose lower bound
+        # is below the least upper bound can be the nearest (the least is unchanged).
+        centres, rbound = self._bounding_spheres
+        offsets = flat[:, None, :] - centres[None, :, :]
+        gaps = np.sqrt(np.einsum("pgi,pgi->pg", offsets, offsets))
+        upper = np.min(gaps + rbound, axis=1)
+        candidates = gaps - rbound <= upper[:, None]
+        probe = self.queries.geom_xpos[self.probe_geom]
+        geoms = self._obstacle_list
+        model, data, probe_geom = self.model, self.queries, self.probe_geom
+        current = -1
+        for i, j in zip(*(index.tolist() for index in np.nonzero(candidates)), strict=True):
+            if i != current:
+                # mj_geomDistance reads the geoms' placement in the data: the probe (a sphere,
+                # whose orientation does not matter) is placed there directly, no kinematics.
+                probe[:] = flat[i]
+                current = i
+            distance = mujoco.mj_geomDistance(model, data, probe_geom, geoms[j], 50.0, None)
+            out[i] = min(out[i], distance + PROBE_RADIUS)
         return out
 
 
@@ -443,9 +536,13 @@ def slide_period(
         d.xfrc_applied[:] = 0.0
         outputs = np.empty((substeps, C.shape[0]))
         state = np.array(x, dtype=float)
+        if u_held is not None:
+            # A held input makes the same controls at every physics step: set them once.
+            actuate(d, state, np.clip(np.asarray(u_held, dtype=float), -limit, limit), push)
         for i in range(substeps):
-            u = np.clip(input_at(state, u_held, design, g, g_bar, k_g, i * h), -limit, limit)
-            actuate(d, state, u, push)
+            if u_held is None:
+                u = np.clip(input_at(state, None, design, g, g_bar, k_g, i * h), -limit, limit)
+                actuate(d, state, u, push)
             mujoco.mj_step(m, d)
             scene.count_contact(d)
             state = slide_state(d)
