@@ -23,9 +23,15 @@ r, not κ·R; docs/lidar_estimate.md): near the governor it is a few millimetres
 are faster. Stored once more from a fresh compilation: numba's cache does not see that a
 cached kernel's callee in another module changed (pbf's step kernel inlines the lidar estimate),
 so the rows stored before had been computed with a stale estimate; a clean clone computes these.
+
+Bit for bit holds on one machine, not necessarily across CPUs: numpy and numba choose their
+kernels by the CPU. On session 12's machine (numpy finds X86_V3, not X86_V4/AVX-512) the very
+commit whose CI had passed gave these rows' real numbers ~1e-13 apart (relatively). Real
+numbers are therefore compared to a relative 1e-9; counts, outcomes and flags exactly.
 """
 
 import csv
+import math
 from pathlib import Path
 
 from safetrack.campaigns.audit import AuditSettings, run_audit
@@ -47,4 +53,16 @@ def test_pbf_audit_rows_unchanged(tmp_path):
     assert len(now) == len(stored) == 24
     for new, old in zip(now, stored, strict=True):
         # Columns added since (the layer's invariants) are not in the stored rows.
-        assert {k: new[k] for k in old} == old, f"row {old['index']} changed"
+        for key, value in old.items():
+            assert _same(new[key], value), f"row {old['index']} changed: {key}"
+
+
+def _same(now: str, stored: str) -> bool:
+    """Equal text, or (for real numbers) equal to a relative 1e-9."""
+    if now == stored:
+        return True
+    try:
+        a, b = float(now), float(stored)
+    except ValueError:
+        return False
+    return "." in stored and math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
