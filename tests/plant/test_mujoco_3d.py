@@ -69,3 +69,23 @@ def test_mujoco_refuses_a_mesh_world(tmp_path):
     }
     with pytest.raises(ScenarioError, match="convex hull"):
         build(parse_scenario(data))
+
+
+def test_a_held_push_cannot_take_the_flyer_past_its_speed_limit():
+    """The flyer's motors cut the push along its velocity once it is at its top speed, at every
+    physics step of a held input (set once a period, a held push overshot: 2.033 m/s)."""
+    loop, _ = build(load_builtin("forest3d").model_copy(update={"physics": "mujoco"}))
+    plant, config = loop.plant, loop.config
+    step = plant.period_integrator(
+        loop.design, loop.safety.governor_gain, config.dt, config.substeps
+    )
+    x = np.array([5.0, 1.9, 5.0, 0.0, 3.0, 0.0])  # just below the limit, along x
+    g = np.array([5.0, 5.0, 3.0])
+    speeds = []
+    for _ in range(100):
+        x, _, _ = step(x, g, g, u_held=np.array([4.0, 0.0, 0.0]))
+        speeds.append(float(np.linalg.norm(x[[1, 3, 5]])))
+    limit = plant.plant.speed_limit
+    # One physics step's acceleration past the limit at most (the motors see the speed once a
+    # step).
+    assert max(speeds) <= limit + plant.plant.acceleration_limit * config.dt / config.substeps

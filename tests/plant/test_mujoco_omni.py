@@ -122,3 +122,26 @@ def test_polygons_become_few_convex_pieces_that_cover_them_exactly():
         assert sum(p.area for p in pieces) == pytest.approx(polygon.area, rel=1e-12)
         for p in pieces:
             assert p.exterior.is_ccw and p.convex_hull.area == pytest.approx(p.area, rel=1e-12)
+
+
+def test_vertices_at_nearly_the_same_x_still_build_in_mujoco():
+    """A polygon whose vertices are 1e-12 m apart in x would be cut into a sliver whose hull
+    MuJoCo cannot build; it is triangulated instead, and its rays still match shapely's."""
+    import shapely
+
+    from safetrack.plant.mujoco_omni import _prisms
+
+    nearly = [(0.0, 0.0), (1.0, 0.0), (1.0 + 1e-12, 1.0), (2.0, 1.0), (2.0, 2.0), (0.0, 2.0)]
+    polygon = shapely.Polygon(nearly)
+    pieces = [shapely.Polygon(p) for p in _prisms(polygon)]
+    assert shapely.union_all(pieces).symmetric_difference(polygon).area < 1e-12
+    from safetrack.world import World
+
+    world = World(polygons=(polygon,), bounds=(-2.0, -2.0, 4.0, 4.0))
+    engine = _scene_of(world)  # compiles
+    origin = np.array([-1.03, 0.97])
+    step = 2 * math.pi / 360
+    ours = world.raycast(origin, 0.0, step, 360, 25.0)
+    theirs = engine.raycast(origin, 0.0, step, 360, 25.0)
+    assert np.array_equal(np.isfinite(ours), np.isfinite(theirs))
+    np.testing.assert_allclose(theirs[np.isfinite(ours)], ours[np.isfinite(ours)], atol=1e-5)

@@ -93,29 +93,55 @@ def _f(value: float) -> str:
     return repr(float(value))
 
 
+#: Merging pieces pairwise is cubic in their number: more pieces than this are left as cut.
+_MERGE_LIMIT = 64
+
+
 def _prisms(polygon: shapely.Polygon) -> list[np.ndarray]:
     """Convex pieces of a polygon that cover it exactly, each (k, 2) counter-clockwise: the
-    polygon cut into vertical slabs at its vertices' x (each slab's parts are trapezoids, so a
-    rectilinear polygon gives rectangles: boxes, whose rays MuJoCo solves analytically), then
-    merged across shared edges (Hertel–Mehlhorn) — into rectangles first, then the rest while
-    the union stays convex. Fewer pieces make fewer geoms for every ray and distance."""
+    polygon itself when convex; else cut into vertical slabs at its vertices' x (each slab's
+    parts are trapezoids, so a rectilinear polygon gives rectangles: boxes, whose rays MuJoCo
+    solves analytically), then merged across shared edges (Hertel–Mehlhorn) — into rectangles
+    first, then the rest while the union stays convex. Fewer pieces make fewer geoms for every
+    ray and distance. Vertices at nearly the same x cut slivers whose hull MuJoCo cannot build:
+    then the polygon's constrained Delaunay triangles instead."""
+    if not polygon.interiors and _is_convex(polygon):
+        return [_ccw(shapely.convex_hull(polygon))]
     xs = np.unique(np.concatenate([np.asarray(ring.coords)[:, 0] for ring in _rings(polygon)]))
     _, miny, _, maxy = polygon.bounds
     pieces = []
     for x0, x1 in itertools.pairwise(xs):
         slab = shapely.intersection(polygon, shapely.box(x0, miny - 1.0, x1, maxy + 1.0))
         for part in shapely.get_parts(slab):
-            if part.geom_type != "Polygon" or part.area <= 0.0:
-                continue
-            hull = shapely.convex_hull(part)
-            if hull.area - part.area > 1e-12 * hull.area:
-                # (not convex after all, by rounding: its triangles instead)
-                triangles = shapely.get_parts(shapely.constrained_delaunay_triangles(part))
-                pieces.extend(_ccw(t) for t in triangles)
-            else:
-                pieces.append(_ccw(hull))
-    pieces = _merged(pieces, lambda union: _rectangle(union) is not None)
-    return _merged(pieces, lambda union: True, keep=lambda piece: _rectangle(piece) is not None)
+            if part.geom_type == "Polygon" and part.area > 0.0 and _is_convex(part):
+                pieces.append(_ccw(shapely.convex_hull(part)))
+            elif part.geom_type == "Polygon" and part.area > 0.0:
+                return _triangles(polygon)  # (not convex after all, by rounding)
+    if len(pieces) <= _MERGE_LIMIT:
+        pieces = _merged(pieces, lambda union: _rectangle(union) is not None)
+        pieces = _merged(
+            pieces, lambda union: True, keep=lambda piece: _rectangle(piece) is not None
+        )
+    if any(_sliver(piece) for piece in pieces):
+        return _triangles(polygon)
+    return pieces
+
+
+def _triangles(polygon: shapely.Polygon) -> list[np.ndarray]:
+    """The polygon's constrained Delaunay triangles, counter-clockwise."""
+    return [_ccw(t) for t in shapely.get_parts(shapely.constrained_delaunay_triangles(polygon))]
+
+
+def _is_convex(polygon: shapely.Polygon) -> bool:
+    hull = shapely.convex_hull(polygon)
+    return hull.area - polygon.area <= 1e-12 * hull.area
+
+
+def _sliver(piece: np.ndarray) -> bool:
+    """Whether a piece is so thin (area against its perimeter squared) that its vertices are
+    nearly collinear."""
+    outline = shapely.Polygon(piece)
+    return outline.area < 1e-6 * outline.length**2
 
 
 def _rings(polygon: shapely.Polygon) -> list[Any]:
@@ -536,13 +562,11 @@ def slide_period(
         d.xfrc_applied[:] = 0.0
         outputs = np.empty((substeps, C.shape[0]))
         state = np.array(x, dtype=float)
-        if u_held is not None:
-            # A held input makes the same controls at every physics step: set them once.
-            actuate(d, state, np.clip(np.asarray(u_held, dtype=float), -limit, limit), push)
         for i in range(substeps):
-            if u_held is None:
-                u = np.clip(input_at(state, None, design, g, g_bar, k_g, i * h), -limit, limit)
-                actuate(d, state, u, push)
+            # (the controls are set at every physics step even for a held input: a robot's
+            # actuation may depend on its state, e.g. the flyer's speed limit)
+            u = np.clip(input_at(state, u_held, design, g, g_bar, k_g, i * h), -limit, limit)
+            actuate(d, state, u, push)
             mujoco.mj_step(m, d)
             scene.count_contact(d)
             state = slide_state(d)
