@@ -58,6 +58,14 @@ class GovernorParams:
 
 def path_arc_lengths(path: np.ndarray) -> np.ndarray:
     """Cumulative arc length at each waypoint of a polyline (N, m), starting at 0."""
+    if path.shape[0] == 2:
+        # One segment (a shield's path to its target, anew every period): numpy's sum of
+        # squares in its order (the first term, then each next), without numpy's calls.
+        d = [b - a for a, b in zip(path[0].tolist(), path[1].tolist(), strict=True)]
+        squares = d[0] * d[0]
+        for v in d[1:]:
+            squares += v * v
+        return np.array([0.0, math.sqrt(squares)])
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
     return np.concatenate([[0.0], np.cumsum(seg)])
 
