@@ -873,7 +873,7 @@ class LoopRun:
                 "",
             )
         point[: target.shape[0]] = target
-        return obs._replace(path=np.ascontiguousarray(np.vstack([obs.g, point])))
+        return obs._replace(path=np.array((obs.g, point), dtype=float))
 
     def _finish(self, command: SafetyCommand, status: Status, clearance: float) -> StepResult:
         self.done = True
