@@ -5,6 +5,7 @@ import copy
 
 import pytest
 import yaml
+from conftest import SHARED
 
 from safetrack.cli import main
 from safetrack.config import build, load_scenario, parse_scenario
@@ -551,3 +552,18 @@ def test_campaign_still_counts_a_world_that_fails(tmp_path):
     rows, table = run_audit(settings, tmp_path / "out", jobs=1)
     assert table["invalid_start"] == 1
     assert "corrupt SDF/XML" in rows[0]["error"]
+
+
+def test_a_campaign_row_names_the_world_file_not_the_settings_for_a_mover_at_the_start():
+    """The diff-drive's body overlaps a DynaBARN mover at the start: the row's error names the
+    world file and the mover (it used to read "--set: world_4.world: …", though no --set was
+    given)."""
+    from safetrack.campaigns.audit import AuditSettings, audit_run
+
+    world = SHARED / "data/dynabarn/world_4.world"
+    if not world.is_file():
+        pytest.skip("../shared/data/dynabarn is not beside this checkout")
+    settings = AuditSettings(runs=1, kinds=("barn",), barn_worlds=(str(world),), robot="diffdrive")
+    row = audit_run(0, settings)
+    assert row["outcome"] == "invalid-start"
+    assert row["error"].startswith("world_4.world: easylibobs_64: starts inside the robot at t = 0")

@@ -709,7 +709,10 @@ def build(
         return build_loop(scenario, world, method)
     except InvalidParameterError as exc:
         source = scenario.source
-        if not source or exc.field.startswith(("--", f"{source}:")):
+        # (a field that already names its world file, e.g. a DynaBARN mover's, needs no other)
+        named = getattr(scenario.world, "file", None)
+        prefixes = ("--", f"{source}:") + ((f"{Path(named).name}:",) if named else ())
+        if not source or exc.field.startswith(prefixes):
             raise
         raise type(exc)(f"{source}: {exc.field}", exc.problem, exc.value, exc.fix) from None
 
