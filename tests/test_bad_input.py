@@ -2,6 +2,7 @@
 line naming the field and the problem — never a traceback."""
 
 import copy
+import dataclasses
 
 import pytest
 import yaml
@@ -554,16 +555,29 @@ def test_campaign_still_counts_a_world_that_fails(tmp_path):
     assert "corrupt SDF/XML" in rows[0]["error"]
 
 
-def test_a_campaign_row_names_the_world_file_not_the_settings_for_a_mover_at_the_start():
-    """The diff-drive's body overlaps a DynaBARN mover at the start: the row's error names the
-    world file and the mover (it used to read "--set: world_4.world: …", though no --set was
-    given)."""
+def test_a_mover_on_the_diff_drives_body_at_the_start_is_named_by_its_world_file(tmp_path):
+    """The diff-drive's body is checked as its covering discs (as the simulator checks it): on
+    DynaBARN world 4 the nearest mover, at (10, −0.13), clears them (it was refused against the
+    body's one bounding disc: 7 of the 15 shared worlds could not start). Moved onto the body,
+    the campaign row's error names the world file and the mover (it read "--set: world_4.world:
+    …", though no --set was given)."""
+    import json
+    import shutil
+
     from safetrack.campaigns.audit import AuditSettings, audit_run
 
-    world = SHARED / "data/dynabarn/world_4.world"
-    if not world.is_file():
+    source = SHARED / "data/dynabarn"
+    if not (source / "world_4.world").is_file():
         pytest.skip("../shared/data/dynabarn is not beside this checkout")
-    settings = AuditSettings(runs=1, kinds=("barn",), barn_worlds=(str(world),), robot="diffdrive")
-    row = audit_run(0, settings)
+    settings = AuditSettings(
+        runs=1, kinds=("barn",), barn_worlds=(str(source / "world_4.world"),), robot="diffdrive"
+    )
+    assert audit_run(0, settings)["outcome"] != "invalid-start"
+    shutil.copy(source / "world_4.world", tmp_path)
+    data = json.loads((source / "trajectories.json").read_text())
+    data["trajectories"]["easylibobs_64.so"]["waypoints"][0][1:] = [10.5, 0.0]
+    (tmp_path / "trajectories.json").write_text(json.dumps(data))
+    moved = dataclasses.replace(settings, barn_worlds=(str(tmp_path / "world_4.world"),))
+    row = audit_run(0, moved)
     assert row["outcome"] == "invalid-start"
     assert row["error"].startswith("world_4.world: easylibobs_64: starts inside the robot at t = 0")
