@@ -572,7 +572,7 @@ def test_a_mover_on_the_diff_drives_body_at_the_start_is_named_by_its_world_file
     settings = AuditSettings(
         runs=1, kinds=("barn",), barn_worlds=(str(source / "world_4.world"),), robot="diffdrive"
     )
-    assert audit_run(0, settings)["outcome"] != "invalid-start"
+    assert audit_run(0, settings)["outcome"] == "reached"
     shutil.copy(source / "world_4.world", tmp_path)
     data = json.loads((source / "trajectories.json").read_text())
     data["trajectories"]["easylibobs_64.so"]["waypoints"][0][1:] = [10.5, 0.0]

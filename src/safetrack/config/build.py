@@ -709,9 +709,11 @@ def build(
         return build_loop(scenario, world, method)
     except InvalidParameterError as exc:
         source = scenario.source
-        # (a field that already names its world file, e.g. a DynaBARN mover's, needs no other)
+        # (a campaign's settings label, "--set", is no source for a field that names its world
+        # file, e.g. a DynaBARN mover's)
         named = getattr(scenario.world, "file", None)
-        prefixes = ("--", f"{source}:") + ((f"{Path(named).name}:",) if named else ())
+        own = named is not None and source.startswith("--")
+        prefixes = ("--", f"{source}:") + ((f"{Path(named).name}:",) if own else ())
         if not source or exc.field.startswith(prefixes):
             raise
         raise type(exc)(f"{source}: {exc.field}", exc.problem, exc.value, exc.fix) from None

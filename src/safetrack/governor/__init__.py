@@ -58,9 +58,10 @@ class GovernorParams:
 
 def path_arc_lengths(path: np.ndarray) -> np.ndarray:
     """Cumulative arc length at each waypoint of a polyline (N, m), starting at 0."""
-    if path.shape[0] == 2:
+    if path.shape[0] == 2 and 0 < path.shape[1] <= 7:
         # One segment (a shield's path to its target, anew every period): numpy's sum of
-        # squares in its order (the first term, then each next), without numpy's calls.
+        # squares in its order (the first term, then each next: up to 7 terms; from 8 numpy
+        # sums pairwise), without numpy's calls.
         d = [b - a for a, b in zip(path[0].tolist(), path[1].tolist(), strict=True)]
         squares = d[0] * d[0]
         for v in d[1:]:

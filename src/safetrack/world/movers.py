@@ -445,11 +445,13 @@ class MovingWorld:
         return self.static.signed_distance(pts)
 
     def starts_clear_of(self, position: np.ndarray, radius: float) -> list[str]:
-        """The movers that overlap a disc of ``radius`` at ``position`` at time 0."""
+        """The movers that overlap a disc of ``radius`` at ``position`` at time 0 (their
+        clearance computed as the simulator computes it: centre distance − mover radius −
+        radius < 0)."""
         centres = self.positions(0.0)
         out = []
         for m, c in zip(self.movers, centres, strict=True):
-            if float(np.linalg.norm(np.asarray(position[:2]) - c)) < m.radius + radius:
+            if float(np.linalg.norm(np.asarray(position[:2]) - c)) - m.radius - radius < 0.0:
                 out.append(m.name)
         return out
 
