@@ -483,3 +483,35 @@ def test_a_bad_mover_time_offset_is_refused(offset, movers, message):
     with pytest.raises((ScenarioError, InvalidParameterError), match=message) as err:
         build(parse_scenario(data))
     assert err.value.field.endswith("mover_time_offset")
+
+
+@pytest.mark.parametrize("gap", [0.05, -1e-3])
+def test_a_mover_beside_the_diff_drives_body_at_the_start_is_judged_by_the_true_discs(gap):
+    """A still mover `gap` beyond the rear covering disc, at its side: inside the one disc
+    that bounds the whole body (refused by the start check until session 12), outside the
+    discs the simulator checks. It starts when clear of them (by more than the certificate's
+    start margin), and the simulator's true clearance over the first period is that gap; it is
+    refused, naming it, when it overlaps them by a millimetre."""
+    from safetrack.config.variants import robot_variant
+
+    def scenario(movers):
+        data = robot_variant(_mover_scenario("moving-governor", {"movers": movers}), "diffdrive")
+        data["path"] = [[-2.83, 0.0], [5.0, 0.0]]  # from the output point, ahead of the start
+        data["simulation"]["t_max"] = 0.05
+        return parse_scenario(data)
+
+    body = build(scenario([]))[0].plant.body
+    output, radius = np.array([-2.83, 0.0]), 0.3
+    rear = output - max(body.offsets) * np.array([1.0, 0.0])
+    beside = rear + np.array([0.0, radius + body.radius + gap])
+    assert np.linalg.norm(beside - output) < radius + body.covering_radius  # in the bound
+    mover = {"name": "post", "radius": radius, "velocity": [0.0, 0.0], "start": beside.tolist()}
+    if gap < 0:
+        with pytest.raises(ScenarioError, match="post: starts inside the robot at t = 0"):
+            build(scenario([mover]))
+        return
+    result = simulate(*build(scenario([mover])))
+    # (the least over the first period, in which the robot starts away from it)
+    first = result.trajectory["true_clearance"][0]
+    assert gap - 1e-4 < first <= gap + 1e-12
+    assert result.summary()["collisions"] == 0
