@@ -82,12 +82,11 @@ def test_the_scan_that_stands_between_a_slow_lidars_scans_is_taken_once():
 
 
 def test_closest_approach_by_hand():
-    offset = np.array([[3.0, 4.0]])
-    moving = np.array([[-1.0, 0.0]])
-    # The nearest point is at t = 3, 4 m away; cut off at t = 1 it is (2, 4).
-    assert closest_approach(offset, moving, 0.0, 10.0)[0] == pytest.approx(4.0)
-    assert closest_approach(offset, moving, 0.0, 1.0)[0] == pytest.approx(math.sqrt(20.0))
-    assert closest_approach(offset, np.zeros((1, 2)), 0.0, 1.0)[0] == pytest.approx(5.0)
+    # From (3, 4) at (−1, 0): the nearest point is at t = 3, 4 m away; cut off at t = 1 it is
+    # (2, 4); standing still it stays 5 m away.
+    assert closest_approach(3.0, 4.0, -1.0, 0.0, 0.0, 10.0) == pytest.approx(4.0)
+    assert closest_approach(3.0, 4.0, -1.0, 0.0, 0.0, 1.0) == pytest.approx(math.sqrt(20.0))
+    assert closest_approach(3.0, 4.0, 0.0, 0.0, 0.0, 1.0) == pytest.approx(5.0)
 
 
 def test_a_mover_crossing_the_start_endangers_the_robot_that_stays():

@@ -213,30 +213,10 @@ class MoverTracker:
         )
 
 
-def closest_approach(
-    offset: np.ndarray, relative_velocity: np.ndarray, t0: float, t1: float
-) -> np.ndarray:
-    """min over t in [t0, t1] of ‖offset + relative_velocity·t‖, elementwise over the leading
-    axes of (…, 2) arrays."""
-    offset, relative_velocity = np.broadcast_arrays(
-        np.asarray(offset, dtype=float), np.asarray(relative_velocity, dtype=float)
-    )
-    flat_offset = np.ascontiguousarray(offset.reshape(-1, 2))
-    flat_velocity = np.ascontiguousarray(relative_velocity.reshape(-1, 2))
-    return _closest_all(flat_offset, flat_velocity, float(t0), float(t1)).reshape(offset.shape[:-1])
-
-
 @numba.njit(cache=True)
-def _closest_all(offset: np.ndarray, velocity: np.ndarray, t0: float, t1: float) -> np.ndarray:
-    out = np.empty(offset.shape[0])
-    for i in range(offset.shape[0]):
-        out[i] = _closest(offset[i, 0], offset[i, 1], velocity[i, 0], velocity[i, 1], t0, t1)
-    return out
-
-
-@numba.njit(cache=True)
-def _closest(ox: float, oy: float, vx: float, vy: float, t0: float, t1: float) -> float:
-    """:func:`closest_approach` of one offset and relative velocity."""
+def closest_approach(ox: float, oy: float, vx: float, vy: float, t0: float, t1: float) -> float:
+    """min over t in [t0, t1] of ‖(ox, oy) + (vx, vy)·t‖: how near an offset comes under a
+    relative velocity."""
     a = vx * vx + vy * vy
     t = -(ox * vx + oy * vy) / a if a > 0.0 else t0
     t = min(max(t, t0), t1)
@@ -244,6 +224,7 @@ def _closest(ox: float, oy: float, vx: float, vy: float, t0: float, t1: float) -
     return math.sqrt(nx * nx + ny * ny)
 
 
+@numba.njit(cache=True)
 def mover_danger(
     position: np.ndarray,
     velocities: np.ndarray,
@@ -257,28 +238,6 @@ def mover_danger(
     leaves ``position`` at each of ``velocities`` (n, 2), holds it for ``go_time`` and then
     stands until ``horizon`` (the certificate may stop it any time: a motion that outruns a
     mover is no escape), the movers at constant velocity: (n,), 0 where none does."""
-    return _danger(
-        np.asarray(position, dtype=float),
-        np.ascontiguousarray(velocities, dtype=float),
-        float(go_time),
-        float(horizon),
-        np.ascontiguousarray(centres, dtype=float),
-        np.ascontiguousarray(mover_velocities, dtype=float),
-        np.ascontiguousarray(reach, dtype=float),
-    )
-
-
-@numba.njit(cache=True)
-def _danger(
-    position: np.ndarray,
-    velocities: np.ndarray,
-    go_time: float,
-    horizon: float,
-    centres: np.ndarray,
-    mover_velocities: np.ndarray,
-    reach: np.ndarray,
-) -> np.ndarray:
-    """:func:`mover_danger`."""
     out = np.zeros(velocities.shape[0])
     for i in range(velocities.shape[0]):
         vx, vy = velocities[i, 0], velocities[i, 1]
@@ -286,9 +245,11 @@ def _danger(
         for j in range(centres.shape[0]):
             ox, oy = centres[j, 0] - position[0], centres[j, 1] - position[1]
             mx, my = mover_velocities[j, 0], mover_velocities[j, 1]
-            going = _closest(ox, oy, mx - vx, my - vy, 0.0, go_time)
+            going = closest_approach(ox, oy, mx - vx, my - vy, 0.0, go_time)
             # Standing at position + v·go_time: the offset is c − p − v·go_time + v_m·t.
-            standing = _closest(ox - go_time * vx, oy - go_time * vy, mx, my, go_time, horizon)
+            standing = closest_approach(
+                ox - go_time * vx, oy - go_time * vy, mx, my, go_time, horizon
+            )
             worst = max(worst, max(reach[j] - min(going, standing), 0.0))
         out[i] = worst
     return out
