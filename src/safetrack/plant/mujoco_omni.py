@@ -47,8 +47,8 @@ LIDAR_HEIGHT = 0.25
 OBSTACLE_HEIGHT = 1.0
 #: The distance probe's radius [m] (MuJoCo's distances are between geoms).
 PROBE_RADIUS = 1e-4
-#: The probe: a mocap sphere that collides with nothing, moved to each point a distance is
-#: asked at (:meth:`MujocoScene.distances`).
+#: The probe: a sphere that collides with nothing, on a mocap body so that no physics moves
+#: it; its geom is placed at each point a distance is asked at (:meth:`MujocoScene.distances`).
 PROBE_MJCF = f"""<body name="probe" mocap="true" pos="0 0 0">
       <geom name="probe" type="sphere" size="{PROBE_RADIUS!r}" contype="0" conaffinity="0"
             group="3"/>
@@ -107,7 +107,8 @@ def _prisms(polygon: shapely.Polygon) -> list[np.ndarray]:
     then the polygon's constrained Delaunay triangles instead."""
     if not polygon.interiors and _is_convex(polygon):
         return [_ccw(shapely.convex_hull(polygon))]
-    xs = np.unique(np.concatenate([np.asarray(ring.coords)[:, 0] for ring in _rings(polygon)]))
+    rings = [polygon.exterior, *polygon.interiors]
+    xs = np.unique(np.concatenate([np.asarray(ring.coords)[:, 0] for ring in rings]))
     _, miny, _, maxy = polygon.bounds
     pieces = []
     for x0, x1 in itertools.pairwise(xs):
@@ -142,10 +143,6 @@ def _sliver(piece: np.ndarray) -> bool:
     nearly collinear."""
     outline = shapely.Polygon(piece)
     return outline.area < 1e-6 * outline.length**2
-
-
-def _rings(polygon: shapely.Polygon) -> list[Any]:
-    return [polygon.exterior, *polygon.interiors]
 
 
 def _ccw(piece: shapely.Polygon) -> np.ndarray:
@@ -186,10 +183,9 @@ def _convex_union(a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
     if shapely.intersection(pa.boundary, pb.boundary).length <= 0.0:
         return None
     union = shapely.union(pa, pb)
-    hull = shapely.convex_hull(union)
-    if union.geom_type != "Polygon" or hull.area - union.area > 1e-12 * hull.area:
+    if union.geom_type != "Polygon" or not _is_convex(union):
         return None
-    return _ccw(hull)
+    return _ccw(shapely.convex_hull(union))
 
 
 def _rectangle(piece: np.ndarray) -> tuple[float, float, float, float, float] | None:
@@ -329,13 +325,12 @@ class MujocoScene:
         self.queries = mujoco.MjData(m)
         mujoco.mj_forward(m, self.queries)
         self.obstacle_geoms = np.flatnonzero(m.geom_group == OBSTACLE_GROUP).astype(np.int32)
-        self._obstacle_list = self.obstacle_geoms.tolist()
+        self._obstacle_list = self.obstacle_geoms.tolist()  # (Python ints for the hot loop)
         #: Each obstacle geom's bounding sphere (centres (g, 3), radii (g,)): they do not move.
         self._bounding_spheres = (
             self.queries.geom_xpos[self.obstacle_geoms].copy(),
             self.model.geom_rbound[self.obstacle_geoms].copy(),
         )
-        self.probe_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "probe")
         self.probe_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "probe")
         self.robot_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "body")
         self.geomgroup = np.zeros(6, dtype=np.uint8)
