@@ -58,11 +58,16 @@ def test_pbf_audit_rows_unchanged(tmp_path):
 
 
 def _same(now: str, stored: str) -> bool:
-    """Equal text, or (for real numbers) equal to a relative 1e-9."""
+    """Equal text, or (for real numbers, not counts) equal to a relative 1e-9."""
     if now == stored:
         return True
+    try:
+        int(stored)
+        return False  # a count, a step number: exactly
+    except ValueError:
+        pass
     try:
         a, b = float(now), float(stored)
     except ValueError:
         return False
-    return "." in stored and math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+    return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
