@@ -130,13 +130,12 @@ def test_vertices_at_nearly_the_same_x_still_build_in_mujoco():
     import shapely
 
     from safetrack.plant.mujoco_omni import _prisms
+    from safetrack.world import World
 
     nearly = [(0.0, 0.0), (1.0, 0.0), (1.0 + 1e-12, 1.0), (2.0, 1.0), (2.0, 2.0), (0.0, 2.0)]
     polygon = shapely.Polygon(nearly)
     pieces = [shapely.Polygon(p) for p in _prisms(polygon)]
     assert shapely.union_all(pieces).symmetric_difference(polygon).area < 1e-12
-    from safetrack.world import World
-
     world = World(polygons=(polygon,), bounds=(-2.0, -2.0, 4.0, 4.0))
     engine = _scene_of(world)  # compiles
     origin = np.array([-1.03, 0.97])
@@ -145,3 +144,30 @@ def test_vertices_at_nearly_the_same_x_still_build_in_mujoco():
     theirs = engine.raycast(origin, 0.0, step, 360, 25.0)
     assert np.array_equal(np.isfinite(ours), np.isfinite(theirs))
     np.testing.assert_allclose(theirs[np.isfinite(ours)], ours[np.isfinite(ours)], atol=1e-5)
+
+
+def test_a_turned_rectangle_is_a_box_whose_rays_and_distances_match_the_geometry():
+    """A rectangle at 30° becomes one MJCF box with a yaw quaternion: MuJoCo's rays and
+    distances against it match the analytic polygon's (a wrong quaternion axis or sign would
+    put the box at −30° or on its side)."""
+    import shapely
+    from shapely import affinity
+
+    from safetrack.world import World
+
+    turned = affinity.rotate(shapely.box(-1.5, -0.4, 1.5, 0.4), 30.0, origin=(0.0, 0.0))
+    world = World(polygons=(turned,), bounds=(-5.0, -5.0, 5.0, 5.0))
+    engine = _scene_of(world)
+    assert list(engine.scene.model.geom_type).count(6) == 1  # mjGEOM_BOX
+    step = 2 * math.pi / 360
+    for origin in (np.array([-3.01, 0.02]), np.array([0.03, 2.97])):
+        ours = world.raycast(origin, 0.0, step, 360, 25.0)
+        theirs = engine.raycast(origin, 0.0, step, 360, 25.0)
+        assert np.array_equal(np.isfinite(ours), np.isfinite(theirs))
+        assert np.isfinite(ours).sum() > 20
+        np.testing.assert_allclose(theirs[np.isfinite(ours)], ours[np.isfinite(ours)], atol=1e-6)
+    points = np.random.default_rng(1).uniform(-4.0, 4.0, (60, 2))
+    outside = world.signed_distance(points) > 0
+    np.testing.assert_allclose(
+        engine.signed_distance(points[outside]), world.signed_distance(points[outside]), atol=1e-6
+    )
