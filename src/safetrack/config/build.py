@@ -832,17 +832,15 @@ def build_loop(
                 clearance,
                 f"state at most {max(room, 0.0):.3g} m",
             )
-    if pose is None:
-        if moving is not None:
-            check_movers_clear(moving, start[:m1], footprint)
-        check_free(still, start, footprint, m1, "start")
-    else:
-        # The body is its covering discs, as the simulator checks its clearance.
+    # The robot as the simulator checks its clearance: its footprint, or a body's covering discs.
+    discs = [(start, footprint)]
+    if pose is not None:
         centres = plant.body.centres(start[None, :], np.array([plant.heading(pose)]))
-        for centre in centres:
-            if moving is not None:
-                check_movers_clear(moving, centre, plant.body.radius)
-            check_free(still, centre, plant.body.radius, m1, "start")
+        discs = [(centre, plant.body.radius) for centre in centres]
+    for centre, radius in discs:
+        if moving is not None:
+            check_movers_clear(moving, centre[:m1], radius)
+        check_free(still, centre, radius, m1, "start")
     if moving is None or moving.static is not None:
         check_free(static_part(world), reference.goal, footprint, m1, "goal")
     if config.localization.active:
