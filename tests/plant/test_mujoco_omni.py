@@ -57,6 +57,34 @@ def test_mujoco_rays_and_distances_match_the_analytic_geometry(kind):
     assert np.all(engine.signed_distance(points[~outside]) < 0)
 
 
+def test_mujoco_distances_skip_only_geoms_that_cannot_be_nearest():
+    """The nearest-box-first search equals asking every obstacle geom (a turned box and the
+    convex meshes of fig4 included), bit for bit, inside the obstacles and out."""
+    import mujoco
+
+    from safetrack.plant.mujoco_omni import LIDAR_HEIGHT, PROBE_RADIUS
+
+    world = build(load_builtin("fig4"))[0].world
+    scene = _scene_of(world).scene
+    rng = np.random.default_rng(1)
+    lo, hi = np.array(world.bounds[:2]), np.array(world.bounds[2:])
+    points = np.column_stack([rng.uniform(lo, hi, (300, 2)), np.full(300, LIDAR_HEIGHT)])
+    data, probe = scene.queries, scene.probe_geom
+    brute = []
+    for p in points:
+        data.geom_xpos[probe] = p
+        brute.append(
+            min(
+                mujoco.mj_geomDistance(scene.model, data, probe, int(j), 50.0, None)
+                for j in scene.obstacle_geoms
+            )
+            + PROBE_RADIUS
+        )
+    found = scene.distances(points)
+    assert np.any(found < 0) and np.any(found > 1.0)
+    np.testing.assert_array_equal(found, np.array(brute))
+
+
 def test_the_moving_governor_is_certified_on_mujocos_robot():
     scenario = load_builtin("fig4").model_copy(update={"physics": "mujoco"})
     loop, x0 = build(scenario)

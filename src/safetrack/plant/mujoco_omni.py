@@ -36,7 +36,7 @@ import shapely
 
 from safetrack.errors import InvalidParameterError
 from safetrack.plant.omni import OmniRobotPlant
-from safetrack.regulator import output_regulator_input
+from safetrack.regulator import output_regulator_input, regulator_law
 from safetrack.world import RasterWorld, World
 
 #: Obstacle geoms are in this group, the robot's in ROBOT_GROUP (rays see only obstacles).
@@ -47,6 +47,9 @@ LIDAR_HEIGHT = 0.25
 OBSTACLE_HEIGHT = 1.0
 #: The distance probe's radius [m] (MuJoCo's distances are between geoms).
 PROBE_RADIUS = 1e-4
+#: How much farther than the least distance found a geom's bounding box may lie and the geom
+#: still be asked [m]: above MuJoCo's convex-solver tolerance (``ccd_tolerance``, 1e-6).
+BOUND_SLACK = 1e-3
 #: The probe: a sphere that collides with nothing, on a mocap body so that no physics moves
 #: it; its geom is placed at each point a distance is asked at (:meth:`MujocoScene.distances`).
 PROBE_MJCF = f"""<body name="probe" mocap="true" pos="0 0 0">
@@ -326,10 +329,12 @@ class MujocoScene:
         mujoco.mj_forward(m, self.queries)
         self.obstacle_geoms = np.flatnonzero(m.geom_group == OBSTACLE_GROUP).astype(np.int32)
         self._obstacle_list = self.obstacle_geoms.tolist()  # (Python ints for the hot loop)
-        #: Each obstacle geom's bounding sphere (centres (g, 3), radii (g,)): they do not move.
-        self._bounding_spheres = (
-            self.queries.geom_xpos[self.obstacle_geoms].copy(),
-            self.model.geom_rbound[self.obstacle_geoms].copy(),
+        #: Each obstacle geom's axis-aligned box in the world (centres (g, 3), half sizes
+        #: (g, 3)) from MuJoCo's local ``geom_aabb``: the obstacles do not move.
+        self._world_boxes = _world_aabbs(
+            m.geom_aabb[self.obstacle_geoms],
+            self.queries.geom_xpos[self.obstacle_geoms],
+            self.queries.geom_xmat[self.obstacle_geoms].reshape(-1, 3, 3),
         )
         self.probe_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "probe")
         self.robot_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "body")
@@ -337,6 +342,10 @@ class MujocoScene:
         self.geomgroup[OBSTACLE_GROUP] = 1
         self._is_obstacle = m.geom_group == OBSTACLE_GROUP
         self._is_robot = m.geom_group == ROBOT_GROUP
+        self._directions: tuple[tuple[float, float, int] | None, np.ndarray] = (
+            None,
+            np.zeros((0, 3)),
+        )
         #: Physics steps at which MuJoCo's contact list holds a robot–obstacle contact.
         self.contact_steps = 0
 
@@ -382,12 +391,12 @@ class MujocoScene:
         n = dirs.shape[0]
         dist = np.empty(n)
         ids = np.empty(n, dtype=np.int32)
-        pnt = np.asarray(origin, dtype=float).reshape(3).copy()
+        pnt = np.array(origin, dtype=float).reshape(3)
         mujoco.mj_multiRay(
             self.model,
             self.queries,
             pnt,
-            dirs.ravel(),
+            dirs.reshape(-1),
             self.geomgroup,
             1,
             -1,
@@ -399,35 +408,59 @@ class MujocoScene:
         )
         return np.where((ids >= 0) & (dist >= 0) & (dist <= max_range), dist, np.inf)
 
+    def planar_directions(self, angle_min: float, step: float, n: int) -> np.ndarray:
+        """The unit directions (n, 3) in the floor's plane at angle_min + j·step (the last set
+        asked is kept: a world-fixed lidar asks the same one every scan)."""
+        key = (angle_min, step, n)
+        if self._directions[0] != key:
+            angles = angle_min + step * np.arange(n)
+            vec = np.zeros((n, 3))
+            vec[:, 0], vec[:, 1] = np.cos(angles), np.sin(angles)
+            self._directions = (key, vec)
+        return self._directions[1]
+
     def distances(self, points: np.ndarray) -> np.ndarray:
         """The distance from each 3-D point (n, 3) to the nearest obstacle geom: a probe moved
-        there, ``mj_geomDistance`` to every geom, plus the probe's own radius (inf: none)."""
+        there, ``mj_geomDistance`` to the geoms that can be nearest, plus the probe's own
+        radius (inf: none)."""
         mujoco = require_mujoco()
         flat = np.asarray(points, dtype=float).reshape(-1, 3)
         out = np.full(flat.shape[0], np.inf)
         if self.obstacle_geoms.size == 0:
             return out
-        # The obstacles are static: each geom lies within its bounding sphere (centre, rbound),
-        # so its distance from p is within ‖p − centre‖ ± rbound; only geoms whose lower bound
-        # is below the least upper bound can be the nearest (the least is unchanged).
-        centres, rbound = self._bounding_spheres
-        offsets = flat[:, None, :] - centres[None, :, :]
-        gaps = np.sqrt(np.einsum("pgi,pgi->pg", offsets, offsets))
-        upper = np.min(gaps + rbound, axis=1)
-        candidates = gaps - rbound <= upper[:, None]
+        # Each geom lies within its box, so its distance from p is at least the box's: the
+        # geoms are asked nearest box first, until a box lies farther than the least distance
+        # found (by more than MuJoCo's convex-solver tolerance, so the least is unchanged).
+        centres, halves = self._world_boxes
+        outside = np.maximum(np.abs(flat[:, None, :] - centres[None, :, :]) - halves, 0.0)
+        lower = np.sqrt(np.einsum("pgi,pgi->pg", outside, outside)) - PROBE_RADIUS
+        order = np.argsort(lower, axis=1, kind="stable")
         probe = self.queries.geom_xpos[self.probe_geom]
         geoms = self._obstacle_list
         model, data, probe_geom = self.model, self.queries, self.probe_geom
-        current = -1
-        for i, j in zip(*(index.tolist() for index in np.nonzero(candidates)), strict=True):
-            if i != current:
-                # mj_geomDistance reads the geoms' placement in the data: the probe (a sphere,
-                # whose orientation does not matter) is placed there directly, no kinematics.
-                probe[:] = flat[i]
-                current = i
-            distance = mujoco.mj_geomDistance(model, data, probe_geom, geoms[j], 50.0, None)
-            out[i] = min(out[i], distance + PROBE_RADIUS)
+        for i, (row, bounds) in enumerate(zip(order.tolist(), lower.tolist(), strict=True)):
+            # mj_geomDistance reads the geoms' placement in the data: the probe (a sphere,
+            # whose orientation does not matter) is placed there directly, no kinematics.
+            probe[:] = flat[i]
+            best = math.inf
+            for j in row:
+                if bounds[j] > best + BOUND_SLACK:
+                    break
+                best = min(
+                    best, mujoco.mj_geomDistance(model, data, probe_geom, geoms[j], 50.0, None)
+                )
+            out[i] = best + PROBE_RADIUS
         return out
+
+
+def _world_aabbs(
+    local: np.ndarray, positions: np.ndarray, rotations: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """World axis-aligned boxes (centres, half sizes) of geoms from their local boxes
+    ``geom_aabb`` (g, 6: centre, half size), positions (g, 3) and rotations (g, 3, 3)."""
+    centres = positions + np.einsum("gij,gj->gi", rotations, local[:, :3])
+    halves = np.einsum("gij,gj->gi", np.abs(rotations), local[:, 3:])
+    return centres, halves
 
 
 def build_scene(
@@ -480,10 +513,11 @@ class MujocoWorld(SceneWorld):
     def raycast(
         self, origin: np.ndarray, angle_min: float, step: float, n: int, max_range: float
     ) -> np.ndarray:
-        angles = angle_min + step * np.arange(n)
-        vec = np.zeros((n, 3))
-        vec[:, 0], vec[:, 1] = np.cos(angles), np.sin(angles)
-        return self.scene.cast([float(origin[0]), float(origin[1]), LIDAR_HEIGHT], vec, max_range)
+        return self.scene.cast(
+            (float(origin[0]), float(origin[1]), LIDAR_HEIGHT),
+            self.scene.planar_directions(angle_min, step, n),
+            max_range,
+        )
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         pts = np.asarray(points, dtype=float)
@@ -543,8 +577,10 @@ def slide_period(
     from safetrack.governor import governor_flow
 
     m, d = scene.model, scene.dynamics
-    C = design.system.C
+    C, K, feedforward = design.system.C, design.K, design.feedforward
     h = scene.check_step(dt, substeps)
+    # The set point (12) at each physics step is ḡ + (g − ḡ)·decay[i] (governor_flow's law).
+    decay = [math.exp(-k_g * (i * h)) for i in range(substeps)]
 
     def step(
         x: np.ndarray,
@@ -557,10 +593,17 @@ def slide_period(
         d.xfrc_applied[:] = 0.0
         outputs = np.empty((substeps, C.shape[0]))
         state = np.array(x, dtype=float)
+        held = None if u_held is None else np.clip(np.asarray(u_held, dtype=float), -limit, limit)
+        offset = g - g_bar
         for i in range(substeps):
             # (the controls are set at every physics step even for a held input: a robot's
             # actuation may depend on its state, e.g. the flyer's speed limit)
-            u = np.clip(input_at(state, u_held, design, g, g_bar, k_g, i * h), -limit, limit)
+            if held is None:
+                u = np.clip(
+                    regulator_law(K, feedforward, state, g_bar + offset * decay[i]), -limit, limit
+                )
+            else:
+                u = held
             actuate(d, state, u, push)
             mujoco.mj_step(m, d)
             scene.count_contact(d)
@@ -598,8 +641,10 @@ def set_slide_state(data: Any, x: np.ndarray) -> None:
 
 def slide_state(data: Any) -> np.ndarray:
     """The model state [q₁, q̇₁, q₂, q̇₂, q₃, q̇₃] of three slide/hinge joints."""
-    q, v = data.qpos, data.qvel
-    return np.array([q[0], v[0], q[1], v[1], q[2], v[2]])
+    state = np.empty(6)
+    state[0::2] = data.qpos[:3]
+    state[1::2] = data.qvel[:3]
+    return state
 
 
 def identified_disturbance(plant: OmniRobotPlant, params: MujocoParams) -> float:
