@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-import safetrack.safety.moving as moving_layer
+import safetrack.safety.moving_step as moving_step
 from safetrack.config import build, parse_scenario
 from safetrack.errors import DesignError, InvalidParameterError
 from safetrack.governor.moving import (
@@ -248,11 +248,11 @@ def test_the_on_line_tolerance_is_relative_to_the_coordinates():
         middle = 0.5 * (points[5] + points[6])
         ulp = np.spacing(np.abs(middle))
         off = middle + 8.0 * ulp * np.array([0.6, -0.8])
-        piece, deviation = moving_layer._piece_index(points, lengths, 2, off, w)
+        piece, deviation = moving_step.piece_index(points, lengths, 2, off, w)
         assert piece == 5
         assert 0.0 < deviation <= 16.0 * float(ulp.max())
         miss = middle + np.array([0.0, 1e-3])
-        assert moving_layer._piece_index(points, lengths, 2, miss, w) == (-1, math.inf)
+        assert moving_step.piece_index(points, lengths, 2, miss, w) == (-1, math.inf)
 
 
 def test_braking_keeps_its_certificate_at_map_coordinates(monkeypatch):
@@ -264,7 +264,9 @@ def test_braking_keeps_its_certificate_at_map_coordinates(monkeypatch):
     clearance gradient that was rounding noise made it brake more)."""
     scenario = _wall_ahead(True)
     scenario["sensing"]["dropout"] = 0.5
-    on_line = moving_layer._piece_index
+    # (the Python step, whose piece_index can be counted; the compiled one is the same)
+    scenario["safety"]["compiled"] = False
+    on_line = moving_step.piece_index
     braking, lost = [], []
 
     def counting(points, lengths, start, position, velocity):
@@ -274,7 +276,7 @@ def test_braking_keeps_its_certificate_at_map_coordinates(monkeypatch):
             lost.append(position.copy())
         return found
 
-    monkeypatch.setattr(moving_layer, "_piece_index", counting)
+    monkeypatch.setattr(moving_step, "piece_index", counting)
     counts = []
     for shift in ((0.0, 0.0), (1e5, 1e5), (6.9e5, 5.3e6)):
         braking.clear()
@@ -354,38 +356,55 @@ def test_a_robot_without_an_acceleration_limit_is_refused_by_name():
         build(parse_scenario(data))
 
 
-def _stepped(loop, x0, compiled: bool, monkeypatch):
+def _stepped(loop, x0, mode: str, monkeypatch):
+    """The run with the step as one compiled call ("one call"), with only the candidate search
+    compiled ("search"), or all in Python ("loop"); each mode's compiled calls are counted."""
+    from safetrack.safety import moving_step
     from safetrack.simulator import LoopRun
 
-    calls = []
-    kernel = moving_layer.first_certified_candidate
-    monkeypatch.setattr(
-        moving_layer, "first_certified_candidate", lambda *a: calls.append(1) or kernel(*a)
-    )
+    calls = {"one call": 0, "search": 0}
+    for name, key in (("compiled_step", "one call"), ("first_certified_candidate", "search")):
+        kernel = getattr(moving_step, name)
+
+        def counted(*a, kernel=kernel, key=key):
+            calls[key] += 1
+            return kernel(*a)
+
+        monkeypatch.setattr(moving_step, name, counted)
     run = LoopRun(loop, x0)
     run.reset()
-    assert run.layer._compiled_search  # the omni robot, a lidar, a static world
-    run.layer._compiled_search = compiled
+    layer = run.layer
+    assert layer._compiled_search  # the omni robot, a lidar, a static world
+    layer._compiled_search = mode != "loop"
+    layer._one_call = layer._one_call and mode == "one call"
     while not run.done:
         run.step()
-    assert (len(calls) > 100) == compiled  # taken at most samples (once the memory holds one)
-    return run.result()
+    # (the search is compiled only once the scan memory holds one)
+    assert {k: v > 100 for k, v in calls.items()} == {
+        "one call": mode == "one call" and layer._one_call,
+        "search": mode == "search" or (mode == "one call" and not layer._one_call),
+    }
+    return run.result(), layer._one_call
 
 
 @pytest.mark.parametrize("realistic", [False, True])
-def test_the_compiled_candidate_search_is_the_loop_bit_for_bit(realistic, monkeypatch):
+def test_the_compiled_step_is_the_python_loop_bit_for_bit(realistic, monkeypatch):
     """Braking in front of a wall, refusals and holding, with a scan memory (and under the
-    real-robot profile: a 270° lidar, pose error, delay): the same run either way."""
+    real-robot profile: a 270° lidar, pose error, delay): the same run with the whole step in
+    one compiled call (only without the delay), with the candidate search compiled, and all
+    in Python."""
     scenario = _wall_ahead(True)
     scenario["safety"] = {**scenario["safety"], "scan_memory": 3}
     if realistic:
         scenario = {**scenario, "realistic": True}
         scenario["sensing"] = {"type": "lidar", "gap_margin": True, "trusted_range": 8.0}
     loop, x0 = build(parse_scenario(scenario))
-    compiled = _stepped(loop, x0, True, monkeypatch)
-    looped = _stepped(loop, x0, False, monkeypatch)
-    assert compiled.outcome == looped.outcome
-    for key in ("x", "g", "delta_e", "distance", "status", "true_clearance"):
-        np.testing.assert_array_equal(compiled.trajectory[key], looped.trajectory[key])
-    assert np.nanmin(compiled.trajectory["delta_e"]) >= 0
-    assert np.any(compiled.trajectory["status"] == 1)  # it held in front of the wall
+    runs = {mode: _stepped(loop, x0, mode, monkeypatch) for mode in ("one call", "search", "loop")}
+    assert runs["one call"][1] == (not realistic)
+    looped = runs["loop"][0]
+    for compiled, _ in (runs["one call"], runs["search"]):
+        assert compiled.outcome == looped.outcome
+        for key in sorted(looped.trajectory):
+            np.testing.assert_array_equal(compiled.trajectory[key], looped.trajectory[key])
+    assert np.nanmin(looped.trajectory["delta_e"]) >= 0
+    assert np.any(looped.trajectory["status"] == 1)  # it held in front of the wall

@@ -19,20 +19,17 @@ import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-import numba
 import numpy as np
 
 from safetrack.errors import InvalidParameterError
 from safetrack.governor import Status, path_arc_lengths
 from safetrack.governor.moving import (
-    advance,
     body_chains,
     braking_acceleration,
     chain_slack,
     chain_times,
     heading_rk4_step,
     moved_obstacle_distances,
-    path_carrot,
     stopping_trajectory,
     tracking_acceleration,
 )
@@ -51,6 +48,7 @@ from safetrack.regulator.design import (
     sampled_error_bounds,
     zero_order_hold,
 )
+from safetrack.safety import moving_step as ms
 from safetrack.safety.base import (
     LayerContext,
     Observation,
@@ -62,7 +60,8 @@ from safetrack.safety.registry import register_layer
 from safetrack.sensor.lidar import (
     LidarDistanceSensor,
     ScanPolygons,
-    _polygons_distances_kernel,
+    one_scan_polygons,
+    scan_kernel_args,
     scan_polygons,
 )
 from safetrack.sensor.tracking import MoverTracker, TrackerParams, evasive_velocity
@@ -71,9 +70,6 @@ from safetrack.sensor.tracking import MoverTracker, TrackerParams, evasive_veloc
 SPEED_FACTORS = (1.0, 0.7, 0.5, 0.35, 0.25, 0.15, 0.08, 0.0)
 _SPEED_FACTOR_ARRAY = np.array(SPEED_FACTORS)  # as the compiled search takes them
 _SPEED_FACTOR_ARRAY.setflags(write=False)
-#: The governor keeps this fraction below its speed and acceleration limits, so that rounding
-#: never meets them.
-_LIMIT_MARGIN = 1e-9
 #: Wheel checks per control period along a differential drive's committed trajectory: at
 #: 16 (0.6 ms apart at dt = 0.01 s) a wheel acceleration can drift between checks by jerk ×
 #: 0.3 ms, about 0.05 m/s² at the 150 m/s³ a tight turn at speed reaches, inside the 2 % (0.08
@@ -84,23 +80,11 @@ _WHEEL_CHECKS_PER_PERIOD = 16
 #: makes it 0 exactly in exact arithmetic, a few ε·v̄ in floating point; 10⁻⁹ is far above
 #: that and far below any motion (2 nm/s at 2 m/s).
 _FORWARD_SLACK = 1e-9
-#: Below this governor speed [m/s] the layer reports holding, not tracking.
-_MOVING_SPEED = 0.01
-#: A governor slower than this [m/s] that also covered less than half of it on average over the
-#: last half second creeps at the edge of its certificate: it reports holding.
-_CREEP_SPEED = 0.1
+#: An empty position (:meth:`MovingGovernorRun._oldest` before half a second has passed).
+_NOTHING = np.zeros(0)
+_NOTHING.setflags(write=False)
 #: Tracks slower than this [m/s] are left to the map (static, or nearly).
 _TRACKED_SPEED = 0.3
-_EPS = float(np.finfo(float).eps)
-#: Rounding allowance in ulps of the coordinates (ε·max(1 m, |coordinate|, line length)) for
-#: "the braking governor lies on its committed straight line": each period rounds the
-#: governor's coordinates about once per addition (g + w·dt + a·dt²/2), the line's points once
-#: or twice, so after N braking periods they differ by ~√N ulps, N at worst (roundings lined
-#: up); 256 covers the ~70 periods of a braking run at the defaults (2 m/s, 3 m/s², 10 ms)
-#: even then. An absolute tolerance fails at map coordinates (at 5·10⁶ m an ulp is 1 nm).
-#: The deviation found is charged to the error radius, so the constant decides only whether
-#: the stored certificate is kept, not whether it is sound.
-_ON_LINE_ULPS = 256.0
 
 
 @register_layer
@@ -125,7 +109,11 @@ class MovingGovernor(SetsSetpoint):
     velocity of :func:`~safetrack.sensor.tracking.evasive_velocity` over ``evasion_horizon``
     [s] (0: never) with ``evasion_margin`` [m] beyond the footprint and each mover's radius —
     the wanted one unless going on so would leave the robot in a tracked mover's way; the
-    certificate still decides every motion (docs/moving_obstacles.md, "Liveness")."""
+    certificate still decides every motion (docs/moving_obstacles.md, "Liveness").
+
+    ``compiled`` (default True) runs the step of the omni robot in a static world with a lidar
+    as one compiled call, and the candidate search of the others compiled where it can be;
+    False runs the Python reference — the same trajectories bit for bit, only slower."""
 
     deceleration: float | None = None
     max_speed: float | None = None
@@ -143,6 +131,7 @@ class MovingGovernor(SetsSetpoint):
     stopping: bool = True
     scan_memory: int | None = None
     memory_spacing: float = 0.25
+    compiled: bool = True
     name: ClassVar[str] = "moving-governor"
     #: It certifies a differential drive's whole body, not only its output point.
     certifies_body: ClassVar[bool] = True
@@ -190,6 +179,9 @@ class MovingGovernor(SetsSetpoint):
             raise InvalidParameterError(
                 "scan_memory", "must be a whole number >= 0", self.scan_memory, "e.g. 4"
             )
+        for key in ("stopping", "compiled"):
+            if not isinstance(getattr(self, key), bool):
+                raise InvalidParameterError(key, "must be true or false", getattr(self, key), "")
         for key in ("deceleration", "max_speed"):
             if getattr(self, key) is not None:
                 check_finite(self, (key,), strictly_positive=True)
@@ -646,7 +638,6 @@ class MovingGovernorRun:
         self._send_scale = 1.0 / centre
         self._box = context.input_limit * min(1.0, centre)
         self._sent_accel = self.accel / min(1.0, centre)
-        self._reach = (math.inf, math.inf, math.inf)
         self._free = None if self.tube is None else _free_terms(design, maps, context.dt)
         self._predictor = _delay_predictor(design, context.dt, context.control_delay)
         self._sent: list[np.ndarray] = []
@@ -691,13 +682,88 @@ class MovingGovernorRun:
         # The omni robot in a static world with a lidar and a scan memory: the candidate search
         # in one compiled call (the same arithmetic as the loop in _search, bit for bit).
         self._compiled_search = (
-            context.diffdrive is None
+            params.compiled
+            and context.diffdrive is None
             and isinstance(context.sensor, LidarDistanceSensor)
             and self._obstacle_speed <= 0.0
         )
         self._polygon_cache: dict[int, tuple[Any, Any, Any]] = {}
         # A heading output to turn the lidar with (the omni robot's θ; not the diff-drive's).
         self._face_travel = partial and self.diffdrive is None and design.system.n_outputs > self.m1
+        self._constants = self._step_constants()
+        self._matrices = (
+            self.X,
+            self.Xv,
+            self.bounds.P,
+            self.K,
+            self.Fa,
+            np.asarray(self.bounds.input, dtype=float),
+            context.maps.position,
+            context.maps.velocity,
+        )
+        self._matrices = tuple(np.ascontiguousarray(m, dtype=float) for m in self._matrices)
+        free = self._free
+        self._free_arrays = (
+            (np.zeros((0, 0, 0)), np.zeros((0, 0, 0)), np.zeros(0), np.zeros(0))
+            if free is None
+            else (free.stack, free.inputs, free.stack_rest, free.inputs_rest)
+        )
+        self._reach_array = np.full(3, math.inf)
+        self._no_cert = (np.zeros((0, self.m1)), np.zeros(0), np.zeros(0))
+        # The omni robot in a static world with a lidar, without a delay or a lag: the whole
+        # step in one compiled call (moving_step.compiled_step, the same arithmetic).
+        self._one_call = (
+            self._compiled_search
+            and self._lag == 0.0
+            and self._predictor is None
+            and self._tracker is None
+        )
+
+    def _step_constants(self) -> np.ndarray:
+        """The constants of moving_step's compiled pieces (indexed by its names)."""
+        p, ctx, tube, free = self.params, self.context, self.tube, self._free
+        c = np.zeros(ms.N_CONSTANTS)
+        c[ms.DT] = ctx.dt
+        c[ms.LOOKAHEAD], c[ms.LOOKAHEAD_TIME] = p.lookahead, p.lookahead_time
+        c[ms.FREE_GAIN], c[ms.INPUT_LIMIT] = p.free_gain, ctx.input_limit
+        c[ms.ACCEL], c[ms.DECEL], c[ms.SPEED], c[ms.BOX] = (
+            self.accel,
+            self.decel,
+            self.speed,
+            self._box,
+        )
+        c[ms.LAG_SPEED], c[ms.LAG_MARGIN] = self._lag_speed, self._lag_margin
+        c[ms.POSITION_BOUND] = self.bounds.position
+        c[ms.VELOCITY_BOUND] = self.bounds.velocity
+        c[ms.KICK_BOUND] = self.bounds.planar_input
+        if tube is not None:
+            c[ms.TUBE] = 1.0
+            c[ms.TUBE_OFFSET_POSITION], c[ms.TUBE_POSITION] = tube.offset_position, tube.position
+            c[ms.TUBE_OFFSET_VELOCITY], c[ms.TUBE_VELOCITY] = tube.offset_velocity, tube.velocity
+            c[ms.TUBE_OFFSET_INPUT], c[ms.TUBE_INPUT] = tube.offset_input, tube.input
+            c[ms.POINT_ERROR] = point_error(ctx)
+            # (the error seen may exceed the true one by the estimate's error, and a predicted
+            # one misses the push over the delay)
+            held = ctx.dt + ctx.control_delay
+            c[ms.MISSED] = (
+                tube.bound * held * (0.5 * held + self._lag) if ctx.control_delay else 0.0
+            )
+            c[ms.TAIL_POSITION], c[ms.TAIL_VELOCITY], c[ms.TAIL_INPUT] = (
+                float(free.tail[0]),
+                float(free.tail[1]),
+                float(free.tail[2]),
+            )
+        c[ms.FACE_TRAVEL] = float(self._face_travel)
+        c[ms.M1] = self.m1
+        c[ms.COMFORT] = max(p.comfort_distance, p.mover_comfort_time * self._obstacle_speed)
+        c[ms.REPULSION], c[ms.KEEP] = p.repulsion_gain, p.keep_margin
+        c[ms.PERIOD_SAMPLES], c[ms.SPACING] = p.period_samples, p.spacing
+        c[ms.STOPPING] = float(p.stopping)
+        c[ms.V_END_CAP] = self._v_end_cap
+        c[ms.SEND_SCALE], c[ms.SENT_ACCEL] = self._send_scale, self._sent_accel
+        c[ms.SPEED_LIMIT] = ctx.speed_limit
+        c[ms.CREEP_REACH] = 0.25 * ms.CREEP_SPEED * self._creep_window * ctx.dt
+        return c
 
     def _arc_lengths(self, path: np.ndarray) -> np.ndarray:
         """Planar arc lengths of the path in force, computed once per path."""
@@ -707,7 +773,9 @@ class MovingGovernorRun:
         return self._arc
 
     def step(self, observation: Observation) -> SafetyCommand:
-        p, ctx, m1 = self.params, self.context, self.m1
+        if self._one_call and self._compiled_search:
+            return self._step_in_one_call(observation)
+        ctx, m1 = self.context, self.m1
         dt = ctx.dt
         x = observation.x
         record: dict[str, float] = {}
@@ -743,52 +811,36 @@ class MovingGovernorRun:
             self.g = np.array(observation.y, dtype=float)
             self.w = self.CA @ x
         g, w = self.g, self.w
-        e = x - self.X @ g - self.Xv @ w
-        V = float(e @ self.bounds.P @ e)
-        root_v = math.sqrt(max(V, 0.0))
-        r = self.bounds.position * root_v
-        tube = self.tube
-        spread = self.bounds.velocity * root_v
-        kick = self.bounds.planar_input * root_v
-        if tube is not None:
-            # Every earlier bound still holds (it covered all later times): keep the least. The
-            # true error differs from the seen one by the estimate's error: its free response.
-            position_error = float(np.linalg.norm(ctx.maps.position @ e))
-            # (the error seen may exceed the true one by the estimate's error, and a predicted
-            # one misses the push over the delay)
-            held = ctx.dt + ctx.control_delay
-            missed = tube.bound * held * (0.5 * held + self._lag) if ctx.control_delay else 0.0
-            tube_margin = self._reach[0] + point_error(ctx) + missed - position_error
-            # The free response from this e exactly (its P-norm bounds are loose for a stiff
-            # regulator), plus the estimate's offset and every later push.
-            free_r, free_v, free_u = self._free.bounds(e, root_v)
-            r = min(self._reach[0], free_r + tube.offset_position + tube.position)
-            spread = min(self._reach[1], free_v + tube.offset_velocity + tube.velocity)
-            kick = min(self._reach[2], free_u + tube.offset_input + tube.input)
-            self._reach = (r, spread, kick)
-        Ke = self.K @ e
-        gp, wp = np.ascontiguousarray(g[:m1]), np.ascontiguousarray(w[:m1])
-        speed_now = math.sqrt(float(wp @ wp))
+        c, m = self._constants, self._matrices
         path = np.ascontiguousarray(observation.path, dtype=float)
-        carrot, remaining = path_carrot(
-            path, self._arc_lengths(path), g, p.lookahead + p.lookahead_time * speed_now, m1
+        (
+            V,
+            r,
+            spread,
+            kick,
+            tube_margin,
+            Ke,
+            carrot,
+            remaining,
+            a_free,
+            budget,
+            brake_ok,
+            speed_cap,
+            speed_now,
+            v_robot,
+        ) = ms.step_terms(
+            c,
+            *m[:4],
+            *m[5:],
+            *self._free_arrays,
+            self._reach_array,
+            g,
+            w,
+            np.ascontiguousarray(x, dtype=float),
+            path,
+            self._arc_lengths(path),
         )
-        a_free = self._free_acceleration(self._faced(carrot, g, remaining), g, w, Ke)
-        budget = self.accel - math.sqrt(float(Ke[:m1] @ Ke[:m1]))
-        if math.isfinite(self._box):
-            budget = min(budget, self._box - float(np.max(np.abs(Ke[:m1]))))
-        budget *= 1.0 - _LIMIT_MARGIN  # so that rounding never meets the limit either
-        # Braking later must fit the budget of every later period (V never grows).
-        brake_ok = kick + self.decel <= self.accel
-        if math.isfinite(self._box):
-            # Each row's error part, plus braking on the planar rows, inside the box limit.
-            rows = self.bounds.input * root_v
-            if tube is not None:
-                rows = rows + tube.input + tube.offset_input
-            rows[:m1] += self.decel
-            brake_ok = brake_ok and bool(np.all(rows <= self._box))
-        speed_cap = (self.speed - spread - self._lag_speed) * (1.0 - _LIMIT_MARGIN)
-        v_robot = ctx.maps.velocity @ x
+        gp, wp = g[:m1].copy(), w[:m1].copy()
         # The clearance the chains need: the error bound, and how far a lagged robot trails.
         r_clear = r + self._lag_margin
         accepted = None
@@ -808,52 +860,112 @@ class MovingGovernorRun:
             )
         if accepted is not None:
             a, slack, dhat0, heading_on = accepted
-            # Tracking means moving along the way: a governor that stands (or crawls below
-            # 1 cm/s), or creeps at the certificate's edge — slower than _CREEP_SPEED now and
-            # on average over the last half second — holds, whatever its candidate was.
-            w_next = wp + dt * a
-            moving = float(w_next @ w_next) > _MOVING_SPEED * _MOVING_SPEED
-            creeping = speed_now < _CREEP_SPEED and self._crept(gp)
-            status = Status.TRACKING if heading_on and moving and not creeping else Status.HOLDING
+            code = ms.layer_status(
+                heading_on, wp + dt * a, speed_now, self._oldest(), gp, c[ms.CREEP_REACH]
+            )
+            status = Status.TRACKING if code == ms.TRACKING else Status.HOLDING
             if status == Status.TRACKING and self._evading:
                 status = Status.EVADING
         else:
             a, slack, dhat0 = self._fallback(observation, gp, wp, r_clear, Ke, (spread, kick))
             status = Status.HOLDING
             self.fallbacks += 1
-        self._recent_positions.append(gp.copy())
-        if len(self._recent_positions) > self._creep_window:
-            self._recent_positions.popleft()
-        self.steps += 1
-        a_full = np.concatenate([a, a_free])
-        u = Ke + self.Fa @ a_full
-        setpoint = g.copy()
-        self.g, self.w = advance(g, w, a_full, dt)
-        # The gain range is the planar (mass) gain: only the planar rows are divided by c.
-        sent = u.copy()
-        sent[:m1] *= self._send_scale
-        sent_planar = math.sqrt(float(sent[:m1] @ sent[:m1]))
-        input_margin = min(
-            self._sent_accel - sent_planar, ctx.input_limit - float(np.max(np.abs(sent)))
+        self._remember_position(gp)
+        u, sent, g_next, w_next, input_margin, speed_margin, g_scale = ms.step_finish(
+            c, m[4], m[7], g, w, a, a_free, Ke, np.ascontiguousarray(observation.x, dtype=float)
         )
-        v_true = ctx.maps.velocity @ observation.x
-        speed_margin = ctx.speed_limit - math.sqrt(float(v_true @ v_true))
+        setpoint = g.copy()
+        self.g, self.w = g_next, w_next
         if self.diffdrive is not None:
             wheel_speed, wheel_accel = self._wheel_margins(observation, v_robot, u)
             input_margin = min(input_margin, wheel_accel)
             speed_margin = min(speed_margin, wheel_speed)
-        # V_k <= V_{k-1} up to rounding (relative 1e-9, absolute 1e-15, or the V of an error of
-        # the coordinates' rounding allowance where that is more: x and g each round at their
-        # own ulps, 1 nm at 5·10⁶ m); at the first sample V is compared with itself.
-        previous = V if math.isnan(self._previous_v) else self._previous_v
-        floor = max(1e-15, self._p_norm * _rounding(float(np.max(np.abs(g)))) ** 2)
-        # Under a disturbance V may grow: what must hold then is that the position error is
-        # inside the bound the last sample gave for all later times.
-        decrease = previous * (1.0 + 1e-9) + floor - V if tube is None else tube_margin
-        self._previous_v = V
+        decrease = self._decrease(V, g_scale, tube_margin)
         self._remember(observation)
         if self._predictor is not None or self._lag > 0.0:
             self._sent.append(u)
+        return self._command(
+            setpoint,
+            sent,
+            status,
+            record,
+            (slack, dhat0, V, r_clear, speed_now, input_margin, speed_margin, decrease),
+        )
+
+    def _step_in_one_call(self, observation: Observation) -> SafetyCommand:
+        """:meth:`step` for the omni robot in a static world with a lidar, without a delay or
+        a lag: one compiled call (moving_step.compiled_step), the same arithmetic."""
+        x = np.ascontiguousarray(observation.x, dtype=float)
+        if self.g is None:
+            self.g = np.array(observation.y, dtype=float)
+            self.w = self.CA @ x
+        g, w = self.g, self.w
+        scan = observation.scan
+        if self._memory:
+            polygons = self._held_polygons(observation).arrays
+        else:
+            polygons = one_scan_polygons(
+                *scan_kernel_args(scan), self.context.sensor.scan_constants(scan)
+            )
+        path = np.ascontiguousarray(observation.path, dtype=float)
+        cert = self.cert if self.cert is not None else self._no_cert
+        (
+            code,
+            fell_back,
+            slack,
+            dhat0,
+            V,
+            tube_margin,
+            r_clear,
+            speed_now,
+            _,
+            sent,
+            g_next,
+            w_next,
+            input_margin,
+            speed_margin,
+            g_scale,
+            *chain,
+        ) = ms.compiled_step(
+            self._constants,
+            _SPEED_FACTOR_ARRAY,
+            *self._matrices,
+            *self._free_arrays,
+            self._reach_array,
+            g,
+            w,
+            x,
+            path,
+            self._arc_lengths(path),
+            self._oldest(),
+            *cert,
+            polygons,
+        )
+        self.cert = tuple(chain)
+        self.fallbacks += fell_back
+        self._remember_position(g[: self.m1].copy())
+        setpoint = g.copy()
+        self.g, self.w = g_next, w_next
+        decrease = self._decrease(V, g_scale, tube_margin)
+        self._remember(observation)
+        status = Status.TRACKING if code == ms.TRACKING else Status.HOLDING
+        return self._command(
+            setpoint,
+            sent,
+            status,
+            {},
+            (slack, dhat0, V, r_clear, speed_now, input_margin, speed_margin, decrease),
+        )
+
+    @staticmethod
+    def _command(
+        setpoint: np.ndarray,
+        sent: np.ndarray,
+        status: Status,
+        record: dict[str, float],
+        values: tuple[float, ...],
+    ) -> SafetyCommand:
+        slack, dhat0, V, r_clear, speed_now, input_margin, speed_margin, decrease = values
         return SafetyCommand(
             setpoint,
             setpoint=setpoint,
@@ -862,16 +974,41 @@ class MovingGovernorRun:
             record=record
             | {
                 "sigma": math.nan,
-                "delta_e": slack,
-                "distance": dhat0,
-                "lyapunov": V,
-                "radius": r_clear,
-                "speed": speed_now,
-                "input_margin": input_margin,
-                "speed_margin": speed_margin,
-                "lyapunov_decrease": decrease,
+                "delta_e": float(slack),
+                "distance": float(dhat0),
+                "lyapunov": float(V),
+                "radius": float(r_clear),
+                "speed": float(speed_now),
+                "input_margin": float(input_margin),
+                "speed_margin": float(speed_margin),
+                "lyapunov_decrease": float(decrease),
             },
         )
+
+    def _decrease(self, V: float, g_scale: float, tube_margin: float) -> float:
+        """V_k <= V_{k-1} up to rounding (relative 1e-9, absolute 1e-15, or the V of an error of
+        the coordinates' rounding allowance where that is more: x and g each round at their
+        own ulps, 1 nm at 5·10⁶ m); at the first sample V is compared with itself. Under a
+        disturbance V may grow: what must hold then is that the position error is inside the
+        bound the last sample gave for all later times (``tube_margin``)."""
+        previous = V if math.isnan(self._previous_v) else self._previous_v
+        self._previous_v = V
+        if self.tube is not None:
+            return tube_margin
+        floor = max(1e-15, self._p_norm * ms.rounding(g_scale) ** 2)
+        return previous * (1.0 + 1e-9) + floor - V
+
+    def _oldest(self) -> np.ndarray:
+        """The governor's position half a second ago (empty before half a second has passed)."""
+        if len(self._recent_positions) < self._creep_window:
+            return _NOTHING
+        return self._recent_positions[0]
+
+    def _remember_position(self, gp: np.ndarray) -> None:
+        self._recent_positions.append(gp)
+        if len(self._recent_positions) > self._creep_window:
+            self._recent_positions.popleft()
+        self.steps += 1
 
     def _lead_state(self, x: np.ndarray) -> np.ndarray:
         """x̃ = x + τ(Ax + Bâ), the lead state of a robot whose actuators lag by τ: it obeys the
@@ -887,47 +1024,6 @@ class MovingGovernorRun:
                 self._lagged = u + (self._lagged - u) * math.exp(-lengths[part] / tau)
         system = self.context.design.system
         return x + tau * (system.A @ x + system.B @ self._lagged)
-
-    def _crept(self, gp: np.ndarray) -> bool:
-        """Whether the governor has covered less than half a second at _CREEP_SPEED / 2 over
-        the last half second (False until half a second has passed)."""
-        if len(self._recent_positions) < self._creep_window:
-            return False
-        moved = gp - self._recent_positions[0]
-        reach = 0.25 * _CREEP_SPEED * self._creep_window * self.context.dt
-        return float(moved @ moved) < reach * reach
-
-    def _faced(self, carrot: np.ndarray, g: np.ndarray, remaining: float) -> np.ndarray:
-        """A lidar with a partial field of view turns with the robot: so that it looks where
-        the robot goes, the heading (the first free output) aims along the way to the carrot
-        until the last metre, where it turns to the path's own heading (liveness, not safety:
-        the certificate holds whatever the heading does)."""
-        if not self._face_travel or remaining < 1.0:
-            return carrot
-        m1 = self.m1
-        way = carrot[:m1] - g[:m1]
-        if float(way @ way) < 1e-6:
-            return carrot
-        aim = math.atan2(float(way[1]), float(way[0]))
-        # The same angle, unwrapped to within π of the current heading.
-        aim = g[m1] + math.remainder(aim - g[m1], 2.0 * math.pi)
-        out = carrot.copy()
-        out[m1] = aim
-        return out
-
-    def _free_acceleration(
-        self, carrot: np.ndarray, g: np.ndarray, w: np.ndarray, Ke: np.ndarray
-    ) -> np.ndarray:
-        """Outputs the obstacles do not constrain (the heading) follow the carrot, critically
-        damped at ``free_gain``, inside the input limit."""
-        k = self.params.free_gain
-        m1 = self.m1
-        a = k * k * (carrot[m1:] - g[m1:]) - 2.0 * k * w[m1:]
-        limit = self.context.input_limit
-        if math.isfinite(limit):
-            room = np.maximum(limit - np.abs(Ke[m1:]), 0.0)
-            a = np.clip(a, -room, room)
-        return a
 
     def _distances(self, observation: Observation, points: np.ndarray) -> np.ndarray:
         """d̂ at each point: the largest of the newest scan's and the remembered scans'."""
@@ -978,17 +1074,8 @@ class MovingGovernorRun:
     def _gradient(self, observation: Observation, gp: np.ndarray) -> np.ndarray:
         """The certified clearance's gradient at gp (central differences, 1 cm), unit length
         (zero where it is flat)."""
-        m1, step = self.m1, 0.01
-        probes = np.repeat(gp[None, :], 2 * m1, axis=0)
-        for i in range(m1):
-            probes[2 * i, i] += step
-            probes[2 * i + 1, i] -= step
-        d = self._distances(observation, probes)
-        grad = (d[0::2] - d[1::2]) / (2.0 * step)
-        norm = math.sqrt(float(grad @ grad))
-        # Flat below what rounding d̂ at these coordinates can make of the difference.
-        flat = max(1e-9, _rounding(float(np.max(np.abs(gp)))) / step)
-        return grad / norm if norm > flat else np.zeros(m1)
+        probes = ms.gradient_probes(gp, 0.01)
+        return ms.unit_gradient(self._distances(observation, probes), gp, 0.01)
 
     def _search(
         self,
@@ -1009,13 +1096,7 @@ class MovingGovernorRun:
         Returns (a, chain slack, d̂ at g, whether it heads on rather than brakes)."""
         p, ctx, m1 = self.params, self.context, self.m1
         dt = ctx.dt
-        heading = carrot[:m1] - gp
-        distance = math.sqrt(float(heading @ heading))
-        # Aim a little below the cap, so that rounding in w + a·dt never crosses it.
-        wanted = min(speed_cap * (1.0 - 1e-6), math.sqrt(2.0 * self.decel * max(remaining, 0.0)))
-        # No direction where the carrot is the governor's position to rounding.
-        scale = max(float(np.max(np.abs(gp))), float(np.max(np.abs(carrot[:m1]))))
-        unit = heading / distance if distance > max(1e-12, _rounding(scale)) else np.zeros(m1)
+        unit, wanted = ms.search_direction(carrot, gp, remaining, speed_cap, self.decel)
         self._evading = False
         if self._tracker is not None:
             unit, wanted = self._evasion(observation, unit, wanted, speed_cap)
@@ -1023,7 +1104,7 @@ class MovingGovernorRun:
         d_here = float(self._distances(observation, gp[None, :])[0])
         here = d_here - r
         push = np.zeros(m1)
-        comfort = max(p.comfort_distance, p.mover_comfort_time * self._obstacle_speed)
+        comfort = self._constants[ms.COMFORT]
         if here < comfort and p.repulsion_gain > 0:
             push = p.repulsion_gain * (comfort - here) * self._gradient(observation, gp)
         # Never below 0: the certificate itself needs slack >= 0 whatever the liveness rule says.
@@ -1036,7 +1117,7 @@ class MovingGovernorRun:
         # each distance call than held, measured on fig4: 71 against 80 µs a step)
         if ahead is None and self._compiled_search and self._memory:
             held = self._held_polygons(observation)
-            found, a, slack, points, lengths, dhat = first_certified_candidate(
+            found, a, slack, points, lengths, dhat = ms.first_certified_candidate(
                 _SPEED_FACTOR_ARRAY,
                 unit,
                 wanted,
@@ -1297,7 +1378,7 @@ class MovingGovernorRun:
         a = braking_acceleration(wp, self.decel, dt)
         if self.cert is not None:
             points, lengths, dhat = self.cert
-            piece, off = _piece_index(points, lengths, p.period_samples, gp, wp)
+            piece, off = ms.piece_index(points, lengths, p.period_samples, gp, wp)
             if piece >= 0:
                 # Off the line by rounding: the governor's path runs along the committed one,
                 # `off` from it (to the next period's rounding), so the chain certifies it with
@@ -1341,109 +1422,3 @@ def _turned_ahead(velocity: np.ndarray, ahead: np.ndarray) -> np.ndarray:
     left = np.array([-ahead[1], ahead[0]])
     side = left if float(velocity @ left) >= 0.0 else -left
     return math.sqrt(float(velocity @ velocity)) * side
-
-
-def _rounding(scale: float) -> float:
-    """The rounding allowance [m] for coordinates of magnitude ``scale`` [m]
-    (:data:`_ON_LINE_ULPS`)."""
-    return _ON_LINE_ULPS * _EPS * max(1.0, scale)
-
-
-def _piece_index(
-    points: np.ndarray, lengths: np.ndarray, start: int, position: np.ndarray, velocity: np.ndarray
-) -> tuple[int, float]:
-    """The piece of the chain's braking part (from ``points[start]``, a straight line) that
-    holds ``position`` to rounding, and how far off the line it is; (-1, inf) when the
-    governor is not on it (a chain without a braking part holds only a governor at rest on its
-    last point)."""
-    n = points.shape[0]
-    first, last = points[start], points[n - 1]
-    rel = position - first
-    direction = last - first
-    total = math.sqrt(float(direction @ direction))
-    scale = max(
-        float(np.max(np.abs(first))),
-        float(np.max(np.abs(last))),
-        float(np.max(np.abs(position))),
-        total,
-    )
-    tol = _rounding(scale)
-    if n - 1 <= start and np.any(velocity):
-        return -1, math.inf
-    if n - 1 <= start or total <= tol:
-        # No line left, or one that rounding cannot tell from a point: the governor's remaining
-        # travel is the line's length, so its path stays within distance + length of the line.
-        distance = math.sqrt(float(rel @ rel))
-        return (start, distance + total) if distance <= tol else (-1, math.inf)
-    unit = direction / total
-    along = float(rel @ unit)
-    off = rel - along * unit
-    across = float(off @ off)
-    if not (across <= tol * tol and -tol <= along <= total + tol):
-        return -1, math.inf
-    beyond = max(-along, along - total, 0.0)
-    piece = start + min(max(int(along / float(lengths[start])), 0), n - 2 - start)
-    return piece, math.sqrt(across + beyond * beyond)
-
-
-@numba.njit(cache=True)
-def first_certified_candidate(
-    factors: np.ndarray,
-    unit: np.ndarray,
-    wanted: float,
-    push: np.ndarray,
-    keep: float,
-    wp: np.ndarray,
-    gp: np.ndarray,
-    v_robot: np.ndarray,
-    Ke_planar: np.ndarray,
-    dt: float,
-    budget: float,
-    speed_cap: float,
-    v_end_cap: float,
-    deceleration: float,
-    period_samples: int,
-    spacing: float,
-    stopping: bool,
-    d_here: float,
-    r: float,
-    polygons: tuple[np.ndarray, ...],
-) -> tuple[int, np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]:
-    """The moving governor's candidate search (MovingGovernorRun._search) for the omni robot in
-    a static world, d̂ from the scan memory's polygons (``ScanPolygons.arrays``): the index of
-    the first speed factor whose stopping trajectory is certified with the slack it needs and
-    that keeps the speed limits, its acceleration, slack and chain (points, piece bounds, d̂);
-    index −1 when none is."""
-    m1 = gp.shape[0]
-    tried_velocity = np.full(m1, np.nan)
-    tried_needed = math.nan
-    for index in range(factors.shape[0]):
-        factor = factors[index]
-        velocity = np.empty(m1)
-        for i in range(m1):
-            velocity[i] = (factor * wanted) * unit[i] + (push[i] if factor > 0 else 0.0)
-        needed = keep if factor > 0 else 0.0
-        # The candidate just refused, asked again (a governor at rest on a blocked path asks
-        # the same velocity of every factor), is refused again.
-        if needed == tried_needed and np.array_equal(velocity, tried_velocity):
-            continue
-        tried_velocity, tried_needed = velocity, needed
-        a = tracking_acceleration(wp, velocity, dt, budget)
-        w_end = wp + dt * a
-        if np.dot(w_end, w_end) > speed_cap * speed_cap:
-            continue
-        v_end = v_robot + dt * (Ke_planar + a)
-        if np.dot(v_end, v_end) > v_end_cap * v_end_cap:
-            continue
-        points, lengths = stopping_trajectory(
-            gp, wp, a, dt, deceleration, period_samples, spacing, stopping
-        )
-        dhat = np.empty(points.shape[0])
-        dhat[0] = d_here
-        dhat[1:] = _polygons_distances_kernel(*polygons, points[1:])
-        slack = chain_slack(dhat, lengths, r, 0)
-        if not slack >= needed:
-            continue
-        return index, a, slack, points, lengths, dhat
-    empty = np.zeros((0, m1))
-    return -1, np.zeros(m1), math.nan, empty, np.zeros(0), np.zeros(0)

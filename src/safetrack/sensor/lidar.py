@@ -813,6 +813,41 @@ def scan_polygons(
     )
 
 
+@numba.njit(cache=True)
+def one_scan_polygons(
+    origin: np.ndarray,
+    angles: np.ndarray,
+    dirs: np.ndarray,
+    ranges: np.ndarray,
+    valid: np.ndarray,
+    max_range: float,
+    full_circle: bool,
+    constants: np.ndarray,
+) -> tuple[np.ndarray, ...]:
+    """:attr:`ScanPolygons.arrays` of one scan (its :func:`scan_kernel_args` and
+    :meth:`LidarDistanceSensor.scan_constants`), built in one compiled call: what
+    :func:`scan_polygons` gives for it, without the Python around."""
+    xs, ys, k, gap = _scan_polygon(
+        origin, angles, dirs, ranges, valid, max_range, full_circle, _body(constants)
+    )
+    boxes = polygon_blocks(xs, ys, k)
+    table = np.empty((1, constants.shape[0]))
+    table[0] = constants
+    origins = np.empty((1, 2))
+    origins[0, 0], origins[0, 1] = origin[0], origin[1]
+    return (
+        xs.copy().reshape(1, xs.shape[0]),
+        ys.copy().reshape(1, ys.shape[0]),
+        np.array([k], dtype=np.int64),
+        np.array([gap]),
+        origins,
+        np.array([max_range]),
+        table,
+        boxes,
+        np.array([0, boxes.shape[0]], dtype=np.int64),
+    )
+
+
 _corner_gap_margin_jit = numba.njit(cache=True)(corner_gap_margin)
 _certified_range_jit = numba.njit(cache=True)(certified_range)
 
