@@ -31,6 +31,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 import shapely
 
@@ -429,28 +430,46 @@ class MujocoScene:
         if self.obstacle_geoms.size == 0:
             return out
         # Each geom lies within its box, so its distance from p is at least the box's: the
-        # geoms are asked nearest box first, until a box lies farther than the least distance
-        # found (by more than MuJoCo's convex-solver tolerance, so the least is unchanged).
-        centres, halves = self._world_boxes
-        outside = np.maximum(np.abs(flat[:, None, :] - centres[None, :, :]) - halves, 0.0)
-        lower = np.sqrt(np.einsum("pgi,pgi->pg", outside, outside)) - PROBE_RADIUS
-        order = np.argsort(lower, axis=1, kind="stable")
+        # geom of the nearest box is asked first, then every geom whose box lies no farther
+        # than the distance found (plus more than MuJoCo's convex-solver tolerance), so the
+        # least distance is the one over every geom.
+        lower = _box_distances(flat, *self._world_boxes) - PROBE_RADIUS
+        first = np.argmin(lower, axis=1).tolist()
         probe = self.queries.geom_xpos[self.probe_geom]
         geoms = self._obstacle_list
         model, data, probe_geom = self.model, self.queries, self.probe_geom
-        for i, (row, bounds) in enumerate(zip(order.tolist(), lower.tolist(), strict=True)):
+        best = np.empty(flat.shape[0])
+        for i, j in enumerate(first):
             # mj_geomDistance reads the geoms' placement in the data: the probe (a sphere,
             # whose orientation does not matter) is placed there directly, no kinematics.
             probe[:] = flat[i]
-            best = math.inf
-            for j in row:
-                if bounds[j] > best + BOUND_SLACK:
-                    break
-                best = min(
-                    best, mujoco.mj_geomDistance(model, data, probe_geom, geoms[j], 50.0, None)
-                )
-            out[i] = best + PROBE_RADIUS
-        return out
+            best[i] = mujoco.mj_geomDistance(model, data, probe_geom, geoms[j], 50.0, None)
+        rows, cols = np.nonzero(lower <= (best + BOUND_SLACK)[:, None])
+        current = -1
+        for i, j in zip(rows.tolist(), cols.tolist(), strict=True):
+            if j == first[i]:
+                continue
+            if i != current:
+                probe[:] = flat[i]
+                current = i
+            distance = mujoco.mj_geomDistance(model, data, probe_geom, geoms[j], 50.0, None)
+            best[i] = min(best[i], distance)
+        return best + PROBE_RADIUS
+
+
+@numba.njit(cache=True)
+def _box_distances(points: np.ndarray, centres: np.ndarray, halves: np.ndarray) -> np.ndarray:
+    """The distance from each point (p, 3) to each axis-aligned box (centres, half sizes
+    (g, 3)): (p, g), 0 inside."""
+    out = np.empty((points.shape[0], centres.shape[0]))
+    for i in range(points.shape[0]):
+        for j in range(centres.shape[0]):
+            total = 0.0
+            for c in range(3):
+                gap = max(abs(points[i, c] - centres[j, c]) - halves[j, c], 0.0)
+                total += gap * gap
+            out[i, j] = math.sqrt(total)
+    return out
 
 
 def _world_aabbs(
