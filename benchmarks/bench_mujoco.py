@@ -1,6 +1,8 @@
 """MuJoCo's real-time factor beside safetrack's own integrator, one core: fig4 (omni robot)
-and BARN world 0 (omni and the diff-drive multibody), median wall of 3 runs each; then the
-cost of MuJoCo's queries in the fig4 scene (a 360-ray cast, a distance), median of 200.
+and BARN world 0 (omni and the diff-drive multibody), median wall of 3 runs each; the omni
+robot over all 50 shared BARN worlds (simulated time over the loops' wall time, summed, one run
+each after a warm-up); then the cost of MuJoCo's queries in the fig4 scene (a 360-ray cast, a
+distance), median of 200.
 
 Run: python benchmarks/bench_mujoco.py
 """
@@ -9,6 +11,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -16,7 +19,8 @@ from safetrack.campaigns.barn import barn_scenario
 from safetrack.config import build, load_builtin
 from safetrack.simulator import simulate
 
-WORLD = "../shared/data/barn/world_0.world"
+BARN = Path("../shared/data/barn")
+WORLD = str(BARN / "world_0.world")
 
 
 def cases():
@@ -36,7 +40,24 @@ def main() -> None:
             sim = float(runs[0].trajectory["t"][-1])
             line.append(f"{physics} {sim:.2f} s in {wall:.2f} s = {sim / wall:.0f}x")
         print(f"{name}: " + "; ".join(line), flush=True)
+    all_barn()
     queries()
+
+
+def all_barn() -> None:
+    worlds = sorted(BARN.glob("world_*.world"), key=lambda p: int(p.stem.split("_")[1]))
+    line = []
+    for physics in ("safetrack", "mujoco"):
+        sim = wall = 0.0
+        for world in worlds:
+            loop, x0 = build(barn_scenario(str(world)).model_copy(update={"physics": physics}))
+            if world == worlds[0]:
+                simulate(loop, x0)  # compile and warm up
+            result = simulate(loop, x0)
+            sim += float(result.trajectory["t"][-1])
+            wall += result.wall_time_s
+        line.append(f"{physics} {sim:.1f} s in {wall:.2f} s = {sim / wall:.0f}x")
+    print(f"BARN, {len(worlds)} worlds, omni: " + "; ".join(line), flush=True)
 
 
 def queries() -> None:

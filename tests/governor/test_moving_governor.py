@@ -363,7 +363,11 @@ def _stepped(loop, x0, mode: str, monkeypatch):
     from safetrack.simulator import LoopRun
 
     calls = {"one call": 0, "search": 0}
-    for name, key in (("compiled_step", "one call"), ("first_certified_candidate", "search")):
+    for name, key in (
+        ("compiled_step", "one call"),
+        ("compiled_step_one_scan", "one call"),
+        ("first_certified_candidate", "search"),
+    ):
         kernel = getattr(moving_step, name)
 
         def counted(*a, kernel=kernel, key=key):
@@ -379,22 +383,23 @@ def _stepped(loop, x0, mode: str, monkeypatch):
     layer._one_call = layer._one_call and mode == "one call"
     while not run.done:
         run.step()
-    # (the search is compiled only once the scan memory holds one)
+    # (the search alone is compiled only once a scan memory holds one)
     assert {k: v > 100 for k, v in calls.items()} == {
         "one call": mode == "one call" and layer._one_call,
-        "search": mode == "search" or (mode == "one call" and not layer._one_call),
+        "search": layer._memory_size > 0
+        and (mode == "search" or (mode == "one call" and not layer._one_call)),
     }
     return run.result(), layer._one_call
 
 
-@pytest.mark.parametrize("realistic", [False, True])
-def test_the_compiled_step_is_the_python_loop_bit_for_bit(realistic, monkeypatch):
+@pytest.mark.parametrize(("realistic", "memory"), [(False, 3), (True, 3), (False, 0)])
+def test_the_compiled_step_is_the_python_loop_bit_for_bit(realistic, memory, monkeypatch):
     """Braking in front of a wall, refusals and holding, with a scan memory (and under the
     real-robot profile: a 270° lidar, pose error, delay): the same run with the whole step in
     one compiled call (only without the delay), with the candidate search compiled, and all
     in Python."""
     scenario = _wall_ahead(True)
-    scenario["safety"] = {**scenario["safety"], "scan_memory": 3}
+    scenario["safety"] = {**scenario["safety"], "scan_memory": memory}
     if realistic:
         scenario = {**scenario, "realistic": True}
         scenario["sensing"] = {"type": "lidar", "gap_margin": True, "trusted_range": 8.0}

@@ -60,7 +60,6 @@ from safetrack.safety.registry import register_layer
 from safetrack.sensor.lidar import (
     LidarDistanceSensor,
     ScanPolygons,
-    one_scan_polygons,
     scan_kernel_args,
     scan_polygons,
 )
@@ -901,32 +900,9 @@ class MovingGovernorRun:
             self.w = self.CA @ x
         g, w = self.g, self.w
         scan = observation.scan
-        if self._memory:
-            polygons = self._held_polygons(observation).arrays
-        else:
-            polygons = one_scan_polygons(
-                *scan_kernel_args(scan), self.context.sensor.scan_constants(scan)
-            )
         path = np.ascontiguousarray(observation.path, dtype=float)
         cert = self.cert if self.cert is not None else self._no_cert
-        (
-            code,
-            fell_back,
-            slack,
-            dhat0,
-            V,
-            tube_margin,
-            r_clear,
-            speed_now,
-            _,
-            sent,
-            g_next,
-            w_next,
-            input_margin,
-            speed_margin,
-            g_scale,
-            *chain,
-        ) = ms.compiled_step(
+        arguments = (
             self._constants,
             _SPEED_FACTOR_ARRAY,
             *self._matrices,
@@ -939,8 +915,30 @@ class MovingGovernorRun:
             self._arc_lengths(path),
             self._oldest(),
             *cert,
-            polygons,
         )
+        if self._memory:
+            out = ms.compiled_step(*arguments, self._held_polygons(observation).arrays)
+        else:
+            out = ms.compiled_step_one_scan(
+                *arguments, *scan_kernel_args(scan), self.context.sensor.scan_constants(scan)
+            )
+        (
+            code,
+            fell_back,
+            slack,
+            dhat0,
+            V,
+            tube_margin,
+            r_clear,
+            speed_now,
+            sent,
+            g_next,
+            w_next,
+            input_margin,
+            speed_margin,
+            g_scale,
+            *chain,
+        ) = out
         self.cert = tuple(chain)
         self.fallbacks += fell_back
         self._remember_position(g[: self.m1].copy())

@@ -25,7 +25,7 @@ from safetrack.governor.moving import (
     tracking_acceleration,
 )
 from safetrack.regulator.design import _largest_rows
-from safetrack.sensor.lidar import _polygons_distances_kernel
+from safetrack.sensor.lidar import _polygons_distances_kernel, one_scan_polygons
 
 # Indices into the constants array.
 DT = 0
@@ -485,7 +485,7 @@ def compiled_step(
     """One step of the moving governor for the omni robot in a static world with a lidar
     (MovingGovernorRun.step with ``_search`` and ``_fallback``), d̂ from the scans' polygons.
     An empty ``cert_points`` means no committed trajectory yet. Returns (status, fell back,
-    slack, d̂ at g, V, tube margin, radius, speed, u, sent, g next, w next, input margin,
+    slack, d̂ at g, V, tube margin, radius, speed, sent, g next, w next, input margin,
     speed margin, max|g|, the committed chain's points, piece bounds and d̂)."""
     m1 = int(consts[M1])
     dt, decel = consts[DT], consts[DECEL]
@@ -592,7 +592,7 @@ def compiled_step(
         status = layer_status(
             factors[found] > 0, wp + dt * a, speed_now, oldest, gp, consts[CREEP_REACH]
         )
-    u, sent, g_next, w_next, input_margin, speed_margin, g_scale = step_finish(
+    _, sent, g_next, w_next, input_margin, speed_margin, g_scale = step_finish(
         consts, Fa, velocity_map, g, w, a, a_free, Ke, x
     )
     return (
@@ -604,7 +604,6 @@ def compiled_step(
         tube_margin,
         r_clear,
         speed_now,
-        u,
         sent,
         g_next,
         w_next,
@@ -614,4 +613,73 @@ def compiled_step(
         cert_points,
         cert_lengths,
         cert_dhat,
+    )
+
+
+@numba.njit(cache=True)
+def compiled_step_one_scan(
+    consts: np.ndarray,
+    factors: np.ndarray,
+    X: np.ndarray,
+    Xv: np.ndarray,
+    P: np.ndarray,
+    K: np.ndarray,
+    Fa: np.ndarray,
+    input_rows: np.ndarray,
+    position_map: np.ndarray,
+    velocity_map: np.ndarray,
+    free_stack: np.ndarray,
+    free_inputs: np.ndarray,
+    free_stack_rest: np.ndarray,
+    free_inputs_rest: np.ndarray,
+    reach: np.ndarray,
+    g: np.ndarray,
+    w: np.ndarray,
+    x: np.ndarray,
+    path: np.ndarray,
+    arc: np.ndarray,
+    oldest: np.ndarray,
+    cert_points: np.ndarray,
+    cert_lengths: np.ndarray,
+    cert_dhat: np.ndarray,
+    origin: np.ndarray,
+    angles: np.ndarray,
+    dirs: np.ndarray,
+    ranges: np.ndarray,
+    valid: np.ndarray,
+    max_range: float,
+    full_circle: bool,
+    scan_constants: np.ndarray,
+) -> tuple:
+    """:func:`compiled_step` with d̂ from one scan (:func:`scan_kernel_args` and its
+    constants), its polygon built inside the same call."""
+    polygons = one_scan_polygons(
+        origin, angles, dirs, ranges, valid, max_range, full_circle, scan_constants
+    )
+    return compiled_step(
+        consts,
+        factors,
+        X,
+        Xv,
+        P,
+        K,
+        Fa,
+        input_rows,
+        position_map,
+        velocity_map,
+        free_stack,
+        free_inputs,
+        free_stack_rest,
+        free_inputs_rest,
+        reach,
+        g,
+        w,
+        x,
+        path,
+        arc,
+        oldest,
+        cert_points,
+        cert_lengths,
+        cert_dhat,
+        polygons,
     )
