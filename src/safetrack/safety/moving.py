@@ -80,8 +80,7 @@ _WHEEL_CHECKS_PER_PERIOD = 16
 #: that and far below any motion (2 nm/s at 2 m/s).
 _FORWARD_SLACK = 1e-9
 #: An empty position (:meth:`MovingGovernorRun._oldest` before half a second has passed).
-_NOTHING = np.zeros(0)
-_NOTHING.setflags(write=False)
+_NOTHING = np.zeros(0)  # (writable, as every later position: one compiled signature)
 #: Tracks slower than this [m/s] are left to the map (static, or nearly).
 _TRACKED_SPEED = 0.3
 

@@ -91,13 +91,13 @@ CREEP_SPEED = 0.1
 TRACKING, HOLDING = 0, 1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def rounding(scale: float) -> float:
     """The rounding allowance [m] for coordinates of magnitude ``scale`` [m]."""
     return ON_LINE_ULPS * _EPS * max(1.0, scale)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def ieee_remainder(x: float, y: float) -> float:
     """``math.remainder(x, y)`` for finite x and y ≠ 0, CPython's exact algorithm (numba has no
     ``math.remainder``): x − n·y with n the integer nearest x/y, ties to even."""
@@ -113,7 +113,7 @@ def ieee_remainder(x: float, y: float) -> float:
     return math.copysign(1.0, x) * r
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def faced_carrot(
     carrot: np.ndarray, g: np.ndarray, remaining: float, m1: int, face_travel: bool
 ) -> np.ndarray:
@@ -132,7 +132,7 @@ def faced_carrot(
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def free_acceleration(
     carrot: np.ndarray,
     g: np.ndarray,
@@ -153,7 +153,7 @@ def free_acceleration(
     return a
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def step_terms(
     consts: np.ndarray,
     X: np.ndarray,
@@ -255,7 +255,7 @@ def step_terms(
     )
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def step_finish(
     consts: np.ndarray,
     Fa: np.ndarray,
@@ -286,7 +286,7 @@ def step_finish(
     return u, sent, g_next, w_next, input_margin, speed_margin, np.max(np.abs(g))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def search_direction(
     carrot: np.ndarray, gp: np.ndarray, remaining: float, speed_cap: float, decel: float
 ) -> tuple[np.ndarray, float]:
@@ -303,7 +303,7 @@ def search_direction(
     return np.zeros(m1), wanted
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def gradient_probes(gp: np.ndarray, step: float) -> np.ndarray:
     """The 2·m₁ points of central differences round gp (± step along each axis)."""
     m1 = gp.shape[0]
@@ -316,7 +316,7 @@ def gradient_probes(gp: np.ndarray, step: float) -> np.ndarray:
     return probes
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def unit_gradient(d: np.ndarray, gp: np.ndarray, step: float) -> np.ndarray:
     """The gradient from the central differences ``d`` at :func:`gradient_probes`, unit length
     (zero where it is flat below what rounding d̂ at these coordinates can make of it)."""
@@ -331,7 +331,7 @@ def unit_gradient(d: np.ndarray, gp: np.ndarray, step: float) -> np.ndarray:
     return np.zeros(m1)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def layer_status(
     heading_on: bool,
     w_next: np.ndarray,
@@ -351,7 +351,7 @@ def layer_status(
     return TRACKING if heading_on and moving and not creeping else HOLDING
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def piece_index(
     points: np.ndarray, lengths: np.ndarray, start: int, position: np.ndarray, velocity: np.ndarray
 ) -> tuple[int, float]:
@@ -391,7 +391,7 @@ def piece_index(
     return piece, math.sqrt(across + beyond * beyond)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def first_certified_candidate(
     factors: np.ndarray,
     unit: np.ndarray,
@@ -454,7 +454,7 @@ def first_certified_candidate(
     return -1, np.zeros(m1), math.nan, empty, np.zeros(0), np.zeros(0)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def compiled_step(
     consts: np.ndarray,
     factors: np.ndarray,
