@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+import safetrack.safety.moving as moving_layer
 import safetrack.safety.moving_step as moving_step
 from safetrack.config import build, parse_scenario
 from safetrack.errors import DesignError, InvalidParameterError
@@ -359,7 +360,6 @@ def test_a_robot_without_an_acceleration_limit_is_refused_by_name():
 def _stepped(loop, x0, mode: str, monkeypatch):
     """The run with the step as one compiled call ("one call"), with only the candidate search
     compiled ("search"), or all in Python ("loop"); each mode's compiled calls are counted."""
-    from safetrack.safety import moving_step
     from safetrack.simulator import LoopRun
 
     calls = {"one call": 0, "search": 0}
@@ -368,13 +368,14 @@ def _stepped(loop, x0, mode: str, monkeypatch):
         ("compiled_step_one_scan", "one call"),
         ("first_certified_candidate", "search"),
     ):
-        kernel = getattr(moving_step, name)
+        # (the layer's names for the kernels: the kernels' own globals stay compiled ones)
+        kernel = getattr(moving_layer, name)
 
         def counted(*a, kernel=kernel, key=key):
             calls[key] += 1
             return kernel(*a)
 
-        monkeypatch.setattr(moving_step, name, counted)
+        monkeypatch.setattr(moving_layer, name, counted)
     run = LoopRun(loop, x0)
     run.reset()
     layer = run.layer

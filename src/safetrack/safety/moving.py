@@ -56,6 +56,11 @@ from safetrack.safety.base import (
     SetsSetpoint,
     check_finite,
 )
+from safetrack.safety.moving_step import (
+    compiled_step,
+    compiled_step_one_scan,
+    first_certified_candidate,
+)
 from safetrack.safety.registry import register_layer
 from safetrack.sensor.lidar import (
     LidarDistanceSensor,
@@ -916,9 +921,9 @@ class MovingGovernorRun:
             *cert,
         )
         if self._memory:
-            out = ms.compiled_step(*arguments, self._held_polygons(observation).arrays)
+            out = compiled_step(*arguments, self._held_polygons(observation).arrays)
         else:
-            out = ms.compiled_step_one_scan(
+            out = compiled_step_one_scan(
                 *arguments, *scan_kernel_args(scan), self.context.sensor.scan_constants(scan)
             )
         (
@@ -1114,7 +1119,7 @@ class MovingGovernorRun:
         # each distance call than held, measured on fig4: 71 against 80 µs a step)
         if ahead is None and self._compiled_search and self._memory:
             held = self._held_polygons(observation)
-            found, a, slack, points, lengths, dhat = ms.first_certified_candidate(
+            found, a, slack, points, lengths, dhat = first_certified_candidate(
                 _SPEED_FACTOR_ARRAY,
                 unit,
                 wanted,
