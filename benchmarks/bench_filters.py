@@ -4,7 +4,10 @@ Each layer's ``step(observation)`` through the safety-layer protocol, from Pytho
 observations (scans recorded along the default fig4 run at 36, 90, 360 and 1080 beams):
 ``pbf`` — distance from the scan (visibility polygon), V, PBF, local projected goal and guard in
 one compiled call; ``cbf-qp`` — carrot, one HOCBF row per beam and a warm-started OSQP solve.
-Medians over all scans of 5 repetitions, and the ratio. Run: python benchmarks/bench_filters.py
+Medians over all scans of 5 repetitions, and the ratio. Then each layer in its own fig4 run (360
+beams; the moving governor's step depends on its own state, which only its own run gives):
+the median of the run's layer steps (``step_time_median_us``), median of 3 runs.
+Run: python benchmarks/bench_filters.py
 """
 
 from __future__ import annotations
@@ -95,6 +98,23 @@ def main() -> None:
         )
         cbf = median_us([t for _ in range(5) for t in layer_steps(qp_layer, observations)])
         print(f"{n:>6} {gov:>8.1f} {qp:>9.1f} {cbf:>9.1f} {qp / gov:>7.0f}x {cbf / gov:>10.0f}x")
+    own_runs()
+
+
+def own_runs() -> None:
+    steps = {}
+    for method in ("moving-governor", "pbf", "cbf-qp"):
+        loop, x0 = build(load_builtin("fig4"), method=method)
+        simulate(loop, x0)  # compile and warm up
+        steps[method] = statistics.median(
+            simulate(loop, x0).extras["step_time_median_us"] for _ in range(3)
+        )
+    mg, cbf = steps["moving-governor"], steps["cbf-qp"]
+    print(
+        "each layer in its own fig4 run, median layer step: "
+        + ", ".join(f"{k} {v:.1f} µs" for k, v in steps.items())
+        + f"; cbf-qp / moving-governor {cbf / mg:.0f}x"
+    )
 
 
 if __name__ == "__main__":

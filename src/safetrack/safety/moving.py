@@ -968,23 +968,23 @@ class MovingGovernorRun:
         values: tuple[float, ...],
     ) -> SafetyCommand:
         slack, dhat0, V, r_clear, speed_now, input_margin, speed_margin, decrease = values
+        values = {
+            "sigma": math.nan,
+            "delta_e": float(slack),
+            "distance": float(dhat0),
+            "lyapunov": float(V),
+            "radius": float(r_clear),
+            "speed": float(speed_now),
+            "input_margin": float(input_margin),
+            "speed_margin": float(speed_margin),
+            "lyapunov_decrease": float(decrease),
+        }
         return SafetyCommand(
             setpoint,
             setpoint=setpoint,
             u_held=sent,
             status=status,
-            record=record
-            | {
-                "sigma": math.nan,
-                "delta_e": float(slack),
-                "distance": float(dhat0),
-                "lyapunov": float(V),
-                "radius": float(r_clear),
-                "speed": float(speed_now),
-                "input_margin": float(input_margin),
-                "speed_margin": float(speed_margin),
-                "lyapunov_decrease": float(decrease),
-            },
+            record=record | values if record else values,
         )
 
     def _decrease(self, V: float, g_scale: float, tube_margin: float) -> float:
@@ -997,7 +997,8 @@ class MovingGovernorRun:
         self._previous_v = V
         if self.tube is not None:
             return tube_margin
-        floor = max(1e-15, self._p_norm * ms.rounding(g_scale) ** 2)
+        # (moving_step.rounding's arithmetic, in Python: a compiled call costs more than it)
+        floor = max(1e-15, self._p_norm * (ms.ON_LINE_ULPS * ms.EPS * max(1.0, g_scale)) ** 2)
         return previous * (1.0 + 1e-9) + floor - V
 
     def _oldest(self) -> np.ndarray:

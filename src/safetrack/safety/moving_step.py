@@ -72,7 +72,7 @@ N_CONSTANTS = 39
 #: The governor keeps this fraction below its speed and acceleration limits, so that rounding
 #: never meets them.
 LIMIT_MARGIN = 1e-9
-_EPS = float(np.finfo(float).eps)
+EPS = float(np.finfo(float).eps)
 #: Rounding allowance in ulps of the coordinates (ε·max(1 m, |coordinate|, line length)) for
 #: "the braking governor lies on its committed straight line": each period rounds the
 #: governor's coordinates about once per addition (g + w·dt + a·dt²/2), the line's points once
@@ -94,7 +94,7 @@ TRACKING, HOLDING = 0, 1
 @numba.njit(cache=True, inline="always")
 def rounding(scale: float) -> float:
     """The rounding allowance [m] for coordinates of magnitude ``scale`` [m]."""
-    return ON_LINE_ULPS * _EPS * max(1.0, scale)
+    return ON_LINE_ULPS * EPS * max(1.0, scale)
 
 
 @numba.njit(cache=True, inline="always")
