@@ -76,6 +76,9 @@ def scenario(map_yaml: Path) -> dict:
             "n_beams": 360,
             "gap_margin": True,
             "trusted_range": 8.0,
+            # A raster map's thinnest obstacle may be one cell (the estimate's assumption,
+            # checked when the world loads).
+            "min_obstacle_width": RESOLUTION,
         },
         "mapping": {"resolution": 0.05, "inflation": 0.3},
         "planner": {"type": "astar", "replan_period": 1.0},
