@@ -365,7 +365,6 @@ def _stepped(loop, x0, mode: str, monkeypatch):
     calls = {"one call": 0, "search": 0}
     for name, key in (
         ("compiled_step", "one call"),
-        ("compiled_step_one_scan", "one call"),
         ("first_certified_candidate", "search"),
     ):
         # (the layer's names for the kernels: the kernels' own globals stay compiled ones)

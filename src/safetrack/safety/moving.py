@@ -56,11 +56,7 @@ from safetrack.safety.base import (
     SetsSetpoint,
     check_finite,
 )
-from safetrack.safety.moving_step import (
-    compiled_step,
-    compiled_step_one_scan,
-    first_certified_candidate,
-)
+from safetrack.safety.moving_step import compiled_step, first_certified_candidate
 from safetrack.safety.registry import register_layer
 from safetrack.sensor.lidar import (
     LidarDistanceSensor,
@@ -86,6 +82,19 @@ _WHEEL_CHECKS_PER_PERIOD = 16
 _FORWARD_SLACK = 1e-9
 #: An empty position (:meth:`MovingGovernorRun._oldest` before half a second has passed).
 _NOTHING = np.zeros(0)  # (writable, as every later position: one compiled signature)
+#: No scan polygons (ScanPolygons.arrays' types, none counted): the compiled step then builds
+#: the newest scan's.
+_NO_POLYGONS = (
+    np.zeros((0, 0)),
+    np.zeros((0, 0)),
+    np.zeros(0, dtype=np.int64),
+    np.zeros(0),
+    np.zeros((0, 2)),
+    np.zeros(0),
+    np.zeros((0, 0)),
+    np.zeros((0, 4)),
+    np.zeros(1, dtype=np.int64),
+)
 #: Tracks slower than this [m/s] are left to the map (static, or nearly).
 _TRACKED_SPEED = 0.3
 
@@ -920,12 +929,13 @@ class MovingGovernorRun:
             self._oldest(),
             *cert,
         )
-        if self._memory:
-            out = compiled_step(*arguments, self._held_polygons(observation).arrays)
-        else:
-            out = compiled_step_one_scan(
-                *arguments, *scan_kernel_args(scan), self.context.sensor.scan_constants(scan)
-            )
+        polygons = self._held_polygons(observation).arrays if self._memory else _NO_POLYGONS
+        out = compiled_step(
+            *arguments,
+            polygons,
+            *scan_kernel_args(scan),
+            self.context.sensor.scan_constants(scan),
+        )
         (
             code,
             fell_back,

@@ -481,15 +481,29 @@ def compiled_step(
     cert_lengths: np.ndarray,
     cert_dhat: np.ndarray,
     polygons: tuple,
+    origin: np.ndarray,
+    angles: np.ndarray,
+    dirs: np.ndarray,
+    ranges: np.ndarray,
+    valid: np.ndarray,
+    max_range: float,
+    full_circle: bool,
+    scan_constants: np.ndarray,
 ) -> tuple:
     """One step of the moving governor for the omni robot in a static world with a lidar
-    (MovingGovernorRun.step with ``_search`` and ``_fallback``), d̂ from the scans' polygons.
-    An empty ``cert_points`` means no committed trajectory yet. Returns (status, fell back,
+    (MovingGovernorRun.step with ``_search`` and ``_fallback``), d̂ from the scans' polygons
+    (``ScanPolygons.arrays``), or, given none (no polygon counted), from the scan's own
+    (:func:`scan_kernel_args` and its constants; built here, in the same call). An empty
+    ``cert_points`` means no committed trajectory yet. Returns (status, fell back,
     slack, d̂ at g, V, tube margin, radius, speed, sent, g next, w next, input margin,
     speed margin, max|g|, the committed chain's points, piece bounds and d̂)."""
     m1 = int(consts[M1])
     dt, decel = consts[DT], consts[DECEL]
     period_samples = int(consts[PERIOD_SAMPLES])
+    if polygons[2].shape[0] == 0:
+        polygons = one_scan_polygons(
+            origin, angles, dirs, ranges, valid, max_range, full_circle, scan_constants
+        )
     (
         V,
         r,
@@ -613,73 +627,4 @@ def compiled_step(
         cert_points,
         cert_lengths,
         cert_dhat,
-    )
-
-
-@numba.njit(cache=True)
-def compiled_step_one_scan(
-    consts: np.ndarray,
-    factors: np.ndarray,
-    X: np.ndarray,
-    Xv: np.ndarray,
-    P: np.ndarray,
-    K: np.ndarray,
-    Fa: np.ndarray,
-    input_rows: np.ndarray,
-    position_map: np.ndarray,
-    velocity_map: np.ndarray,
-    free_stack: np.ndarray,
-    free_inputs: np.ndarray,
-    free_stack_rest: np.ndarray,
-    free_inputs_rest: np.ndarray,
-    reach: np.ndarray,
-    g: np.ndarray,
-    w: np.ndarray,
-    x: np.ndarray,
-    path: np.ndarray,
-    arc: np.ndarray,
-    oldest: np.ndarray,
-    cert_points: np.ndarray,
-    cert_lengths: np.ndarray,
-    cert_dhat: np.ndarray,
-    origin: np.ndarray,
-    angles: np.ndarray,
-    dirs: np.ndarray,
-    ranges: np.ndarray,
-    valid: np.ndarray,
-    max_range: float,
-    full_circle: bool,
-    scan_constants: np.ndarray,
-) -> tuple:
-    """:func:`compiled_step` with d̂ from one scan (:func:`scan_kernel_args` and its
-    constants), its polygon built inside the same call."""
-    polygons = one_scan_polygons(
-        origin, angles, dirs, ranges, valid, max_range, full_circle, scan_constants
-    )
-    return compiled_step(
-        consts,
-        factors,
-        X,
-        Xv,
-        P,
-        K,
-        Fa,
-        input_rows,
-        position_map,
-        velocity_map,
-        free_stack,
-        free_inputs,
-        free_stack_rest,
-        free_inputs_rest,
-        reach,
-        g,
-        w,
-        x,
-        path,
-        arc,
-        oldest,
-        cert_points,
-        cert_lengths,
-        cert_dhat,
-        polygons,
     )
