@@ -85,6 +85,21 @@ def test_mujoco_distances_skip_only_geoms_that_cannot_be_nearest():
     np.testing.assert_array_equal(found, np.array(brute))
 
 
+def test_mujoco_distances_find_the_deepest_of_overlapping_geoms():
+    """Inside two overlapping obstacles the distance is the deeper one's, though the other's
+    box is the nearer (a box bounds its geom's signed distance from below inside it too)."""
+    from safetrack.world import World
+
+    world = World(circle_centers=np.array([[0.0, 0.0], [1.0, 0.0]]), circle_radii=[1.0, 0.2])
+    engine = _scene_of(world)
+    # At (0.95, 0): 0.05 deep in the big circle, 0.15 in the small one.
+    assert engine.signed_distance(np.array([[0.95, 0.0]]))[0] == pytest.approx(-0.15, abs=1e-6)
+    points = np.array([[0.9 + 0.01 * k, 0.02 * (k % 3)] for k in range(10)])
+    np.testing.assert_allclose(
+        engine.signed_distance(points), world.signed_distance(points), atol=1e-6
+    )
+
+
 def test_the_moving_governor_is_certified_on_mujocos_robot():
     scenario = load_builtin("fig4").model_copy(update={"physics": "mujoco"})
     loop, x0 = build(scenario)

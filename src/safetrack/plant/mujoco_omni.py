@@ -459,16 +459,20 @@ class MujocoScene:
 
 @numba.njit(cache=True)
 def _box_distances(points: np.ndarray, centres: np.ndarray, halves: np.ndarray) -> np.ndarray:
-    """The distance from each point (p, 3) to each axis-aligned box (centres, half sizes
-    (g, 3)): (p, g), 0 inside."""
+    """The signed distance from each point (p, 3) to each axis-aligned box (centres, half
+    sizes (g, 3)): (p, g), minus the depth inside. A convex geom inside its box has a signed
+    distance at least the box's (outside it is farther, inside it is shallower)."""
     out = np.empty((points.shape[0], centres.shape[0]))
     for i in range(points.shape[0]):
         for j in range(centres.shape[0]):
             total = 0.0
+            deepest = -math.inf
             for c in range(3):
-                gap = max(abs(points[i, c] - centres[j, c]) - halves[j, c], 0.0)
-                total += gap * gap
-            out[i, j] = math.sqrt(total)
+                gap = abs(points[i, c] - centres[j, c]) - halves[j, c]
+                deepest = max(deepest, gap)
+                if gap > 0.0:
+                    total += gap * gap
+            out[i, j] = math.sqrt(total) if deepest > 0.0 else deepest
     return out
 
 
