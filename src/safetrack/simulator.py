@@ -454,6 +454,7 @@ class LoopRun:
         self._sub_positions = np.empty((loop.config.substeps + 1, loop.n_constrained))
         self._delayed = self._delay_integrators()
         self._substeps_held: dict[int, np.ndarray] = {}
+        self._periods_held: dict[int, np.ndarray] = {}
         self._sent: list[np.ndarray] = []
         # A plant with a body (the differential drive) is checked over its covering discs.
         self._body = getattr(loop.plant, "body", None)
@@ -587,6 +588,16 @@ class LoopRun:
         if held is None:
             held = self._substeps_held[rows] = self._substep_times_of(rows, dt)
             held.setflags(write=False)
+        return held
+
+    def _period_times(self, rows: int, dt: float) -> np.ndarray:
+        """0 and :meth:`_substep_times`: the times after the sample of a period's clearance
+        checks (kept once computed)."""
+        held = self._periods_held.get(rows)
+        if held is None:
+            held = np.concatenate([[0.0], self._substep_times(rows, dt)])
+            held.setflags(write=False)
+            self._periods_held[rows] = held
         return held
 
     def _substep_times_of(self, rows: int, dt: float) -> np.ndarray:
@@ -736,7 +747,7 @@ class LoopRun:
             subs[1:] = outputs[:, : loop.n_constrained]
             moved = 0.0
             self._remember_poses(t, outputs)
-            times = t + np.concatenate([[0.0], self._substep_times(outputs.shape[0], cfg.dt)])
+            times = t + self._period_times(outputs.shape[0], cfg.dt)
             if body is None:
                 clearance = _clearance(loop, subs, times)
             else:

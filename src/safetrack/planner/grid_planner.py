@@ -356,7 +356,9 @@ class GridPlannerRun(ReplanningRun):
             self._stuck_cells, self._stuck_until = self._stuck_cells[keep], self._stuck_until[keep]
         m1 = self.config.n_constrained
         here = np.asarray(g[:m1], dtype=float)
-        if self._anchor is None or np.linalg.norm(here - self._anchor[1]) > params.stuck_progress:
+        moved = here - self._anchor[1] if self._anchor is not None else None
+        # (√(d·d): np.linalg.norm's own arithmetic, without its call)
+        if moved is None or math.sqrt(float(moved @ moved)) > params.stuck_progress:
             self._anchor = (t, here.copy())
             return False
         if params.stuck_time <= 0 or t - self._anchor[0] < params.stuck_time:
