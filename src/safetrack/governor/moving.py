@@ -251,12 +251,68 @@ def heading_deviation_bound(
     step, G the largest ‖ġ‖), solved exactly; Z is doubled until the solution stays below it
     (π at most). Monotone on each step, so the larger end bounds it in between. ``initial``:
     |δ| at the start (a heading predicted over a control delay)."""
+    thetas = stopping_headings(theta0, w, a, dt, deceleration, lookahead, substeps, n_periods)
+    return deviation_bound(
+        thetas, w, a, dt, deceleration, lookahead, substeps, error_velocity, n_periods, initial
+    )
+
+
+@numba.njit(cache=True)
+def stopping_headings(
+    theta0: float,
+    w: np.ndarray,
+    a: np.ndarray,
+    dt: float,
+    deceleration: float,
+    lookahead: float,
+    substeps: int,
+    n_periods: int,
+) -> np.ndarray:
+    """The heading θ̂ at the start and at the end of each sub-step of the stopping trajectory
+    (one period under ``a``, then braking until rest or ``n_periods`` + 2 periods): RK4 on
+    θ̇ = n(θ)·ġ/ℓ with ġ affine over each sub-step."""
+    h = dt / substeps
+    cap = (n_periods + 2) * substeps
+    thetas = np.empty(cap + 1)
+    thetas[0] = theta0
+    n = 0
+    theta = theta0
+    wp = w.copy()
+    period = 0
+    while True:
+        acc = a.copy() if period == 0 else braking_acceleration(wp, deceleration, dt)
+        for i in range(1, substeps + 1):
+            v0x, v0y = wp[0] + acc[0] * ((i - 1) * h), wp[1] + acc[1] * ((i - 1) * h)
+            vx, vy = wp[0] + acc[0] * (i * h), wp[1] + acc[1] * (i * h)
+            theta = heading_rk4_step(theta, v0x, v0y, vx, vy, h, lookahead)
+            n += 1
+            thetas[n] = theta
+        wp = wp + dt * acc
+        period += 1
+        if np.dot(wp, wp) == 0.0 or period >= n_periods + 2 or n + substeps > cap:
+            break
+    return thetas[: n + 1].copy()
+
+
+@numba.njit(cache=True)
+def deviation_bound(
+    thetas: np.ndarray,
+    w: np.ndarray,
+    a: np.ndarray,
+    dt: float,
+    deceleration: float,
+    lookahead: float,
+    substeps: int,
+    error_velocity: float,
+    n_periods: int,
+    initial: float = 0.0,
+) -> np.ndarray:
+    """:func:`heading_deviation_bound` from the headings of :func:`stopping_headings`."""
     h = dt / substeps
     cap = (n_periods + 2) * substeps
     lows = np.empty(cap)
     fast = np.empty(cap)
     n = 0
-    theta = theta0
     wp = w.copy()
     period = 0
     while True:
@@ -265,8 +321,9 @@ def heading_deviation_bound(
         for i in range(1, substeps + 1):
             v0x, v0y = wp[0] + acc[0] * ((i - 1) * h), wp[1] + acc[1] * ((i - 1) * h)
             vx, vy = wp[0] + acc[0] * (i * h), wp[1] + acc[1] * (i * h)
+            theta = thetas[n]
             f0 = math.cos(theta) * v0x + math.sin(theta) * v0y
-            theta = heading_rk4_step(theta, v0x, v0y, vx, vy, h, lookahead)
+            theta = thetas[n + 1]
             f1 = math.cos(theta) * vx + math.sin(theta) * vy
             top = max(math.hypot(v0x, v0y), math.hypot(vx, vy))
             # |d/dt h(θ̂)·ġ| <= ‖ġ‖²/ℓ + ‖g̈‖: the least value between the ends.
@@ -346,14 +403,17 @@ def body_chains(
     dtheta = 0.0
     deviation = np.zeros(1)
     deviating = error_velocity > 0.0 or initial_deviation > 0.0
+    # The predicted heading along the trajectory, once (the wheels' checks and the deviation's
+    # bound both follow it).
+    thetas = stopping_headings(theta0, w, a, dt, deceleration, lookahead, substeps, n_periods)
     if deviating:
         # Two bounds, both sound: Grönwall's over the whole horizon, and the forward motion's
         # contraction at each sub-step (small at speed, where the wheels' terms weigh most).
         growth = math.exp(travel / lookahead)
         gronwall = min((error_velocity * horizon / lookahead + initial_deviation) * growth, math.pi)
         deviation = np.minimum(
-            heading_deviation_bound(
-                theta0,
+            deviation_bound(
+                thetas,
                 w,
                 a,
                 dt,
@@ -406,10 +466,10 @@ def body_chains(
             vx, vy = wp[0] + acc[0] * (i * h), wp[1] + acc[1] * (i * h)
             speed = math.hypot(vx, vy)
             if i > 0:
-                # RK4 on θ̇ = (−sin θ vₓ + cos θ v_y)/ℓ with ġ affine over the step.
+                # θ̂ at the end of this sub-step (stopping_headings' RK4, with ġ affine over it).
                 v0x, v0y = wp[0] + acc[0] * ((i - 1) * h), wp[1] + acc[1] * ((i - 1) * h)
-                theta = heading_rk4_step(theta, v0x, v0y, vx, vy, h, lookahead)
                 step_index += 1
+                theta = thetas[step_index]
                 speed0 = math.hypot(v0x, v0y)
                 accumulated += max(speed0, speed) * (1.0 + o_max / lookahead) * h
                 t += h
