@@ -392,14 +392,20 @@ def _stepped(loop, x0, mode: str, monkeypatch):
     return run.result(), layer._one_call
 
 
-@pytest.mark.parametrize(("realistic", "memory"), [(False, 3), (True, 3), (False, 0)])
-def test_the_compiled_step_is_the_python_loop_bit_for_bit(realistic, memory, monkeypatch):
+@pytest.mark.parametrize(
+    ("realistic", "memory", "dropout"),
+    [(False, 3, 0.0), (True, 3, 0.0), (False, 0, 0.0), (False, 0, 0.5)],
+)
+def test_the_compiled_step_is_the_python_loop_bit_for_bit(realistic, memory, dropout, monkeypatch):
     """Braking in front of a wall, refusals and holding, with a scan memory (and under the
     real-robot profile: a 270° lidar, pose error, delay): the same run with the whole step in
     one compiled call (only without the delay), with the candidate search compiled, and all
     in Python."""
     scenario = _wall_ahead(True)
     scenario["safety"] = {**scenario["safety"], "scan_memory": memory}
+    # (half the beams dropped: the certificate often fails and the governor brakes along its
+    # committed chain, the fallback)
+    scenario["sensing"] = {**scenario["sensing"], "dropout": dropout}
     if realistic:
         scenario = {**scenario, "realistic": True}
         scenario["sensing"] = {"type": "lidar", "gap_margin": True, "trusted_range": 8.0}
@@ -413,3 +419,5 @@ def test_the_compiled_step_is_the_python_loop_bit_for_bit(realistic, memory, mon
             np.testing.assert_array_equal(compiled.trajectory[key], looped.trajectory[key])
     assert np.nanmin(looped.trajectory["delta_e"]) >= 0
     assert np.any(looped.trajectory["status"] == 1)  # it held in front of the wall
+    if dropout:
+        assert runs["one call"][0].extras["fallback_fraction"] > 0.05

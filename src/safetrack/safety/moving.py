@@ -913,7 +913,7 @@ class MovingGovernorRun:
             self.w = self.CA @ x
         g, w = self.g, self.w
         scan = observation.scan
-        path = np.ascontiguousarray(observation.path, dtype=float)
+        path = _read_only(np.ascontiguousarray(observation.path, dtype=float))
         cert = self.cert if self.cert is not None else self._no_cert
         arguments = (
             self._constants,
@@ -930,10 +930,12 @@ class MovingGovernorRun:
             *cert,
         )
         polygons = self._held_polygons(observation).arrays if self._memory else _NO_POLYGONS
+        # (the scan's arrays as read-only views: some come cached read-only, some fresh, and
+        # each combination of flags would be a compile of its own)
         out = compiled_step(
             *arguments,
             polygons,
-            *scan_kernel_args(scan),
+            *(_read_only(v) if isinstance(v, np.ndarray) else v for v in scan_kernel_args(scan)),
             self.context.sensor.scan_constants(scan),
         )
         (
@@ -1423,6 +1425,15 @@ class MovingGovernorRun:
 
     def report(self) -> dict[str, Any]:
         return {"fallback_fraction": self.fallbacks / self.steps if self.steps else 0.0}
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    """A read-only view of ``array`` (itself when it is one)."""
+    if not array.flags.writeable:
+        return array
+    view = array.view()
+    view.flags.writeable = False
+    return view
 
 
 def _turned_ahead(velocity: np.ndarray, ahead: np.ndarray) -> np.ndarray:

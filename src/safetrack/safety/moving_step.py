@@ -3,10 +3,13 @@
 Every run calls :func:`step_terms` (the error, its bounds, the carrot and the budgets) and
 :func:`step_finish` (the input, the governor's advance and the margins); the omni robot in a
 static world with a lidar runs the whole step — search and fallback included — as one call,
-:func:`compiled_step`. The arithmetic is the Python layer's, operation for operation (numba's
-``np.dot`` is the same BLAS call as numpy's ``@``), so both give the same trajectories bit for
-bit (tests/governor/test_moving_step.py). The layer's constants travel in one array indexed by
-the names below (:func:`~safetrack.safety.moving.MovingGovernorRun` builds it).
+:func:`compiled_step`. The arithmetic is the Python layer's of session 12, operation for
+operation (numba's ``np.dot`` calls the BLAS bundled with scipy, numpy's ``@`` numpy's own; on
+this machine's CPU they agree on every small product tried), so the trajectories are the same
+bit for bit (tests/governor/test_moving_step.py against a numpy transcription of that code,
+tests/governor/test_moving_governor.py across the layer's modes). The layer's constants travel
+in one array indexed by the names below (:class:`~safetrack.safety.moving.MovingGovernorRun`
+builds it).
 """
 
 from __future__ import annotations
