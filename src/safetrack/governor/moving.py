@@ -251,10 +251,8 @@ def heading_deviation_bound(
     step, G the largest ‖ġ‖), solved exactly; Z is doubled until the solution stays below it
     (π at most). Monotone on each step, so the larger end bounds it in between. ``initial``:
     |δ| at the start (a heading predicted over a control delay)."""
-    thetas = stopping_headings(theta0, w, a, dt, deceleration, lookahead, substeps, n_periods)
-    return deviation_bound(
-        thetas, w, a, dt, deceleration, lookahead, substeps, error_velocity, n_periods, initial
-    )
+    trajectory = stopping_headings(theta0, w, a, dt, deceleration, lookahead, substeps, n_periods)
+    return deviation_bound(*trajectory, dt / substeps, lookahead, error_velocity, initial)
 
 
 @numba.njit(cache=True)
@@ -267,52 +265,20 @@ def stopping_headings(
     lookahead: float,
     substeps: int,
     n_periods: int,
-) -> np.ndarray:
-    """The heading θ̂ at the start and at the end of each sub-step of the stopping trajectory
-    (one period under ``a``, then braking until rest or ``n_periods`` + 2 periods): RK4 on
-    θ̇ = n(θ)·ġ/ℓ with ġ affine over each sub-step."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Along the stopping trajectory (one period under ``a``, then braking until rest or
+    ``n_periods`` + 2 periods), per sub-step: the heading θ̂ at the start and at each end (RK4
+    on θ̇ = n(θ)·ġ/ℓ with ġ affine over the sub-step; n + 1 values), ġ at its start and its end
+    (n, 2) and ‖g̈‖ (n,)."""
     h = dt / substeps
     cap = (n_periods + 2) * substeps
     thetas = np.empty(cap + 1)
+    starts = np.empty((cap, 2))
+    ends = np.empty((cap, 2))
+    accelerations = np.empty(cap)
     thetas[0] = theta0
     n = 0
     theta = theta0
-    wp = w.copy()
-    period = 0
-    while True:
-        acc = a.copy() if period == 0 else braking_acceleration(wp, deceleration, dt)
-        for i in range(1, substeps + 1):
-            v0x, v0y = wp[0] + acc[0] * ((i - 1) * h), wp[1] + acc[1] * ((i - 1) * h)
-            vx, vy = wp[0] + acc[0] * (i * h), wp[1] + acc[1] * (i * h)
-            theta = heading_rk4_step(theta, v0x, v0y, vx, vy, h, lookahead)
-            n += 1
-            thetas[n] = theta
-        wp = wp + dt * acc
-        period += 1
-        if np.dot(wp, wp) == 0.0 or period >= n_periods + 2 or n + substeps > cap:
-            break
-    return thetas[: n + 1].copy()
-
-
-@numba.njit(cache=True)
-def deviation_bound(
-    thetas: np.ndarray,
-    w: np.ndarray,
-    a: np.ndarray,
-    dt: float,
-    deceleration: float,
-    lookahead: float,
-    substeps: int,
-    error_velocity: float,
-    n_periods: int,
-    initial: float = 0.0,
-) -> np.ndarray:
-    """:func:`heading_deviation_bound` from the headings of :func:`stopping_headings`."""
-    h = dt / substeps
-    cap = (n_periods + 2) * substeps
-    lows = np.empty(cap)
-    fast = np.empty(cap)
-    n = 0
     wp = w.copy()
     period = 0
     while True:
@@ -321,19 +287,42 @@ def deviation_bound(
         for i in range(1, substeps + 1):
             v0x, v0y = wp[0] + acc[0] * ((i - 1) * h), wp[1] + acc[1] * ((i - 1) * h)
             vx, vy = wp[0] + acc[0] * (i * h), wp[1] + acc[1] * (i * h)
-            theta = thetas[n]
-            f0 = math.cos(theta) * v0x + math.sin(theta) * v0y
-            theta = thetas[n + 1]
-            f1 = math.cos(theta) * vx + math.sin(theta) * vy
-            top = max(math.hypot(v0x, v0y), math.hypot(vx, vy))
-            # |d/dt h(θ̂)·ġ| <= ‖ġ‖²/ℓ + ‖g̈‖: the least value between the ends.
-            lows[n] = 0.5 * (f0 + f1) - 0.5 * h * (top * top / lookahead + acc_norm)
-            fast[n] = top
+            theta = heading_rk4_step(theta, v0x, v0y, vx, vy, h, lookahead)
+            starts[n, 0], starts[n, 1], ends[n, 0], ends[n, 1] = v0x, v0y, vx, vy
+            accelerations[n] = acc_norm
             n += 1
+            thetas[n] = theta
         wp = wp + dt * acc
         period += 1
         if np.dot(wp, wp) == 0.0 or period >= n_periods + 2 or n + substeps > cap:
             break
+    return thetas[: n + 1].copy(), starts[:n].copy(), ends[:n].copy(), accelerations[:n].copy()
+
+
+@numba.njit(cache=True)
+def deviation_bound(
+    thetas: np.ndarray,
+    starts: np.ndarray,
+    ends: np.ndarray,
+    accelerations: np.ndarray,
+    h: float,
+    lookahead: float,
+    error_velocity: float,
+    initial: float = 0.0,
+) -> np.ndarray:
+    """:func:`heading_deviation_bound` along :func:`stopping_headings`' trajectory (sub-steps
+    of length h)."""
+    n = starts.shape[0]
+    lows = np.empty(n)
+    fast = np.empty(n)
+    for j in range(n):
+        v0x, v0y, vx, vy = starts[j, 0], starts[j, 1], ends[j, 0], ends[j, 1]
+        f0 = math.cos(thetas[j]) * v0x + math.sin(thetas[j]) * v0y
+        f1 = math.cos(thetas[j + 1]) * vx + math.sin(thetas[j + 1]) * vy
+        top = max(math.hypot(v0x, v0y), math.hypot(vx, vy))
+        # |d/dt h(θ̂)·ġ| <= ‖ġ‖²/ℓ + ‖g̈‖: the least value between the ends.
+        lows[j] = 0.5 * (f0 + f1) - 0.5 * h * (top * top / lookahead + accelerations[j])
+        fast[j] = top
     out = np.zeros(n)
     if error_velocity <= 0.0 and initial <= 0.0:
         return out
@@ -405,7 +394,8 @@ def body_chains(
     deviating = error_velocity > 0.0 or initial_deviation > 0.0
     # The predicted heading along the trajectory, once (the wheels' checks and the deviation's
     # bound both follow it).
-    thetas = stopping_headings(theta0, w, a, dt, deceleration, lookahead, substeps, n_periods)
+    trajectory = stopping_headings(theta0, w, a, dt, deceleration, lookahead, substeps, n_periods)
+    thetas = trajectory[0]
     if deviating:
         # Two bounds, both sound: Grönwall's over the whole horizon, and the forward motion's
         # contraction at each sub-step (small at speed, where the wheels' terms weigh most).
@@ -413,16 +403,7 @@ def body_chains(
         gronwall = min((error_velocity * horizon / lookahead + initial_deviation) * growth, math.pi)
         deviation = np.minimum(
             deviation_bound(
-                thetas,
-                w,
-                a,
-                dt,
-                deceleration,
-                lookahead,
-                substeps,
-                error_velocity,
-                n_periods,
-                initial_deviation,
+                *trajectory, dt / substeps, lookahead, error_velocity, initial_deviation
             ),
             gronwall,
         )
