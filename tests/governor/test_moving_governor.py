@@ -365,7 +365,7 @@ def _stepped(loop, x0, mode: str, monkeypatch):
     calls = {"one call": 0, "search": 0}
     for name, key in (
         ("compiled_step", "one call"),
-        ("first_certified_candidate", "search"),
+        ("polygon_search", "search"),
     ):
         # (the layer's names for the kernels: the kernels' own globals stay compiled ones)
         kernel = getattr(moving_layer, name)

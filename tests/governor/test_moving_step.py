@@ -117,7 +117,7 @@ def test_step_terms_are_the_numpy_step_bit_for_bit(disturbance):
         reach = reach_expected
 
 
-def test_the_free_output_and_the_finish_are_the_numpy_step_bit_for_bit():
+def test_the_finish_and_the_headings_remainder_are_the_numpy_step_bit_for_bit():
     layer = _layer(0.0)
     rng = np.random.default_rng(4)
     c, m, m1 = layer._constants, layer._matrices, layer.m1

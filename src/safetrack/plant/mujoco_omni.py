@@ -426,11 +426,10 @@ class MujocoScene:
         radius (inf: none)."""
         mujoco = require_mujoco()
         flat = np.asarray(points, dtype=float).reshape(-1, 3)
-        out = np.full(flat.shape[0], np.inf)
         if self.obstacle_geoms.size == 0:
-            return out
-        # Each geom lies within its box, so its distance from p is at least the box's: the
-        # geom of the nearest box is asked first, then every geom whose box lies no farther
+            return np.full(flat.shape[0], np.inf)
+        # Each geom lies within its box, so its signed distance from p is at least the box's:
+        # the geom of the nearest box is asked first, then every geom whose box lies no farther
         # than the distance found (plus more than MuJoCo's convex-solver tolerance), so the
         # least distance is the one over every geom.
         lower = _box_distances(flat, *self._world_boxes) - PROBE_RADIUS

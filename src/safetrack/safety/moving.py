@@ -56,7 +56,7 @@ from safetrack.safety.base import (
     SetsSetpoint,
     check_finite,
 )
-from safetrack.safety.moving_step import compiled_step, first_certified_candidate
+from safetrack.safety.moving_step import compiled_step, polygon_search
 from safetrack.safety.registry import register_layer
 from safetrack.sensor.lidar import (
     LidarDistanceSensor,
@@ -703,17 +703,19 @@ class MovingGovernorRun:
         # A heading output to turn the lidar with (the omni robot's θ; not the diff-drive's).
         self._face_travel = partial and self.diffdrive is None and design.system.n_outputs > self.m1
         self._constants = self._step_constants()
-        self._matrices = (
-            self.X,
-            self.Xv,
-            self.bounds.P,
-            self.K,
-            self.Fa,
-            np.asarray(self.bounds.input, dtype=float),
-            context.maps.position,
-            context.maps.velocity,
+        self._matrices = tuple(
+            np.ascontiguousarray(m, dtype=float)
+            for m in (
+                self.X,
+                self.Xv,
+                self.bounds.P,
+                self.K,
+                self.Fa,
+                self.bounds.input,
+                context.maps.position,
+                context.maps.velocity,
+            )
         )
-        self._matrices = tuple(np.ascontiguousarray(m, dtype=float) for m in self._matrices)
         free = self._free
         self._free_arrays = (
             (np.zeros((0, 0, 0)), np.zeros((0, 0, 0)), np.zeros(0), np.zeros(0))
@@ -785,7 +787,7 @@ class MovingGovernorRun:
         return self._arc
 
     def step(self, observation: Observation) -> SafetyCommand:
-        if self._one_call and self._compiled_search:
+        if self._one_call:
             return self._step_in_one_call(observation)
         ctx, m1 = self.context, self.m1
         dt = ctx.dt
@@ -1111,8 +1113,29 @@ class MovingGovernorRun:
         Returns (a, chain slack, d̂ at g, whether it heads on rather than brakes)."""
         p, ctx, m1 = self.params, self.context, self.m1
         dt = ctx.dt
-        unit, wanted = ms.search_direction(carrot, gp, remaining, speed_cap, self.decel)
         self._evading = False
+        if self._compiled_search and self._memory:
+            # All compiled, d̂ from the held polygons (a memoryless lidar's one polygon is built
+            # more cheaply inside each distance call than held: 71 against 80 µs a fig4 step).
+            found, a, slack, points, lengths, dhat = polygon_search(
+                self._constants,
+                _SPEED_FACTOR_ARRAY,
+                carrot,
+                gp,
+                wp,
+                remaining,
+                v_robot,
+                Ke,
+                budget,
+                speed_cap,
+                r,
+                self._held_polygons(observation).arrays,
+            )
+            if found < 0:
+                return None
+            self.cert = (points, lengths, dhat)
+            return a, slack, float(dhat[0]), SPEED_FACTORS[found] > 0
+        unit, wanted = ms.search_direction(carrot, gp, remaining, speed_cap, self.decel)
         if self._tracker is not None:
             unit, wanted = self._evasion(observation, unit, wanted, speed_cap)
         # d̂ at g once: every candidate's chain starts there (its first point is g exactly).
@@ -1128,36 +1151,6 @@ class MovingGovernorRun:
         if self.diffdrive is not None:
             theta = self._heading(observation)
             ahead = np.array([math.cos(theta), math.sin(theta)])
-        # (with a scan memory: a memoryless lidar's one polygon is built more cheaply inside
-        # each distance call than held, measured on fig4: 71 against 80 µs a step)
-        if ahead is None and self._compiled_search and self._memory:
-            held = self._held_polygons(observation)
-            found, a, slack, points, lengths, dhat = first_certified_candidate(
-                _SPEED_FACTOR_ARRAY,
-                unit,
-                wanted,
-                push,
-                keep,
-                wp,
-                gp,
-                v_robot,
-                np.ascontiguousarray(Ke[:m1]),
-                dt,
-                budget,
-                speed_cap,
-                self._v_end_cap,
-                self.decel,
-                p.period_samples,
-                p.spacing,
-                p.stopping,
-                d_here,
-                r,
-                held.arrays,
-            )
-            if found < 0:
-                return None
-            self.cert = (points, lengths, dhat)
-            return a, slack, float(dhat[0]), SPEED_FACTORS[found] > 0
         tried: tuple[np.ndarray, float] | None = None
         for factor in SPEED_FACTORS:
             velocity = (factor * wanted) * unit + (push if factor > 0 else 0.0)

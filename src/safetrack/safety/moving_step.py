@@ -458,6 +458,63 @@ def first_certified_candidate(
 
 
 @numba.njit(cache=True, inline="always")
+def polygon_search(
+    consts: np.ndarray,
+    factors: np.ndarray,
+    carrot: np.ndarray,
+    gp: np.ndarray,
+    wp: np.ndarray,
+    remaining: float,
+    v_robot: np.ndarray,
+    Ke: np.ndarray,
+    budget: float,
+    speed_cap: float,
+    r: float,
+    polygons: tuple,
+) -> tuple[int, np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]:
+    """MovingGovernorRun._search for the omni robot in a static world, d̂ from the scans'
+    polygons (``ScanPolygons.arrays``): the wanted velocity, pushed up the clearance's gradient
+    near obstacles, and :func:`first_certified_candidate` with the slack it must keep."""
+    m1 = gp.shape[0]
+    unit, wanted = search_direction(carrot, gp, remaining, speed_cap, consts[DECEL])
+    # d̂ at g once: every candidate's chain starts there (its first point is g exactly).
+    here_points = np.empty((1, m1))
+    here_points[0] = gp
+    d_here = _polygons_distances_kernel(*polygons, here_points)[0]
+    here = d_here - r
+    push = np.zeros(m1)
+    comfort = consts[COMFORT]
+    if here < comfort and consts[REPULSION] > 0:
+        probes = gradient_probes(gp, 0.01)
+        d = _polygons_distances_kernel(*polygons, probes)
+        push = consts[REPULSION] * (comfort - here) * unit_gradient(d, gp, 0.01)
+    # Never below 0: the certificate itself needs slack >= 0 whatever the liveness rule says.
+    keep = max(0.0, min(consts[KEEP], 0.5 * here))
+    return first_certified_candidate(
+        factors,
+        unit,
+        wanted,
+        push,
+        keep,
+        wp,
+        gp,
+        v_robot,
+        Ke[:m1].copy(),
+        consts[DT],
+        budget,
+        speed_cap,
+        consts[V_END_CAP],
+        consts[DECEL],
+        int(consts[PERIOD_SAMPLES]),
+        consts[SPACING],
+        consts[STOPPING] > 0.0,
+        d_here,
+        r,
+        polygons,
+    )
+
+
+@numba.njit(cache=True)
 def compiled_step(
     consts: np.ndarray,
     factors: np.ndarray,
@@ -549,39 +606,17 @@ def compiled_step(
     slack = math.nan
     dhat0 = math.nan
     if brake_ok and budget > 0.0 and speed_cap > 0.0:
-        unit, wanted = search_direction(carrot, gp, remaining, speed_cap, decel)
-        # d̂ at g once: every candidate's chain starts there (its first point is g exactly).
-        here_points = np.empty((1, m1))
-        here_points[0] = gp
-        d_here = _polygons_distances_kernel(*polygons, here_points)[0]
-        here = d_here - r_clear
-        push = np.zeros(m1)
-        comfort = consts[COMFORT]
-        if here < comfort and consts[REPULSION] > 0:
-            probes = gradient_probes(gp, 0.01)
-            d = _polygons_distances_kernel(*polygons, probes)
-            push = consts[REPULSION] * (comfort - here) * unit_gradient(d, gp, 0.01)
-        # Never below 0: the certificate itself needs slack >= 0 whatever the liveness rule says.
-        keep = max(0.0, min(consts[KEEP], 0.5 * here))
-        found, a_found, s_found, points, lengths, dhat = first_certified_candidate(
+        found, a_found, s_found, points, lengths, dhat = polygon_search(
+            consts,
             factors,
-            unit,
-            wanted,
-            push,
-            keep,
-            wp,
+            carrot,
             gp,
+            wp,
+            remaining,
             v_robot,
-            Ke[:m1].copy(),
-            dt,
+            Ke,
             budget,
             speed_cap,
-            consts[V_END_CAP],
-            decel,
-            period_samples,
-            consts[SPACING],
-            consts[STOPPING] > 0.0,
-            d_here,
             r_clear,
             polygons,
         )
