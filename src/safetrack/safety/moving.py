@@ -631,6 +631,7 @@ class MovingGovernorRun:
         # The committed trajectory's chain: points, piece bounds, certified distances.
         self.cert: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._path: np.ndarray | None = None
+        self._path_view = np.zeros((0, 0))
         self._arc = np.zeros(0)
         self.fallbacks = 0
         # A differential drive's rear discs (docs/diffdrive.md): their chains along the
@@ -784,6 +785,8 @@ class MovingGovernorRun:
         if path is not self._path:
             self._path = path
             self._arc = path_arc_lengths(np.ascontiguousarray(path[:, : self.m1]))
+            # (read-only, as the scan's arrays go to the compiled step: one signature)
+            self._path_view = _read_only(path)
         return self._arc
 
     def step(self, observation: Observation) -> SafetyCommand:
@@ -915,7 +918,8 @@ class MovingGovernorRun:
             self.w = self.CA @ x
         g, w = self.g, self.w
         scan = observation.scan
-        path = _read_only(np.ascontiguousarray(observation.path, dtype=float))
+        path = np.ascontiguousarray(observation.path, dtype=float)
+        arc = self._arc_lengths(path)
         cert = self.cert if self.cert is not None else self._no_cert
         arguments = (
             self._constants,
@@ -926,8 +930,8 @@ class MovingGovernorRun:
             g,
             w,
             x,
-            path,
-            self._arc_lengths(path),
+            self._path_view,
+            arc,
             self._oldest(),
             *cert,
         )
