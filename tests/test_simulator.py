@@ -6,7 +6,7 @@ import pytest
 from safetrack.config import build, parse_scenario
 from safetrack.errors import InvalidParameterError
 from safetrack.governor import Status
-from safetrack.simulator import SimulationConfig, simulate
+from safetrack.simulator import LoopRun, SimulationConfig, simulate
 
 
 def test_fig3_reaches_goal_safely(fig3_run):
@@ -182,3 +182,59 @@ def test_the_unwrap_shortcut_is_numpys_unwrap_bit_for_bit():
         got = _unwrapped(a)
         assert np.array_equal(got, expected)
         assert np.array_equal(np.signbit(got), np.signbit(expected))
+
+
+def _runs_with_and_without_reusing_the_start(monkeypatch, scenario, t_max):
+    """(run reusing each period's first distance, run asking every point, points asked by
+    each): the simulator's clearance check with its reuse and without."""
+    import safetrack.simulator as simulator
+
+    sim = scenario.simulation.model_copy(update={"t_max": t_max})
+    loop, x0 = build(scenario.model_copy(update={"simulation": sim}))
+    original_distance, original_clearance = simulator._signed_distance, LoopRun._clearance
+    asked = [0]
+
+    def counting(loop, points, times):
+        asked[0] += points.shape[0]
+        return original_distance(loop, points, times)
+
+    def forgetting(self, points, times):
+        self._end_distance = None
+        return original_clearance(self, points, times)
+
+    monkeypatch.setattr(simulator, "_signed_distance", counting)
+    reused = simulate(loop, x0)
+    points_reused, asked[0] = asked[0], 0
+    monkeypatch.setattr(LoopRun, "_clearance", forgetting)
+    every = simulate(loop, x0)
+    return reused, every, points_reused, asked[0]
+
+
+@pytest.mark.parametrize("kind", ["static", "moving"])
+def test_reusing_a_periods_first_distance_changes_no_clearance(monkeypatch, kind):
+    """The check asks each period's first point no more (it is where the last one ended),
+    and every recorded value stays the same, bit for bit: a static world and one among
+    movers (where the point must also be at the same time, bit for bit)."""
+    from conftest import SHARED
+
+    from safetrack.campaigns.barn import barn_scenario
+    from safetrack.config import load_builtin
+
+    if kind == "static":
+        scenario, t_max = load_builtin("fig4"), 4.0
+    else:
+        world = SHARED / "data/dynabarn/world_0.world"
+        if not world.is_file():
+            pytest.skip("../shared/data/dynabarn is not beside this checkout")
+        scenario, t_max = barn_scenario(str(world)), 4.0
+    reused, every, n_reused, n_every = _runs_with_and_without_reusing_the_start(
+        monkeypatch, scenario, t_max
+    )
+    for key in every.trajectory:
+        np.testing.assert_array_equal(reused.trajectory[key], every.trajectory[key], err_msg=key)
+    saved, periods = n_every - n_reused, every.steps - 1
+    if kind == "static":
+        assert saved == periods - 1  # every period after the first
+    else:
+        # Among movers only where the period's end time is the next sample's bit for bit.
+        assert 0 < saved <= periods - 1

@@ -15,6 +15,7 @@ checked at every integrator sub-step, so between samples as well as at them.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -193,8 +194,9 @@ class ClosedLoop:
     world: Obstacles | None = None
     certified: bool = False
 
-    @property
+    @functools.cached_property
     def n_constrained(self) -> int:
+        # (kept: the simulator asks every step, and a wrapped plant answers through __getattr__)
         return self.plant.maps.n_constrained
 
     def layer_context(self) -> LayerContext:
@@ -455,6 +457,9 @@ class LoopRun:
         self._delayed = self._delay_integrators()
         self._substeps_held: dict[int, np.ndarray] = {}
         self._periods_held: dict[int, np.ndarray] = {}
+        #: The last point checked (point, time, its true signed distance): the next period
+        #: starts where this one ended, so its first point is not asked again.
+        self._end_distance: tuple[tuple[float, ...], float, float] | None = None
         self._sent: list[np.ndarray] = []
         # A plant with a body (the differential drive) is checked over its covering discs.
         self._body = getattr(loop.plant, "body", None)
@@ -590,6 +595,29 @@ class LoopRun:
             held.setflags(write=False)
         return held
 
+    def _clearance(self, points: np.ndarray, times: np.ndarray) -> float:
+        """The least true clearance of the footprint at ``points`` (each at its time); the
+        first point's distance is reused when it is the last point checked (at its time, in
+        a moving world)."""
+        loop = self.loop
+        world = loop.world
+        if world is None or world.is_empty:
+            return math.inf
+        known = self._end_distance
+        if (
+            known is not None
+            and points.shape[0] > 1
+            and known[0] == tuple(points[0].tolist())
+            and (known[1] == times[0] or not isinstance(world, MovingWorld))
+        ):
+            d = _signed_distance(loop, points[1:], times[1:])
+            least = min(float(d.min()), known[2])
+        else:
+            d = _signed_distance(loop, points, times)
+            least = float(d.min())
+        self._end_distance = (tuple(points[-1].tolist()), float(times[-1]), float(d[-1]))
+        return least - loop.config.footprint_radius
+
     def _period_times(self, rows: int, dt: float) -> np.ndarray:
         """0 and :meth:`_substep_times`: the times after the sample of a period's clearance
         checks (kept once computed)."""
@@ -722,7 +750,7 @@ class LoopRun:
             # The final sample: nothing is integrated, only the output there is checked.
             now = np.array([t])
             clearance = (
-                _clearance(loop, position[None, :], now)
+                self._clearance(position[None, :], now)
                 if body is None
                 else _body_clearance(
                     loop, body, position[None, :], [loop.plant.heading(self.x)], now
@@ -749,7 +777,7 @@ class LoopRun:
             self._remember_poses(t, outputs)
             times = t + self._period_times(outputs.shape[0], cfg.dt)
             if body is None:
-                clearance = _clearance(loop, subs, times)
+                clearance = self._clearance(subs, times)
             else:
                 m1 = loop.n_constrained
                 headings = np.concatenate([[loop.plant.heading(self.x)], outputs[:, m1]])
@@ -1046,10 +1074,3 @@ def _body_clearance(
     # The centres come per disc, per position: each disc at its position's time.
     per_disc = centres.shape[0] // max(positions.shape[0], 1)
     return float(_signed_distance(loop, centres, np.repeat(times, per_disc)).min()) - body.radius
-
-
-def _clearance(loop: ClosedLoop, positions: np.ndarray, times: np.ndarray) -> float:
-    if loop.world is None or loop.world.is_empty:
-        return math.inf
-    d = _signed_distance(loop, positions, times)
-    return float(d.min()) - loop.config.footprint_radius

@@ -214,3 +214,36 @@ def test_a_turned_rectangle_is_a_box_whose_rays_and_distances_match_the_geometry
     np.testing.assert_allclose(
         engine.signed_distance(points[outside]), world.signed_distance(points[outside]), atol=1e-6
     )
+
+
+def test_mujoco_integrator_is_checked_and_used():
+    """The backend's integrator is MuJoCo's implicitfast unless told otherwise (RK4 cost four
+    model evaluations a step for no change the certificate can see: docs/ros2_mujoco.md); an
+    unknown name is refused naming the key; and the choice reaches the model — RK4 and
+    implicitfast part by millimetres over a 2 s manoeuvre at the robot's limits."""
+    import mujoco
+
+    from safetrack.errors import InvalidParameterError
+
+    with pytest.raises(InvalidParameterError) as caught:
+        MujocoParams(integrator="rk4")
+    assert str(caught.value) == (
+        "mujoco.integrator: is not one of MuJoCo's integrators (got 'rk4'); "
+        "use one of implicitfast, Euler, implicit, RK4"
+    )
+    loop, _ = build(load_builtin("fig4"))
+    ends = {}
+    for name in ("implicitfast", "RK4"):
+        params = MujocoParams() if name == "implicitfast" else MujocoParams(integrator=name)
+        scene = build_scene(loop.world, loop.plant, 0.2, params, 0.0025)
+        expected = getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}")
+        assert scene.model.opt.integrator == expected
+        m, d = scene.model, scene.dynamics
+        d.qpos[:] = (2.0, 2.0, 0.0)
+        for k in range(800):
+            force = 2.0 * loop.plant.params.mass * (1.0 if k < 400 else -1.0)
+            d.ctrl[:] = (force, 0.5 * force, 0.1)
+            mujoco.mj_step(m, d)
+        ends[name] = np.array(d.qpos[:2])
+    gap = float(np.max(np.abs(ends["implicitfast"] - ends["RK4"])))
+    assert 0.0 < gap < 5e-3

@@ -37,7 +37,7 @@ import shapely
 
 from safetrack.errors import InvalidParameterError
 from safetrack.plant.omni import OmniRobotPlant
-from safetrack.regulator import output_regulator_input, regulator_law
+from safetrack.regulator import clipped_law_on_decay, output_regulator_input
 from safetrack.world import RasterWorld, World
 
 #: Obstacle geoms are in this group, the robot's in ROBOT_GROUP (rays see only obstacles).
@@ -72,6 +72,10 @@ def require_mujoco() -> Any:
     return mujoco
 
 
+#: MuJoCo's integrators by their MJCF names.
+INTEGRATORS = ("implicitfast", "Euler", "implicit", "RK4")
+
+
 @dataclass(frozen=True)
 class MujocoParams:
     """The MuJoCo robot: floor friction as joint damping [N·s/m, N·m·s] and friction loss
@@ -82,6 +86,7 @@ class MujocoParams:
     friction_loss: float = 0.5
     force_limit: float | None = None
     torque_limit: float | None = None
+    integrator: str = "implicitfast"
 
     def __post_init__(self) -> None:
         for key in ("damping", "friction_loss"):
@@ -90,6 +95,13 @@ class MujocoParams:
                 raise InvalidParameterError(
                     f"mujoco.{key}", "must be a finite number >= 0", value, "e.g. 0.5"
                 )
+        if self.integrator not in INTEGRATORS:
+            raise InvalidParameterError(
+                "mujoco.integrator",
+                "is not one of MuJoCo's integrators",
+                self.integrator,
+                "use one of " + ", ".join(INTEGRATORS),
+            )
 
 
 def _f(value: float) -> str:
@@ -287,7 +299,7 @@ def scene_mjcf(
     joint = f'damping="{_f(params.damping)}" frictionloss="{_f(params.friction_loss)}"'
     inertia = _f(true.inertia)
     return f"""<mujoco model="safetrack-omni">
-  <option timestep="{_f(timestep)}" integrator="RK4" gravity="0 0 -9.81"/>
+  <option timestep="{_f(timestep)}" integrator="{params.integrator}" gravity="0 0 -9.81"/>
   <asset>{assets}</asset>
   <worldbody>
     <geom name="floor" type="plane" size="0 0 1" contype="0" conaffinity="0" group="0"/>
@@ -349,6 +361,7 @@ class MujocoScene:
         )
         #: Physics steps at which MuJoCo's contact list holds a robot–obstacle contact.
         self.contact_steps = 0
+        self._mujoco = mujoco  # (the module, for the hot paths: no import per call)
 
     def check_step(self, dt: float, substeps: int) -> float:
         """The physics step dt/substeps, which must be the model's time step."""
@@ -387,17 +400,16 @@ class MujocoScene:
     def cast(self, origin: np.ndarray, directions: np.ndarray, max_range: float) -> np.ndarray:
         """``mj_multiRay`` from the 3-D ``origin`` along unit ``directions`` (n, 3) at the
         obstacle geoms only: the range of each, inf for none within ``max_range``."""
-        mujoco = require_mujoco()
-        dirs = np.ascontiguousarray(directions, dtype=float).reshape(-1, 3)
-        n = dirs.shape[0]
+        dirs = np.ascontiguousarray(directions, dtype=float).reshape(-1)
+        n = dirs.shape[0] // 3
         dist = np.empty(n)
         ids = np.empty(n, dtype=np.int32)
         pnt = np.array(origin, dtype=float).reshape(3)
-        mujoco.mj_multiRay(
+        self._mujoco.mj_multiRay(
             self.model,
             self.queries,
             pnt,
-            dirs.reshape(-1),
+            dirs,
             self.geomgroup,
             1,
             -1,
@@ -407,7 +419,7 @@ class MujocoScene:
             n,
             max_range,
         )
-        return np.where((ids >= 0) & (dist >= 0) & (dist <= max_range), dist, np.inf)
+        return _ranges(ids, dist, max_range)
 
     def planar_directions(self, angle_min: float, step: float, n: int) -> np.ndarray:
         """The unit directions (n, 3) in the floor's plane at angle_min + j·step (the last set
@@ -424,7 +436,7 @@ class MujocoScene:
         """The distance from each 3-D point (n, 3) to the nearest obstacle geom: a probe moved
         there, ``mj_geomDistance`` to the geoms that can be nearest, plus the probe's own
         radius (inf: none)."""
-        mujoco = require_mujoco()
+        mujoco = self._mujoco
         flat = np.asarray(points, dtype=float).reshape(-1, 3)
         if self.obstacle_geoms.size == 0:
             return np.full(flat.shape[0], np.inf)
@@ -432,22 +444,19 @@ class MujocoScene:
         # the geom of the nearest box is asked first, then every geom whose box lies no farther
         # than the distance found (plus more than MuJoCo's convex-solver tolerance), so the
         # least distance is the one over every geom.
-        lower = _box_distances(flat, *self._world_boxes) - PROBE_RADIUS
-        first = np.argmin(lower, axis=1).tolist()
+        lower, first = _nearest_boxes(flat, *self._world_boxes, PROBE_RADIUS)
         probe = self.queries.geom_xpos[self.probe_geom]
         geoms = self._obstacle_list
         model, data, probe_geom = self.model, self.queries, self.probe_geom
         best = np.empty(flat.shape[0])
-        for i, j in enumerate(first):
+        for i, j in enumerate(first.tolist()):
             # mj_geomDistance reads the geoms' placement in the data: the probe (a sphere,
             # whose orientation does not matter) is placed there directly, no kinematics.
             probe[:] = flat[i]
             best[i] = mujoco.mj_geomDistance(model, data, probe_geom, geoms[j], 50.0, None)
-        rows, cols = np.nonzero(lower <= (best + BOUND_SLACK)[:, None])
+        rows, cols = _box_candidates(lower, best, first, BOUND_SLACK)
         current = -1
         for i, j in zip(rows.tolist(), cols.tolist(), strict=True):
-            if j == first[i]:
-                continue
             if i != current:
                 probe[:] = flat[i]
                 current = i
@@ -473,6 +482,50 @@ def _box_distances(points: np.ndarray, centres: np.ndarray, halves: np.ndarray) 
                     total += gap * gap
             out[i, j] = math.sqrt(total) if deepest > 0.0 else deepest
     return out
+
+
+@numba.njit(cache=True)
+def _ranges(ids: np.ndarray, dist: np.ndarray, max_range: float) -> np.ndarray:
+    """``dist`` in place where a ray hit an obstacle within ``max_range``, inf elsewhere."""
+    for k in range(dist.shape[0]):
+        if not (ids[k] >= 0 and dist[k] >= 0.0 and dist[k] <= max_range):
+            dist[k] = math.inf
+    return dist
+
+
+@numba.njit(cache=True)
+def _nearest_boxes(
+    points: np.ndarray, centres: np.ndarray, halves: np.ndarray, probe_radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The probe's lower bounds (p, g) on each geom's distance (its box's, minus the probe's
+    radius) and each point's nearest box (the first of equals)."""
+    lower = _box_distances(points, centres, halves) - probe_radius
+    first = np.empty(points.shape[0], dtype=np.int64)
+    for i in range(points.shape[0]):
+        k = 0
+        for j in range(1, lower.shape[1]):
+            if lower[i, j] < lower[i, k]:
+                k = j
+        first[i] = k
+    return lower, first
+
+
+@numba.njit(cache=True)
+def _box_candidates(
+    lower: np.ndarray, best: np.ndarray, first: np.ndarray, slack: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The (point, geom) pairs, row by row, whose bound is within ``slack`` of the point's
+    distance found so far: the geoms that can still be nearer (its first one left out)."""
+    rows = np.empty(lower.size, dtype=np.int64)
+    cols = np.empty(lower.size, dtype=np.int64)
+    n = 0
+    for i in range(lower.shape[0]):
+        reach = best[i] + slack
+        for j in range(lower.shape[1]):
+            if j != first[i] and lower[i, j] <= reach:
+                rows[n], cols[n] = i, j
+                n += 1
+    return rows[:n], cols[:n]
 
 
 def _world_aabbs(
@@ -544,7 +597,9 @@ class MujocoWorld(SceneWorld):
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         pts = np.asarray(points, dtype=float)
         flat = pts.reshape(-1, 2)
-        at_lidar = np.column_stack([flat, np.full(flat.shape[0], LIDAR_HEIGHT)])
+        at_lidar = np.empty((flat.shape[0], 3))
+        at_lidar[:, :2] = flat
+        at_lidar[:, 2] = LIDAR_HEIGHT
         return self.scene.distances(at_lidar).reshape(pts.shape[:-1])
 
 
@@ -601,6 +656,7 @@ def slide_period(
     m, d = scene.model, scene.dynamics
     C, K, feedforward = design.system.C, design.K, design.feedforward
     h = scene.check_step(dt, substeps)
+    limit = float(limit)
     # The set point (12) at each physics step is ḡ + (g − ḡ)·decay[i] (governor_flow's law).
     decay = [math.exp(-k_g * (i * h)) for i in range(substeps)]
 
@@ -616,14 +672,13 @@ def slide_period(
         outputs = np.empty((substeps, C.shape[0]))
         state = np.array(x, dtype=float)
         held = None if u_held is None else np.clip(np.asarray(u_held, dtype=float), -limit, limit)
-        offset = g - g_bar
+        g_bar = np.asarray(g_bar, dtype=float)
+        offset = np.asarray(g, dtype=float) - g_bar
         for i in range(substeps):
             # (the controls are set at every physics step even for a held input: a robot's
             # actuation may depend on its state, e.g. the flyer's speed limit)
             if held is None:
-                u = np.clip(
-                    regulator_law(K, feedforward, state, g_bar + offset * decay[i]), -limit, limit
-                )
+                u = clipped_law_on_decay(K, feedforward, state, g_bar, offset, decay[i], limit)
             else:
                 u = held
             actuate(d, state, u, push)

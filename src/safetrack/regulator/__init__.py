@@ -23,6 +23,22 @@ def regulator_law(
 regulator_law_jit = numba.njit(cache=True)(regulator_law)
 
 
+@numba.njit(cache=True)
+def clipped_law_on_decay(
+    K: np.ndarray,
+    feedforward: np.ndarray,
+    x: np.ndarray,
+    g_bar: np.ndarray,
+    offset: np.ndarray,
+    decay: float,
+    limit: float,
+) -> np.ndarray:
+    """Eq. (5) at the set point ḡ + (g − ḡ)·decay of the governor's flow (12), each input
+    clipped to ±``limit``: a physics engine's input at one of its steps."""
+    u = regulator_law_jit(K, feedforward, x, g_bar + offset * decay)
+    return np.minimum(np.maximum(u, -limit), limit)
+
+
 def output_regulator_input(x: np.ndarray, g: np.ndarray, design: RegulatorDesign) -> np.ndarray:
     """Eq. (5) for a :class:`~safetrack.regulator.design.RegulatorDesign`."""
     return regulator_law(design.K, design.feedforward, x, g)
