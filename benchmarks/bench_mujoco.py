@@ -5,10 +5,18 @@ each after a warm-up); then the cost of MuJoCo's queries in the fig4 scene (a 36
 distance), median of 200.
 
 Run: python benchmarks/bench_mujoco.py
+     python benchmarks/bench_mujoco.py --quick [--integrator RK4]
+
+``--quick``: MuJoCo only, the 50 BARN worlds (summed) and fig4 (median of 3) — what to run at
+two commits in turn to compare them; it uses only what the library had before session 14, so
+it runs on an older checkout too (``PYTHONPATH=<old>/src``). ``--integrator``: the omni robot's
+MuJoCo integrator instead of the default (``MujocoParams.integrator``).
 """
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import statistics
 import time
 from pathlib import Path
@@ -44,10 +52,10 @@ def main() -> None:
     queries()
 
 
-def all_barn() -> None:
+def all_barn(physics_list: tuple[str, ...] = ("safetrack", "mujoco")) -> None:
     worlds = sorted(BARN.glob("world_*.world"), key=lambda p: int(p.stem.split("_")[1]))
     line = []
-    for physics in ("safetrack", "mujoco"):
+    for physics in physics_list:
         sim = wall = 0.0
         for world in worlds:
             loop, x0 = build(barn_scenario(str(world)).model_copy(update={"physics": physics}))
@@ -83,5 +91,33 @@ def queries() -> None:
     )
 
 
+def quick() -> None:
+    all_barn(("mujoco",))
+    loop, x0 = build(load_builtin("fig4").model_copy(update={"physics": "mujoco"}))
+    simulate(loop, x0)
+    runs = [simulate(loop, x0) for _ in range(3)]
+    wall = statistics.median(r.wall_time_s for r in runs)
+    sim = float(runs[0].trajectory["t"][-1])
+    print(f"fig4, omni: mujoco {sim:.2f} s in {wall:.2f} s = {sim / wall:.0f}x", flush=True)
+
+
+def use_integrator(name: str) -> None:
+    """Build the omni robot's MuJoCo scenes with integrator ``name``."""
+    import safetrack.plant.mujoco_omni as backend
+
+    default = backend.MujocoParams
+
+    def params(**kw: object) -> object:
+        return dataclasses.replace(default(**kw), integrator=name)
+
+    backend.MujocoParams = params  # type: ignore[assignment]
+
+
 if __name__ == "__main__":
-    main()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--integrator", default=None)
+    args = parser.parse_args()
+    if args.integrator:
+        use_integrator(args.integrator)
+    quick() if args.quick else main()
