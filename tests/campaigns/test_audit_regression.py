@@ -24,6 +24,11 @@ are faster. Stored once more from a fresh compilation: numba's cache does not se
 cached kernel's callee in another module changed (pbf's step kernel inlines the lidar estimate),
 so the rows stored before had been computed with a stale estimate; a clean clone computes these.
 
+Stored again (session 14) when path smoothing stopped letting a start in the lethal zone cut
+straight through walls (the start cell's own infinite cost had made every shortcut from it
+pass): 21 of 24 runs reach the goal sooner (up to 2 s), row 20 (a maze) now reaches it
+(59.5 s) where it timed out pinned 3 mm from a wall, and the least clearance rose in most.
+
 Bit for bit holds on one machine, not necessarily across CPUs: numpy and numba choose their
 kernels by the CPU. On session 12's machine (numpy finds X86_V3, not X86_V4/AVX-512) the very
 commit whose CI had passed gave these rows' real numbers ~1e-13 apart (relatively). Real

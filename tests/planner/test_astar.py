@@ -108,3 +108,55 @@ def test_pyastar2d_is_not_shorter_in_euclidean_metric():
 def test_merge_collinear():
     pts = np.array([[0, 0], [1, 1], [2, 2], [3, 2], [4, 2], [4, 3.0]])
     np.testing.assert_array_equal(merge_collinear(pts), [[0, 0], [2, 2], [4, 2], [4, 3]])
+
+
+def _centres(cells, res):
+    return (np.asarray(cells, dtype=float) + 0.5) * res
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+def test_smoothing_from_an_impassable_start_cuts_no_wall(dims):
+    """A governor may rest in the lethal zone, whose cell is impassable: the smoothed path from
+    it still meets no impassable cell beyond its own. (Before, the start's own infinite cost
+    let every shortcut from it pass — on BARN world 13 a straight line through the wall the
+    diff-drive then sat against for 90 s.)"""
+    from safetrack.planner.astar import (
+        _segment_max_cost,
+        astar_voxels,
+        segment_max_cost_3d,
+        shortcut_path,
+        shortcut_path_3d,
+    )
+
+    res, n = 0.1, 12
+    shape = (n, n) if dims == 2 else (n, n, 3)
+    cost = np.ones(shape)
+    cost[6, :9] = np.inf  # a wall, open beyond y = 9
+    start = (5, 1) if dims == 2 else (5, 1, 1)
+    goal = (8, 1) if dims == 2 else (8, 1, 1)
+    cost[start] = np.inf  # the governor's cell, in the wall's lethal zone
+    if dims == 2:
+        cells = astar_grid(cost, start, goal)
+        xy = _centres(cells, res)
+        path = shortcut_path(np.ascontiguousarray(xy), cost, 0.0, 0.0, res)
+        met = [
+            _segment_max_cost(*a, *b, cost, 0.0, 0.0, res, k == 0)
+            for k, (a, b) in enumerate(itertools.pairwise(path))
+        ]
+        # The start's cell alone is skipped; the whole straight cut meets the wall.
+        assert _segment_max_cost(*xy[0], *xy[-1], cost, 0.0, 0.0, res, True) == np.inf
+        assert _segment_max_cost(*xy[0], *xy[1], cost, 0.0, 0.0, res, True) == 1.0
+        assert _segment_max_cost(*xy[0], *xy[1], cost, 0.0, 0.0, res) == np.inf
+    else:
+        cells = astar_voxels(cost, start, goal)
+        xyz = _centres(cells, res)
+        origin = np.zeros(3)
+        path = shortcut_path_3d(np.ascontiguousarray(xyz), cost, origin, res)
+        met = [
+            segment_max_cost_3d(a, b, cost, origin, res, k == 0)
+            for k, (a, b) in enumerate(itertools.pairwise(path))
+        ]
+    assert len(cells) > 2 and len(path) >= 3  # round the wall's end, not through it
+    assert all(np.isfinite(met))
+    np.testing.assert_array_equal(path[0], _centres([start], res)[0])
+    np.testing.assert_array_equal(path[-1], _centres([goal], res)[0])

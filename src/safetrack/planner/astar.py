@@ -198,16 +198,21 @@ def _segment_max_cost(
     x0: float,
     y0: float,
     res: float,
+    skip_start: bool = False,
 ) -> float:
-    """Largest cell cost met on the segment a→b, sampled at a quarter cell."""
+    """Largest cell cost met on the segment a→b, sampled at a quarter cell (``skip_start``:
+    not counting a's own cell)."""
     nx, ny = cost.shape
     length = math.hypot(bx - ax, by - ay)
     n = max(int(length / (0.25 * res)), 1)
+    sx, sy = int(math.floor((ax - x0) / res)), int(math.floor((ay - y0) / res))
     worst = 0.0
     for i in range(n + 1):
         t = i / n
         ix = int(math.floor((ax + t * (bx - ax) - x0) / res))
         iy = int(math.floor((ay + t * (by - ay) - y0) / res))
+        if skip_start and ix == sx and iy == sy:
+            continue
         if 0 <= ix < nx and 0 <= iy < ny:
             c = cost[ix, iy]
             if c > worst:
@@ -226,7 +231,7 @@ def shortcut_path(xy: np.ndarray, cost: np.ndarray, x0: float, y0: float, res: f
     seg_cost = np.empty(n - 1)
     for i in range(n - 1):
         seg_cost[i] = _segment_max_cost(
-            xy[i, 0], xy[i, 1], xy[i + 1, 0], xy[i + 1, 1], cost, x0, y0, res
+            xy[i, 0], xy[i, 1], xy[i + 1, 0], xy[i + 1, 1], cost, x0, y0, res, i == 0
         )
     keep = [0]
     i = 0
@@ -236,9 +241,12 @@ def shortcut_path(xy: np.ndarray, cost: np.ndarray, x0: float, y0: float, res: f
         for j in range(i + 2, n):
             if seg_cost[j - 1] > allowed:
                 allowed = seg_cost[j - 1]
-            if _segment_max_cost(xy[i, 0], xy[i, 1], xy[j, 0], xy[j, 1], cost, x0, y0, res) <= (
-                allowed
-            ):
+            # (a start inside the lethal zone, whose cell is impassable, must not make every
+            # shortcut from it pass)
+            met = _segment_max_cost(
+                xy[i, 0], xy[i, 1], xy[j, 0], xy[j, 1], cost, x0, y0, res, i == 0
+            )
+            if met <= allowed:
                 best = j
         keep.append(best)
         i = best
@@ -395,18 +403,29 @@ def _astar_voxels(
 
 @numba.njit(cache=True)
 def segment_max_cost_3d(
-    a: np.ndarray, b: np.ndarray, cost: np.ndarray, origin: np.ndarray, res: float
+    a: np.ndarray,
+    b: np.ndarray,
+    cost: np.ndarray,
+    origin: np.ndarray,
+    res: float,
+    skip_start: bool = False,
 ) -> float:
-    """Largest voxel cost met on the segment a→b, sampled at a quarter voxel."""
+    """Largest voxel cost met on the segment a→b, sampled at a quarter voxel (``skip_start``:
+    not counting a's own voxel)."""
     nx, ny, nz = cost.shape
     length = math.sqrt((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2 + (b[2] - a[2]) ** 2)
     n = max(int(length / (0.25 * res)), 1)
+    sx = int(math.floor((a[0] - origin[0]) / res))
+    sy = int(math.floor((a[1] - origin[1]) / res))
+    sz = int(math.floor((a[2] - origin[2]) / res))
     worst = 0.0
     for i in range(n + 1):
         t = i / n
         ix = int(math.floor((a[0] + t * (b[0] - a[0]) - origin[0]) / res))
         iy = int(math.floor((a[1] + t * (b[1] - a[1]) - origin[1]) / res))
         iz = int(math.floor((a[2] + t * (b[2] - a[2]) - origin[2]) / res))
+        if skip_start and ix == sx and iy == sy and iz == sz:
+            continue
         if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
             worst = max(worst, cost[ix, iy, iz])
     return worst
@@ -417,13 +436,13 @@ def shortcut_path_3d(
     xyz: np.ndarray, cost: np.ndarray, origin: np.ndarray, res: float
 ) -> np.ndarray:
     """:func:`shortcut_path` in 3-D: jump to the furthest later waypoint whose straight segment
-    meets no costlier voxel than the voxel path it replaces."""
+    meets no costlier voxel than the voxel path it replaces (the start's own voxel exempt)."""
     n = xyz.shape[0]
     if n <= 2:
         return xyz.copy()
     seg_cost = np.empty(n - 1)
     for i in range(n - 1):
-        seg_cost[i] = segment_max_cost_3d(xyz[i], xyz[i + 1], cost, origin, res)
+        seg_cost[i] = segment_max_cost_3d(xyz[i], xyz[i + 1], cost, origin, res, i == 0)
     keep = [0]
     i = 0
     while i < n - 1:
@@ -431,7 +450,7 @@ def shortcut_path_3d(
         allowed = seg_cost[i]
         for j in range(i + 2, n):
             allowed = max(allowed, seg_cost[j - 1])
-            if segment_max_cost_3d(xyz[i], xyz[j], cost, origin, res) <= allowed:
+            if segment_max_cost_3d(xyz[i], xyz[j], cost, origin, res, i == 0) <= allowed:
                 best = j
         keep.append(best)
         i = best
