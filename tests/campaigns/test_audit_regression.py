@@ -26,8 +26,9 @@ so the rows stored before had been computed with a stale estimate; a clean clone
 
 Stored again (session 14) when path smoothing stopped letting a start in the lethal zone cut
 straight through walls (the start cell's own infinite cost had made every shortcut from it
-pass): 21 of 24 runs reach the goal sooner (up to 2 s), row 20 (a maze) now reaches it
-(59.5 s) where it timed out pinned 3 mm from a wall, and the least clearance rose in most.
+pass; the zone round it still counts nothing, an obstacle's own cells do): 18 of 24 runs reach
+the goal sooner (by up to 2.7 s), 2 later (by up to 1 s), 3 as before, and row 20 (a maze) now
+reaches it (59.5 s) where it timed out pinned 3 mm from a wall.
 
 Bit for bit holds on one machine, not necessarily across CPUs: numpy and numba choose their
 kernels by the CPU. On session 12's machine (numpy finds X86_V3, not X86_V4/AVX-512) the very

@@ -1,3 +1,5 @@
+import itertools
+
 import numpy as np
 import shapely
 
@@ -228,3 +230,38 @@ def test_a_governor_stuck_on_a_passable_path_gets_another_way():
     for k in range(60):
         off.update(0.1 * k, g, None)
     assert off.stuck_events == 0
+
+
+def test_a_path_from_inside_the_lethal_zone_goes_round_the_wall_not_through_it():
+    """A governor may rest in a wall's lethal zone (its cell impassable). The smoothed path from
+    it may cross that zone — how near it goes is the certificate's to decide — but never the
+    wall's own cells. (Before session 14 the start cell's infinite cost let every cut from it
+    pass: the path ran straight through the wall to a goal behind it.)"""
+    from safetrack.mapping.occupancy import OCCUPIED
+
+    wall = World.from_shapes(polygons=[[(-1.0, 2.0), (2.6, 2.0), (2.6, 2.1), (-1.0, 2.1)]])
+    run = GridPlanner(
+        goal=np.array([2.0, 3.0, 0.0]),
+        bounds=(-2, -1, 5, 5),
+        grid=GridParams(resolution=0.1, inflation=0.5, lethal_radius=0.35),
+        params=GridPlannerParams(),
+    ).begin()
+    g = np.array([2.0, 1.75, 0.0])  # 0.25 m below the wall: in its lethal zone
+    for x in (0.0, 1.0, 2.0):
+        run.grid.integrate(scan(wall, np.array([x, 1.75]), LidarParams(n_beams=720)))
+    assert not np.isfinite(run._cost()[run._cell_of(g)])
+    path = run.plan(0.0, g)
+    assert run.status == "tracking"
+    for a, b in itertools.pairwise(path):
+        for s in np.linspace(0.0, 1.0, 400):
+            cell = tuple(run.grid.cells_of((a[:2] + s * (b[:2] - a[:2]))[None, :])[0])
+            assert run.grid.state[cell] != OCCUPIED
+    assert np.max(path[:, 0]) > 2.6  # round the wall's end
+    # The first cut runs across the lethal zone (cells beyond the start's that A* may not
+    # enter), not first out of it.
+    cost, start = run._cost(), run._cell_of(g)
+    crossed = {
+        tuple(run.grid.cells_of((path[0, :2] + s * (path[1, :2] - path[0, :2]))[None, :])[0])
+        for s in np.linspace(0.0, 1.0, 400)
+    }
+    assert any(c != start and not np.isfinite(cost[c]) for c in crossed)

@@ -99,6 +99,7 @@ def escape_start(
     radius_cells: float,
     escape_cost: float,
     force: bool = False,
+    obstacles: np.ndarray | None = None,
 ) -> np.ndarray | None:
     """A copy of ``cost`` with the impassable cells within ``radius_cells`` of ``start`` made
     passable at ``escape_cost`` per metre — or None when the start cell is not impassable (or
@@ -106,7 +107,8 @@ def escape_start(
     decides where it goes) is planned out of it by the cheapest way instead of the search
     failing next to its first cell. Used only when the plain search fails, so plans that
     succeed are unchanged. Any number of dimensions (the grid's cells or the voxels). ``force``
-    opens the zone round a passable start too (None only off the grid)."""
+    opens the zone round a passable start too (None only off the grid). ``obstacles`` (a mask
+    of the cost's shape): cells that stay impassable, the obstacles' own."""
     inside = all(0 <= s < n for s, n in zip(start, cost.shape, strict=True))
     if not inside or (np.isfinite(cost[tuple(start)]) and not force):
         return None
@@ -119,7 +121,10 @@ def escape_start(
     d2 = sum((axis - s) ** 2 for axis, s in zip(offsets, start, strict=True))
     near = d2 <= radius_cells * radius_cells + 1e-9
     window = cost[box]
-    window[near & ~np.isfinite(window)] = escape_cost
+    opened = near & ~np.isfinite(window)
+    if obstacles is not None:
+        opened &= ~obstacles[box]
+    window[opened] = escape_cost
     return cost
 
 
@@ -329,8 +334,19 @@ class GridPlannerRun(ReplanningRun):
         xy = merge_collinear(xy)
         if self.config.params.smooth:
             x0, y0 = self.grid.origin
-            xy = shortcut_path(np.ascontiguousarray(xy), cost, x0, y0, self.grid.resolution)
+            smooth = self._smoothing_cost(cost, start)
+            xy = shortcut_path(np.ascontiguousarray(xy), smooth, x0, y0, self.grid.resolution)
         return self._adopt(t, g, xy, cells)
+
+    def _smoothing_cost(self, cost: np.ndarray, start: tuple[int, ...]) -> np.ndarray:
+        """The cost the path is smoothed on: round a start inside the lethal zone, that zone
+        (what an escape would open) counts nothing — the governor is in it already, and how
+        near an obstacle it goes is the certificate's to decide — but an obstacle's own cells
+        stay impassable, so no cut runs through a wall."""
+        grid = self.config.grid
+        radius = (grid.lethal_radius + grid.resolution) / grid.resolution
+        opened = escape_start(cost, start, radius, 0.0, obstacles=self.grid.state == OCCUPIED)
+        return cost if opened is None else opened
 
     def _path_hit(self, new_cells: np.ndarray) -> bool:
         if len(new_cells) == 0 or len(self._path_cells) == 0:
