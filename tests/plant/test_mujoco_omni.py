@@ -247,3 +247,36 @@ def test_mujoco_integrator_is_checked_and_used():
         ends[name] = np.array(d.qpos[:2])
     gap = float(np.max(np.abs(ends["implicitfast"] - ends["RK4"])))
     assert 0.0 < gap < 5e-3
+
+
+@pytest.mark.parametrize("integrator", ["implicitfast", "RK4"])
+def test_the_disturbance_the_certificate_is_told_covers_mujoco_at_every_physics_step(integrator):
+    """What `physics: mujoco` tells the certificate (identified_disturbance) bounds ‖p̈ − u‖ at
+    every physics step, not only on average over a period, through the manoeuvres that push
+    the joints' damping and friction hardest: full acceleration from rest to top speed, then
+    full reversal through zero speed, in 8 directions — on either integrator."""
+    import mujoco
+
+    loop, _ = build(load_builtin("fig4"))
+    plant = loop.plant
+    params = MujocoParams(integrator=integrator)
+    told = identified_disturbance(plant, params)
+    scene = build_scene(loop.world, plant, 0.2, params, 0.0025)
+    m, d = scene.model, scene.dynamics
+    h, mass = m.opt.timestep, plant.params.mass
+    accel, speed = plant.acceleration_limit, plant.speed_limit
+    worst = 0.0
+    for k in range(8):
+        mujoco.mj_resetData(m, d)
+        d.qpos[:] = (2.0, 2.0, 0.0)
+        direction = np.array([math.cos(k * math.pi / 4), math.sin(k * math.pi / 4)])
+        for phase in (1.0, -1.0):
+            for _ in range(int(1.2 * speed / accel / h)):
+                v = np.array(d.qvel[:2])
+                u = phase * accel * direction
+                if phase > 0 and v @ v >= speed * speed:
+                    u = np.zeros(2)  # at top speed, as every layer keeps it
+                d.ctrl[:] = (mass * u[0], mass * u[1], 0.0)
+                mujoco.mj_step(m, d)
+                worst = max(worst, float(np.linalg.norm((d.qvel[:2] - v) / h - u)))
+    assert 0.0 < worst <= told
