@@ -6,11 +6,13 @@ distance), median of 200.
 
 Run: python benchmarks/bench_mujoco.py
      python benchmarks/bench_mujoco.py --quick [--integrator RK4]
+     python benchmarks/bench_mujoco.py --multibody
 
 ``--quick``: MuJoCo only, the 50 BARN worlds (summed) and fig4 (median of 3) — what to run at
 two commits in turn to compare them; it uses only what the library had before session 14, so
 it runs on an older checkout too (``PYTHONPATH=<old>/src``). ``--integrator``: the omni robot's
-MuJoCo integrator instead of the default (``MujocoParams.integrator``).
+MuJoCo integrator instead of the default (``MujocoParams.integrator``). ``--multibody``: the
+diff-drive multibody on BARN world 0, its period and its layer's bulk (the body's chains) split.
 """
 
 from __future__ import annotations
@@ -46,7 +48,12 @@ def main() -> None:
             runs = [simulate(loop, x0) for _ in range(3)]
             wall = statistics.median(r.wall_time_s for r in runs)
             sim = float(runs[0].trajectory["t"][-1])
-            line.append(f"{physics} {sim:.2f} s in {wall:.2f} s = {sim / wall:.0f}x")
+            period = wall / runs[0].trajectory["t"].size * 1e6
+            layer = statistics.median(r.extras["step_time_median_us"] for r in runs)
+            line.append(
+                f"{physics} {sim:.2f} s in {wall:.2f} s = {sim / wall:.0f}x "
+                f"({period:.0f} us a period, layer {layer:.0f} us)"
+            )
         print(f"{name}: " + "; ".join(line), flush=True)
     all_barn()
     queries()
@@ -101,6 +108,72 @@ def quick() -> None:
     print(f"fig4, omni: mujoco {sim:.2f} s in {wall:.2f} s = {sim / wall:.0f}x", flush=True)
 
 
+def multibody() -> None:
+    """The diff-drive multibody on BARN world 0: its period, and the cost of the body's chains
+    (the layer's bulk) split into the heading's RK4 and the deviation's bound, median of 3 over
+    every call the run made."""
+    import safetrack.safety.moving as layer_module
+    from safetrack.governor import moving
+
+    scenario = barn_scenario(WORLD, robot="diffdrive").model_copy(update={"physics": "mujoco"})
+    calls: list[tuple[object, ...]] = []
+    original = layer_module.body_chains
+
+    def recording(*args: object) -> object:
+        calls.append(args)
+        return original(*args)
+
+    loop, x0 = build(scenario)
+    simulate(loop, x0)  # compile and warm up
+    runs = [simulate(*build(scenario)) for _ in range(3)]
+    layer_module.body_chains = recording
+    try:
+        simulate(*build(scenario))
+    finally:
+        layer_module.body_chains = original
+    wall = statistics.median(r.wall_time_s for r in runs)
+    sim = float(runs[0].trajectory["t"][-1])
+    period = wall / runs[0].trajectory["t"].size * 1e6
+    layer = statistics.median(r.extras["step_time_median_us"] for r in runs)
+    print(
+        f"BARN world 0, diffdrive multibody: {sim:.2f} s in {wall:.2f} s = {sim / wall:.1f}x, "
+        f"{period:.0f} us a period, layer {layer:.0f} us (median step)"
+    )
+
+    def headings(c: tuple) -> tuple:
+        theta0, _, w, a, _, dt, deceleration, lookahead = c[:8]
+        speed_end = float(np.hypot(*(w + dt * a)))
+        n_periods = 1 + int(np.ceil(speed_end / (deceleration * dt))) + 1
+        return (
+            moving.stopping_headings(theta0, w, a, dt, deceleration, lookahead, c[13], n_periods),
+            dt / c[13],
+            lookahead,
+            c[14],
+            c[16],
+        )
+
+    def per_call(work) -> float:
+        return statistics.median(_seconds(work) for _ in range(3)) / len(calls) * 1e6
+
+    def _seconds(work) -> float:
+        t0 = time.perf_counter()
+        work()
+        return time.perf_counter() - t0
+
+    trajectories = [headings(c) for c in calls]
+    whole = per_call(lambda: [moving.body_chains(*c) for c in calls])
+    rk4 = per_call(lambda: [headings(c) for c in calls])
+    bound = per_call(
+        lambda: [moving.deviation_bound(*t, h, l, e, i) for t, h, l, e, i in trajectories]
+    )
+    steps = statistics.median(t[0][1].shape[0] for t in trajectories)
+    print(
+        f"  body_chains: {len(calls) / runs[0].trajectory['t'].size:.1f} calls a period, "
+        f"{whole:.0f} us a call: the heading's RK4 {rk4:.0f} us ({steps:.0f} sub-steps), "
+        f"the deviation's bound {bound:.0f} us"
+    )
+
+
 def use_integrator(name: str) -> None:
     """Build the omni robot's MuJoCo scenes with integrator ``name``."""
     import safetrack.plant.mujoco_omni as backend
@@ -116,8 +189,12 @@ def use_integrator(name: str) -> None:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--multibody", action="store_true")
     parser.add_argument("--integrator", default=None)
     args = parser.parse_args()
     if args.integrator:
         use_integrator(args.integrator)
-    quick() if args.quick else main()
+    if args.multibody:
+        multibody()
+    else:
+        quick() if args.quick else main()
