@@ -265,3 +265,30 @@ def test_a_path_from_inside_the_lethal_zone_goes_round_the_wall_not_through_it()
         for s in np.linspace(0.0, 1.0, 400)
     }
     assert any(c != start and not np.isfinite(cost[c]) for c in crossed)
+
+
+def test_an_escape_from_the_lethal_zone_never_plans_through_a_wall():
+    """A governor hemmed in by its lethal zone, a wall one cell thick right ahead: the escape
+    opens the zone round it, but the wall's own cells stay impassable, so the way out leads
+    round the wall's end (before session 15 the wall's cells were opened too, and the cheapest
+    way out ran straight through it)."""
+    from safetrack.mapping.occupancy import OCCUPIED
+
+    run = GridPlanner(
+        goal=np.array([15.0, 10.0, 0.0]),
+        bounds=(0, 0, 20, 21),
+        grid=GridParams(1.0, 0.0, 0.5),  # the escape opens 1.5 cells round the start
+        params=GridPlannerParams(),
+    ).begin()
+    start, goal = (10, 10), (15, 10)
+    cost = np.ones(run.grid.shape)
+    cost[9:12, 9:12] = np.inf  # the lethal ring: the plain search fails
+    cost[start] = np.inf
+    run.grid.state[11, 9:12] = OCCUPIED  # the wall, the ring's +x side
+    assert len(run._search(cost, start, goal)) == 0
+    cells, opened = run._plan_cells(cost, start, goal, 0.0)
+    assert len(cells) and run.goal_lost() is None
+    crossed = [tuple(c) for c in cells[1:] if run.grid.state[tuple(c)] == OCCUPIED]
+    assert crossed == []
+    assert np.all(np.isinf(opened[11, 9:12]))  # the wall, as the smoothing sees it
+    assert opened[10, 11] == opened[9, 10] > 1.0  # the rest of the ring: open, dear

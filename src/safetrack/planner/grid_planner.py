@@ -146,9 +146,11 @@ class ReplanningRun:
     """What every replanning reference keeps (the grid planner's and the voxel planner's): the
     current path and its cells, when it last planned, its status, counters and every plan."""
 
-    #: Set by the subclass: its configuration (grid, params, n_constrained) and its map.
+    #: Set by the subclass: its configuration (grid, params, n_constrained), its map, and the
+    #: map's state value of an occupied cell.
     config: Any
     grid: Any
+    _occupied: int
 
     def __init__(self, goal: np.ndarray, n_cells: int) -> None:
         self.goal = np.asarray(goal, dtype=float)
@@ -177,7 +179,8 @@ class ReplanningRun:
         self, cost: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...], t: float
     ) -> tuple[np.ndarray, np.ndarray]:
         """A* on ``cost``; when it fails from a start inside the lethal zone, once more with that
-        zone round the start opened at ten times the dearest passable cost (escape_start).
+        zone round the start opened at ten times the dearest passable cost (escape_start) —
+        the obstacles' own cells stay impassable, so an escape never plans through a wall.
         Returns the cells and the costs they were found on (the opened ones after an escape:
         smoothing on the map's own costs would see the start's infinite cost and let every
         shortcut through). A failure also settles whether the goal is lost for good (at ``t``)."""
@@ -189,7 +192,8 @@ class ReplanningRun:
         radius = (grid.lethal_radius + grid.resolution) / grid.resolution
         finite = cost[np.isfinite(cost)]
         escape = 10.0 * float(np.max(finite)) if finite.size else 10.0
-        opened = escape_start(cost, start, radius, escape)
+        obstacles = self._obstacle_cells()
+        opened = escape_start(cost, start, radius, escape, obstacles=obstacles)
         if opened is not None:
             cells = self._search(opened, start, goal)
             if len(cells):
@@ -218,13 +222,20 @@ class ReplanningRun:
         if not self._map_only_grows():
             return False
         if opened is None:
-            opened = escape_start(cost, start, radius, escape, force=True)
+            opened = escape_start(
+                cost, start, radius, escape, force=True, obstacles=self._obstacle_cells()
+            )
             return opened is not None and len(self._search(opened, start, goal)) == 0
         return True
 
     def _map_only_grows(self) -> bool:
         """Whether no impassable cell of the cost can become passable again."""
         return True
+
+    def _obstacle_cells(self) -> np.ndarray:
+        """The map's occupied cells (a mask of the cost's shape): impassable even in an
+        escape."""
+        return self.grid.state == self._occupied
 
     def goal_lost(self, g: np.ndarray | None = None) -> float | None:
         """When the goal became unreachable for good from the cell of the last plan, if the run
@@ -283,6 +294,8 @@ class ReplanningRun:
 
 class GridPlannerRun(ReplanningRun):
     """The mutable state of one run: the map, the current path, replanning bookkeeping."""
+
+    _occupied = OCCUPIED
 
     def __init__(self, config: GridPlanner) -> None:
         super().__init__(config.goal, 2)
@@ -345,7 +358,7 @@ class GridPlannerRun(ReplanningRun):
         stay impassable, so no cut runs through a wall."""
         grid = self.config.grid
         radius = (grid.lethal_radius + grid.resolution) / grid.resolution
-        opened = escape_start(cost, start, radius, 0.0, obstacles=self.grid.state == OCCUPIED)
+        opened = escape_start(cost, start, radius, 0.0, obstacles=self._obstacle_cells())
         return cost if opened is None else opened
 
     def _path_hit(self, new_cells: np.ndarray) -> bool:

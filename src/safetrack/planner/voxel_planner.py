@@ -37,6 +37,8 @@ class VoxelPlanner:
 class VoxelPlannerRun(ReplanningRun):
     """One run: the voxel map, the current path, replanning bookkeeping."""
 
+    _occupied = OCCUPIED
+
     def __init__(self, config: VoxelPlanner) -> None:
         super().__init__(config.goal, 3)
         self.config = config
