@@ -289,8 +289,8 @@ def _progress(total_steps: int) -> Any:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from safetrack.campaigns.audit import parse_override
     from safetrack.config import build
+    from safetrack.config.overrides import parse_override
     from safetrack.io.output import write_summary, write_trajectory
     from safetrack.simulator import Outcome, simulate
 
@@ -312,8 +312,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     overrides = [("physics", args.physics)] if getattr(args, "physics", None) else []
     overrides += [parse_override(o) for o in getattr(args, "set", [])]
     if overrides:
-        from safetrack.campaigns.audit import apply_overrides
         from safetrack.config import parse_scenario
+        from safetrack.config.overrides import apply_overrides
 
         data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
         scenario = parse_scenario(apply_overrides(data, overrides), "--set", scenario.base_dir)
@@ -465,7 +465,8 @@ def _realistic(args: argparse.Namespace) -> tuple[tuple[str, Any], ...]:
 
 def _campaign_settings(args: argparse.Namespace, barn_worlds: tuple[str, ...] = ()) -> Any:
     """The validated AuditSettings of an audit or bench command line."""
-    from safetrack.campaigns.audit import AuditSettings, parse_override
+    from safetrack.campaigns.audit import AuditSettings
+    from safetrack.config.overrides import parse_override
     from safetrack.world.generate import KINDS, KINDS_3D, KINDS_DYNAMIC
 
     if args.runs < 1:
@@ -596,8 +597,9 @@ def _check_worlds_load(worlds: Sequence[str], option: str) -> None:
 
 
 def cmd_barn(args: argparse.Namespace) -> int:
-    from safetrack.campaigns.audit import parse_override, run_barn
+    from safetrack.campaigns.audit import run_barn
     from safetrack.campaigns.barn import barn_worlds, format_barn_aggregates
+    from safetrack.config.overrides import parse_override
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     _check_methods(methods, "--methods")

@@ -22,8 +22,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
+from safetrack.config.overrides import apply_overrides
 from safetrack.config.variants import robot_variant
 from safetrack.errors import SafetrackError, ScenarioError
 from safetrack.governor import Status
@@ -137,33 +137,6 @@ class AuditSettings:
             ident["scen_file"] = Path(self.scen_file).name
             ident["scen_resolution"] = self.scen_resolution
         return ident
-
-
-def parse_override(text: str) -> tuple[str, Any]:
-    """``key.sub=value`` with a YAML value (numbers, booleans, lists)."""
-    if "=" not in text:
-        raise ScenarioError(
-            "--set", "must look like key.subkey=value", text, "e.g. --set sensing.noise_std=0.05"
-        )
-    key, raw = text.split("=", 1)
-    try:
-        value = yaml.safe_load(raw)
-    except yaml.YAMLError:
-        value = raw
-    return key.strip(), value
-
-
-def apply_overrides(template: dict[str, Any], overrides: Iterable[tuple[str, Any]]) -> dict:
-    data = copy.deepcopy(template)
-    for key, value in overrides:
-        node = data
-        parts = key.split(".")
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
-                raise ScenarioError("--set", f"{key}: {part} is not a section", None, "")
-        node[parts[-1]] = value
-    return data
 
 
 def audit_scenario(settings: AuditSettings) -> Any:
