@@ -5,7 +5,9 @@ command, interpreter start included.
     python benchmarks/first_run.py [--warm 3]
 
 The cold run uses an empty NUMBA_CACHE_DIR (a fresh install's state); warm runs reuse it.
-Prints the cold time and the median of the warm ones.
+Prints the cold time, the cold time with the parallel compile turned off
+(``SAFETRACK_COMPILE_AHEAD=0``: every kernel compiled in turn by the run, in a second empty
+cache) and the median of the warm ones.
 """
 
 from __future__ import annotations
@@ -18,9 +20,11 @@ import sys
 import tempfile
 import time
 
+from safetrack.precompile import SWITCH
 
-def timed_run(cache: str, out: str) -> float:
-    env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+
+def timed_run(cache: str, out: str, ahead: bool = True) -> float:
+    env = {**os.environ, "NUMBA_CACHE_DIR": cache, "SAFETRACK_COMPILE_AHEAD": "1" if ahead else "0"}
     start = time.perf_counter()
     subprocess.run(
         [sys.executable, "-m", "safetrack.cli", "run", "--out", out],
@@ -38,8 +42,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
         cold = timed_run(cache, out)
         warm = [timed_run(cache, out) for _ in range(args.warm)]
-    print(f"first run (empty numba cache): {cold:.1f} s")
-    print(f"warm run, median of {args.warm}:     {statistics.median(warm):.1f} s")
+    with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
+        one_core = timed_run(cache, out, ahead=False)
+    print(f"first run (empty numba cache), compiling on two cores: {cold:.1f} s")
+    print(f"first run, {SWITCH}=0 (one core, as before session 15): {one_core:.1f} s")
+    print(f"warm run, median of {args.warm}: {statistics.median(warm):.1f} s")
 
 
 if __name__ == "__main__":

@@ -292,6 +292,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from safetrack.config import build
     from safetrack.config.overrides import parse_override
     from safetrack.io.output import write_summary, write_trajectory
+    from safetrack.precompile import compile_layer, finish_helper, start_helper
     from safetrack.simulator import Outcome, simulate
 
     out = _out_folder(args.out)
@@ -317,14 +318,20 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
         scenario = parse_scenario(apply_overrides(data, overrides), "--set", scenario.base_dir)
-    loop, x0 = build(scenario, method=args.method)
-    steps = int(loop.config.t_max / loop.config.dt)
-    bar, on_step = _progress(steps)
+    helper = start_helper(scenario)
     try:
-        result = simulate(loop, x0, on_step=on_step)
+        loop, x0 = build(scenario, method=args.method)
+        if helper is not None:
+            compile_layer(loop, x0)
+        steps = int(loop.config.t_max / loop.config.dt)
+        bar, on_step = _progress(steps)
+        try:
+            result = simulate(loop, x0, on_step=on_step)
+        finally:
+            if bar is not None:
+                bar.close()
     finally:
-        if bar is not None:
-            bar.close()
+        finish_helper(helper)
     summary = {
         "scenario": scenario.name,
         "method": loop.safety.name,

@@ -1,0 +1,174 @@
+"""Compiling a run's kernels on two cores the first time (numba's cache empty).
+
+numba compiles each kernel the first time it is called, one after another, on one core: a
+fresh install's first ``safetrack run`` spent ~40 s compiling, half of it the moving governor's
+one compiled step. Here the run's own process compiles its safety layer first (one call of a
+fresh layer on the start, with nothing in sight: the argument types of a real step), while a
+second process compiles the rest into the same cache (sensing, map, planner, plant, clearance:
+a few periods of the same scenario whose layer only says "go to g"). When the run then starts,
+its kernels load from the cache. Nothing here changes a result: the warm-up's layer and run
+are thrown away, and a kernel the helper did not reach compiles where it is first called, as
+before. Set ``SAFETRACK_COMPILE_AHEAD=0`` to turn it off.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+#: The environment switch (``0`` turns the parallel compile off).
+SWITCH = "SAFETRACK_COMPILE_AHEAD"
+#: Periods the helper runs: the first plan, a held input and none.
+HELPER_PERIODS = 2
+
+
+def kernels_cached() -> bool:
+    """Whether numba's cache holds an index for each of the kernels nearly every 2-D run
+    calls (sensing, planner, plant, the moving governor's step): a warm install."""
+    from safetrack.planner.astar import astar_grid
+    from safetrack.plant.omni import omni_period
+    from safetrack.safety.moving_step import compiled_step
+    from safetrack.world.raycast import cast_shapes
+
+    for kernel in (cast_shapes, astar_grid, omni_period, compiled_step):
+        index = _index_path(kernel)
+        if index is None or not index.exists():
+            return False
+    return True
+
+
+def _index_path(kernel: Any) -> Path | None:
+    """Where numba keeps a cached kernel's index (None when the kernel is not cached or numba
+    no longer says)."""
+    cache_file = getattr(getattr(kernel, "_cache", None), "_cache_file", None)
+    index = getattr(cache_file, "_index_path", None)
+    return None if index is None else Path(index)
+
+
+def start_helper(scenario: Any) -> subprocess.Popen[bytes] | None:
+    """When the cache is cold (and ``SAFETRACK_COMPILE_AHEAD`` is not 0), a second process
+    that compiles the scenario's kernels other than its safety layer's; None otherwise."""
+    if os.environ.get(SWITCH, "1") == "0" or kernels_cached():
+        return None
+    data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
+    request = {"scenario": data, "base_dir": str(scenario.base_dir or Path.cwd())}
+    try:
+        helper = subprocess.Popen(
+            [sys.executable, "-m", "safetrack.precompile"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        assert helper.stdin is not None
+        helper.stdin.write(json.dumps(request).encode())
+        helper.stdin.close()
+    except OSError as exc:
+        log.debug("no compile helper: %s", exc)
+        return None
+    log.info("numba's cache is cold: compiling on two cores")
+    return helper
+
+
+def finish_helper(helper: subprocess.Popen[bytes] | None) -> None:
+    """Wait for the helper (it ends on its own; an interrupted run stops it)."""
+    if helper is None:
+        return
+    try:
+        helper.wait()
+    except BaseException:
+        helper.kill()
+        raise
+
+
+def compile_layer(loop: Any, x0: np.ndarray) -> None:
+    """Compile the loop's safety layer for this run: one step of a fresh layer (thrown away)
+    at the start, with the path straight to the goal and, for a lidar, a scan that sees
+    nothing — the types of a real step's arguments. A failure only leaves the compile to the
+    run."""
+    try:
+        layer = loop.safety.begin(loop.layer_context())
+        layer.step(start_observation(loop, x0))
+    except Exception as exc:  # (the run itself will report a real problem)
+        log.debug("the layer's warm-up step failed: %s", exc)
+
+
+def start_observation(loop: Any, x0: np.ndarray) -> Any:
+    """What a layer would see at the start of a run with nothing in sight."""
+    from safetrack.safety.base import Observation
+
+    initial = getattr(loop.plant, "initial_state", None)
+    state = np.array(x0 if initial is None else initial(x0), dtype=float)
+    x = loop.plant.model_state(state)
+    y = loop.design.system.C @ x
+    goal = np.asarray(loop.reference.goal, dtype=float)
+    scan = None
+    lidar = getattr(loop.sensor, "lidar", None)
+    if lidar is not None:
+        from safetrack.sensor.lidar import scan as cast_scan
+
+        position = y[: loop.n_constrained]
+        scan = cast_scan(_NothingInSight(), position, lidar)
+    heading = getattr(loop.plant, "heading", None)
+    theta = None if heading is None else float(heading(state))
+    path = np.vstack([y, goal])
+    return Observation(0.0, 0, x, y, y.copy(), path, goal, scan, state, theta)
+
+
+class _NothingInSight:
+    """A world every beam misses (cast without a kernel)."""
+
+    def raycast(
+        self, origin: np.ndarray, angle_min: float, step: float, n: int, max_range: float
+    ) -> np.ndarray:
+        return np.full(n, np.inf)
+
+
+def run_helper(scenario: Any, periods: int = HELPER_PERIODS) -> None:
+    """A few periods of ``scenario`` with a layer that only says "go to g" — once holding the
+    regulator's input, once not (the plant integrates either) — so that every kernel of the
+    loop but the layer's compiles into the cache."""
+    from safetrack.config import build
+    from safetrack.regulator import output_regulator_input
+    from safetrack.safety.base import SafetyCommand
+
+    loop, x0 = build(scenario, method="unguarded")
+    run = loop.begin(x0)
+    run.reset()
+
+    def holding(k: int) -> Callable[[Any], SafetyCommand]:
+        def step(observation: Any) -> SafetyCommand:
+            g = np.asarray(observation.g, dtype=float)
+            u = output_regulator_input(observation.x, g, loop.design) if k % 2 == 0 else None
+            return SafetyCommand(g, setpoint=g, u_held=u)
+
+        return step
+
+    for k in range(periods):
+        if run.done:
+            break
+        run.layer.step = holding(k)  # type: ignore[method-assign]
+        run.step()
+
+
+def main() -> int:
+    """The helper process: the scenario (JSON on stdin) compiled as :func:`run_helper` does."""
+    from safetrack.config import parse_scenario
+
+    request = json.loads(sys.stdin.read())
+    scenario = parse_scenario(request["scenario"], "precompile", request["base_dir"])
+    run_helper(scenario)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
