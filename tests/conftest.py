@@ -1,8 +1,14 @@
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+
+# The command line's runs in the tests compile in their own process, as a library user's do:
+# a parallel-compile helper per run would only compete with the suite for its two cores
+# (tests/test_precompile.py tests the helper itself).
+os.environ.setdefault("SAFETRACK_COMPILE_AHEAD", "0")
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"

@@ -80,6 +80,11 @@ def test_the_helper_is_started_only_for_a_cold_cache(monkeypatch):
     monkeypatch.setenv(precompile.SWITCH, "1")
     monkeypatch.setattr(precompile, "kernels_cached", lambda: True)
     assert precompile.start_helper(scenario) is None
+    monkeypatch.setattr(precompile, "kernels_cached", lambda: False)
+    helper = precompile.start_helper(scenario)
+    assert helper is not None
+    precompile.finish_helper(helper)
+    assert helper.returncode == 0
 
 
 def test_kernels_cached_reads_numba_s_index():
