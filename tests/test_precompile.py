@@ -1,5 +1,6 @@
 """The first run's parallel compile: the layer's warm-up compiles the very signature a run
-calls and changes nothing of the run; the helper runs the loop without the layer."""
+calls and changes nothing of the run; the helper runs the loop without the layer; the
+command line stops the helper on an error; cache saves are locked while it runs."""
 
 from __future__ import annotations
 
@@ -13,7 +14,10 @@ import pytest
 
 import safetrack.safety.moving as moving_layer
 from safetrack import precompile
-from safetrack.config import build, load_builtin
+from safetrack.cli import main
+from safetrack.config import build, load_builtin, parse_scenario
+from safetrack.config.variants import robot_variant
+from safetrack.simulator import simulate
 
 
 def _recording(calls: list[tuple], original):
@@ -24,53 +28,55 @@ def _recording(calls: list[tuple], original):
     return record
 
 
-def _steps(loop, x0, n: int) -> list[np.ndarray]:
-    run = loop.begin(x0)
-    run.reset()
-    for _ in range(n):
-        run.step()
-    return [run.x.copy(), run.g.copy()]
-
-
 def test_the_layer_warm_up_compiles_the_types_of_a_real_step(monkeypatch):
-    """The warm-up calls the moving governor's compiled step with the argument types of the
-    run's own steps (so the run finds it compiled), and the run after it is bit for bit the
-    run without it."""
+    """The warm-up calls the moving governor's compiled step with the argument types of every
+    step of the run (so the run finds it compiled), and the run after it is the run without it,
+    every recorded column bit for bit."""
     calls: list[tuple] = []
     monkeypatch.setattr(
         moving_layer, "compiled_step", _recording(calls, moving_layer.compiled_step)
     )
     loop, x0 = build(load_builtin("fig4"))
-    precompile.compile_layer(loop, x0)
+    assert precompile.compile_layer(loop, x0)
     assert len(calls) == 1
     warm_up = calls[0]
-    after = _steps(loop, x0, 60)
-    assert len(calls) == 61 and all(types == warm_up for types in calls[1:])
+    after = simulate(loop, x0)
+    assert len(calls) == 1 + after.steps and all(types == warm_up for types in calls[1:])
     fresh, x0 = build(load_builtin("fig4"))
-    before = _steps(fresh, x0, 60)
-    assert all(np.array_equal(a, b) for a, b in zip(after, before, strict=True))
+    before = simulate(fresh, x0)
+    assert after.outcome == before.outcome and after.time_to_goal == before.time_to_goal
+    assert after.trajectory.keys() == before.trajectory.keys()
+    for key, column in before.trajectory.items():
+        assert np.array_equal(after.trajectory[key], column, equal_nan=True), key
 
 
-def test_the_helper_runs_the_loop_but_never_the_layer(monkeypatch):
-    """The helper's periods go through sensing, map, planner and plant (once holding an
-    input, once not) without the safety layer's step."""
+def _diffdrive_fig4():
+    data = load_builtin("fig4").model_dump(
+        mode="json", exclude={"base_dir", "source"}, exclude_none=True
+    )
+    return parse_scenario(robot_variant(data, "diffdrive"), "fig4, diffdrive")
 
-    def refused(*args):
-        raise AssertionError("the helper called the layer's compiled step")
 
-    monkeypatch.setattr(moving_layer, "compiled_step", refused)
-    advanced: list[object] = []
-    from safetrack.simulator import LoopRun
+@pytest.mark.parametrize("name", ["fig3", "fig4", "fig4 pbf", "forest3d", "fig4 diffdrive"])
+def test_the_warm_up_step_runs_for_each_kind_of_loop(name):
+    """Its observation suits the layers and sensors there are: exact distances, the lidar, the
+    3-D range sensor, the differential drive (a step that raised would leave the compile to
+    the run, silently)."""
+    if name == "fig4 diffdrive":
+        loop, x0 = build(_diffdrive_fig4())
+    else:
+        scenario, _, method = name.partition(" ")
+        loop, x0 = build(load_builtin(scenario), method=method or None)
+    assert precompile.compile_layer(loop, x0)
 
-    original = LoopRun.step
 
-    def step(self, target=None):
-        advanced.append(self.observation.t)
-        return original(self, target)
-
-    monkeypatch.setattr(LoopRun, "step", step)
-    precompile.run_helper(load_builtin("fig4"))
-    assert advanced == [0.0, 0.01]
+def test_the_helper_holds_an_input_once_and_none_once():
+    """The helper's two periods go through sensing, map, planner and plant with the input held
+    (the moving governor's way) and without (the paper's governor's), for the plant's kernels
+    of either."""
+    held = precompile.run_helper(load_builtin("fig4"))
+    assert len(held) == 2
+    assert isinstance(held[0], np.ndarray) and held[0].dtype == float and held[1] is None
 
 
 def test_the_helper_is_started_only_for_a_cold_cache(monkeypatch):
@@ -81,21 +87,67 @@ def test_the_helper_is_started_only_for_a_cold_cache(monkeypatch):
     monkeypatch.setattr(precompile, "kernels_cached", lambda: True)
     assert precompile.start_helper(scenario) is None
     monkeypatch.setattr(precompile, "kernels_cached", lambda: False)
+    monkeypatch.setattr(numba.config, "DISABLE_JIT", True)
+    assert precompile.start_helper(scenario) is None  # pure Python: nothing to compile
+    monkeypatch.setattr(numba.config, "DISABLE_JIT", False)
     helper = precompile.start_helper(scenario)
     assert helper is not None
     precompile.finish_helper(helper)
     assert helper.returncode == 0
 
 
+def test_bad_input_stops_the_helper_at_once(monkeypatch, tmp_path, capsys):
+    """A run that fails in its build (an unknown --method) exits 2 with its one line and does
+    not wait for the helper's compile: the helper is stopped."""
+    started = []
+    original = precompile.start_helper
+
+    def start(scenario):
+        helper = original(scenario)
+        started.append(helper)
+        return helper
+
+    monkeypatch.setenv(precompile.SWITCH, "1")
+    monkeypatch.setattr(precompile, "kernels_cached", lambda: False)
+    monkeypatch.setattr(precompile, "start_helper", start)
+    code = main(["run", "--method", "no-such-layer", "--out", str(tmp_path), "--no-figure"])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--method" in err[0] and "no-such-layer" in err[0]
+    assert len(started) == 1 and started[0] is not None
+    assert started[0].poll() is not None  # stopped, not left compiling
+    assert started[0].returncode != 0
+
+
+@numba.njit(cache=True)
+def _twice(x: float) -> float:
+    return 2.0 * x
+
+
+def test_cache_saves_hold_the_lock_inside_and_numba_s_own_outside():
+    from numba.core import caching
+
+    own = caching.IndexDataCacheFile.save
+    with precompile.locked_cache_saves():
+        assert caching.IndexDataCacheFile.save is not own
+        assert _twice(1.5) == 3.0  # compiled and saved under the lock
+    assert caching.IndexDataCacheFile.save is own
+    assert precompile.LOCK_FILE.exists()
+    assert precompile._index_path(_twice).exists()
+
+
 def test_kernels_cached_reads_numba_s_index():
     """After a run (the kernels compiled and cached), the cache counts as warm."""
     loop, x0 = build(load_builtin("fig4"))
-    _steps(loop, x0, 2)
+    run = loop.begin(x0)
+    run.reset()
+    run.step()
+    run.step()
     assert precompile.kernels_cached()
     assert precompile._index_path(object()) is None
 
 
-@pytest.mark.parametrize("scenario", ["fig4", "fig3"])
+@pytest.mark.parametrize("scenario", ["fig4", "forest3d"])
 def test_the_helper_process_ends_cleanly(scenario):
     data = load_builtin(scenario).model_dump(
         mode="json", exclude={"base_dir", "source"}, exclude_none=True

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
 import os
@@ -292,7 +293,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     from safetrack.config import build
     from safetrack.config.overrides import parse_override
     from safetrack.io.output import write_summary, write_trajectory
-    from safetrack.precompile import compile_layer, finish_helper, start_helper
+    from safetrack.precompile import (
+        compile_layer,
+        finish_helper,
+        locked_cache_saves,
+        start_helper,
+        stop_helper,
+    )
     from safetrack.simulator import Outcome, simulate
 
     out = _out_folder(args.out)
@@ -319,18 +326,23 @@ def cmd_run(args: argparse.Namespace) -> int:
         data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
         scenario = parse_scenario(apply_overrides(data, overrides), "--set", scenario.base_dir)
     helper = start_helper(scenario)
-    try:
-        loop, x0 = build(scenario, method=args.method)
-        if helper is not None:
-            compile_layer(loop, x0)
-        steps = int(loop.config.t_max / loop.config.dt)
-        bar, on_step = _progress(steps)
+    with locked_cache_saves() if helper is not None else contextlib.nullcontext():
         try:
-            result = simulate(loop, x0, on_step=on_step)
-        finally:
-            if bar is not None:
-                bar.close()
-    finally:
+            loop, x0 = build(scenario, method=args.method)
+            if helper is not None:
+                compile_layer(loop, x0)
+            steps = int(loop.config.t_max / loop.config.dt)
+            bar, on_step = _progress(steps)
+            try:
+                result = simulate(loop, x0, on_step=on_step)
+            finally:
+                if bar is not None:
+                    bar.close()
+        except BaseException:
+            stop_helper(helper)  # an error or an interrupt waits for nothing
+            raise
+        if result.outcome == Outcome.INTERRUPTED:
+            stop_helper(helper)
         finish_helper(helper)
     summary = {
         "scenario": scenario.name,

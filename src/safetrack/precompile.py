@@ -9,16 +9,26 @@ a few periods of the same scenario whose layer only says "go to g"). When the ru
 its kernels load from the cache. Nothing here changes a result: the warm-up's layer and run
 are thrown away, and a kernel the helper did not reach compiles where it is first called, as
 before. Set ``SAFETRACK_COMPILE_AHEAD=0`` to turn it off.
+
+The cold check looks at planar kernels (a 3-D run after planar ones starts no helper).
+
+numba saves a kernel to its cache by reading the kernel's index, adding an entry and writing
+it back, without a lock. Two processes saving two signatures of one kernel at the same moment
+could both name the same data file, and the index would then name one signature's code for
+the other's. While a helper runs, both processes therefore take a lock round each save
+(:func:`locked_cache_saves`; where ``fcntl`` is missing, no helper starts).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
 import subprocess
 import sys
-from collections.abc import Callable
+import tempfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +40,8 @@ log = logging.getLogger(__name__)
 SWITCH = "SAFETRACK_COMPILE_AHEAD"
 #: Periods the helper runs: the first plan, a held input and none.
 HELPER_PERIODS = 2
+#: The lock both processes take round a cache save (one for the machine: saves are short).
+LOCK_FILE = Path(tempfile.gettempdir()) / "safetrack-numba-cache.lock"
 
 
 def kernels_cached() -> bool:
@@ -55,10 +67,27 @@ def _index_path(kernel: Any) -> Path | None:
     return None if index is None else Path(index)
 
 
+def _can_help() -> bool:
+    """Whether a second process can compile anything alongside: numba compiles (its JIT on),
+    the environment allows it, and this process may run on two cores."""
+    import numba
+
+    if os.environ.get(SWITCH, "1") == "0" or numba.config.DISABLE_JIT:
+        return False
+    try:
+        import fcntl  # noqa: F401  (the saves' lock)
+    except ImportError:
+        return False
+    affinity = getattr(os, "sched_getaffinity", None)
+    cores = len(affinity(0)) if affinity is not None else (os.cpu_count() or 1)
+    return cores >= 2
+
+
 def start_helper(scenario: Any) -> subprocess.Popen[bytes] | None:
-    """When the cache is cold (and ``SAFETRACK_COMPILE_AHEAD`` is not 0), a second process
-    that compiles the scenario's kernels other than its safety layer's; None otherwise."""
-    if os.environ.get(SWITCH, "1") == "0" or kernels_cached():
+    """When the cache is cold (and ``SAFETRACK_COMPILE_AHEAD`` is not 0, numba compiles and
+    two cores are there), a second process that compiles the scenario's kernels other than its
+    safety layer's; None otherwise."""
+    if not _can_help() or kernels_cached():
         return None
     data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
     request = {"scenario": data, "base_dir": str(scenario.base_dir or Path.cwd())}
@@ -69,37 +98,85 @@ def start_helper(scenario: Any) -> subprocess.Popen[bytes] | None:
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
-        assert helper.stdin is not None
-        helper.stdin.write(json.dumps(request).encode())
-        helper.stdin.close()
     except OSError as exc:
         log.debug("no compile helper: %s", exc)
         return None
+    try:
+        assert helper.stdin is not None
+        helper.stdin.write(json.dumps(request).encode())
+        helper.stdin.close()
+    except BaseException as exc:
+        stop_helper(helper)
+        if isinstance(exc, OSError):
+            log.debug("the compile helper could not be told its scenario: %s", exc)
+            return None
+        raise
     log.info("numba's cache is cold: compiling on two cores")
     return helper
 
 
 def finish_helper(helper: subprocess.Popen[bytes] | None) -> None:
-    """Wait for the helper (it ends on its own; an interrupted run stops it)."""
+    """After a run that ended well: wait for the helper to finish what it compiles (what it
+    caches is the next run's); an interrupt while waiting stops it."""
     if helper is None:
         return
     try:
         helper.wait()
     except BaseException:
-        helper.kill()
+        stop_helper(helper)
         raise
 
 
-def compile_layer(loop: Any, x0: np.ndarray) -> None:
+def stop_helper(helper: subprocess.Popen[bytes] | None) -> None:
+    """After an error or an interrupt: stop the helper at once (nothing waits for it)."""
+    if helper is None or helper.poll() is not None:
+        return
+    helper.kill()
+    helper.wait()
+
+
+@contextlib.contextmanager
+def locked_cache_saves() -> Iterator[None]:
+    """Inside: every numba cache save of this process holds :data:`LOCK_FILE` (an exclusive
+    ``flock``) from reading the kernel's index to writing its code, so that a helper's saves
+    and the run's never interleave. numba's own save is restored on leaving."""
+    import fcntl
+
+    from numba.core import caching
+
+    original = caching.IndexDataCacheFile.save
+
+    def save(self: Any, key: Any, data: Any) -> None:
+        with open(LOCK_FILE, "a") as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            try:
+                original(self, key, data)
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
+
+    caching.IndexDataCacheFile.save = save  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        caching.IndexDataCacheFile.save = original  # type: ignore[method-assign]
+
+
+def compile_layer(loop: Any, x0: np.ndarray) -> bool:
     """Compile the loop's safety layer for this run: one step of a fresh layer (thrown away)
-    at the start, with the path straight to the goal and, for a lidar, a scan that sees
-    nothing — the types of a real step's arguments. A failure only leaves the compile to the
-    run."""
+    at the start, with the path straight to the goal and, for a lidar or a 3-D range sensor, a
+    scan that sees nothing — the types of a real step's arguments. Whether the step ran; a
+    failure only leaves the compile to the run (an interrupt is passed on)."""
+    from safetrack.simulator import _caused_by_interrupt
+
     try:
         layer = loop.safety.begin(loop.layer_context())
         layer.step(start_observation(loop, x0))
     except Exception as exc:  # (the run itself will report a real problem)
+        if _caused_by_interrupt(exc):
+            raise KeyboardInterrupt from exc
         log.debug("the layer's warm-up step failed: %s", exc)
+        return False
+    return True
 
 
 def start_observation(loop: Any, x0: np.ndarray) -> Any:
@@ -111,13 +188,17 @@ def start_observation(loop: Any, x0: np.ndarray) -> Any:
     x = loop.plant.model_state(state)
     y = loop.design.system.C @ x
     goal = np.asarray(loop.reference.goal, dtype=float)
+    from safetrack.sensor.range3d import RangeSensor3D, scan3d
+
     scan = None
+    position = y[: loop.n_constrained]
     lidar = getattr(loop.sensor, "lidar", None)
     if lidar is not None:
         from safetrack.sensor.lidar import scan as cast_scan
 
-        position = y[: loop.n_constrained]
         scan = cast_scan(_NothingInSight(), position, lidar)
+    elif isinstance(loop.sensor, RangeSensor3D):
+        scan = scan3d(_NothingInSight(), position, loop.sensor.params)
     heading = getattr(loop.plant, "heading", None)
     theta = None if heading is None else float(heading(state))
     path = np.vstack([y, goal])
@@ -125,18 +206,18 @@ def start_observation(loop: Any, x0: np.ndarray) -> Any:
 
 
 class _NothingInSight:
-    """A world every beam misses (cast without a kernel)."""
+    """A world every beam misses (cast without a kernel), planar or 3-D."""
 
-    def raycast(
-        self, origin: np.ndarray, angle_min: float, step: float, n: int, max_range: float
-    ) -> np.ndarray:
+    def raycast(self, origin: np.ndarray, *beams: Any) -> np.ndarray:
+        # (planar: angle_min, step, n, max_range; 3-D: the directions (n, 3), max_range)
+        n = beams[2] if len(beams) == 4 else len(beams[0])
         return np.full(n, np.inf)
 
 
-def run_helper(scenario: Any, periods: int = HELPER_PERIODS) -> None:
+def run_helper(scenario: Any, periods: int = HELPER_PERIODS) -> list[np.ndarray | None]:
     """A few periods of ``scenario`` with a layer that only says "go to g" — once holding the
     regulator's input, once not (the plant integrates either) — so that every kernel of the
-    loop but the layer's compiles into the cache."""
+    loop but the layer's compiles into the cache. Returns the inputs it held (None: none)."""
     from safetrack.config import build
     from safetrack.regulator import output_regulator_input
     from safetrack.safety.base import SafetyCommand
@@ -144,11 +225,13 @@ def run_helper(scenario: Any, periods: int = HELPER_PERIODS) -> None:
     loop, x0 = build(scenario, method="unguarded")
     run = loop.begin(x0)
     run.reset()
+    held: list[np.ndarray | None] = []
 
     def holding(k: int) -> Callable[[Any], SafetyCommand]:
         def step(observation: Any) -> SafetyCommand:
             g = np.asarray(observation.g, dtype=float)
             u = output_regulator_input(observation.x, g, loop.design) if k % 2 == 0 else None
+            held.append(u)
             return SafetyCommand(g, setpoint=g, u_held=u)
 
         return step
@@ -158,6 +241,7 @@ def run_helper(scenario: Any, periods: int = HELPER_PERIODS) -> None:
             break
         run.layer.step = holding(k)  # type: ignore[method-assign]
         run.step()
+    return held
 
 
 def main() -> int:
@@ -166,7 +250,8 @@ def main() -> int:
 
     request = json.loads(sys.stdin.read())
     scenario = parse_scenario(request["scenario"], "precompile", request["base_dir"])
-    run_helper(scenario)
+    with locked_cache_saves():
+        run_helper(scenario)
     return 0
 
 
