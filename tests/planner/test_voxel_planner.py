@@ -52,3 +52,26 @@ def test_a_governor_inside_the_lethal_zone_is_planned_out_of_it():
     run.grid.lethal[i - 3 : i + 4, j - 3 : j + 4, :] = True
     run.update(0.0, g, None)
     assert run.status == "blocked"
+
+
+def test_a_3d_escape_never_plans_through_an_occupied_voxel():
+    """A governor hemmed in by its lethal ball, a wall one voxel thick right ahead: the escape
+    opens the ball but not the wall's voxels, so the way out leads round the wall (the 3-D
+    twin of the planar test)."""
+    from safetrack.mapping.voxels import OCCUPIED
+
+    run = VoxelPlanner(
+        np.array([4.0, 2.0, 2.0]),
+        (0.0, 0.0, 0.0, 5.0, 5.0, 5.0),
+        GridParams(resolution=0.5, inflation=0.0, lethal_radius=0.25),  # opens 1.5 voxels
+    ).begin()
+    start, goal = (3, 4, 4), (8, 4, 4)
+    cost = np.ones(run.grid.shape)
+    cost[2:5, 3:6, 3:6] = np.inf  # the lethal ball (a cube round the start)
+    run.grid.state[4, 3:6, 3:6] = OCCUPIED  # the wall, the cube's +x face
+    assert len(run._search(cost, start, goal)) == 0
+    cells, opened = run._plan_cells(cost, start, goal, 0.0)
+    assert len(cells)
+    crossed = [tuple(c) for c in cells[1:] if run.grid.state[tuple(c)] == OCCUPIED]
+    assert crossed == []
+    assert np.all(np.isinf(opened[4, 3:6, 3:6]))
