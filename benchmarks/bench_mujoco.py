@@ -12,7 +12,8 @@ Run: python benchmarks/bench_mujoco.py
 two commits in turn to compare them; it uses only what the library had before session 14, so
 it runs on an older checkout too (``PYTHONPATH=<old>/src``). ``--integrator``: the omni robot's
 MuJoCo integrator instead of the default (``MujocoParams.integrator``). ``--multibody``: the
-diff-drive multibody on BARN world 0, its period and its layer's bulk (the body's chains) split.
+diff-drive multibody on BARN world 0, its period and its layer's bulk (the body's chains) split
+(``--integrator`` does not apply: the multibody keeps its own, implicitfast).
 """
 
 from __future__ import annotations
