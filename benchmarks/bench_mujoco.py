@@ -146,7 +146,7 @@ def multibody() -> None:
         speed_end = float(np.hypot(*(w + dt * a)))
         n_periods = 1 + int(np.ceil(speed_end / (deceleration * dt))) + 1
         return (
-            moving.stopping_headings(theta0, w, a, dt, deceleration, lookahead, c[13], n_periods),
+            moving.headings_with_trig(theta0, w, a, dt, deceleration, lookahead, c[13], n_periods),
             dt / c[13],
             lookahead,
             c[14],
@@ -165,9 +165,9 @@ def multibody() -> None:
     whole = per_call(lambda: [moving.body_chains(*c) for c in calls])
     rk4 = per_call(lambda: [headings(c) for c in calls])
     bound = per_call(
-        lambda: [moving.deviation_bound(*t, h, l, e, i) for t, h, l, e, i in trajectories]
+        lambda: [moving.deviation_bound_trig(*t[1:], h, l, e, i) for t, h, l, e, i in trajectories]
     )
-    steps = statistics.median(t[0][1].shape[0] for t in trajectories)
+    steps = statistics.median(t[0][3].shape[0] for t in trajectories)
     print(
         f"  body_chains: {len(calls) / runs[0].trajectory['t'].size:.1f} calls a period, "
         f"{whole:.0f} us a call: the heading's RK4 {rk4:.0f} us ({steps:.0f} sub-steps), "

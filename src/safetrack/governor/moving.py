@@ -23,7 +23,7 @@ import math
 import numba
 import numpy as np
 
-from safetrack.plant.diffdrive import wheel_accelerations, wheel_speeds
+from safetrack.plant.diffdrive import wheel_accelerations_cs, wheel_speeds_cs
 
 
 @numba.njit(cache=True)
@@ -218,8 +218,26 @@ def heading_rk4_step(
     theta: float, v0x: float, v0y: float, vx: float, vy: float, h: float, lookahead: float
 ) -> float:
     """One RK4 step of θ̇ = n(θ)·ġ/ℓ = (−sin θ ġₓ + cos θ ġ_y)/ℓ, ġ affine over the step."""
+    return heading_rk4_step_cs(
+        theta, math.sin(theta), math.cos(theta), v0x, v0y, vx, vy, h, lookahead
+    )
+
+
+@numba.njit(cache=True)
+def heading_rk4_step_cs(
+    theta: float,
+    s: float,
+    c: float,
+    v0x: float,
+    v0y: float,
+    vx: float,
+    vy: float,
+    h: float,
+    lookahead: float,
+) -> float:
+    """:func:`heading_rk4_step` from a heading whose sine and cosine are (s, c)."""
     vmx, vmy = 0.5 * (v0x + vx), 0.5 * (v0y + vy)
-    r1 = (-math.sin(theta) * v0x + math.cos(theta) * v0y) / lookahead
+    r1 = (-s * v0x + c * v0y) / lookahead
     th = theta + 0.5 * h * r1
     r2 = (-math.sin(th) * vmx + math.cos(th) * vmy) / lookahead
     th = theta + 0.5 * h * r2
@@ -270,9 +288,31 @@ def stopping_headings(
     ``n_periods`` + 2 periods), per sub-step: the heading θ̂ at the start and at each end (RK4
     on θ̇ = n(θ)·ġ/ℓ with ġ affine over the sub-step; n + 1 values), ġ at its start and its end
     (n, 2) and ‖g̈‖ (n,)."""
+    thetas, _, _, starts, ends, accelerations = headings_with_trig(
+        theta0, w, a, dt, deceleration, lookahead, substeps, n_periods
+    )
+    return thetas, starts, ends, accelerations
+
+
+@numba.njit(cache=True)
+def headings_with_trig(
+    theta0: float,
+    w: np.ndarray,
+    a: np.ndarray,
+    dt: float,
+    deceleration: float,
+    lookahead: float,
+    substeps: int,
+    n_periods: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`stopping_headings` with cos θ̂ and sin θ̂ at each heading (n + 1 each): the RK4
+    evaluates them there anyway, and the wheels' checks and the deviation's bound need them
+    again (the same numbers, not evaluated twice)."""
     h = dt / substeps
     cap = (n_periods + 2) * substeps
     thetas = np.empty(cap + 1)
+    cosines = np.empty(cap + 1)
+    sines = np.empty(cap + 1)
     starts = np.empty((cap, 2))
     ends = np.empty((cap, 2))
     accelerations = np.empty(cap)
@@ -287,7 +327,9 @@ def stopping_headings(
         for i in range(1, substeps + 1):
             v0x, v0y = wp[0] + acc[0] * ((i - 1) * h), wp[1] + acc[1] * ((i - 1) * h)
             vx, vy = wp[0] + acc[0] * (i * h), wp[1] + acc[1] * (i * h)
-            theta = heading_rk4_step(theta, v0x, v0y, vx, vy, h, lookahead)
+            s, c = math.sin(theta), math.cos(theta)
+            cosines[n], sines[n] = c, s
+            theta = heading_rk4_step_cs(theta, s, c, v0x, v0y, vx, vy, h, lookahead)
             starts[n, 0], starts[n, 1], ends[n, 0], ends[n, 1] = v0x, v0y, vx, vy
             accelerations[n] = acc_norm
             n += 1
@@ -296,7 +338,15 @@ def stopping_headings(
         period += 1
         if np.dot(wp, wp) == 0.0 or period >= n_periods + 2 or n + substeps > cap:
             break
-    return thetas[: n + 1].copy(), starts[:n].copy(), ends[:n].copy(), accelerations[:n].copy()
+    cosines[n], sines[n] = math.cos(theta), math.sin(theta)
+    return (
+        thetas[: n + 1].copy(),
+        cosines[: n + 1].copy(),
+        sines[: n + 1].copy(),
+        starts[:n].copy(),
+        ends[:n].copy(),
+        accelerations[:n].copy(),
+    )
 
 
 @numba.njit(cache=True)
@@ -312,13 +362,36 @@ def deviation_bound(
 ) -> np.ndarray:
     """:func:`heading_deviation_bound` along :func:`stopping_headings`' trajectory (sub-steps
     of length h)."""
+    cosines = np.empty(thetas.shape[0])
+    sines = np.empty(thetas.shape[0])
+    for k in range(thetas.shape[0]):
+        cosines[k], sines[k] = math.cos(thetas[k]), math.sin(thetas[k])
+    return deviation_bound_trig(
+        cosines, sines, starts, ends, accelerations, h, lookahead, error_velocity, initial
+    )
+
+
+@numba.njit(cache=True)
+def deviation_bound_trig(
+    cosines: np.ndarray,
+    sines: np.ndarray,
+    starts: np.ndarray,
+    ends: np.ndarray,
+    accelerations: np.ndarray,
+    h: float,
+    lookahead: float,
+    error_velocity: float,
+    initial: float = 0.0,
+) -> np.ndarray:
+    """:func:`deviation_bound` from the headings' cosines and sines (:func:`headings_with_trig`)
+    instead of the headings."""
     n = starts.shape[0]
     lows = np.empty(n)
     fast = np.empty(n)
     for j in range(n):
         v0x, v0y, vx, vy = starts[j, 0], starts[j, 1], ends[j, 0], ends[j, 1]
-        f0 = math.cos(thetas[j]) * v0x + math.sin(thetas[j]) * v0y
-        f1 = math.cos(thetas[j + 1]) * vx + math.sin(thetas[j + 1]) * vy
+        f0 = cosines[j] * v0x + sines[j] * v0y
+        f1 = cosines[j + 1] * vx + sines[j + 1] * vy
         top = max(math.hypot(v0x, v0y), math.hypot(vx, vy))
         # |d/dt h(θ̂)·ġ| <= ‖ġ‖²/ℓ + ‖g̈‖: the least value between the ends.
         lows[j] = 0.5 * (f0 + f1) - 0.5 * h * (top * top / lookahead + accelerations[j])
@@ -394,16 +467,16 @@ def body_chains(
     deviating = error_velocity > 0.0 or initial_deviation > 0.0
     # The predicted heading along the trajectory, once (the wheels' checks and the deviation's
     # bound both follow it).
-    trajectory = stopping_headings(theta0, w, a, dt, deceleration, lookahead, substeps, n_periods)
-    thetas = trajectory[0]
+    trajectory = headings_with_trig(theta0, w, a, dt, deceleration, lookahead, substeps, n_periods)
+    cosines, sines = trajectory[1], trajectory[2]
     if deviating:
         # Two bounds, both sound: Grönwall's over the whole horizon, and the forward motion's
         # contraction at each sub-step (small at speed, where the wheels' terms weigh most).
         growth = math.exp(travel / lookahead)
         gronwall = min((error_velocity * horizon / lookahead + initial_deviation) * growth, math.pi)
         deviation = np.minimum(
-            deviation_bound(
-                *trajectory, dt / substeps, lookahead, error_velocity, initial_deviation
+            deviation_bound_trig(
+                *trajectory[1:], dt / substeps, lookahead, error_velocity, initial_deviation
             ),
             gronwall,
         )
@@ -416,7 +489,8 @@ def body_chains(
     lengths = np.zeros((n_rear, cap))
     times = np.empty(cap)
     h = dt / substeps
-    theta = theta0
+    # cos θ̂ and sin θ̂ at the node's heading (θ̂₀ first).
+    ct, st = cosines[0], sines[0]
     gp = g.copy()
     wp = w.copy()
     acc = a.copy()
@@ -425,7 +499,7 @@ def body_chains(
     speed_margin = math.inf
     accel_margin = math.inf
     forward = math.inf
-    c, s = math.cos(theta), math.sin(theta)
+    c, s = ct, st
     for k in range(n_rear):
         points[k, 0, 0] = gp[0] - rear[k] * c
         points[k, 0, 1] = gp[1] - rear[k] * s
@@ -450,11 +524,11 @@ def body_chains(
                 # θ̂ at the end of this sub-step (stopping_headings' RK4, with ġ affine over it).
                 v0x, v0y = wp[0] + acc[0] * ((i - 1) * h), wp[1] + acc[1] * ((i - 1) * h)
                 step_index += 1
-                theta = thetas[step_index]
+                ct, st = cosines[step_index], sines[step_index]
                 speed0 = math.hypot(v0x, v0y)
                 accumulated += max(speed0, speed) * (1.0 + o_max / lookahead) * h
                 t += h
-            v_r, v_l = wheel_speeds(theta, vx, vy, lookahead, wheel_base)
+            v_r, v_l = wheel_speeds_cs(ct, st, vx, vy, lookahead, wheel_base)
             forward = min(forward, 0.5 * (v_r + v_l))
             # The deviation at this node (the end of the sub-steps so far; 0 at the start, where
             # the heading is measured), and the larger of its neighbours' (grid checks).
@@ -469,7 +543,7 @@ def body_chains(
             speed_margin = min(
                 speed_margin, 0.98 * wheel_speed - max(abs(v_r), abs(v_l)) - speed_error
             )
-            a_r, a_l = wheel_accelerations(theta, vx, vy, u[0], u[1], lookahead, wheel_base)
+            a_r, a_l = wheel_accelerations_cs(ct, st, vx, vy, u[0], u[1], lookahead, wheel_base)
             # The input's error part, the heading's, and the velocity error in the terms
             # quadratic in the velocity (ṗᵀMṗ/ℓ with ‖M‖ <= (1 + k)/2).
             accel_error = (
@@ -483,7 +557,7 @@ def body_chains(
             if i > 0 and accumulated >= spacing:
                 px = gp[0] + wp[0] * (i * h) + 0.5 * acc[0] * (i * h) ** 2
                 py = gp[1] + wp[1] * (i * h) + 0.5 * acc[1] * (i * h) ** 2
-                c, s = math.cos(theta), math.sin(theta)
+                c, s = ct, st
                 for k in range(n_rear):
                     points[k, n_nodes, 0] = px - rear[k] * c
                     points[k, n_nodes, 1] = py - rear[k] * s
@@ -499,7 +573,7 @@ def body_chains(
         if np.dot(wp, wp) == 0.0 or period >= n_periods + 2:
             break
     # The final rest point closes every chain.
-    c, s = math.cos(theta), math.sin(theta)
+    c, s = ct, st
     for k in range(n_rear):
         points[k, n_nodes, 0] = gp[0] - rear[k] * c
         points[k, n_nodes, 1] = gp[1] - rear[k] * s

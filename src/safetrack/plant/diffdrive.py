@@ -138,7 +138,14 @@ def diffdrive_lti_system() -> LTISystem:
 @numba.njit(cache=True)
 def unicycle_rates(theta: float, vx: float, vy: float, lookahead: float) -> tuple[float, float]:
     """(v, ω) of the unicycle whose look-ahead point moves at (vx, vy)."""
-    c, s = math.cos(theta), math.sin(theta)
+    return unicycle_rates_cs(math.cos(theta), math.sin(theta), vx, vy, lookahead)
+
+
+@numba.njit(cache=True)
+def unicycle_rates_cs(
+    c: float, s: float, vx: float, vy: float, lookahead: float
+) -> tuple[float, float]:
+    """:func:`unicycle_rates` at the heading whose cosine and sine are (c, s)."""
     return c * vx + s * vy, (-s * vx + c * vy) / lookahead
 
 
@@ -147,7 +154,16 @@ def wheel_speeds(
     theta: float, vx: float, vy: float, lookahead: float, wheel_base: float
 ) -> tuple[float, float]:
     """(right, left) wheel speeds v ± ωb/2."""
-    v, omega = unicycle_rates(theta, vx, vy, lookahead)
+    return wheel_speeds_cs(math.cos(theta), math.sin(theta), vx, vy, lookahead, wheel_base)
+
+
+@numba.njit(cache=True)
+def wheel_speeds_cs(
+    c: float, s: float, vx: float, vy: float, lookahead: float, wheel_base: float
+) -> tuple[float, float]:
+    """:func:`wheel_speeds` at the heading whose cosine and sine are (c, s) (a caller that has
+    them need not evaluate them again)."""
+    v, omega = unicycle_rates_cs(c, s, vx, vy, lookahead)
     return v + 0.5 * wheel_base * omega, v - 0.5 * wheel_base * omega
 
 
@@ -156,8 +172,24 @@ def wheel_accelerations(
     theta: float, vx: float, vy: float, ux: float, uy: float, lookahead: float, wheel_base: float
 ) -> tuple[float, float]:
     """(right, left) wheel accelerations a ± αb/2 that make p̈ = u (the feedback law)."""
-    c, s = math.cos(theta), math.sin(theta)
-    v, omega = unicycle_rates(theta, vx, vy, lookahead)
+    return wheel_accelerations_cs(
+        math.cos(theta), math.sin(theta), vx, vy, ux, uy, lookahead, wheel_base
+    )
+
+
+@numba.njit(cache=True)
+def wheel_accelerations_cs(
+    c: float,
+    s: float,
+    vx: float,
+    vy: float,
+    ux: float,
+    uy: float,
+    lookahead: float,
+    wheel_base: float,
+) -> tuple[float, float]:
+    """:func:`wheel_accelerations` at the heading whose cosine and sine are (c, s)."""
+    v, omega = unicycle_rates_cs(c, s, vx, vy, lookahead)
     a = c * ux + s * uy + lookahead * omega * omega
     alpha = (-s * ux + c * uy - v * omega) / lookahead
     return a + 0.5 * wheel_base * alpha, a - 0.5 * wheel_base * alpha
