@@ -292,3 +292,23 @@ def test_an_escape_from_the_lethal_zone_never_plans_through_a_wall():
     assert crossed == []
     assert np.all(np.isinf(opened[11, 9:12]))  # the wall, as the smoothing sees it
     assert opened[10, 11] == opened[9, 10] > 1.0  # the rest of the ring: open, dear
+
+
+def test_a_governor_off_the_map_is_planned_back_from_the_nearest_cell():
+    """Evading a mover, the governor may leave the mapped area (the map covers the world and a
+    margin). A plan then starts at g and runs back to the map's nearest cell, instead of no
+    plan at all: before session 15 every one of the 18 map-blocked runs of the 1000-run dynamic
+    audit was a robot that had left the map and stood there, 'blocked', to the time limit."""
+    for g in ([0.0, 8.0, 0.0], [-5.0, -9.0, 0.0], [15.0, 0.5, 0.0]):
+        run = _planner()
+        g = np.array(g)
+        path = run.update(0.0, g, None)
+        assert run.status == "tracking" and run.blocked_plans == 0
+        assert np.array_equal(path[0], g) and np.allclose(path[-1], run.goal)
+        back = path[1, :2]  # the first waypoint: on the map
+        x0, y0 = run.grid.origin
+        nx, ny = run.grid.shape
+        res = run.grid.resolution
+        assert x0 <= back[0] <= x0 + nx * res and y0 <= back[1] <= y0 + ny * res
+    # The lost-for-good verdict compares the same clamped cell.
+    assert run.goal_lost(g) is None

@@ -175,6 +175,14 @@ class ReplanningRun:
         m1 = self.config.n_constrained
         return tuple(int(v) for v in self.grid.cells_of(np.asarray(point)[None, :m1])[0])
 
+    def _start_cell(self, g: np.ndarray) -> tuple[int, ...]:
+        """The cell a plan from the governor ``g`` starts in: its own, or, when it has left the
+        map (only the certificate decides where it goes: evading a mover, it may leave the
+        mapped area), the map's cell nearest to it — the path then runs from g straight back
+        to that cell, instead of no plan at all until the run ends."""
+        cell = self._cell_of(g)
+        return tuple(min(max(v, 0), n - 1) for v, n in zip(cell, self.grid.shape, strict=True))
+
     def _plan_cells(
         self, cost: np.ndarray, start: tuple[int, ...], goal: tuple[int, ...], t: float
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -244,7 +252,7 @@ class ReplanningRun:
         next plan's verdict)."""
         if not self.config.params.end_when_unreachable or self.unreachable_since is None:
             return None
-        if g is not None and self._cell_of(g) != self._unreachable_from:
+        if g is not None and self._start_cell(g) != self._unreachable_from:
             return None
         return self.unreachable_since
 
@@ -335,7 +343,7 @@ class GridPlannerRun(ReplanningRun):
 
     def plan(self, t: float, g: np.ndarray) -> np.ndarray:
         m1 = self.config.n_constrained
-        start, goal = self._cell_of(g), self._cell_of(self.goal)
+        start, goal = self._start_cell(g), self._cell_of(self.goal)
         cells, cost = self._plan_cells(self._cost(), start, goal, t)
         self._last_plan = t
         self.replans += 1

@@ -56,7 +56,7 @@ class VoxelPlannerRun(ReplanningRun):
 
     def plan(self, t: float, g: np.ndarray) -> np.ndarray:
         m1 = self.config.n_constrained
-        start, goal = self._cell_of(g), self._cell_of(self.goal)
+        start, goal = self._start_cell(g), self._cell_of(self.goal)
         cells, cost = self._plan_cells(self._cost(), start, goal, t)
         self._last_plan = t
         self.replans += 1
