@@ -20,7 +20,7 @@ import shapely
 from scipy import ndimage
 
 from safetrack.errors import InvalidParameterError
-from safetrack.world.raycast import cast_grid, cast_shapes
+from safetrack.world.raycast import beam_trig, cast_grid, cast_shapes
 
 SQRT2 = math.sqrt(2.0)
 
@@ -184,6 +184,7 @@ class World(_ClearanceQueries):
             self.circle_centers,
             self.circle_radii,
             self.edges,
+            *beam_trig(angle_min, step, n),
         )
 
 
@@ -329,6 +330,7 @@ class RasterWorld(_ClearanceQueries):
             float(self.origin[1]),
             float(self.resolution),
             self._center_distance,
+            *beam_trig(angle_min, step, n),
         )
 
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from safetrack.errors import InvalidParameterError
 from safetrack.world import Obstacles, World
-from safetrack.world.raycast import cast_shapes
+from safetrack.world.raycast import beam_trig, cast_shapes
 
 #: Samples per keyframe segment when a spline's top speed is measured.
 _SPEED_SAMPLES = 64
@@ -279,6 +279,7 @@ class WorldAt:
             np.ascontiguousarray(self.centers),
             self.world.radii,
             _NO_EDGES,
+            *beam_trig(angle_min, step, n),
         )
         static = self.world.static
         if static is not None and not static.is_empty:

@@ -3,17 +3,58 @@ edges, grid traversal (Amanatides & Woo) against rasters.
 
 Beams are uniform in angle: beam j points at ``angle_min + j·step``; a full circle has
 ``step = 2π/n``. Casting visits only the beams inside each obstacle's angular shadow, so the
-cost grows with the beams that hit, not with beams × obstacles.
+cost grows with the beams that hit, not with beams × obstacles. A full circle's beam
+directions are the same every scan: :func:`beam_trig` keeps them, computed as the casts would.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numba
 import numpy as np
 
 TWO_PI = 2.0 * math.pi
+#: No kept directions: the cast computes each beam's own (a partial field of view turns).
+NO_TRIG = np.zeros(0)
+NO_TRIG.setflags(write=False)
+
+
+@numba.njit(cache=True)
+def _beam_trig(angle_min: float, step: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    cosines, sines = np.empty(n), np.empty(n)
+    for j in range(n):
+        cosines[j], sines[j] = _beam_direction(NO_TRIG, NO_TRIG, angle_min, step, j)
+    return cosines, sines
+
+
+@functools.lru_cache(maxsize=16)
+def _kept_trig(angle_min: float, step: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    cosines, sines = _beam_trig(angle_min, step, n)
+    cosines.setflags(write=False)
+    sines.setflags(write=False)
+    return cosines, sines
+
+
+def beam_trig(angle_min: float, step: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(cos, sin) of each beam's angle ``angle_min + j·step`` for a full circle, the casts'
+    own arithmetic bit for bit and kept across scans (its angles never change); otherwise
+    :data:`NO_TRIG` twice, and the cast computes the directions it visits."""
+    if abs(step * n - TWO_PI) < 1e-9:
+        return _kept_trig(angle_min, step, n)
+    return NO_TRIG, NO_TRIG
+
+
+@numba.njit(cache=True, inline="always")
+def _beam_direction(
+    cosines: np.ndarray, sines: np.ndarray, angle_min: float, step: float, j: int
+) -> tuple[float, float]:
+    """Beam j's unit vector: kept, or computed when none are."""
+    if cosines.shape[0]:
+        return cosines[j], sines[j]
+    a = angle_min + j * step
+    return math.cos(a), math.sin(a)
 
 
 @numba.njit(cache=True)
@@ -49,9 +90,12 @@ def cast_shapes(
     centers: np.ndarray,
     radii: np.ndarray,
     edges: np.ndarray,
+    cosines: np.ndarray,
+    sines: np.ndarray,
 ) -> np.ndarray:
     """Ranges of n beams from (ox, oy) to the nearest circle or polygon edge; inf if none within
-    max_range. ``edges`` is (E, 4) rows (ax, ay, bx, by)."""
+    max_range. ``edges`` is (E, 4) rows (ax, ay, bx, by); ``cosines``, ``sines``: the beams'
+    directions from :func:`beam_trig` (or none)."""
     full = abs(step * n - TWO_PI) < 1e-9
     ranges = np.full(n, np.inf)
     for k in range(radii.shape[0]):
@@ -72,8 +116,7 @@ def cast_shapes(
         for lo, hi in ((j0, j1), (k0, k1)):
             for j in range(lo, hi + 1):
                 jj = j % n
-                a = angle_min + jj * step
-                dx, dy = math.cos(a), math.sin(a)
+                dx, dy = _beam_direction(cosines, sines, angle_min, step, jj)
                 b = dx * cx + dy * cy
                 disc = b * b - (dist2 - r * r)
                 if disc < 0.0 or b <= 0.0:
@@ -106,8 +149,7 @@ def cast_shapes(
         for lo, hi in ((j0, j1), (k0, k1)):
             for j in range(lo, hi + 1):
                 jj = j % n
-                a = angle_min + jj * step
-                dx, dy = math.cos(a), math.sin(a)
+                dx, dy = _beam_direction(cosines, sines, angle_min, step, jj)
                 denom = dx * ey - dy * ex
                 if denom == 0.0:
                     continue
@@ -134,6 +176,8 @@ def cast_grid(
     y0: float,
     resolution: float,
     center_distance: np.ndarray,
+    cosines: np.ndarray,
+    sines: np.ndarray,
 ) -> np.ndarray:
     """Ranges of n beams through a raster (occupied[ix, iy], cell (ix, iy) spans
     [x0 + ix·res, x0 + (ix+1)·res) × …); inf if nothing occupied within max_range. Cells outside
@@ -148,8 +192,7 @@ def cast_grid(
     res = resolution
     skip_margin = 1.5 * res  # > res·√2: a jump never lands on an occupied square's edge
     for j in range(n):
-        a = angle_min + j * step
-        dx, dy = math.cos(a), math.sin(a)
+        dx, dy = _beam_direction(cosines, sines, angle_min, step, j)
         step_x = 1 if dx > 0 else -1
         step_y = 1 if dy > 0 else -1
         ix = int(math.floor((ox - x0) / res))
