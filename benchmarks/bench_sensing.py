@@ -1,15 +1,19 @@
-"""Lidar throughput (rays/s) on the default map and on a 1000 × 1000 raster, and the cost of the
-per-step distance queries (compiled kernel vs shapely). Run: python benchmarks/bench_sensing.py
+"""Lidar throughput (rays/s) on the default map and on a 1000 × 1000 raster, the cast with a
+full circle's kept beam directions against computing them, and the cost of the per-step
+distance queries (compiled kernel vs shapely). Run: python benchmarks/bench_sensing.py
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from _timing import median_seconds
 
 from safetrack.config import build_world, load_builtin
 from safetrack.sensor.lidar import LidarParams, scan, visible_distance
-from safetrack.world import RasterWorld
+from safetrack.world import RasterWorld, World
+from safetrack.world.raycast import NO_TRIG, beam_trig, cast_shapes
 
 
 def rays_per_second(world, origins: np.ndarray, params: LidarParams) -> float:
@@ -18,6 +22,19 @@ def rays_per_second(world, origins: np.ndarray, params: LidarParams) -> float:
             scan(world, o, params)
 
     return len(origins) * params.n_beams / median_seconds(run, repeats=5)
+
+
+def cast_microseconds(world: World, origins: np.ndarray, params: LidarParams, kept: bool) -> float:
+    """Median µs of one exact cast from each origin, the beams' directions kept or computed."""
+    step = 2.0 * math.pi / params.n_beams
+    trig = beam_trig(0.0, step, params.n_beams) if kept else (NO_TRIG, NO_TRIG)
+    shapes = (world.circle_centers, world.circle_radii, world.edges)
+
+    def run() -> None:
+        for o in origins:
+            cast_shapes(o[0], o[1], 0.0, step, params.n_beams, params.max_range, *shapes, *trig)
+
+    return median_seconds(run, repeats=5) / len(origins) * 1e6
 
 
 def main() -> None:
@@ -35,6 +52,12 @@ def main() -> None:
     print(
         f"  default map (fig4, {len(default.edges)} polygon edges, "
         f"{len(default.circle_radii)} circles): {rate:,.0f} rays/s"
+    )
+    computed = cast_microseconds(default, origins, params, kept=False)
+    kept = cast_microseconds(default, origins, params, kept=True)
+    print(
+        f"  the cast alone, µs a scan: beam directions computed {computed:.2f}, kept "
+        f"{kept:.2f} (ratio {computed / kept:.2f})"
     )
     # A 1000 × 1000 raster at 5 cm: 50 m × 50 m, random 0.5 m blocks.
     occ = np.zeros((1000, 1000), dtype=bool)
