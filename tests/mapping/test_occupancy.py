@@ -4,6 +4,7 @@ import pytest
 from safetrack.errors import InvalidParameterError
 from safetrack.mapping.occupancy import GridParams, OccupancyGrid, inflate
 from safetrack.sensor.lidar import LidarParams, scan
+from safetrack.sensor.scan import LaserScan
 from safetrack.world import RasterWorld, World
 
 
@@ -97,3 +98,25 @@ def test_noisy_hits_are_binned_where_the_surface_can_be_furthest():
         columns[offset] = set(grid.integrate(s)[:, 0])
     assert 79 in columns[0.0]  # x in [2.9, 3.0): in front of the wall
     assert min(columns[0.03]) >= 80
+
+
+def _beam_along_x(y: float, hit_at: float) -> LaserScan:
+    return LaserScan(np.array([hit_at]), 0.0, 1.0, 0.0, 10.0, np.array([0.0, y, 0.0]))
+
+
+def test_beams_through_the_free_part_of_an_edge_cell_do_not_forget_it():
+    # 0.5 m cells; the cell [2, 2.5) x [0, 0.5) holds an obstacle's edge, hit at y = 0.25.
+    grid = OccupancyGrid(GridParams(0.5, 0.0, forget_after=3), (-1.0, -1.0, 5.0, 1.0))
+    grid.integrate(_beam_along_x(0.25, 2.2))
+    cell = tuple(grid.cells_of(np.array([[2.2, 0.25]]))[0])
+    assert grid.state[cell] == 1
+    # Beams past the obstacle through the cell's outer part (y = 0.45: outside its inner
+    # half [0.125, 0.375]) say nothing of the part the obstacle covers.
+    for _ in range(5):
+        grid.integrate(_beam_along_x(0.45, 4.0))
+    assert grid.state[cell] == 1
+    # Through its middle, three scans without a hit: the obstacle has gone.
+    for k in range(3):
+        assert grid.state[cell] == 1, k
+        grid.integrate(_beam_along_x(0.25, 4.0))
+    assert grid.state[cell] == 0 and grid.forgotten == 1

@@ -25,9 +25,14 @@ UNKNOWN, FREE, OCCUPIED = -1, 0, 1
 
 
 #: How much of a cell a beam must cross to count a miss there (half-width in cells: 0.5 is
-#: the whole cell). The whole cell: at a few metres the beams of a 1° lidar are further apart
-#: than a cell's inner part, and a cell no beam crosses there is never forgotten.
-FORGET_INNER = 0.5
+#: the whole cell): its inner half. A static obstacle's edge covers only part of its cells, and
+#: a beam through the free part of such a cell is no sign that the obstacle has gone: counted
+#: (the whole cell, until session 15), the edges of the obstacles round a robot were forgotten
+#: and seen again scan after scan, the cheapest way round them flipped with each, and the robot
+#: swung between the two until the time ran out (2 of the dynamic audit's first 200 runs;
+#: with the inner half, all 200 reach their goals). A mover's trace fills its cells, and beams
+#: still cross their inner half; where they are too far apart to, forget_time frees the cell.
+FORGET_INNER = 0.25
 
 
 @dataclass(frozen=True)
@@ -42,11 +47,13 @@ class GridParams:
 
     ``forget_after`` (0: never): an occupied cell that beams have passed through, clear of a
     hit, in that many scans since its last hit becomes free again — a map of a world with
-    movers shows where they are now. A beam counts only when it crosses the cell and stops a
-    cell short of its own hit, so a static obstacle's cell, hit again whenever it is seen,
-    stays occupied. ``forget_time`` [s] (inf: never): an occupied cell not hit for that long
-    is free again too — far away a lidar's beams are wider apart than a cell, and a mover's
-    trace there would block the planner for ever (docs/moving_obstacles.md)."""
+    movers shows where they are now. A beam counts only when it crosses the cell's inner half
+    (:data:`FORGET_INNER`) and stops a cell short of its own hit, so a static obstacle's cell,
+    hit again whenever it is seen, stays occupied, and one its edge covers only in part is not
+    forgotten by the beams through its free part. ``forget_time`` [s] (inf: never): an
+    occupied cell not hit for that long is free again too — far away a lidar's beams are
+    wider apart than a cell, and a mover's trace there would block the planner for ever
+    (docs/moving_obstacles.md)."""
 
     resolution: float = 0.5
     inflation: float = 0.5
