@@ -1,4 +1,5 @@
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -54,3 +55,40 @@ def test_kept_directions_give_the_same_ranges_as_computed_ones():
         computed = cast_grid(ox, oy, 0.0, step, n, 9.0, *grid_args, NO_TRIG, NO_TRIG)
         kept = cast_grid(ox, oy, 0.0, step, n, 9.0, *grid_args, cosines, sines)
         assert np.array_equal(computed, kept)
+
+
+_DATA = Path(__file__).resolve().parents[1] / "data"
+
+# A raster, a lidar on a cell corner and 4 beams along the axes (cos(3π/2) = −1.8e-16): a case
+# a randomized comparison of casts found, where the traversal never ended until session 15.
+_EDGE_CAST = f"""
+import numpy as np
+from safetrack.world import RasterWorld
+d = np.load({str(_DATA / "raster_edge_cast.npz")!r})
+world = RasterWorld(d["occ"], (float(d["x0"]), float(d["y0"])), float(d["res"]))
+ranges = world.raycast(d["o"], float(d["amin"]), float(d["step"]), int(d["n"]), float(d["mr"]))
+print(" ".join(repr(float(r)) for r in ranges))
+"""
+
+
+def test_a_beam_along_a_cell_edge_from_a_corner_ends_at_the_true_range():
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-c", _EDGE_CAST], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    ranges = [float(v) for v in done.stdout.split()]
+    d = np.load(_DATA / "raster_edge_cast.npz")
+    world = RasterWorld(d["occ"], (float(d["x0"]), float(d["y0"])), float(d["res"]))
+    # Each finite range ends on an occupied square (the truth, not the traversal), and the
+    # point a little short of it is free.
+    assert any(math.isfinite(r) for r in ranges)
+    for j, r in enumerate(ranges):
+        if not math.isfinite(r):
+            continue
+        a = float(d["amin"]) + j * float(d["step"])
+        direction = np.array([math.cos(a), math.sin(a)])
+        assert world.signed_distance(d["o"] + (r + 1e-9) * direction) <= 1e-9
+        assert world.signed_distance(d["o"] + (r - 1e-6) * direction) > 0.0

@@ -222,12 +222,16 @@ def cast_grid(
                 or (iy >= ny and dy >= 0.0)
             ):
                 break  # outside the raster and moving away from it: nothing left to hit
+            # (never back in time: after a jump, the cell of a point that rounding put on the
+            # near side of a boundary the beam has crossed has that boundary behind it — a
+            # beam along a cell edge, cos = −1.8e-16, from an origin on the edge stepped back
+            # to t = 0 and jumped to the same point for ever)
             if t_max_x < t_max_y:
-                t = t_max_x
+                t = max(t, t_max_x)
                 ix += step_x
                 t_max_x = _boundary_time(ox, x0, res, ix, dx)
             else:
-                t = t_max_y
+                t = max(t, t_max_y)
                 iy += step_y
                 t_max_y = _boundary_time(oy, y0, res, iy, dy)
     return ranges
