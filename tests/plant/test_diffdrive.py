@@ -233,14 +233,9 @@ def test_a_goal_behind_under_the_realistic_profile_turns_with_a_deskewed_sweep()
 
 def test_the_chains_trig_reuse_is_the_same_arithmetic():
     """body_chains takes cos θ̂ and sin θ̂ from the heading's RK4 instead of evaluating them
-    again: the headings, their cosines and sines, the wheels and the deviation's bound are the
-    plain functions' numbers bit for bit (random headings, velocities and accelerations)."""
-    from safetrack.governor.moving import (
-        deviation_bound,
-        deviation_bound_trig,
-        headings_with_trig,
-        stopping_headings,
-    )
+    again: the cosines and sines are those of the headings, and the wheels from them the plain
+    functions' numbers, bit for bit (random headings, velocities and accelerations)."""
+    from safetrack.governor.moving import stopping_headings
     from safetrack.plant.diffdrive import (
         wheel_accelerations,
         wheel_accelerations_cs,
@@ -253,19 +248,9 @@ def test_the_chains_trig_reuse_is_the_same_arithmetic():
         theta0 = float(rng.uniform(-math.pi, math.pi))
         w, a = rng.uniform(-2.0, 2.0, 2), rng.uniform(-4.0, 4.0, 2)
         args = (theta0, w, a, 0.01, 4.0, 0.3, 16, 60)
-        thetas, cosines, sines, starts, ends, accelerations = headings_with_trig(*args)
-        plain = stopping_headings(*args)
-        assert all(
-            np.array_equal(x, y)
-            for x, y in zip(plain, (thetas, starts, ends, accelerations), strict=True)
-        )
+        thetas, cosines, sines = stopping_headings(*args)[:3]
         assert np.array_equal(cosines, [math.cos(t) for t in thetas])
         assert np.array_equal(sines, [math.sin(t) for t in thetas])
-        bound = deviation_bound(thetas, starts, ends, accelerations, 0.01 / 16, 0.3, 0.05, 0.01)
-        trig = deviation_bound_trig(
-            cosines, sines, starts, ends, accelerations, 0.01 / 16, 0.3, 0.05, 0.01
-        )
-        assert np.array_equal(bound, trig) and np.all(bound > 0.0)
         vx, vy, ux, uy = rng.uniform(-2.0, 2.0, 4)
         c, s = math.cos(theta0), math.sin(theta0)
         assert wheel_speeds_cs(c, s, vx, vy, 0.3, 0.43) == wheel_speeds(theta0, vx, vy, 0.3, 0.43)

@@ -270,7 +270,7 @@ def heading_deviation_bound(
     (π at most). Monotone on each step, so the larger end bounds it in between. ``initial``:
     |δ| at the start (a heading predicted over a control delay)."""
     trajectory = stopping_headings(theta0, w, a, dt, deceleration, lookahead, substeps, n_periods)
-    return deviation_bound(*trajectory, dt / substeps, lookahead, error_velocity, initial)
+    return deviation_bound(*trajectory[1:], dt / substeps, lookahead, error_velocity, initial)
 
 
 @numba.njit(cache=True)
@@ -283,31 +283,12 @@ def stopping_headings(
     lookahead: float,
     substeps: int,
     n_periods: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Along the stopping trajectory (one period under ``a``, then braking until rest or
     ``n_periods`` + 2 periods), per sub-step: the heading θ̂ at the start and at each end (RK4
-    on θ̇ = n(θ)·ġ/ℓ with ġ affine over the sub-step; n + 1 values), ġ at its start and its end
-    (n, 2) and ‖g̈‖ (n,)."""
-    thetas, _, _, starts, ends, accelerations = headings_with_trig(
-        theta0, w, a, dt, deceleration, lookahead, substeps, n_periods
-    )
-    return thetas, starts, ends, accelerations
-
-
-@numba.njit(cache=True)
-def headings_with_trig(
-    theta0: float,
-    w: np.ndarray,
-    a: np.ndarray,
-    dt: float,
-    deceleration: float,
-    lookahead: float,
-    substeps: int,
-    n_periods: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`stopping_headings` with cos θ̂ and sin θ̂ at each heading (n + 1 each): the RK4
-    evaluates them there anyway, and the wheels' checks and the deviation's bound need them
-    again (the same numbers, not evaluated twice)."""
+    on θ̇ = n(θ)·ġ/ℓ with ġ affine over the sub-step; n + 1 values), with cos θ̂ and sin θ̂
+    there (the RK4 evaluates them anyway; the wheels' checks and the deviation's bound need
+    them again), ġ at its start and its end (n, 2) and ‖g̈‖ (n,)."""
     h = dt / substeps
     cap = (n_periods + 2) * substeps
     thetas = np.empty(cap + 1)
@@ -351,28 +332,6 @@ def headings_with_trig(
 
 @numba.njit(cache=True)
 def deviation_bound(
-    thetas: np.ndarray,
-    starts: np.ndarray,
-    ends: np.ndarray,
-    accelerations: np.ndarray,
-    h: float,
-    lookahead: float,
-    error_velocity: float,
-    initial: float = 0.0,
-) -> np.ndarray:
-    """:func:`heading_deviation_bound` along :func:`stopping_headings`' trajectory (sub-steps
-    of length h)."""
-    cosines = np.empty(thetas.shape[0])
-    sines = np.empty(thetas.shape[0])
-    for k in range(thetas.shape[0]):
-        cosines[k], sines[k] = math.cos(thetas[k]), math.sin(thetas[k])
-    return deviation_bound_trig(
-        cosines, sines, starts, ends, accelerations, h, lookahead, error_velocity, initial
-    )
-
-
-@numba.njit(cache=True)
-def deviation_bound_trig(
     cosines: np.ndarray,
     sines: np.ndarray,
     starts: np.ndarray,
@@ -383,8 +342,8 @@ def deviation_bound_trig(
     error_velocity: float,
     initial: float = 0.0,
 ) -> np.ndarray:
-    """:func:`deviation_bound` from the headings' cosines and sines (:func:`headings_with_trig`)
-    instead of the headings."""
+    """:func:`heading_deviation_bound` along :func:`stopping_headings`' trajectory (sub-steps
+    of length h), from its headings' cosines and sines."""
     n = starts.shape[0]
     lows = np.empty(n)
     fast = np.empty(n)
@@ -467,7 +426,7 @@ def body_chains(
     deviating = error_velocity > 0.0 or initial_deviation > 0.0
     # The predicted heading along the trajectory, once (the wheels' checks and the deviation's
     # bound both follow it).
-    trajectory = headings_with_trig(theta0, w, a, dt, deceleration, lookahead, substeps, n_periods)
+    trajectory = stopping_headings(theta0, w, a, dt, deceleration, lookahead, substeps, n_periods)
     cosines, sines = trajectory[1], trajectory[2]
     if deviating:
         # Two bounds, both sound: Grönwall's over the whole horizon, and the forward motion's
@@ -475,7 +434,7 @@ def body_chains(
         growth = math.exp(travel / lookahead)
         gronwall = min((error_velocity * horizon / lookahead + initial_deviation) * growth, math.pi)
         deviation = np.minimum(
-            deviation_bound_trig(
+            deviation_bound(
                 *trajectory[1:], dt / substeps, lookahead, error_velocity, initial_deviation
             ),
             gronwall,
@@ -499,10 +458,9 @@ def body_chains(
     speed_margin = math.inf
     accel_margin = math.inf
     forward = math.inf
-    c, s = ct, st
     for k in range(n_rear):
-        points[k, 0, 0] = gp[0] - rear[k] * c
-        points[k, 0, 1] = gp[1] - rear[k] * s
+        points[k, 0, 0] = gp[0] - rear[k] * ct
+        points[k, 0, 1] = gp[1] - rear[k] * st
     times[0] = 0.0
     n_nodes = 1
     period = 0
@@ -557,10 +515,9 @@ def body_chains(
             if i > 0 and accumulated >= spacing:
                 px = gp[0] + wp[0] * (i * h) + 0.5 * acc[0] * (i * h) ** 2
                 py = gp[1] + wp[1] * (i * h) + 0.5 * acc[1] * (i * h) ** 2
-                c, s = ct, st
                 for k in range(n_rear):
-                    points[k, n_nodes, 0] = px - rear[k] * c
-                    points[k, n_nodes, 1] = py - rear[k] * s
+                    points[k, n_nodes, 0] = px - rear[k] * ct
+                    points[k, n_nodes, 1] = py - rear[k] * st
                     lengths[k, n_nodes - 1] = (
                         accumulated * (1.0 + rear[k] / lookahead) / (1.0 + o_max / lookahead)
                     )
@@ -573,10 +530,9 @@ def body_chains(
         if np.dot(wp, wp) == 0.0 or period >= n_periods + 2:
             break
     # The final rest point closes every chain.
-    c, s = ct, st
     for k in range(n_rear):
-        points[k, n_nodes, 0] = gp[0] - rear[k] * c
-        points[k, n_nodes, 1] = gp[1] - rear[k] * s
+        points[k, n_nodes, 0] = gp[0] - rear[k] * ct
+        points[k, n_nodes, 1] = gp[1] - rear[k] * st
         lengths[k, n_nodes - 1] = (
             accumulated * (1.0 + rear[k] / lookahead) / (1.0 + o_max / lookahead)
         )
