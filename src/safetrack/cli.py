@@ -238,7 +238,7 @@ def _resolve_scenario(args: argparse.Namespace) -> Any:
             f"--robot: only an omni-robot scenario can be run as {robot} "
             f"(this one is {scenario.robot.model}); edit its robot section"
         )
-    data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
+    data = scenario.plain_data()
     return parse_scenario(
         robot_variant(data, robot), scenario.source or "--robot", scenario.base_dir
     )
@@ -314,7 +314,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         from safetrack.config import parse_scenario
         from safetrack.config.realistic import with_realistic
 
-        data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
+        data = scenario.plain_data()
         data = {**with_realistic(data, keep_given=False), "realistic": True}
         scenario = parse_scenario(data, scenario.source or "--realistic", scenario.base_dir)
     overrides = [("physics", args.physics)] if getattr(args, "physics", None) else []
@@ -323,7 +323,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         from safetrack.config import parse_scenario
         from safetrack.config.overrides import apply_overrides
 
-        data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
+        data = scenario.plain_data()
         scenario = parse_scenario(apply_overrides(data, overrides), "--set", scenario.base_dir)
     helper = start_helper(scenario)
     with locked_cache_saves() if helper is not None else contextlib.nullcontext():

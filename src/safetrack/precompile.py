@@ -89,7 +89,7 @@ def start_helper(scenario: Any) -> subprocess.Popen[bytes] | None:
     safety layer's; None otherwise."""
     if not _can_help() or kernels_cached():
         return None
-    data = scenario.model_dump(mode="json", exclude={"base_dir", "source"}, exclude_none=True)
+    data = scenario.plain_data()
     request = {"scenario": data, "base_dir": str(scenario.base_dir or Path.cwd())}
     try:
         helper = subprocess.Popen(

@@ -478,6 +478,11 @@ class Scenario(_Strict):
     #: Where the scenario came from (a file name), to prefix error messages.
     source: str | None = Field(None, exclude=True)
 
+    def plain_data(self) -> dict[str, Any]:
+        """The scenario as a file holds it (JSON types, no unset keys, no base_dir or source):
+        what ``parse_scenario`` takes back, after a variant or an override edits it."""
+        return self.model_dump(mode="json", exclude_none=True)
+
 
 #: Keys of earlier scenario files and where their quantity lives now.
 MOVED_KEYS = {
