@@ -492,9 +492,7 @@ BOUNDS_FIX_3D = "[xmin, ymin, zmin, xmax, ymax, zmax] with xmin < xmax, ymin < y
 def test_empty_3d_bounds_are_refused_at_build_time(patch, message):
     from safetrack.config import load_builtin
 
-    data = load_builtin("forest3d").model_dump(
-        mode="json", exclude={"base_dir", "source"}, exclude_none=True
-    )
+    data = load_builtin("forest3d").plain_data()
     with pytest.raises(ScenarioError) as info:
         build(parse_scenario(_merge(data, patch), "s.yaml"))
     assert type(info.value) is ScenarioError

@@ -51,9 +51,7 @@ def test_the_layer_warm_up_compiles_the_types_of_a_real_step(monkeypatch):
 
 
 def _diffdrive_fig4():
-    data = load_builtin("fig4").model_dump(
-        mode="json", exclude={"base_dir", "source"}, exclude_none=True
-    )
+    data = load_builtin("fig4").plain_data()
     return parse_scenario(robot_variant(data, "diffdrive"), "fig4, diffdrive")
 
 
@@ -149,9 +147,7 @@ def test_kernels_cached_reads_numba_s_index():
 
 @pytest.mark.parametrize("scenario", ["fig4", "forest3d"])
 def test_the_helper_process_ends_cleanly(scenario):
-    data = load_builtin(scenario).model_dump(
-        mode="json", exclude={"base_dir", "source"}, exclude_none=True
-    )
+    data = load_builtin(scenario).plain_data()
     request = json.dumps({"scenario": data, "base_dir": "."})
     done = subprocess.run(
         [sys.executable, "-m", "safetrack.precompile"],

@@ -13,9 +13,7 @@ from safetrack.simulator import simulate
 
 
 def _fig4() -> dict:
-    return load_builtin("fig4").model_dump(
-        mode="json", exclude={"base_dir", "source"}, exclude_none=True
-    )
+    return load_builtin("fig4").plain_data()
 
 
 def test_the_profile_sets_every_documented_term():

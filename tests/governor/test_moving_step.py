@@ -20,9 +20,7 @@ def _rounding(scale):
 
 
 def _layer(disturbance: float):
-    data = load_builtin("fig4").model_dump(
-        mode="json", exclude={"base_dir", "source"}, exclude_none=True
-    )
+    data = load_builtin("fig4").plain_data()
     data["robot"]["disturbance"] = disturbance
     run = LoopRun(*build(parse_scenario(data)))
     run.reset()

@@ -26,9 +26,7 @@ def _open_ground() -> tuple:
     """The Jackal-like robot on MuJoCo in open ground (one far obstacle), at (0, 0) heading 0."""
     if not WORLD.is_file():
         pytest.skip("../shared/data/barn is not beside this checkout")
-    data = barn_scenario(WORLD, robot="diffdrive").model_dump(
-        mode="json", exclude={"base_dir", "source"}, exclude_none=True
-    )
+    data = barn_scenario(WORLD, robot="diffdrive").plain_data()
     data["physics"] = "mujoco"
     data["world"] = {"circles": [{"center": [30.0, 30.0], "radius": 0.5}]}
     loop, _ = build(parse_scenario(data, "t"))
@@ -111,9 +109,7 @@ def test_the_moving_governor_is_certified_on_the_multibody_in_a_barn_world():
 def test_a_lag_is_refused_on_the_multibody():
     if not WORLD.is_file():
         pytest.skip("../shared/data/barn is not beside this checkout")
-    data = barn_scenario(WORLD, robot="diffdrive").model_dump(
-        mode="json", exclude={"base_dir", "source"}, exclude_none=True
-    )
+    data = barn_scenario(WORLD, robot="diffdrive").plain_data()
     data["physics"] = "mujoco"
     data["robot"]["actuator_time_constant"] = 0.02
     with pytest.raises(ScenarioError, match=r"robot\.actuator_time_constant: is not modelled"):

@@ -184,9 +184,7 @@ def _kind_scenario(
     if kind in KINDS_3D:
         from safetrack.config import load_builtin
 
-        template = load_builtin("forest3d").model_dump(
-            mode="json", exclude={"base_dir", "source"}, exclude_none=True
-        )
+        template = load_builtin("forest3d").plain_data()
         # 3-D runs fly forest3d's robot with its own layer (the moving governor) unless
         # --method chose one.
         overrides = settings.overrides
