@@ -3,7 +3,7 @@ import pytest
 
 from safetrack.errors import InvalidParameterError
 from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV, OmniRobotParams, OmniRobotPlant
-from safetrack.plant.base import LinearPlant
+from safetrack.plant.base import LinearPlant, planar_limits
 from safetrack.plant.integrators import (
     exact_linear_period_integrator,
     period_integrator,
@@ -150,3 +150,67 @@ def test_motion_limits_must_be_positive():
         OmniRobotPlant(speed_limit=0.0)
     with pytest.raises(InvalidParameterError, match="robot.max_acceleration"):
         OmniRobotPlant(acceleration_limit=float("nan"))
+
+
+def _numpy_dynamics(x, u, params):
+    """(20) under (23) as ``omni_dynamics`` computed it before it wrote into work arrays:
+    numpy arrays at every node (the reference the compiled period must equal bit for bit)."""
+    W = params[:9].reshape(3, 3)
+    u = np.clip(u, -params[9], params[9])
+    if params[10] < np.inf or params[11] < np.inf:
+        u[:2] = planar_limits(np.array([x[1], x[3]]), u[:2].copy(), params[10], params[11])
+    c, s = np.cos(x[4]), np.sin(x[4])
+    wb = W @ np.array([c * u[0] + s * u[1], -s * u[0] + c * u[1], u[2]])
+    out = np.array([x[1], c * wb[0] - s * wb[1], x[3], s * wb[0] + c * wb[1], x[5], wb[2]])
+    if params.shape[0] > 13:
+        out[1] += params[13]
+        out[3] += params[14]
+    return out
+
+
+def _numpy_period(params, x, g, g_bar, K, F, C, h, substeps, decay, held, u_held):
+    offset = g - g_bar
+    outputs = np.empty((substeps, C.shape[0]))
+
+    def f(x, g):
+        u = u_held.copy() if held else K @ x + F @ g
+        return _numpy_dynamics(x, u, params)
+
+    for i in range(substeps):
+        g0, gm = g_bar + offset * decay[2 * i], g_bar + offset * decay[2 * i + 1]
+        g1 = g_bar + offset * decay[2 * i + 2]
+        k1 = f(x, g0)
+        k2 = f(x + 0.5 * h * k1, gm)
+        k3 = f(x + 0.5 * h * k2, gm)
+        k4 = f(x + h * k3, g1)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        outputs[i] = C @ x[:6].copy()
+    return x, g_bar + offset * decay[2 * substeps], outputs
+
+
+@pytest.mark.parametrize("held", [True, False])
+@pytest.mark.parametrize("push", [False, True])
+def test_compiled_period_equals_the_allocating_period_bit_for_bit(design, held: bool, push: bool):
+    """The compiled RK4 period writes every node into work arrays; its states and outputs are
+    those of the same arithmetic on fresh numpy arrays, bit for bit (at the speed and
+    acceleration limits too), held input or the law (5) at the nodes."""
+    plant = OmniRobotPlant(speed_limit=1.0, acceleration_limit=2.0)
+    period, params = plant.compiled_period()
+    if push:
+        params = np.concatenate([params, [0.3, -0.2]])
+    K, F = np.ascontiguousarray(design.K), np.ascontiguousarray(design.feedforward)
+    C = np.ascontiguousarray(design.system.C)
+    h, substeps = 0.0025, 4
+    decay = np.exp(-1.0 * h * 0.5 * np.arange(2 * substeps + 1))
+    rng = np.random.default_rng(7)
+    limited = 0
+    for _ in range(300):
+        x = rng.normal(size=6) * np.array([5.0, 1.0, 5.0, 1.0, 3.0, 1.0])
+        g, g_bar = rng.normal(size=3) * 3, rng.normal(size=3) * 3
+        u = rng.normal(size=3) * 3
+        args = (params, x, g, g_bar, K, F, C, h, substeps, decay, held, u)
+        got, want = period(*args), _numpy_period(*args)
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_array_equal(a, b)
+        limited += np.hypot(x[1], x[3]) >= 1.0
+    assert limited > 50  # the speed limit's branch was taken

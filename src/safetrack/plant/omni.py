@@ -28,7 +28,6 @@ from safetrack.plant.base import (
     planar_limits_jit,
     with_actuators_at_rest,
 )
-from safetrack.regulator import regulator_law_jit
 from safetrack.regulator.system import LTISystem
 
 #: K = -I ⊗ [2.553, 1.9478] of §6 (u = K x̄).
@@ -247,18 +246,39 @@ def omni_dynamics(x: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.ndarra
     """ẋ of the robot (20) when the regulator asks for u (saturated, limited by
     :func:`planar_limits`, then through (23)), plus an external planar acceleration when
     ``params`` carries one (entries 13, 14)."""
+    out = np.empty(6)
+    _omni_dynamics_into(x, u, params, _dynamics_scratch(), out)
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _dynamics_scratch() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Work arrays of :func:`_omni_dynamics_into` (velocity, acceleration, body input, W·body),
+    allocated once per period rather than at every RK4 node."""
+    return np.empty(2), np.empty(2), np.empty(3), np.empty(3)
+
+
+@numba.njit(cache=True, inline="always")
+def _omni_dynamics_into(
+    x: np.ndarray, u: np.ndarray, params: np.ndarray, scratch: tuple, out: np.ndarray
+) -> None:
+    """:func:`omni_dynamics` written into ``out[:6]`` (the same arithmetic, no allocation)."""
+    velocity, accel, body, wb = scratch
     W = params[:9].reshape(3, 3)
     sat = params[9]
-    u = u.copy()
-    for i in range(u.shape[0]):
-        u[i] = min(max(u[i], -sat), sat)
+    u0 = min(max(u[0], -sat), sat)
+    u1 = min(max(u[1], -sat), sat)
+    u2 = min(max(u[2], -sat), sat)
     if params[10] < math.inf or params[11] < math.inf:
-        planar = planar_limits_jit(np.array([x[1], x[3]]), u[:2].copy(), params[10], params[11])
-        u[0], u[1] = planar[0], planar[1]
+        velocity[0], velocity[1] = x[1], x[3]
+        accel[0], accel[1] = u0, u1
+        planar = planar_limits_jit(velocity, accel, params[10], params[11])
+        u0, u1 = planar[0], planar[1]
     c, s = np.cos(x[4]), np.sin(x[4])
-    body = np.array([c * u[0] + s * u[1], -s * u[0] + c * u[1], u[2]])
-    wb = W @ body
-    out = np.empty(6)
+    body[0] = c * u0 + s * u1
+    body[1] = -s * u0 + c * u1
+    body[2] = u2
+    np.dot(W, body, wb)
     out[0] = x[1]
     out[1] = c * wb[0] - s * wb[1]
     out[2] = x[3]
@@ -269,11 +289,23 @@ def omni_dynamics(x: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.ndarra
         # An external planar acceleration (a slope, friction, a push), world frame: params[13:15].
         out[1] += params[13]
         out[3] += params[14]
-    return out
 
 
-@numba.njit(cache=True)
-def _regulated_dynamics(
+@numba.njit(cache=True, inline="always")
+def _law_into(
+    K: np.ndarray, F: np.ndarray, x: np.ndarray, g: np.ndarray, law: tuple, u: np.ndarray
+) -> None:
+    """u = Kx + Fg (:func:`~safetrack.regulator.regulator_law`'s products and sum) into ``u``;
+    ``law`` holds its two products' work arrays."""
+    kx, fg = law
+    np.dot(K, x, kx)
+    np.dot(F, g, fg)
+    for i in range(u.shape[0]):
+        u[i] = kx[i] + fg[i]
+
+
+@numba.njit(cache=True, inline="always")
+def _regulated_dynamics_into(
     params: np.ndarray,
     x: np.ndarray,
     g: np.ndarray,
@@ -282,20 +314,30 @@ def _regulated_dynamics(
     held: bool,
     u_held: np.ndarray,
     lagged: np.ndarray,
-) -> np.ndarray:
-    """ẋ under the law (5) or a held input; with an actuator lag (params[12] = τ > 0) the robot
-    gets the lagged command ``lagged`` (its value at this node) and ȧ = (sat(u) − a)/τ."""
+    scratch: tuple,
+    law: tuple,
+    u: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """ẋ under the law (5) or a held input, into ``out``; with an actuator lag (params[12] =
+    τ > 0) the robot gets the lagged command ``lagged`` (its value at this node) and
+    ȧ = (sat(u) − a)/τ. ``u`` is work space for the input."""
     tau = params[12]
     if tau > 0.0:
-        u = u_held.copy() if held else regulator_law_jit(K, F, x[:6].copy(), g)
-        out = np.empty(9)
-        out[:6] = omni_dynamics(x[:6].copy(), lagged.copy(), params)
+        if held:
+            u[:] = u_held
+        else:
+            _law_into(K, F, x[:6], g, law, u)
+        _omni_dynamics_into(x, lagged, params, scratch, out)
         sat = params[9]
         for i in range(3):
             out[6 + i] = (min(max(u[i], -sat), sat) - lagged[i]) / tau
-        return out
-    u = u_held.copy() if held else regulator_law_jit(K, F, x, g)
-    return omni_dynamics(x, u, params)
+        return
+    if held:
+        _omni_dynamics_into(x, u_held, params, scratch, out)
+    else:
+        _law_into(K, F, x, g, law, u)
+        _omni_dynamics_into(x, u, params, scratch, out)
 
 
 @numba.njit(cache=True)
@@ -320,30 +362,55 @@ def omni_period(
 
     The RK4 steps live here, beside the dynamics they call, because numba can neither cache a
     kernel that takes the dynamics as a function argument (3.5 s to compile in every process)
-    nor call such an argument cheaply (20 µs per period, measured).
+    nor call such an argument cheaply (20 µs per period, measured). Every node writes into
+    work arrays allocated once per period, through helpers inlined into it (the same
+    elementwise arithmetic in the same order, the products through the same BLAS calls): fig4's
+    period, 11.7 µs with fresh arrays at every node and a call per node, takes 6.6 µs.
     """
     offset = g - g_bar
     outputs = np.empty((substeps, C.shape[0]))
+    nx = x.shape[0]
     n = C.shape[1]
     tau = params[12]
     exact = held and tau > 0.0  # a held input: the lag in closed form at the nodes
     start = x.copy()
-    a0 = am = a1 = np.zeros(x.shape[0] - n)
+    x = x.copy()
+    a0 = am = a1 = np.zeros(nx - n)
+    k1, k2, k3, k4 = np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx)
+    x2, x3, x4 = np.empty(nx), np.empty(nx), np.empty(nx)
+    m = g.shape[0]
+    g0, gm, g1 = np.empty(m), np.empty(m), np.empty(m)
+    scratch = _dynamics_scratch()
+    law = (np.empty(K.shape[0]), np.empty(K.shape[0]))
+    u = np.empty(K.shape[0])
+    position = np.empty(n)
+    half, sixth = 0.5 * h, h / 6.0
     for i in range(substeps):
-        g0 = g_bar + offset * decay[2 * i]
-        gm = g_bar + offset * decay[2 * i + 1]
-        g1 = g_bar + offset * decay[2 * i + 2]
+        d0, dm, d1 = decay[2 * i], decay[2 * i + 1], decay[2 * i + 2]
+        for j in range(m):
+            g0[j] = g_bar[j] + offset[j] * d0
+            gm[j] = g_bar[j] + offset[j] * dm
+            g1[j] = g_bar[j] + offset[j] * d1
         if exact:
             a0, am, a1 = lag_nodes(start, n, u_held, params[9], tau, i * h, h)
-        k1 = _regulated_dynamics(params, x, g0, K, F, held, u_held, a0 if exact else x[n:])
-        x2 = x + 0.5 * h * k1
-        k2 = _regulated_dynamics(params, x2, gm, K, F, held, u_held, am if exact else x2[n:])
-        x3 = x + 0.5 * h * k2
-        k3 = _regulated_dynamics(params, x3, gm, K, F, held, u_held, am if exact else x3[n:])
-        x4 = x + h * k3
-        k4 = _regulated_dynamics(params, x4, g1, K, F, held, u_held, a1 if exact else x4[n:])
-        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        lagged = a0 if exact else x[n:]
+        _regulated_dynamics_into(params, x, g0, K, F, held, u_held, lagged, scratch, law, u, k1)
+        for j in range(nx):
+            x2[j] = x[j] + half * k1[j]
+        lagged = am if exact else x2[n:]
+        _regulated_dynamics_into(params, x2, gm, K, F, held, u_held, lagged, scratch, law, u, k2)
+        for j in range(nx):
+            x3[j] = x[j] + half * k2[j]
+        lagged = am if exact else x3[n:]
+        _regulated_dynamics_into(params, x3, gm, K, F, held, u_held, lagged, scratch, law, u, k3)
+        for j in range(nx):
+            x4[j] = x[j] + h * k3[j]
+        lagged = a1 if exact else x4[n:]
+        _regulated_dynamics_into(params, x4, g1, K, F, held, u_held, lagged, scratch, law, u, k4)
+        for j in range(nx):
+            x[j] = x[j] + sixth * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         if exact:
             x[n:] = a1
-        outputs[i] = C @ x[:n].copy()
+        position[:] = x[:n]
+        np.dot(C, position, outputs[i])
     return x, g_bar + offset * decay[2 * substeps], outputs

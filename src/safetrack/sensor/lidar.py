@@ -905,24 +905,43 @@ def _estimate(
 ) -> float:
     """The visible distance capped at the trusted range and bounded for what the beams may have
     missed (docs/lidar_estimate.md), less the fixed margins, truncated at β."""
-    fixed, gap_on, trusted, clip, beta = (
-        constants[0],
-        constants[1],
-        constants[2],
-        constants[3],
-        constants[4],
-    )
-    dx = point[0] - origin[0]
-    dy = point[1] - origin[1]
-    offset = math.sqrt(dx * dx + dy * dy)
-    if gap_on != 0.0:
-        # Lemma 1 holds out to the range where the margin still fits in the obstacles' sector;
-        # beyond it the scan certifies nothing. No obstacle lies within the robot's own body.
-        corner, sector, body = constants[5], constants[6], constants[7]
+    trusted, k = _gap_terms(gap, constants)
+    return _estimate_with(d, trusted, k, origin, point, constants)
+
+
+@numba.njit(cache=True)
+def _gap_terms(gap: float, constants: np.ndarray) -> tuple[float, float]:
+    """What of :func:`_estimate` depends on the scan alone: the range the scan is trusted to
+    (lemma 1 holds out to where the margin still fits in the obstacles' sector) and lemma 1's
+    factor k (the missed point lies within k·r of ∂V at range r)."""
+    trusted = constants[2]
+    k = math.nan
+    if constants[1] != 0.0:
+        corner, sector = constants[5], constants[6]
         trusted = min(trusted, _certified_range_jit(gap, corner, sector))
         if trusted > 0.0:
             k = _corner_gap_margin_jit(gap, 1.0, corner)
-            d = min(d, missed_point_bound(d, offset, k, body, trusted))
+    return trusted, k
+
+
+@numba.njit(cache=True)
+def _estimate_with(
+    d: float,
+    trusted: float,
+    k: float,
+    origin: np.ndarray,
+    point: np.ndarray,
+    constants: np.ndarray,
+) -> float:
+    """:func:`_estimate` given the scan's :func:`_gap_terms` (computed once for many points)."""
+    fixed, gap_on, clip, beta = constants[0], constants[1], constants[3], constants[4]
+    dx = point[0] - origin[0]
+    dy = point[1] - origin[1]
+    offset = math.sqrt(dx * dx + dy * dy)
+    if gap_on != 0.0 and trusted > 0.0:
+        # Beyond the trusted range the scan certifies nothing; no obstacle lies within the
+        # robot's own body.
+        d = min(d, missed_point_bound(d, offset, k, constants[7], trusted))
     if clip != 0.0:
         d = min(d, trusted - offset)
     d -= constants[14]  # a moving sweep's neighbouring beams (LidarDistanceSensor.scan_constants)
@@ -958,10 +977,14 @@ def _polygons_distances_kernel(
     """The largest estimate over the scans at each point (:class:`ScanPolygons`), each scan's
     visible distance through its blocks of edges (equal to the loop over every edge)."""
     out = np.empty(points.shape[0])
+    n_scans = counts.shape[0]
+    trusted, factor = np.empty(n_scans), np.empty(n_scans)
+    for s in range(n_scans):
+        trusted[s], factor[s] = _gap_terms(gaps[s], constants[s])
     for i in range(points.shape[0]):
         q = points[i, :2]
         best = -math.inf
-        for s in range(counts.shape[0]):
+        for s in range(n_scans):
             o = origins[s]
             # Only a visible distance whose estimate could beat the best so far matters: the
             # search stops (NaN) at the first edge that proves it cannot.
@@ -976,7 +999,7 @@ def _polygons_distances_kernel(
                 _least_useful_distance(best, o, q, constants[s]),
             )
             if not math.isnan(d):
-                best = max(best, _estimate(d, gaps[s], o, q, constants[s]))
+                best = max(best, _estimate_with(d, trusted[s], factor[s], o, q, constants[s]))
         out[i] = best
     return out
 
@@ -1027,11 +1050,12 @@ def scan_distances_kernel(
         origin, angles, dirs, ranges, valid, max_range, full_circle, _body(constants)
     )
     boxes = polygon_blocks(xs, ys, k)
+    trusted, factor = _gap_terms(gap, constants)
     out = np.empty(points.shape[0])
     for i in range(points.shape[0]):
         q = points[i, :2]
         d = blocked_visible_distance(
             xs, ys, k, boxes, q[0] - origin[0], q[1] - origin[1], max_range
         )
-        out[i] = _estimate(d, gap, origin, q, constants)
+        out[i] = _estimate_with(d, trusted, factor, origin, q, constants)
     return out
