@@ -13,7 +13,6 @@ robot's limits, so the plant's saturation never acts.
 
 from __future__ import annotations
 
-import collections
 import functools
 import math
 from dataclasses import dataclass
@@ -61,6 +60,7 @@ from safetrack.safety.registry import register_layer
 from safetrack.sensor.lidar import (
     LidarDistanceSensor,
     ScanPolygons,
+    read_only_view,
     scan_kernel_args,
     scan_polygons,
 )
@@ -641,8 +641,8 @@ class MovingGovernorRun:
         self._rear = np.zeros(0) if self.body is None else self.body.rear_offsets
         self.body_cert: tuple[np.ndarray, np.ndarray, np.ndarray, float] | None = None
         self._committed_step = 0
-        self.steps = 0
-        self._previous_v = math.nan
+        # The step count and the last V (moving_step.remember_position, lyapunov_decrease).
+        self._counters = np.array([0.0, math.nan])
         self._p_norm = float(np.linalg.eigvalsh(self.bounds.P)[-1])
         self.tube = robust_tube(context, self.accel)
         # The layer's inputs are in the model's units; it sends u/c (gain_centre), so the box
@@ -689,7 +689,7 @@ class MovingGovernorRun:
         self._tracked_anew = False
         # The governor's positions over the last half second, for the status.
         self._creep_window = max(1, round(0.5 / context.dt))
-        self._recent_positions: collections.deque[np.ndarray] = collections.deque()
+        self._recent_positions = np.zeros((self._creep_window, self.m1))
         self._memory: list[Any] = []
         self._polygons: ScanPolygons | None = None
         # The omni robot in a static world with a lidar and a scan memory: the candidate search
@@ -724,6 +724,14 @@ class MovingGovernorRun:
             else (free.stack, free.inputs, free.stack_rest, free.inputs_rest)
         )
         self._reach_array = np.full(3, math.inf)
+        # What the compiled step takes first, the same every step.
+        self._step_arguments = (
+            self._constants,
+            _SPEED_FACTOR_ARRAY,
+            *self._matrices,
+            *self._free_arrays,
+            self._reach_array,
+        )
         self._no_cert = (np.zeros((0, self.m1)), np.zeros(0), np.zeros(0))
         # The omni robot in a static world with a lidar, without a delay or a lag: the whole
         # step in one compiled call (moving_step.compiled_step, the same arithmetic).
@@ -778,6 +786,7 @@ class MovingGovernorRun:
         c[ms.SEND_SCALE], c[ms.SENT_ACCEL] = self._send_scale, self._sent_accel
         c[ms.SPEED_LIMIT] = ctx.speed_limit
         c[ms.CREEP_REACH] = 0.25 * ms.CREEP_SPEED * self._creep_window * ctx.dt
+        c[ms.P_NORM] = self._p_norm
         return c
 
     def _arc_lengths(self, path: np.ndarray) -> np.ndarray:
@@ -786,7 +795,7 @@ class MovingGovernorRun:
             self._path = path
             self._arc = path_arc_lengths(np.ascontiguousarray(path[:, : self.m1]))
             # (read-only, as the scan's arrays go to the compiled step: one signature)
-            self._path_view = _read_only(path)
+            self._path_view = read_only_view(path)
         return self._arc
 
     def step(self, observation: Observation) -> SafetyCommand:
@@ -901,13 +910,8 @@ class MovingGovernorRun:
         self._remember(observation)
         if self._predictor is not None or self._lag > 0.0:
             self._sent.append(u)
-        return self._command(
-            setpoint,
-            sent,
-            status,
-            record,
-            (slack, dhat0, V, r_clear, speed_now, input_margin, speed_margin, decrease),
-        )
+        values = (slack, dhat0, V, r_clear, speed_now, input_margin, speed_margin, decrease)
+        return self._command(setpoint, sent, status, record, tuple(map(float, values)))
 
     def _step_in_one_call(self, observation: Observation) -> SafetyCommand:
         """:meth:`step` for the omni robot in a static world with a lidar, without a delay or
@@ -916,63 +920,49 @@ class MovingGovernorRun:
         if self.g is None:
             self.g = np.array(observation.y, dtype=float)
             self.w = self.CA @ x
-        g, w = self.g, self.w
+        g = self.g
         scan = observation.scan
-        path = np.ascontiguousarray(observation.path, dtype=float)
-        arc = self._arc_lengths(path)
-        cert = self.cert if self.cert is not None else self._no_cert
-        arguments = (
-            self._constants,
-            _SPEED_FACTOR_ARRAY,
-            *self._matrices,
-            *self._free_arrays,
-            self._reach_array,
-            g,
-            w,
-            x,
-            self._path_view,
-            arc,
-            self._oldest(),
-            *cert,
-        )
+        arc = self._arc_lengths(np.ascontiguousarray(observation.path, dtype=float))
         polygons = self._held_polygons(observation).arrays if self._memory else _NO_POLYGONS
         # (the scan's arrays as read-only views: some come cached read-only, some fresh, and
         # each combination of flags would be a compile of its own)
-        out = compiled_step(
-            *arguments,
-            polygons,
-            *(_read_only(v) if isinstance(v, np.ndarray) else v for v in scan_kernel_args(scan)),
-            self.context.sensor.scan_constants(scan),
-        )
         (
             code,
             fell_back,
             slack,
             dhat0,
             V,
-            tube_margin,
+            _tube_margin,
             r_clear,
             speed_now,
             sent,
-            g_next,
-            w_next,
+            self.g,
+            self.w,
             input_margin,
             speed_margin,
-            g_scale,
+            decrease,
             *chain,
-        ) = out
+        ) = compiled_step(
+            *self._step_arguments,
+            g,
+            self.w,
+            x,
+            self._path_view,
+            arc,
+            self._recent_positions,
+            self._counters,
+            *(self.cert if self.cert is not None else self._no_cert),
+            polygons,
+            *scan_kernel_args(scan, read_only=True),
+            self.context.sensor.scan_constants(scan),
+        )
         self.cert = tuple(chain)
         self.fallbacks += fell_back
-        self._remember_position(g[: self.m1].copy())
-        setpoint = g.copy()
-        self.g, self.w = g_next, w_next
-        decrease = self._decrease(V, g_scale, tube_margin)
         self._remember(observation)
-        status = Status.TRACKING if code == ms.TRACKING else Status.HOLDING
         return self._command(
-            setpoint,
+            g.copy(),
             sent,
-            status,
+            Status.TRACKING if code == ms.TRACKING else Status.HOLDING,
             {},
             (slack, dhat0, V, r_clear, speed_now, input_margin, speed_margin, decrease),
         )
@@ -985,17 +975,18 @@ class MovingGovernorRun:
         record: dict[str, float],
         values: tuple[float, ...],
     ) -> SafetyCommand:
+        """The command and its record (``values``: Python floats, as the record keeps them)."""
         slack, dhat0, V, r_clear, speed_now, input_margin, speed_margin, decrease = values
         values = {
             "sigma": math.nan,
-            "delta_e": float(slack),
-            "distance": float(dhat0),
-            "lyapunov": float(V),
-            "radius": float(r_clear),
-            "speed": float(speed_now),
-            "input_margin": float(input_margin),
-            "speed_margin": float(speed_margin),
-            "lyapunov_decrease": float(decrease),
+            "delta_e": slack,
+            "distance": dhat0,
+            "lyapunov": V,
+            "radius": r_clear,
+            "speed": speed_now,
+            "input_margin": input_margin,
+            "speed_margin": speed_margin,
+            "lyapunov_decrease": decrease,
         }
         return SafetyCommand(
             setpoint,
@@ -1005,31 +996,23 @@ class MovingGovernorRun:
             record=record | values if record else values,
         )
 
+    @property
+    def steps(self) -> int:
+        """The steps taken so far."""
+        return int(self._counters[0])
+
     def _decrease(self, V: float, g_scale: float, tube_margin: float) -> float:
-        """V_k <= V_{k-1} up to rounding (relative 1e-9, absolute 1e-15, or the V of an error of
-        the coordinates' rounding allowance where that is more: x and g each round at their
-        own ulps, 1 nm at 5·10⁶ m); at the first sample V is compared with itself. Under a
-        disturbance V may grow: what must hold then is that the position error is inside the
-        bound the last sample gave for all later times (``tube_margin``)."""
-        previous = V if math.isnan(self._previous_v) else self._previous_v
-        self._previous_v = V
-        if self.tube is not None:
-            return tube_margin
-        # (moving_step.rounding's arithmetic, in Python: a compiled call costs more than it)
-        floor = max(1e-15, self._p_norm * (ms.ON_LINE_ULPS * ms.EPS * max(1.0, g_scale)) ** 2)
-        return previous * (1.0 + 1e-9) + floor - V
+        """V's decrease since the last sample, to rounding (moving_step.lyapunov_decrease)."""
+        return ms.lyapunov_decrease(
+            self._counters, V, g_scale, self._p_norm, tube_margin, self.tube is not None
+        )
 
     def _oldest(self) -> np.ndarray:
         """The governor's position half a second ago (empty before half a second has passed)."""
-        if len(self._recent_positions) < self._creep_window:
-            return _NOTHING
-        return self._recent_positions[0]
+        return ms.oldest_position(self._recent_positions, self._counters)
 
     def _remember_position(self, gp: np.ndarray) -> None:
-        self._recent_positions.append(gp)
-        if len(self._recent_positions) > self._creep_window:
-            self._recent_positions.popleft()
-        self.steps += 1
+        ms.remember_position(self._recent_positions, self._counters, gp)
 
     def _lead_state(self, x: np.ndarray) -> np.ndarray:
         """x̃ = x + τ(Ax + Bâ), the lead state of a robot whose actuators lag by τ: it obeys the
@@ -1422,15 +1405,6 @@ class MovingGovernorRun:
 
     def report(self) -> dict[str, Any]:
         return {"fallback_fraction": self.fallbacks / self.steps if self.steps else 0.0}
-
-
-def _read_only(array: np.ndarray) -> np.ndarray:
-    """A read-only view of ``array`` (itself when it is one)."""
-    if not array.flags.writeable:
-        return array
-    view = array.view()
-    view.flags.writeable = False
-    return view
 
 
 def _turned_ahead(velocity: np.ndarray, ahead: np.ndarray) -> np.ndarray:

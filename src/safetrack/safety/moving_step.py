@@ -70,7 +70,8 @@ SEND_SCALE = 35
 SENT_ACCEL = 36
 SPEED_LIMIT = 37
 CREEP_REACH = 38
-N_CONSTANTS = 39
+P_NORM = 39
+N_CONSTANTS = 40
 
 #: The governor keeps this fraction below its speed and acceleration limits, so that rounding
 #: never meets them.
@@ -355,6 +356,42 @@ def layer_status(
 
 
 @numba.njit(cache=True, inline="always")
+def lyapunov_decrease(
+    counters: np.ndarray, V: float, g_scale: float, p_norm: float, tube_margin: float, tube: bool
+) -> float:
+    """V_k <= V_{k-1} up to rounding (relative 1e-9, absolute 1e-15, or the V of an error of
+    the coordinates' rounding allowance where that is more: x and g each round at their own
+    ulps, 1 nm at 5·10⁶ m); at the first sample V is compared with itself. Under a disturbance
+    V may grow: what must hold then is that the position error is inside the bound the last
+    sample gave for all later times (``tube_margin``). ``counters[1]`` keeps the last V."""
+    previous = V if math.isnan(counters[1]) else counters[1]
+    counters[1] = V
+    if tube:
+        return tube_margin
+    allowance = rounding(g_scale)
+    floor = max(1e-15, p_norm * (allowance * allowance))
+    return previous * (1.0 + 1e-9) + floor - V
+
+
+@numba.njit(cache=True, inline="always")
+def oldest_position(recent: np.ndarray, counters: np.ndarray) -> np.ndarray:
+    """The governor's position :data:`CREEP_SPEED`'s window ago (``recent`` holds the last
+    window's positions, a ring indexed by the step count ``counters[0]``); empty before a
+    whole window has passed."""
+    steps = int(counters[0])
+    if steps < recent.shape[0]:
+        return recent[0, :0]
+    return recent[steps % recent.shape[0]]
+
+
+@numba.njit(cache=True, inline="always")
+def remember_position(recent: np.ndarray, counters: np.ndarray, gp: np.ndarray) -> None:
+    """Put this step's position in the ring (over the window's oldest) and count the step."""
+    recent[int(counters[0]) % recent.shape[0]] = gp
+    counters[0] += 1.0
+
+
+@numba.njit(cache=True, inline="always")
 def piece_index(
     points: np.ndarray, lengths: np.ndarray, start: int, position: np.ndarray, velocity: np.ndarray
 ) -> tuple[int, float]:
@@ -536,7 +573,8 @@ def compiled_step(
     x: np.ndarray,
     path: np.ndarray,
     arc: np.ndarray,
-    oldest: np.ndarray,
+    recent: np.ndarray,
+    counters: np.ndarray,
     cert_points: np.ndarray,
     cert_lengths: np.ndarray,
     cert_dhat: np.ndarray,
@@ -554,9 +592,11 @@ def compiled_step(
     (MovingGovernorRun.step with ``_search`` and ``_fallback``), d̂ from the scans' polygons
     (``ScanPolygons.arrays``), or, given none (no polygon counted), from the scan's own
     (:func:`scan_kernel_args` and its constants; built here, in the same call). An empty
-    ``cert_points`` means no committed trajectory yet. Returns (status, fell back,
-    slack, d̂ at g, V, tube margin, radius, speed, sent, g next, w next, input margin,
-    speed margin, max|g|, the committed chain's points, piece bounds and d̂)."""
+    ``cert_points`` means no committed trajectory yet; ``recent`` and ``counters`` are the
+    layer's ring of recent positions and its step count and last V (updated here). Returns
+    (status, fell back, slack, d̂ at g, V, tube margin, radius, speed, sent, g next, w next,
+    input margin, speed margin, V's decrease, the committed chain's points, piece bounds and
+    d̂)."""
     m1 = int(consts[M1])
     dt, decel = consts[DT], consts[DECEL]
     period_samples = int(consts[PERIOD_SAMPLES])
@@ -641,11 +681,16 @@ def compiled_step(
             slack = chain_slack(cert_dhat, cert_lengths, r_clear, 0)
             dhat0 = cert_dhat[0]
     else:
+        oldest = oldest_position(recent, counters)
         status = layer_status(
             factors[found] > 0, wp + dt * a, speed_now, oldest, gp, consts[CREEP_REACH]
         )
+    remember_position(recent, counters, gp)
     _, sent, g_next, w_next, input_margin, speed_margin, g_scale = step_finish(
         consts, Fa, velocity_map, g, w, a, a_free, Ke, x
+    )
+    decrease = lyapunov_decrease(
+        counters, V, g_scale, consts[P_NORM], tube_margin, consts[TUBE] > 0.0
     )
     return (
         status,
@@ -661,7 +706,7 @@ def compiled_step(
         w_next,
         input_margin,
         speed_margin,
-        g_scale,
+        decrease,
         cert_points,
         cert_lengths,
         cert_dhat,

@@ -308,9 +308,21 @@ def visible_distance(scan: LaserScan, point: np.ndarray) -> float:
     return _visible_and_gap(scan, point)[0]
 
 
-def scan_kernel_args(scan: LaserScan) -> tuple[Any, ...]:
+def scan_kernel_args(scan: LaserScan, read_only: bool = False) -> tuple[Any, ...]:
     """A scan as the compiled kernels take it: origin, world angles, directions, ranges, valid
-    mask, range_max, full circle."""
+    mask, range_max, full circle; with ``read_only``, every array as a read-only view (a kernel
+    then sees one signature, whichever arrays came cached read-only and which fresh)."""
+    if read_only:
+        ro = read_only_view
+        return (
+            ro(scan.origin),
+            ro(scan.angles),
+            ro(scan.directions),
+            ro(scan.ranges),
+            ro(scan.valid),
+            scan.range_max,
+            scan.full_circle,
+        )
     return (
         scan.origin,
         scan.angles,
@@ -320,6 +332,15 @@ def scan_kernel_args(scan: LaserScan) -> tuple[Any, ...]:
         scan.range_max,
         scan.full_circle,
     )
+
+
+def read_only_view(array: np.ndarray) -> np.ndarray:
+    """A read-only view of ``array`` (itself when it is one)."""
+    if not array.flags.writeable:
+        return array
+    view = array.view()
+    view.setflags(write=False)
+    return view
 
 
 def _visible_and_gap(scan: LaserScan, point: np.ndarray) -> tuple[float, float]:
