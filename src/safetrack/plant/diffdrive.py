@@ -42,7 +42,7 @@ from safetrack.plant.base import (
     output_maps,
     with_actuators_at_rest,
 )
-from safetrack.regulator import regulator_law_jit
+from safetrack.regulator import regulator_law_into
 from safetrack.regulator.system import LTISystem
 
 #: The heading θ's place in the simulated state z = [pₓ, ṗₓ, p_y, ṗ_y, θ].
@@ -220,16 +220,26 @@ def diffdrive_dynamics(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.n
     acceleration limit], then (entries 4, 5) an external planar acceleration of the output
     point, world frame, when it carries one (a slope or a wheel's friction: the decoupling
     matrix is invertible, so any error of the wheels' accelerations is one)."""
+    out = np.empty(5)
+    _diffdrive_dynamics_into(z, u, params, out)
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _diffdrive_dynamics_into(
+    z: np.ndarray, u: np.ndarray, params: np.ndarray, out: np.ndarray
+) -> float:
+    """:func:`diffdrive_dynamics` written into ``out[:5]``; returns :func:`wheel_clipping`
+    (the motors' cut, from the same :func:`_motors` call)."""
     lookahead, wheel_base = params[0], params[1]
     theta = z[4]
     c, s = math.cos(theta), math.sin(theta)
     v, omega = unicycle_rates(theta, z[1], z[3], lookahead)
-    _, _, a_r, a_l = _motors(z, u, params)
+    want_r, want_l, a_r, a_l = _motors(z, u, params)
     a = 0.5 * (a_r + a_l)
     alpha = (a_r - a_l) / wheel_base
     along = a - lookahead * omega * omega
     across = v * omega + lookahead * alpha
-    out = np.empty(5)
     out[0] = z[1]
     out[1] = c * along - s * across
     out[2] = z[3]
@@ -238,7 +248,7 @@ def diffdrive_dynamics(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.n
     if params.shape[0] > 5:
         out[1] += params[5]
         out[3] += params[6]
-    return out
+    return max(abs(want_r - a_r), abs(want_l - a_l))
 
 
 @numba.njit(cache=True)
@@ -249,8 +259,8 @@ def wheel_clipping(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> float:
     return max(abs(want_r - a_r), abs(want_l - a_l))
 
 
-@numba.njit(cache=True)
-def _regulated(
+@numba.njit(cache=True, inline="always")
+def _regulated_into(
     params: np.ndarray,
     z: np.ndarray,
     g: np.ndarray,
@@ -259,21 +269,24 @@ def _regulated(
     held: bool,
     u_held: np.ndarray,
     lagged: np.ndarray,
-) -> tuple[np.ndarray, float]:
-    """ż and the wheels' clipping under the law (5) or a held input; with an actuator lag
-    (params[4] = τ > 0) the feedback law gets the lagged command ``lagged`` (its value at this
-    node) and ȧ = (u − a)/τ."""
-    u = u_held.copy() if held else regulator_law_jit(K, F, z[:4].copy(), g)
+    law: tuple,
+    u: np.ndarray,
+    out: np.ndarray,
+) -> float:
+    """ż under the law (5) or a held input, into ``out``, and the wheels' clipping; with an
+    actuator lag (params[4] = τ > 0) the feedback law gets the lagged command ``lagged`` (its
+    value at this node) and ȧ = (u − a)/τ. ``u`` and ``law`` are work space for the input."""
+    if held:
+        u[:] = u_held
+    else:
+        regulator_law_into(K, F, z[:4], g, law, u)
     tau = params[4]
     if tau > 0.0:
-        body = z[:5].copy()
-        a = lagged.copy()
-        out = np.empty(7)
-        out[:5] = diffdrive_dynamics(body, a, params)
-        out[5] = (u[0] - a[0]) / tau
-        out[6] = (u[1] - a[1]) / tau
-        return out, wheel_clipping(body, a, params)
-    return diffdrive_dynamics(z, u, params), wheel_clipping(z, u, params)
+        clipping = _diffdrive_dynamics_into(z, lagged, params, out)
+        out[5] = (u[0] - lagged[0]) / tau
+        out[6] = (u[1] - lagged[1]) / tau
+        return clipping
+    return _diffdrive_dynamics_into(z, u, params, out)
 
 
 @numba.njit(cache=True)
@@ -293,33 +306,54 @@ def diffdrive_period(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One compiled RK4 control period (the contract of
     :func:`safetrack.plant.integrators.compiled_rk4_period_integrator`, as
-    :func:`safetrack.plant.omni.omni_period`); the outputs at the sub-step ends are
-    [p, θ, c]: the heading too (the simulator checks the whole body) and c, the most the motors
-    cut a wheel's acceleration at the sub-step's four RK4 evaluations."""
+    :func:`safetrack.plant.omni.omni_period`, work arrays and all); the outputs at the
+    sub-step ends are [p, θ, c]: the heading too (the simulator checks the whole body) and c,
+    the most the motors cut a wheel's acceleration at the sub-step's four RK4 evaluations."""
     offset = g - g_bar
     m = C.shape[0]
     outputs = np.empty((substeps, m + 2))
     tau = params[4]
     exact = held and tau > 0.0  # a held input: the lag in closed form at the nodes
     start = x.copy()
-    a0 = am = a1 = np.zeros(x.shape[0] - 5)
+    x = x.copy()
+    nx = x.shape[0]
+    a0 = am = a1 = np.zeros(nx - 5)
+    k1, k2, k3, k4 = np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx)
+    x2, x3, x4 = np.empty(nx), np.empty(nx), np.empty(nx)
+    mg = g.shape[0]
+    g0, gm, g1 = np.empty(mg), np.empty(mg), np.empty(mg)
+    law = (np.empty(K.shape[0]), np.empty(K.shape[0]))
+    u = np.empty(K.shape[0])
+    position = np.empty(4)
+    half, sixth = 0.5 * h, h / 6.0
     for i in range(substeps):
-        g0 = g_bar + offset * decay[2 * i]
-        gm = g_bar + offset * decay[2 * i + 1]
-        g1 = g_bar + offset * decay[2 * i + 2]
+        d0, dm, d1 = decay[2 * i], decay[2 * i + 1], decay[2 * i + 2]
+        for j in range(mg):
+            g0[j] = g_bar[j] + offset[j] * d0
+            gm[j] = g_bar[j] + offset[j] * dm
+            g1[j] = g_bar[j] + offset[j] * d1
         if exact:
             a0, am, a1 = lag_nodes(start, 5, u_held, math.inf, tau, i * h, h)
-        k1, c1 = _regulated(params, x, g0, K, F, held, u_held, a0 if exact else x[5:])
-        x2 = x + 0.5 * h * k1
-        k2, c2 = _regulated(params, x2, gm, K, F, held, u_held, am if exact else x2[5:])
-        x3 = x + 0.5 * h * k2
-        k3, c3 = _regulated(params, x3, gm, K, F, held, u_held, am if exact else x3[5:])
-        x4 = x + h * k3
-        k4, c4 = _regulated(params, x4, g1, K, F, held, u_held, a1 if exact else x4[5:])
-        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        lagged = a0 if exact else x[5:]
+        c1 = _regulated_into(params, x, g0, K, F, held, u_held, lagged, law, u, k1)
+        for j in range(nx):
+            x2[j] = x[j] + half * k1[j]
+        lagged = am if exact else x2[5:]
+        c2 = _regulated_into(params, x2, gm, K, F, held, u_held, lagged, law, u, k2)
+        for j in range(nx):
+            x3[j] = x[j] + half * k2[j]
+        lagged = am if exact else x3[5:]
+        c3 = _regulated_into(params, x3, gm, K, F, held, u_held, lagged, law, u, k3)
+        for j in range(nx):
+            x4[j] = x[j] + h * k3[j]
+        lagged = a1 if exact else x4[5:]
+        c4 = _regulated_into(params, x4, g1, K, F, held, u_held, lagged, law, u, k4)
+        for j in range(nx):
+            x[j] = x[j] + sixth * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         if exact:
             x[5:] = a1
-        outputs[i, :m] = C @ x[:4]
+        position[:] = x[:4]
+        np.dot(C, position, outputs[i, :m])
         outputs[i, m] = x[4]
         outputs[i, m + 1] = max(max(c1, c2), max(c3, c4))
     return x, g_bar + offset * decay[2 * substeps], outputs

@@ -28,6 +28,7 @@ from safetrack.plant.base import (
     planar_limits_jit,
     with_actuators_at_rest,
 )
+from safetrack.regulator import regulator_law_into
 from safetrack.regulator.system import LTISystem
 
 #: K = -I ⊗ [2.553, 1.9478] of §6 (u = K x̄).
@@ -292,19 +293,6 @@ def _omni_dynamics_into(
 
 
 @numba.njit(cache=True, inline="always")
-def _law_into(
-    K: np.ndarray, F: np.ndarray, x: np.ndarray, g: np.ndarray, law: tuple, u: np.ndarray
-) -> None:
-    """u = Kx + Fg (:func:`~safetrack.regulator.regulator_law`'s products and sum) into ``u``;
-    ``law`` holds its two products' work arrays."""
-    kx, fg = law
-    np.dot(K, x, kx)
-    np.dot(F, g, fg)
-    for i in range(u.shape[0]):
-        u[i] = kx[i] + fg[i]
-
-
-@numba.njit(cache=True, inline="always")
 def _regulated_dynamics_into(
     params: np.ndarray,
     x: np.ndarray,
@@ -327,7 +315,7 @@ def _regulated_dynamics_into(
         if held:
             u[:] = u_held
         else:
-            _law_into(K, F, x[:6], g, law, u)
+            regulator_law_into(K, F, x[:6], g, law, u)
         _omni_dynamics_into(x, lagged, params, scratch, out)
         sat = params[9]
         for i in range(3):
@@ -336,7 +324,7 @@ def _regulated_dynamics_into(
     if held:
         _omni_dynamics_into(x, u_held, params, scratch, out)
     else:
-        _law_into(K, F, x, g, law, u)
+        regulator_law_into(K, F, x, g, law, u)
         _omni_dynamics_into(x, u, params, scratch, out)
 
 

@@ -23,6 +23,25 @@ def regulator_law(
 regulator_law_jit = numba.njit(cache=True)(regulator_law)
 
 
+@numba.njit(cache=True, inline="always")
+def regulator_law_into(
+    K: np.ndarray,
+    feedforward: np.ndarray,
+    x: np.ndarray,
+    g: np.ndarray,
+    products: tuple[np.ndarray, np.ndarray],
+    u: np.ndarray,
+) -> None:
+    """:func:`regulator_law` written into ``u`` (the same two products, through the same BLAS
+    calls, and their sum), for compiled integrators that call it at every RK4 node;
+    ``products`` are work arrays for Kx and (U − KX)g."""
+    kx, fg = products
+    np.dot(K, x, kx)
+    np.dot(feedforward, g, fg)
+    for i in range(u.shape[0]):
+        u[i] = kx[i] + fg[i]
+
+
 @numba.njit(cache=True)
 def clipped_law_on_decay(
     K: np.ndarray,
