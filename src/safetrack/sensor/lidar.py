@@ -927,7 +927,7 @@ def _estimate(
     """The visible distance capped at the trusted range and bounded for what the beams may have
     missed (docs/lidar_estimate.md), less the fixed margins, truncated at β."""
     trusted, k = _gap_terms(gap, constants)
-    return _estimate_with(d, trusted, k, origin, point, constants)
+    return _estimate_with(d, trusted, k, origin, point[0], point[1], constants)
 
 
 @numba.njit(cache=True)
@@ -951,13 +951,15 @@ def _estimate_with(
     trusted: float,
     k: float,
     origin: np.ndarray,
-    point: np.ndarray,
+    qx: float,
+    qy: float,
     constants: np.ndarray,
 ) -> float:
-    """:func:`_estimate` given the scan's :func:`_gap_terms` (computed once for many points)."""
+    """:func:`_estimate` at the point (qx, qy) given the scan's :func:`_gap_terms` (computed
+    once for many points)."""
     fixed, gap_on, clip, beta = constants[0], constants[1], constants[3], constants[4]
-    dx = point[0] - origin[0]
-    dy = point[1] - origin[1]
+    dx = qx - origin[0]
+    dy = qy - origin[1]
     offset = math.sqrt(dx * dx + dy * dy)
     if gap_on != 0.0 and trusted > 0.0:
         # Beyond the trusted range the scan certifies nothing; no obstacle lies within the
@@ -976,8 +978,8 @@ def _estimate_with(
     if constants[10] > 0.0:
         # A disc known free bounds the clearance too (static world): the start's, a statement
         # about the true world, so no estimate's error enters it.
-        kx = point[0] - constants[8]
-        ky = point[1] - constants[9]
+        kx = qx - constants[8]
+        ky = qy - constants[9]
         d = max(d, constants[10] - math.sqrt(kx * kx + ky * ky))
     return min(d - fixed, beta)
 
@@ -997,37 +999,38 @@ def _polygons_distances_kernel(
 ) -> np.ndarray:
     """The largest estimate over the scans at each point (:class:`ScanPolygons`), each scan's
     visible distance through its blocks of edges (equal to the loop over every edge)."""
-    out = np.empty(points.shape[0])
-    n_scans = counts.shape[0]
-    trusted, factor = np.empty(n_scans), np.empty(n_scans)
-    for s in range(n_scans):
-        trusted[s], factor[s] = _gap_terms(gaps[s], constants[s])
-    for i in range(points.shape[0]):
-        q = points[i, :2]
-        best = -math.inf
-        for s in range(n_scans):
-            o = origins[s]
+    # Scan by scan (each point's maximum over the scans in the same order as point by point,
+    # so the same pruning bounds and the same values): each scan's arrays taken once.
+    out = np.full(points.shape[0], -math.inf)
+    for s in range(counts.shape[0]):
+        xs_s, ys_s, k, cap = xs[s], ys[s], counts[s], max_ranges[s]
+        blocks = boxes[boxes_at[s] : boxes_at[s + 1]]
+        o, c = origins[s], constants[s]
+        ox, oy = o[0], o[1]
+        trusted, factor = _gap_terms(gaps[s], c)
+        for i in range(points.shape[0]):
+            qx, qy = points[i, 0], points[i, 1]
+            best = out[i]
             # Only a visible distance whose estimate could beat the best so far matters: the
             # search stops (NaN) at the first edge that proves it cannot.
             d = blocked_visible_distance(
-                xs[s],
-                ys[s],
-                counts[s],
-                boxes[boxes_at[s] : boxes_at[s + 1]],
-                q[0] - o[0],
-                q[1] - o[1],
-                max_ranges[s],
-                _least_useful_distance(best, o, q, constants[s]),
+                xs_s,
+                ys_s,
+                k,
+                blocks,
+                qx - ox,
+                qy - oy,
+                cap,
+                _least_useful_distance(best, o, qx, qy, c),
             )
             if not math.isnan(d):
-                best = max(best, _estimate_with(d, trusted[s], factor[s], o, q, constants[s]))
-        out[i] = best
+                out[i] = max(best, _estimate_with(d, trusted, factor, o, qx, qy, c))
     return out
 
 
 @numba.njit(cache=True)
 def _least_useful_distance(
-    best: float, origin: np.ndarray, point: np.ndarray, constants: np.ndarray
+    best: float, origin: np.ndarray, qx: float, qy: float, constants: np.ndarray
 ) -> float:
     """A visible distance below which :func:`_estimate` stays under ``best``, whatever the
     gap: the estimate is at most (d − c₁₄ − pose terms)/(1 + ε_θ) − fixed (every cap only
@@ -1036,16 +1039,16 @@ def _least_useful_distance(
     bit."""
     if not best > -math.inf:
         return -math.inf
-    dx = point[0] - origin[0]
-    dy = point[1] - origin[1]
+    dx = qx - origin[0]
+    dy = qy - origin[1]
     offset = math.sqrt(dx * dx + dy * dy)
     need = best - 1e-9 * (1.0 + abs(best) + offset)
     pose_p, pose_h = constants[11], constants[12]
     placed = pose_p > 0.0 or pose_h > 0.0
     need += constants[0] - constants[13] if placed else constants[0]
     if constants[10] > 0.0:
-        kx = point[0] - constants[8]
-        ky = point[1] - constants[9]
+        kx = qx - constants[8]
+        ky = qy - constants[9]
         if constants[10] - math.sqrt(kx * kx + ky * ky) >= need:
             return -math.inf
     if placed:
@@ -1078,5 +1081,5 @@ def scan_distances_kernel(
         d = blocked_visible_distance(
             xs, ys, k, boxes, q[0] - origin[0], q[1] - origin[1], max_range
         )
-        out[i] = _estimate_with(d, trusted, factor, origin, q, constants)
+        out[i] = _estimate_with(d, trusted, factor, origin, q[0], q[1], constants)
     return out
