@@ -120,3 +120,38 @@ def test_beams_through_the_free_part_of_an_edge_cell_do_not_forget_it():
         assert grid.state[cell] == 1, k
         grid.integrate(_beam_along_x(0.25, 4.0))
     assert grid.state[cell] == 0 and grid.forgotten == 1
+
+
+def test_kept_beam_trig_serves_the_same_angles_only():
+    """The map keeps the beams' cos and sin while the scans share one read-only array of
+    angles; a scan with other angles (a turned partial field of view) gets its own: every map
+    equals one built from scans with fresh, writeable angles."""
+    w = World.from_shapes(
+        polygons=[[(3, -1), (4, -1), (4, 1), (3, 1)], [(-3, 2), (-2, 3), (-4, 3)]]
+    )
+    params = GridParams(resolution=0.25, inflation=0.0, clear_free=True, forget_after=3)
+    kept = OccupancyGrid(params, (-5, -5, 5, 5))
+    fresh = OccupancyGrid(params, (-5, -5, 5, 5))
+    lidar = LidarParams(n_beams=360)
+    turned = LidarParams(n_beams=90, fov=np.pi)
+    scans = [
+        scan(w, np.array([0.0, 0.0]), lidar),
+        scan(w, np.array([0.5, -0.5]), turned, heading=0.7),
+        scan(w, np.array([-1.0, 0.5]), lidar),
+    ]
+    assert scans[0].angles is scans[2].angles and not scans[0].angles.flags.writeable
+    for s in scans:
+        copy = LaserScan(
+            ranges=s.ranges,
+            angle_min=s.angle_min,
+            angle_increment=s.angle_increment,
+            range_min=0.0,
+            range_max=s.range_max,
+            pose=s.pose,
+        )
+        np.testing.assert_array_equal(copy.angles, s.angles)
+        assert copy.angles is not s.angles
+        np.testing.assert_array_equal(kept.integrate(s), fresh.integrate(copy))
+        np.testing.assert_array_equal(kept.state, fresh.state)
+    assert kept._kept_trig is not None and kept._kept_trig[0] is scans[2].angles
+    assert (kept.state == 1).sum() > 10 and (kept.state == 0).sum() > 100

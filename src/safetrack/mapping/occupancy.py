@@ -126,6 +126,9 @@ class OccupancyGrid:
         self._scans = 0
         self.forgotten = 0
         self.last_hit = np.full(self.shape, -np.inf)
+        # The beams' (cos, sin) of the last read-only angles seen (a lidar's, the same array
+        # every scan): computed once, not at every scan.
+        self._kept_trig: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def resolution(self) -> float:
@@ -153,14 +156,27 @@ class OccupancyGrid:
             & (cells[:, 1] < self.shape[1])
         )
 
+    def _beam_trig(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(cos, sin) of each beam's world angle (:func:`_cos_sin`), kept while the scans share
+        one read-only array of angles that owns its data (no one can change it)."""
+        kept = self._kept_trig
+        if kept is not None and kept[0] is angles:
+            return kept[1], kept[2]
+        cosines, sines = _cos_sin(angles)
+        if not angles.flags.writeable and angles.base is None:
+            self._kept_trig = (angles, cosines, sines)
+        return cosines, sines
+
     def integrate(self, scan: LaserScan) -> np.ndarray:
         """Mark the scan's hit cells occupied (and clear beams if asked); returns the newly
         occupied cells (k, 2)."""
+        cosines, sines = self._beam_trig(scan.angles)
         if self.params.clear_free:
             _clear_beams(
                 self.state,
                 scan.origin,
-                scan.angles,
+                cosines,
+                sines,
                 scan.ranges,
                 scan.valid,
                 scan.range_max,
@@ -175,7 +191,8 @@ class OccupancyGrid:
                 self._counted,
                 self._scans,
                 scan.origin,
-                scan.angles,
+                cosines,
+                sines,
                 scan.ranges,
                 scan.valid,
                 scan.range_max,
@@ -187,7 +204,8 @@ class OccupancyGrid:
         new = _mark_hits(
             self.state,
             scan.origin,
-            scan.angles,
+            cosines,
+            sines,
             scan.ranges,
             scan.valid,
             self.origin,
@@ -258,10 +276,20 @@ def _stamp_offsets(mask: np.ndarray, cells: np.ndarray, offsets: np.ndarray) -> 
 
 
 @numba.njit(cache=True)
+def _cos_sin(angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """math.cos and math.sin of each angle: what the beam kernels computed beam by beam."""
+    cosines, sines = np.empty(angles.shape[0]), np.empty(angles.shape[0])
+    for j in range(angles.shape[0]):
+        cosines[j], sines[j] = math.cos(angles[j]), math.sin(angles[j])
+    return cosines, sines
+
+
+@numba.njit(cache=True)
 def _clear_beams(
     state: np.ndarray,
     origin: np.ndarray,
-    angles: np.ndarray,
+    cosines: np.ndarray,
+    sines: np.ndarray,
     ranges: np.ndarray,
     valid: np.ndarray,
     max_range: float,
@@ -269,12 +297,12 @@ def _clear_beams(
     res: float,
 ) -> None:
     nx, ny = state.shape
-    for j in range(angles.shape[0]):
+    for j in range(cosines.shape[0]):
         if not valid[j]:
             continue
         r = min(ranges[j], max_range)
         n_samples = int(r / (0.5 * res))
-        c, s = math.cos(angles[j]), math.sin(angles[j])
+        c, s = cosines[j], sines[j]
         for i in range(n_samples):
             t = i * 0.5 * res
             ix = int(math.floor((origin[0] + t * c - grid_origin[0]) / res))
@@ -287,7 +315,8 @@ def _clear_beams(
 def _mark_hits(
     state: np.ndarray,
     origin: np.ndarray,
-    angles: np.ndarray,
+    cosines: np.ndarray,
+    sines: np.ndarray,
     ranges: np.ndarray,
     valid: np.ndarray,
     grid_origin: np.ndarray,
@@ -303,16 +332,16 @@ def _mark_hits(
     binned a thousandth of a cell beyond the hit along its beam, so that it lands in the cell
     the beam entered (the obstacle's), not by rounding in the free cell in front of it."""
     nx, ny = state.shape
-    new = np.empty((angles.shape[0], 2), dtype=np.int64)
+    new = np.empty((cosines.shape[0], 2), dtype=np.int64)
     beyond = HIT_BIN_DEPTH * res + offset
     k = 0
-    for j in range(angles.shape[0]):
+    for j in range(cosines.shape[0]):
         r = ranges[j]
         if not valid[j] or not np.isfinite(r):
             continue
         r += beyond
-        ix = int(math.floor((origin[0] + r * math.cos(angles[j]) - grid_origin[0]) / res))
-        iy = int(math.floor((origin[1] + r * math.sin(angles[j]) - grid_origin[1]) / res))
+        ix = int(math.floor((origin[0] + r * cosines[j] - grid_origin[0]) / res))
+        iy = int(math.floor((origin[1] + r * sines[j] - grid_origin[1]) / res))
         if 0 <= ix < nx and 0 <= iy < ny:
             misses[ix, iy] = 0
             last_hit[ix, iy] = stamp
@@ -331,7 +360,8 @@ def _pass_through(
     counted: np.ndarray,
     scan_index: int,
     origin: np.ndarray,
-    angles: np.ndarray,
+    cosines: np.ndarray,
+    sines: np.ndarray,
     ranges: np.ndarray,
     valid: np.ndarray,
     max_range: float,
@@ -344,7 +374,7 @@ def _pass_through(
     scan."""
     nx, ny = state.shape
     step = 0.25 * res
-    for j in range(angles.shape[0]):
+    for j in range(cosines.shape[0]):
         if not valid[j]:
             continue
         r = ranges[j] if np.isfinite(ranges[j]) else max_range
@@ -352,7 +382,7 @@ def _pass_through(
         r = min(r, max_range) - res
         if r <= 0.0:
             continue
-        c, s = math.cos(angles[j]), math.sin(angles[j])
+        c, s = cosines[j], sines[j]
         n_samples = int(r / step)
         entered = False
         for i in range(n_samples):
