@@ -145,7 +145,7 @@ def planar_limits(
 
 
 #: :func:`planar_limits` compiled, for the plants' compiled periods.
-planar_limits_jit = numba.njit(cache=True, inline="always")(planar_limits)
+planar_limits_jit = numba.njit(cache=True)(planar_limits)
 
 
 @numba.njit(cache=True)

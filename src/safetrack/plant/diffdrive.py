@@ -269,17 +269,19 @@ def _regulated_into(
     held: bool,
     u_held: np.ndarray,
     lagged: np.ndarray,
-    law: tuple,
+    kx: np.ndarray,
+    fg: np.ndarray,
     u: np.ndarray,
     out: np.ndarray,
 ) -> float:
     """ż under the law (5) or a held input, into ``out``, and the wheels' clipping; with an
     actuator lag (params[4] = τ > 0) the feedback law gets the lagged command ``lagged`` (its
-    value at this node) and ȧ = (u − a)/τ. ``u`` and ``law`` are work space for the input."""
+    value at this node) and ȧ = (u − a)/τ. ``kx``, ``fg``, ``u`` are work space for the
+    input."""
     if held:
         u[:] = u_held
     else:
-        regulator_law_into(K, F, z[:4], g, law, u)
+        regulator_law_into(K, F, z[:4], g, kx, fg, u)
     tau = params[4]
     if tau > 0.0:
         clipping = _diffdrive_dynamics_into(z, lagged, params, out)
@@ -306,9 +308,10 @@ def diffdrive_period(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One compiled RK4 control period (the contract of
     :func:`safetrack.plant.integrators.compiled_rk4_period_integrator`, as
-    :func:`safetrack.plant.omni.omni_period`, work arrays and all); the outputs at the
-    sub-step ends are [p, θ, c]: the heading too (the simulator checks the whole body) and c,
-    the most the motors cut a wheel's acceleration at the sub-step's four RK4 evaluations."""
+    :func:`safetrack.plant.omni.omni_period`, its stage loop and work arrays too); the outputs
+    at the sub-step ends are [p, θ, c]: the heading too (the simulator checks the whole body)
+    and c, the most the motors cut a wheel's acceleration at the sub-step's four RK4
+    evaluations."""
     offset = g - g_bar
     m = C.shape[0]
     outputs = np.empty((substeps, m + 2))
@@ -318,44 +321,43 @@ def diffdrive_period(
     x = x.copy()
     nx = x.shape[0]
     a0 = am = a1 = np.zeros(nx - 5)
-    k1, k2, k3, k4 = np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx)
-    x2, x3, x4 = np.empty(nx), np.empty(nx), np.empty(nx)
+    slopes = np.empty((4, nx))  # k₁ … k₄
+    node = np.empty(nx)
     mg = g.shape[0]
-    g0, gm, g1 = np.empty(mg), np.empty(mg), np.empty(mg)
-    law = (np.empty(K.shape[0]), np.empty(K.shape[0]))
-    u = np.empty(K.shape[0])
+    g_node = np.empty(mg)
+    kx, fg, u = np.empty(K.shape[0]), np.empty(K.shape[0]), np.empty(K.shape[0])
     position = np.empty(4)
-    half, sixth = 0.5 * h, h / 6.0
+    reach = (0.0, 0.5 * h, 0.5 * h, h)  # the nodes x + c·h·k, as omni_period
+    sixth = h / 6.0
     for i in range(substeps):
-        d0, dm, d1 = decay[2 * i], decay[2 * i + 1], decay[2 * i + 2]
-        for j in range(mg):
-            g0[j] = g_bar[j] + offset[j] * d0
-            gm[j] = g_bar[j] + offset[j] * dm
-            g1[j] = g_bar[j] + offset[j] * d1
         if exact:
             a0, am, a1 = lag_nodes(start, 5, u_held, math.inf, tau, i * h, h)
-        lagged = a0 if exact else x[5:]
-        c1 = _regulated_into(params, x, g0, K, F, held, u_held, lagged, law, u, k1)
+        clipping = 0.0
+        for stage in range(4):
+            if stage == 0:
+                node[:] = x
+            else:
+                c = reach[stage]
+                for j in range(nx):
+                    node[j] = x[j] + c * slopes[stage - 1, j]
+            d = decay[2 * i + (stage + 1) // 2]
+            for j in range(mg):
+                g_node[j] = g_bar[j] + offset[j] * d
+            lagged = (a0 if stage == 0 else a1 if stage == 3 else am) if exact else node[5:]
+            cut = _regulated_into(
+                params, node, g_node, K, F, held, u_held, lagged, kx, fg, u, slopes[stage]
+            )
+            clipping = cut if stage == 0 else max(clipping, cut)
         for j in range(nx):
-            x2[j] = x[j] + half * k1[j]
-        lagged = am if exact else x2[5:]
-        c2 = _regulated_into(params, x2, gm, K, F, held, u_held, lagged, law, u, k2)
-        for j in range(nx):
-            x3[j] = x[j] + half * k2[j]
-        lagged = am if exact else x3[5:]
-        c3 = _regulated_into(params, x3, gm, K, F, held, u_held, lagged, law, u, k3)
-        for j in range(nx):
-            x4[j] = x[j] + h * k3[j]
-        lagged = a1 if exact else x4[5:]
-        c4 = _regulated_into(params, x4, g1, K, F, held, u_held, lagged, law, u, k4)
-        for j in range(nx):
-            x[j] = x[j] + sixth * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            x[j] = x[j] + sixth * (
+                slopes[0, j] + 2.0 * slopes[1, j] + 2.0 * slopes[2, j] + slopes[3, j]
+            )
         if exact:
             x[5:] = a1
         position[:] = x[:4]
         np.dot(C, position, outputs[i, :m])
         outputs[i, m] = x[4]
-        outputs[i, m + 1] = max(max(c1, c2), max(c3, c4))
+        outputs[i, m + 1] = clipping
     return x, g_bar + offset * decay[2 * substeps], outputs
 
 

@@ -248,23 +248,23 @@ def omni_dynamics(x: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.ndarra
     :func:`planar_limits`, then through (23)), plus an external planar acceleration when
     ``params`` carries one (entries 13, 14)."""
     out = np.empty(6)
-    _omni_dynamics_into(x, u, params, _dynamics_scratch(), out)
+    _omni_dynamics_into(x, u, params, np.empty(2), np.empty(2), np.empty(3), np.empty(3), out)
     return out
 
 
 @numba.njit(cache=True, inline="always")
-def _dynamics_scratch() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Work arrays of :func:`_omni_dynamics_into` (velocity, acceleration, body input, W·body),
-    allocated once per period rather than at every RK4 node."""
-    return np.empty(2), np.empty(2), np.empty(3), np.empty(3)
-
-
-@numba.njit(cache=True, inline="always")
 def _omni_dynamics_into(
-    x: np.ndarray, u: np.ndarray, params: np.ndarray, scratch: tuple, out: np.ndarray
+    x: np.ndarray,
+    u: np.ndarray,
+    params: np.ndarray,
+    velocity: np.ndarray,
+    accel: np.ndarray,
+    body: np.ndarray,
+    wb: np.ndarray,
+    out: np.ndarray,
 ) -> None:
-    """:func:`omni_dynamics` written into ``out[:6]`` (the same arithmetic, no allocation)."""
-    velocity, accel, body, wb = scratch
+    """:func:`omni_dynamics` written into ``out[:6]`` (the same arithmetic, no allocation);
+    ``velocity``, ``accel``, ``body``, ``wb`` are work arrays (2, 2, 3, 3)."""
     W = params[:9].reshape(3, 3)
     sat = params[9]
     u0 = min(max(u[0], -sat), sat)
@@ -302,30 +302,34 @@ def _regulated_dynamics_into(
     held: bool,
     u_held: np.ndarray,
     lagged: np.ndarray,
-    scratch: tuple,
-    law: tuple,
+    velocity: np.ndarray,
+    accel: np.ndarray,
+    body: np.ndarray,
+    wb: np.ndarray,
+    kx: np.ndarray,
+    fg: np.ndarray,
     u: np.ndarray,
     out: np.ndarray,
 ) -> None:
     """ẋ under the law (5) or a held input, into ``out``; with an actuator lag (params[12] =
     τ > 0) the robot gets the lagged command ``lagged`` (its value at this node) and
-    ȧ = (sat(u) − a)/τ. ``u`` is work space for the input."""
+    ȧ = (sat(u) − a)/τ. The arrays after ``lagged`` are work space (the input's last)."""
     tau = params[12]
     if tau > 0.0:
         if held:
             u[:] = u_held
         else:
-            regulator_law_into(K, F, x[:6], g, law, u)
-        _omni_dynamics_into(x, lagged, params, scratch, out)
+            regulator_law_into(K, F, x[:6], g, kx, fg, u)
+        _omni_dynamics_into(x, lagged, params, velocity, accel, body, wb, out)
         sat = params[9]
         for i in range(3):
             out[6 + i] = (min(max(u[i], -sat), sat) - lagged[i]) / tau
         return
     if held:
-        _omni_dynamics_into(x, u_held, params, scratch, out)
+        _omni_dynamics_into(x, u_held, params, velocity, accel, body, wb, out)
     else:
-        regulator_law_into(K, F, x, g, law, u)
-        _omni_dynamics_into(x, u, params, scratch, out)
+        regulator_law_into(K, F, x, g, kx, fg, u)
+        _omni_dynamics_into(x, u, params, velocity, accel, body, wb, out)
 
 
 @numba.njit(cache=True)
@@ -350,10 +354,12 @@ def omni_period(
 
     The RK4 steps live here, beside the dynamics they call, because numba can neither cache a
     kernel that takes the dynamics as a function argument (3.5 s to compile in every process)
-    nor call such an argument cheaply (20 µs per period, measured). Every node writes into
-    work arrays allocated once per period, through helpers inlined into it (the same
-    elementwise arithmetic in the same order, the products through the same BLAS calls): fig4's
-    period, 11.7 µs with fresh arrays at every node and a call per node, takes 6.6 µs.
+    nor call such an argument cheaply (20 µs per period, measured). The four RK4 stages run
+    as one loop round a single, inlined evaluation of the dynamics that writes into work
+    arrays allocated once per period (the same elementwise arithmetic in the same order, the
+    products through the same BLAS calls): fig4's period took 11.7 µs with fresh arrays and a
+    call at every node; four inlined copies took 6.6 µs but 30 s to compile, and one takes as
+    long as the first and compiles as fast as before (docs/design.md, "Speed").
     """
     offset = g - g_bar
     outputs = np.empty((substeps, C.shape[0]))
@@ -364,39 +370,52 @@ def omni_period(
     start = x.copy()
     x = x.copy()
     a0 = am = a1 = np.zeros(nx - n)
-    k1, k2, k3, k4 = np.empty(nx), np.empty(nx), np.empty(nx), np.empty(nx)
-    x2, x3, x4 = np.empty(nx), np.empty(nx), np.empty(nx)
+    slopes = np.empty((4, nx))  # k₁ … k₄
+    node = np.empty(nx)
     m = g.shape[0]
-    g0, gm, g1 = np.empty(m), np.empty(m), np.empty(m)
-    scratch = _dynamics_scratch()
-    law = (np.empty(K.shape[0]), np.empty(K.shape[0]))
-    u = np.empty(K.shape[0])
+    g_node = np.empty(m)
+    velocity, accel, body, wb = np.empty(2), np.empty(2), np.empty(3), np.empty(3)
+    kx, fg, u = np.empty(K.shape[0]), np.empty(K.shape[0]), np.empty(K.shape[0])
     position = np.empty(n)
-    half, sixth = 0.5 * h, h / 6.0
+    # The nodes x + c·h·k (c = 0, ½, ½, 1) at the set point's times 0, h/2, h/2, h.
+    reach = (0.0, 0.5 * h, 0.5 * h, h)
+    sixth = h / 6.0
     for i in range(substeps):
-        d0, dm, d1 = decay[2 * i], decay[2 * i + 1], decay[2 * i + 2]
-        for j in range(m):
-            g0[j] = g_bar[j] + offset[j] * d0
-            gm[j] = g_bar[j] + offset[j] * dm
-            g1[j] = g_bar[j] + offset[j] * d1
         if exact:
             a0, am, a1 = lag_nodes(start, n, u_held, params[9], tau, i * h, h)
-        lagged = a0 if exact else x[n:]
-        _regulated_dynamics_into(params, x, g0, K, F, held, u_held, lagged, scratch, law, u, k1)
+        for stage in range(4):
+            if stage == 0:
+                node[:] = x
+            else:
+                c = reach[stage]
+                for j in range(nx):
+                    node[j] = x[j] + c * slopes[stage - 1, j]
+            d = decay[2 * i + (stage + 1) // 2]
+            for j in range(m):
+                g_node[j] = g_bar[j] + offset[j] * d
+            lagged = (a0 if stage == 0 else a1 if stage == 3 else am) if exact else node[n:]
+            _regulated_dynamics_into(
+                params,
+                node,
+                g_node,
+                K,
+                F,
+                held,
+                u_held,
+                lagged,
+                velocity,
+                accel,
+                body,
+                wb,
+                kx,
+                fg,
+                u,
+                slopes[stage],
+            )
         for j in range(nx):
-            x2[j] = x[j] + half * k1[j]
-        lagged = am if exact else x2[n:]
-        _regulated_dynamics_into(params, x2, gm, K, F, held, u_held, lagged, scratch, law, u, k2)
-        for j in range(nx):
-            x3[j] = x[j] + half * k2[j]
-        lagged = am if exact else x3[n:]
-        _regulated_dynamics_into(params, x3, gm, K, F, held, u_held, lagged, scratch, law, u, k3)
-        for j in range(nx):
-            x4[j] = x[j] + h * k3[j]
-        lagged = a1 if exact else x4[n:]
-        _regulated_dynamics_into(params, x4, g1, K, F, held, u_held, lagged, scratch, law, u, k4)
-        for j in range(nx):
-            x[j] = x[j] + sixth * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            x[j] = x[j] + sixth * (
+                slopes[0, j] + 2.0 * slopes[1, j] + 2.0 * slopes[2, j] + slopes[3, j]
+            )
         if exact:
             x[n:] = a1
         position[:] = x[:n]

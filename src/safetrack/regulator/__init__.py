@@ -23,19 +23,19 @@ def regulator_law(
 regulator_law_jit = numba.njit(cache=True)(regulator_law)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def regulator_law_into(
     K: np.ndarray,
     feedforward: np.ndarray,
     x: np.ndarray,
     g: np.ndarray,
-    products: tuple[np.ndarray, np.ndarray],
+    kx: np.ndarray,
+    fg: np.ndarray,
     u: np.ndarray,
 ) -> None:
     """:func:`regulator_law` written into ``u`` (the same two products, through the same BLAS
-    calls, and their sum), for compiled integrators that call it at every RK4 node;
-    ``products`` are work arrays for Kx and (U − KX)g."""
-    kx, fg = products
+    calls, and their sum), for compiled integrators that call it at every RK4 node; ``kx``
+    and ``fg`` are work arrays for Kx and (U − KX)g."""
     np.dot(K, x, kx)
     np.dot(feedforward, g, fg)
     for i in range(u.shape[0]):
