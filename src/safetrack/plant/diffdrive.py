@@ -327,6 +327,9 @@ def diffdrive_period(
     g_node = np.empty(mg)
     kx, fg, u = np.empty(K.shape[0]), np.empty(K.shape[0]), np.empty(K.shape[0])
     position = np.empty(4)
+    # The stage loop is omni_period's, written out again: shared as inlined helpers
+    # (plant.base) it ran 25–40 % slower (omni 7.7–8.4 against 6.0 µs a period, diff-drive
+    # 5.4–6.2 against 3.9 µs, measured side by side in session 16).
     reach = (0.0, 0.5 * h, 0.5 * h, h)  # the nodes x + c·h·k, as omni_period
     sixth = h / 6.0
     for i in range(substeps):
