@@ -132,9 +132,12 @@ def stopping_trajectory(
     points = np.empty((n, m1))
     lengths = np.empty(n - 1)
     h = dt / period_samples
+    # (element by element, the arithmetic of g + τw + (τ²/2)a: no array made per point)
     for i in range(period_samples):
         tau = i * h
-        points[i] = g + tau * w + (0.5 * tau * tau) * a
+        half = 0.5 * tau * tau
+        for c in range(m1):
+            points[i, c] = g[c] + tau * w[c] + half * a[c]
         lengths[i] = top * h
     g_end, _ = advance(g, w, a, dt)
     points[period_samples] = g_end
@@ -142,7 +145,9 @@ def stopping_trajectory(
         direction = w_end / speed_end
         piece = stop / n_brake
         for j in range(1, n_brake + 1):
-            points[period_samples + j] = g_end + (j * piece) * direction
+            along = j * piece
+            for c in range(m1):
+                points[period_samples + j, c] = g_end[c] + along * direction[c]
             lengths[period_samples + j - 1] = piece
     return points, lengths
 
