@@ -177,24 +177,26 @@ def simulated_scan(
     pays for them once, not once per scan (and fills in ``full_circle`` at once). ``directions``
     None: computed from ``angles`` if asked."""
     scan = object.__new__(LaserScan)
-    for key, value in (
-        ("ranges", ranges),
-        ("angle_min", angle_min),
-        ("angle_increment", angle_increment),
-        ("range_min", 0.0),
-        ("range_max", range_max),
-        ("pose", pose),
-        ("stamp", stamp),
-        ("sweep_motion", sweep),
-        ("beam_yaw", beam_yaw),
-    ):
-        object.__setattr__(scan, key, value)
-    scan.__dict__["angles"] = angles
+    # (the frozen dataclass's fields and cached properties straight into its __dict__, as
+    # object.__setattr__ would put them, in one call)
+    fields = scan.__dict__
+    fields.update(
+        ranges=ranges,
+        angle_min=angle_min,
+        angle_increment=angle_increment,
+        range_min=0.0,
+        range_max=range_max,
+        pose=pose,
+        stamp=stamp,
+        sweep_motion=sweep,
+        beam_yaw=beam_yaw,
+        angles=angles,
+        full_circle=covers_full_circle(len(ranges), angle_increment),
+    )
     if directions is not None:
-        scan.__dict__["directions"] = directions
-    scan.__dict__["full_circle"] = covers_full_circle(len(ranges), angle_increment)
+        fields["directions"] = directions
     if valid is not None:
-        scan.__dict__["valid"] = valid
+        fields["valid"] = valid
     return scan
 
 
