@@ -78,11 +78,12 @@ class LidarParams:
             "e.g. 0.025 for a 40 Hz lidar, or 0 for beams cast at once",
         )
 
-    @property
+    # (kept: the lidar asks for them at every scan)
+    @cached_property
     def full_circle(self) -> bool:
         return self.fov >= 2.0 * math.pi - 1e-12
 
-    @property
+    @cached_property
     def angle_step(self) -> float:
         if self.full_circle:
             return 2.0 * math.pi / self.n_beams
