@@ -229,8 +229,9 @@ def diffdrive_dynamics(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> np.n
 def _diffdrive_dynamics_into(
     z: np.ndarray, u: np.ndarray, params: np.ndarray, out: np.ndarray
 ) -> float:
-    """:func:`diffdrive_dynamics` written into ``out[:5]``; returns :func:`wheel_clipping`
-    (the motors' cut, from the same :func:`_motors` call)."""
+    """:func:`diffdrive_dynamics` written into ``out[:5]``; returns how much the motors cut
+    the wheel accelerations the feedback law asks for [m/s²] (0 when p̈ = u holds; the same
+    :func:`_motors` call): the simulator's independent check of the wheel limits."""
     lookahead, wheel_base = params[0], params[1]
     theta = z[4]
     c, s = math.cos(theta), math.sin(theta)
@@ -248,14 +249,6 @@ def _diffdrive_dynamics_into(
     if params.shape[0] > 5:
         out[1] += params[5]
         out[3] += params[6]
-    return max(abs(want_r - a_r), abs(want_l - a_l))
-
-
-@numba.njit(cache=True)
-def wheel_clipping(z: np.ndarray, u: np.ndarray, params: np.ndarray) -> float:
-    """How much the motors cut the wheel accelerations the feedback law asks for at z [m/s²]
-    (0 when p̈ = u holds): the simulator's independent check of the wheel limits."""
-    want_r, want_l, a_r, a_l = _motors(z, u, params)
     return max(abs(want_r - a_r), abs(want_l - a_l))
 
 

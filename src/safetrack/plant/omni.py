@@ -358,8 +358,9 @@ def omni_period(
     as one loop round a single, inlined evaluation of the dynamics that writes into work
     arrays allocated once per period (the same elementwise arithmetic in the same order, the
     products through the same BLAS calls): fig4's period took 11.7 µs with fresh arrays and a
-    call at every node; four inlined copies took 6.6 µs but 30 s to compile, and one takes as
-    long as the first and compiles as fast as before (docs/design.md, "Speed").
+    call at every node; the evaluation inlined at each of the four stages ran in 6.6 µs but took
+    30 s to compile; inlined once, in the loop, it runs as fast and compiles in 7 s
+    (docs/design.md, "Speed").
     """
     offset = g - g_bar
     outputs = np.empty((substeps, C.shape[0]))

@@ -81,7 +81,6 @@ _WHEEL_CHECKS_PER_PERIOD = 16
 #: that and far below any motion (2 nm/s at 2 m/s).
 _FORWARD_SLACK = 1e-9
 #: An empty position (:meth:`MovingGovernorRun._oldest` before half a second has passed).
-_NOTHING = np.zeros(0)  # (writable, as every later position: one compiled signature)
 #: No scan polygons (ScanPolygons.arrays' types, none counted): the compiled step then builds
 #: the newest scan's.
 _NO_POLYGONS = (
@@ -932,7 +931,6 @@ class MovingGovernorRun:
             slack,
             dhat0,
             V,
-            _tube_margin,
             r_clear,
             speed_now,
             sent,

@@ -594,7 +594,7 @@ def compiled_step(
     (:func:`scan_kernel_args` and its constants; built here, in the same call). An empty
     ``cert_points`` means no committed trajectory yet; ``recent`` and ``counters`` are the
     layer's ring of recent positions and its step count and last V (updated here). Returns
-    (status, fell back, slack, d̂ at g, V, tube margin, radius, speed, sent, g next, w next,
+    (status, fell back, slack, d̂ at g, V, radius, speed, sent, g next, w next,
     input margin, speed margin, V's decrease, the committed chain's points, piece bounds and
     d̂)."""
     m1 = int(consts[M1])
@@ -698,7 +698,6 @@ def compiled_step(
         slack,
         dhat0,
         V,
-        tube_margin,
         r_clear,
         speed_now,
         sent,
