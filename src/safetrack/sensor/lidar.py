@@ -1078,9 +1078,7 @@ def scan_distances_kernel(
     trusted, factor = _gap_terms(gap, constants)
     out = np.empty(points.shape[0])
     for i in range(points.shape[0]):
-        q = points[i, :2]
-        d = blocked_visible_distance(
-            xs, ys, k, boxes, q[0] - origin[0], q[1] - origin[1], max_range
-        )
-        out[i] = _estimate_with(d, trusted, factor, origin, q[0], q[1], constants)
+        qx, qy = points[i, 0], points[i, 1]  # (scalars: a view per point costs a reference count)
+        d = blocked_visible_distance(xs, ys, k, boxes, qx - origin[0], qy - origin[1], max_range)
+        out[i] = _estimate_with(d, trusted, factor, origin, qx, qy, constants)
     return out
