@@ -2,11 +2,12 @@
 the paper's governor side by side, a seeded random policy over whole episodes (each agent step
 is ``action_repeat`` = 10 control periods of 0.01 s), median of 3 rounds of 4 episodes.
 
-Run: python benchmarks/bench_gym.py
+Run: python benchmarks/bench_gym.py [--methods moving-governor,pbf]
 """
 
 from __future__ import annotations
 
+import argparse
 import statistics
 import time
 
@@ -34,7 +35,9 @@ def episodes(method: str, seeds: range) -> tuple[int, float, int]:
 
 
 def main() -> None:
-    for method in ("moving-governor", "pbf"):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--methods", default="moving-governor,pbf")
+    for method in parser.parse_args().methods.split(","):
         episodes(method, range(1))  # compile and warm up
         rates, total_collisions = [], 0
         for round_ in range(3):
