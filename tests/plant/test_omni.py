@@ -3,7 +3,7 @@ import pytest
 
 from safetrack.errors import InvalidParameterError
 from safetrack.plant import PAPER_GAIN, PAPER_LYAPUNOV, OmniRobotParams, OmniRobotPlant
-from safetrack.plant.base import LinearPlant, planar_limits
+from safetrack.plant.base import LinearPlant, lag_nodes, planar_limits
 from safetrack.plant.integrators import (
     exact_linear_period_integrator,
     period_integrator,
@@ -171,30 +171,50 @@ def _numpy_dynamics(x, u, params):
 def _numpy_period(params, x, g, g_bar, K, F, C, h, substeps, decay, held, u_held):
     offset = g - g_bar
     outputs = np.empty((substeps, C.shape[0]))
+    tau, sat = params[12], params[9]
+    exact = held and tau > 0.0
+    start = x.copy()
+    a0 = am = a1 = np.zeros(x.shape[0] - 6)
 
-    def f(x, g):
+    def f(x, g, lagged):
+        if tau > 0.0:
+            u = u_held.copy() if held else K @ x[:6].copy() + F @ g
+            out = np.empty(9)
+            out[:6] = _numpy_dynamics(x[:6].copy(), lagged.copy(), params)
+            out[6:] = (np.clip(u, -sat, sat) - lagged) / tau
+            return out
         u = u_held.copy() if held else K @ x + F @ g
         return _numpy_dynamics(x, u, params)
 
     for i in range(substeps):
         g0, gm = g_bar + offset * decay[2 * i], g_bar + offset * decay[2 * i + 1]
         g1 = g_bar + offset * decay[2 * i + 2]
-        k1 = f(x, g0)
-        k2 = f(x + 0.5 * h * k1, gm)
-        k3 = f(x + 0.5 * h * k2, gm)
-        k4 = f(x + h * k3, g1)
+        if exact:
+            a0, am, a1 = lag_nodes(start, 6, u_held, sat, tau, i * h, h)
+        k1 = f(x, g0, a0 if exact else x[6:])
+        x2 = x + 0.5 * h * k1
+        k2 = f(x2, gm, am if exact else x2[6:])
+        x3 = x + 0.5 * h * k2
+        k3 = f(x3, gm, am if exact else x3[6:])
+        x4 = x + h * k3
+        k4 = f(x4, g1, a1 if exact else x4[6:])
         x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        if exact:
+            x[6:] = a1
         outputs[i] = C @ x[:6].copy()
     return x, g_bar + offset * decay[2 * substeps], outputs
 
 
 @pytest.mark.parametrize("held", [True, False])
-@pytest.mark.parametrize("push", [False, True])
-def test_compiled_period_equals_the_allocating_period_bit_for_bit(design, held: bool, push: bool):
+@pytest.mark.parametrize(("push", "lag"), [(False, 0.0), (True, 0.0), (False, 0.03)])
+def test_compiled_period_equals_the_allocating_period_bit_for_bit(
+    design, held: bool, push: bool, lag: float
+):
     """The compiled RK4 period writes every node into work arrays; its states and outputs are
     those of the same arithmetic on fresh numpy arrays, bit for bit (at the speed and
-    acceleration limits too), held input or the law (5) at the nodes."""
-    plant = OmniRobotPlant(speed_limit=1.0, acceleration_limit=2.0)
+    acceleration limits too), held input or the law (5) at the nodes, with an actuator lag
+    (its closed form at the nodes under a held input) too."""
+    plant = OmniRobotPlant(speed_limit=1.0, acceleration_limit=2.0, actuator_time_constant=lag)
     period, params = plant.compiled_period()
     if push:
         params = np.concatenate([params, [0.3, -0.2]])
@@ -206,6 +226,8 @@ def test_compiled_period_equals_the_allocating_period_bit_for_bit(design, held: 
     limited = 0
     for _ in range(300):
         x = rng.normal(size=6) * np.array([5.0, 1.0, 5.0, 1.0, 3.0, 1.0])
+        if lag > 0.0:
+            x = np.concatenate([x, rng.normal(size=3)])  # a command already under way
         g, g_bar = rng.normal(size=3) * 3, rng.normal(size=3) * 3
         u = rng.normal(size=3) * 3
         args = (params, x, g, g_bar, K, F, C, h, substeps, decay, held, u)
