@@ -5,19 +5,25 @@ own ``step_times``), the lidar (``_sense``), the map and planner (the reference'
 the plant's period (the integrator), the true clearance check, and the rest (the simulator's
 own Python). Medians over 5 runs, per period, for each layer named.
 
-Run: python benchmarks/bench_period_split.py [--methods moving-governor,pbf]
+``--world big-map`` splits the warehouse run of ``bench_big_map.py`` instead, and the lidar's
+ray cast through the world (``world.raycast``) is shown on its own as a part of the lidar.
+
+Run: python benchmarks/bench_period_split.py [--methods moving-governor,pbf] [--world big-map]
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import sys
+import tempfile
 import time
 from collections import defaultdict
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
-from safetrack.config import build, load_builtin
+from safetrack.config import build, load_builtin, parse_scenario
 from safetrack.simulator import LoopRun, simulate
 
 
@@ -31,9 +37,16 @@ def _timed(function: Callable[..., Any], key: str, spent: dict[str, float]) -> C
     return timed
 
 
-def split(method: str, repeats: int = 5) -> dict[str, float]:
-    """Median µs per period of each part over ``repeats`` runs of fig4 under ``method``."""
-    loop, x0 = build(load_builtin("fig4"), method=method)
+def split(method: str, world: str, folder: Path, repeats: int = 5) -> dict[str, float]:
+    """Median µs per period of each part over ``repeats`` runs of ``world`` under ``method``."""
+    if world == "big-map":
+        sys.path.insert(0, str(Path(__file__).parent))
+        import bench_big_map
+
+        config = parse_scenario(bench_big_map.scenario(bench_big_map.write_map(folder)), world)
+    else:
+        config = load_builtin(world)
+    loop, x0 = build(config, method=method)
     simulate(loop, x0)  # compile and warm up
     rows = []
     for _ in range(repeats):
@@ -41,6 +54,8 @@ def split(method: str, repeats: int = 5) -> dict[str, float]:
         run = LoopRun(loop, x0)
         run.reset()
         run._sense = _timed(run._sense, "lidar", spent)
+        world_raycast = loop.world.raycast
+        object.__setattr__(loop.world, "raycast", _timed(world_raycast, "of it ray cast", spent))
         run._clearance = _timed(run._clearance, "clearance", spent)
         run._advance = _timed(run._advance, "plant", spent)
         run.reference.update = _timed(run.reference.update, "map and planner", spent)
@@ -50,7 +65,10 @@ def split(method: str, repeats: int = 5) -> dict[str, float]:
         periods = run.k
         row = {"period": wall, "layer": sum(run.step_times), **spent}
         row = {k: v / periods * 1e6 for k, v in row.items()}
-        row["simulator"] = row["period"] - sum(v for k, v in row.items() if k != "period")
+        object.__delattr__(loop.world, "raycast")
+        row["simulator"] = row["period"] - sum(
+            v for k, v in row.items() if k not in ("period", "of it ray cast")
+        )
         rows.append(row)
     return {k: statistics.median(r[k] for r in rows) for k in rows[0]}
 
@@ -58,14 +76,17 @@ def split(method: str, repeats: int = 5) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--methods", default="moving-governor,pbf")
-    for method in parser.parse_args().methods.split(","):
-        parts = split(method)
-        print(
-            f"fig4, {method}: "
-            + ", ".join(f"{k} {v:.1f} µs" for k, v in parts.items())
-            + " (a period; median of 5 runs)",
-            flush=True,
-        )
+    parser.add_argument("--world", default="fig4", help="a built-in scenario, or big-map")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        for method in args.methods.split(","):
+            parts = split(method, args.world, Path(tmp))
+            print(
+                f"{args.world}, {method}: "
+                + ", ".join(f"{k} {v:.1f} µs" for k, v in parts.items())
+                + " (a period; median of 5 runs)",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

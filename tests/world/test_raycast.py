@@ -2,9 +2,10 @@ import math
 from pathlib import Path
 
 import numpy as np
+from scipy import ndimage
 
 from safetrack.world import RasterWorld, World
-from safetrack.world.raycast import NO_TRIG, beam_trig, cast_grid, cast_shapes
+from safetrack.world.raycast import NO_TRIG, beam_trig, cast_grid, cast_shapes, raster_jump_tiles
 
 
 def test_a_full_circles_kept_directions_are_the_casts_own_bit_for_bit():
@@ -51,7 +52,7 @@ def test_kept_directions_give_the_same_ranges_as_computed_ones():
         assert np.isfinite(computed).sum() > 0
         assert np.array_equal(computed, kept)
         raster = RasterWorld(rng.random((60, 60)) < 0.05, origin=(-3.0, -3.0), resolution=0.1)
-        grid_args = (raster.occupied, -3.0, -3.0, 0.1, raster._center_distance)
+        grid_args = (raster._jump_tiles, 60, 60, -3.0, -3.0, 0.1)
         computed = cast_grid(ox, oy, 0.0, step, n, 9.0, *grid_args, NO_TRIG, NO_TRIG)
         kept = cast_grid(ox, oy, 0.0, step, n, 9.0, *grid_args, cosines, sines)
         assert np.array_equal(computed, kept)
@@ -92,3 +93,68 @@ def test_a_beam_along_a_cell_edge_from_a_corner_ends_at_the_true_range():
         direction = np.array([math.cos(a), math.sin(a)])
         assert world.signed_distance(d["o"] + (r + 1e-9) * direction) <= 1e-9
         assert world.signed_distance(d["o"] + (r - 1e-6) * direction) > 0.0
+
+
+def _true_ranges(occ, x0, y0, res, o, angles, max_range):
+    """Each beam's entry into the nearest occupied square, by the slab test against every
+    square (the geometry itself, no traversal)."""
+    ix, iy = np.nonzero(occ)
+    lo = np.stack([x0 + ix * res, y0 + iy * res], axis=1)
+    hi = lo + res
+    out = np.full(len(angles), np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for j, a in enumerate(angles):
+            d = np.array([math.cos(a), math.sin(a)])
+            t1, t2 = (lo - o) / d, (hi - o) / d
+            # A beam parallel to an axis: inside that slab for all t, or never.
+            inside = (lo <= o) & (o <= hi)
+            t_near = np.where(d == 0.0, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
+            t_far = np.where(d == 0.0, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))
+            enter = np.maximum(t_near.max(axis=1), 0.0)
+            hit = (t_far.min(axis=1) >= enter) & (enter <= max_range)
+            if hit.any():
+                out[j] = enter[hit].min()
+    return out
+
+
+def test_raster_ranges_are_the_true_entry_into_the_nearest_occupied_square():
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(12):
+        nx, ny = rng.integers(20, 70, 2)
+        occ = rng.random((nx, ny)) < rng.choice([0.005, 0.03, 0.15])
+        res, x0, y0 = float(rng.choice([0.05, 0.1])), -1.0, -2.0
+        world = RasterWorld(occ, (x0, y0), res)
+        for _ in range(3):
+            o = np.array([x0, y0]) + rng.uniform(0.0, 1.0, 2) * np.array([nx, ny]) * res
+            n = 180
+            step = 2.0 * math.pi / n
+            ranges = world.raycast(o, 0.0, step, n, 6.0)
+            truth = _true_ranges(occ, x0, y0, res, o, step * np.arange(n), 6.0)
+            assert np.array_equal(np.isfinite(ranges), np.isfinite(truth))
+            finite = np.isfinite(truth)
+            assert np.allclose(ranges[finite], truth[finite], rtol=0.0, atol=1e-9)
+            checked += int(finite.sum())
+    assert checked > 1000
+
+
+def test_a_raster_cells_jump_never_reaches_an_occupied_square():
+    rng = np.random.default_rng(5)
+    occ = rng.random((40, 50)) < 0.02
+    occ[0, 0] = True
+    tiles = raster_jump_tiles(occ, ndimage.distance_transform_edt(~occ))
+    ox, oy = np.nonzero(occ)
+    for ix in range(40):
+        for iy in range(50):
+            cell = int(tiles[((ix // 8) * 7 + iy // 8) * 64 + (ix % 8) * 8 + iy % 8])
+            if occ[ix, iy]:
+                assert cell == 0
+                continue
+            # The nearest occupied square to any point of this cell, per axis the gap between
+            # the two squares (in cells): a jump (the cast takes those of 2 cells or more)
+            # must be shorter than it.
+            gap = np.hypot(np.maximum(np.abs(ox - ix) - 1, 0), np.maximum(np.abs(oy - iy) - 1, 0))
+            assert cell >= 1
+            assert cell - 1 < gap.min() or cell - 1 == 0, (ix, iy)
+            d = math.sqrt(((ox - ix) ** 2 + (oy - iy) ** 2).min())
+            assert cell - 1 == max(math.floor(d - 1.5), 0)  # the bound, not a looser one

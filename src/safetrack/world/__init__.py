@@ -20,7 +20,7 @@ import shapely
 from scipy import ndimage
 
 from safetrack.errors import InvalidParameterError
-from safetrack.world.raycast import beam_trig, cast_grid, cast_shapes
+from safetrack.world.raycast import beam_trig, cast_grid, cast_shapes, raster_jump_tiles
 
 SQRT2 = math.sqrt(2.0)
 
@@ -283,10 +283,13 @@ class RasterWorld(_ClearanceQueries):
         object.__setattr__(self, "occupied", occ)
         # Distance from each cell centre to the nearest occupied cell's centre [m].
         if occ.any():
-            center_distance = ndimage.distance_transform_edt(~occ) * self.resolution
+            center_cells = ndimage.distance_transform_edt(~occ)
         else:
-            center_distance = np.full(occ.shape, np.inf)
-        object.__setattr__(self, "_center_distance", center_distance)
+            center_cells = np.full(occ.shape, np.inf)
+        object.__setattr__(self, "_center_distance", center_cells * self.resolution)
+        # The ray cast's compact copy: a byte a cell, in cache-line tiles (measured: the
+        # 1000 × 1700 warehouse's scans read 15 MB of bool and float64 cells before).
+        object.__setattr__(self, "_jump_tiles", raster_jump_tiles(occ, center_cells))
         object.__setattr__(self, "_empty", not occ.any())
 
     @property
@@ -325,11 +328,11 @@ class RasterWorld(_ClearanceQueries):
             step,
             n,
             max_range,
-            self.occupied,
+            self._jump_tiles,
+            *self.occupied.shape,
             float(self.origin[0]),
             float(self.origin[1]),
             float(self.resolution),
-            self._center_distance,
             *beam_trig(angle_min, step, n),
         )
 

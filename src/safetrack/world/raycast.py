@@ -163,6 +163,41 @@ def cast_shapes(
     return ranges
 
 
+#: Raster cells per side of a jump tile: 8 × 8 one-byte cells fill one 64-byte cache line.
+TILE = 8
+#: The longest jump a tile cell stores, in cells (its byte holds jump + 1; 0 is occupied).
+MAX_JUMP_CELLS = 254
+
+
+def raster_jump_tiles(occupied: np.ndarray, center_distance_cells: np.ndarray) -> np.ndarray:
+    """The raster as :func:`cast_grid` reads it: one byte a cell, 0 where occupied, else
+    1 + the whole cells a beam may jump from any point of the cell, floor(D − 1.5) for D the
+    distance (in cells) from its centre to the nearest occupied centre, at most
+    :data:`MAX_JUMP_CELLS`; stored in TILE × TILE tiles, row after row of tiles, so that a
+    beam's neighbouring cells share a cache line. Cells past the raster's edge are free with
+    no jump.
+
+    No occupied square is nearer than D − √2 to a point of the cell (half a diagonal at each
+    end), and floor(D − 1.5) ≤ D − 1.5 < D − √2, so a jump never reaches an occupied square
+    and lands ≥ 0.08 cells clear of one. D is the square root of an integer, never a whole
+    number plus ½, so the floor has no rounding tie."""
+    nx, ny = occupied.shape
+    jump = np.floor(np.minimum(center_distance_cells, MAX_JUMP_CELLS + 2.0) - 1.5)
+    cell = np.where(occupied, 0, 1 + np.clip(jump, 0, MAX_JUMP_CELLS)).astype(np.uint8)
+    tx, ty = -(-nx // TILE), -(-ny // TILE)
+    padded = np.ones((tx * TILE, ty * TILE), dtype=np.uint8)
+    padded[:nx, :ny] = cell
+    tiles = padded.reshape(tx, TILE, ty, TILE).transpose(0, 2, 1, 3)
+    return np.ascontiguousarray(tiles).reshape(-1)
+
+
+@numba.njit(cache=True, inline="always")
+def _tile_cell(tiles: np.ndarray, tiles_y: int, ix: int, iy: int) -> int:
+    """The byte of cell (ix, iy) in :func:`raster_jump_tiles`' layout."""
+    tile = (ix >> 3) * tiles_y + (iy >> 3)
+    return tiles[(tile << 6) | ((ix & 7) << 3) | (iy & 7)]
+
+
 @numba.njit(cache=True)
 def cast_grid(
     ox: float,
@@ -171,26 +206,26 @@ def cast_grid(
     step: float,
     n: int,
     max_range: float,
-    occupied: np.ndarray,
+    tiles: np.ndarray,
+    nx: int,
+    ny: int,
     x0: float,
     y0: float,
     resolution: float,
-    center_distance: np.ndarray,
     cosines: np.ndarray,
     sines: np.ndarray,
 ) -> np.ndarray:
-    """Ranges of n beams through a raster (occupied[ix, iy], cell (ix, iy) spans
-    [x0 + ix·res, x0 + (ix+1)·res) × …); inf if nothing occupied within max_range. Cells outside
-    the raster are free.
+    """Ranges of n beams through an nx × ny raster given as :func:`raster_jump_tiles` (cell
+    (ix, iy) spans [x0 + ix·res, x0 + (ix+1)·res) × …); inf if nothing occupied within
+    max_range. Cells outside the raster are free.
 
     Cell by cell (Amanatides–Woo traversal, each boundary time measured from the beam's origin),
-    but where ``center_distance`` (each cell centre's distance to the nearest occupied centre)
-    says nothing occupied is near, the beam jumps: from a point of a cell whose centre is D from
-    the nearest occupied centre no occupied square is nearer than D − res·√2."""
-    nx, ny = occupied.shape
+    but where a cell's byte allows a jump of two cells or more, the beam jumps. A jump never
+    reaches an occupied square, so each range is the boundary time at which the beam enters the
+    first occupied cell it crosses, whatever the jumps were."""
+    tiles_y = -(-ny // TILE)
     ranges = np.full(n, np.inf)
     res = resolution
-    skip_margin = 1.5 * res  # > res·√2: a jump never lands on an occupied square's edge
     for j in range(n):
         dx, dy = _beam_direction(cosines, sines, angle_min, step, j)
         step_x = 1 if dx > 0 else -1
@@ -202,12 +237,12 @@ def cast_grid(
         t_max_y = _boundary_time(oy, y0, res, iy, dy)
         while t <= max_range:
             if 0 <= ix < nx and 0 <= iy < ny:
-                if occupied[ix, iy]:
+                cell = _tile_cell(tiles, tiles_y, ix, iy)
+                if cell == 0:
                     ranges[j] = t
                     break
-                safe = center_distance[ix, iy] - skip_margin
-                if safe > 2.0 * res:
-                    t += safe
+                if cell > 2:
+                    t += (cell - 1) * res
                     if t > max_range:
                         break
                     ix = int(math.floor((ox + t * dx - x0) / res))
