@@ -372,8 +372,7 @@ class GridPlannerRun(ReplanningRun):
     def _path_hit(self, new_cells: np.ndarray) -> bool:
         if len(new_cells) == 0 or len(self._path_cells) == 0:
             return False
-        c = self._path_cells
-        return bool(np.any(self.grid.lethal[c[:, 0], c[:, 1]]))
+        return _any_marked(self.grid.lethal, self._path_cells)
 
     def update(self, t: float, g: np.ndarray, observation: LaserScan | None) -> np.ndarray:
         new_cells = np.zeros((0, 2), dtype=np.int64)
@@ -442,6 +441,16 @@ class GridPlannerRun(ReplanningRun):
             "map_resolution": np.array(self.grid.resolution),
             **self.plan_arrays(),
         }
+
+
+@numba.njit(cache=True)
+def _any_marked(mask: np.ndarray, cells: np.ndarray) -> bool:
+    """Whether any of ``cells`` (k, 2) is marked in ``mask``: the first found ends the look
+    (a long path's every cell gathered, then tested, cost 8 µs a period on the warehouse)."""
+    for i in range(cells.shape[0]):  # noqa: SIM110 (numba compiles no generator into any())
+        if mask[cells[i, 0], cells[i, 1]]:
+            return True
+    return False
 
 
 @numba.njit(cache=True)
