@@ -25,6 +25,7 @@ from typing import Any
 
 from safetrack.config import build, load_builtin, parse_scenario
 from safetrack.simulator import LoopRun, simulate
+from safetrack.world.movers import static_part
 
 
 def _timed(function: Callable[..., Any], key: str, spent: dict[str, float]) -> Callable[..., Any]:
@@ -54,18 +55,24 @@ def split(method: str, world: str, folder: Path, repeats: int = 5) -> dict[str, 
         run = LoopRun(loop, x0)
         run.reset()
         run._sense = _timed(run._sense, "lidar", spent)
-        world_raycast = loop.world.raycast
-        object.__setattr__(loop.world, "raycast", _timed(world_raycast, "of it ray cast", spent))
+        # The lidar casts through the world's static part (a moving world's movers apart).
+        cast_through = static_part(loop.world) if loop.world is not None else None
+        if cast_through is not None and hasattr(cast_through, "raycast"):
+            timed = _timed(cast_through.raycast, "of it ray cast", spent)
+            object.__setattr__(cast_through, "raycast", timed)
         run._clearance = _timed(run._clearance, "clearance", spent)
         run._advance = _timed(run._advance, "plant", spent)
         run.reference.update = _timed(run.reference.update, "map and planner", spent)
         start = time.perf_counter()
-        run.run()
+        try:
+            run.run()
+        finally:
+            if cast_through is not None and "raycast" in vars(cast_through):
+                object.__delattr__(cast_through, "raycast")
         wall = time.perf_counter() - start
         periods = run.k
         row = {"period": wall, "layer": sum(run.step_times), **spent}
         row = {k: v / periods * 1e6 for k, v in row.items()}
-        object.__delattr__(loop.world, "raycast")
         row["simulator"] = row["period"] - sum(
             v for k, v in row.items() if k not in ("period", "of it ray cast")
         )

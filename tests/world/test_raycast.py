@@ -138,15 +138,41 @@ def test_raster_ranges_are_the_true_entry_into_the_nearest_occupied_square():
     assert checked > 1000
 
 
+def test_long_jumps_and_beams_from_outside_a_thin_raster_end_at_the_true_range():
+    # 601 × 9 cells (neither side a whole number of tiles), nearly empty: the middle cells'
+    # jumps reach the 254-cell cap, and beams start outside the raster, some along it.
+    occ = np.zeros((601, 9), dtype=bool)
+    occ[[3, 596, 597], [4, 0, 8]] = True
+    res, x0, y0 = 0.05, 0.0, 0.0
+    world = RasterWorld(occ, (x0, y0), res)
+    assert int(world._jump_tiles.max()) == 255  # 1 + the cap
+    n = 720
+    step = 2.0 * math.pi / n
+    checked = 0
+    for o in ([-0.7, 0.2], [30.4, 0.3], [15.0, -0.4], [15.0, 0.23]):
+        o = np.array(o)
+        ranges = world.raycast(o, 0.0, step, n, 40.0)
+        truth = _true_ranges(occ, x0, y0, res, o, step * np.arange(n), 40.0)
+        assert np.array_equal(np.isfinite(ranges), np.isfinite(truth))
+        finite = np.isfinite(truth)
+        assert np.allclose(ranges[finite], truth[finite], rtol=0.0, atol=1e-9)
+        checked += int(finite.sum())
+    assert checked > 20
+    empty = RasterWorld(np.zeros((20, 30), dtype=bool), (x0, y0), res)
+    assert np.all(np.isinf(empty.raycast(np.array([0.5, 0.5]), 0.0, step, n, 20.0)))
+
+
 def test_a_raster_cells_jump_never_reaches_an_occupied_square():
     rng = np.random.default_rng(5)
-    occ = rng.random((40, 50)) < 0.02
+    nx, ny = 43, 50  # neither a whole number of 8-cell tiles
+    occ = rng.random((nx, ny)) < 0.02
     occ[0, 0] = True
     tiles = raster_jump_tiles(occ, ndimage.distance_transform_edt(~occ))
+    tiles_y = -(-ny // 8)
     ox, oy = np.nonzero(occ)
-    for ix in range(40):
-        for iy in range(50):
-            cell = int(tiles[((ix // 8) * 7 + iy // 8) * 64 + (ix % 8) * 8 + iy % 8])
+    for ix in range(nx):
+        for iy in range(ny):
+            cell = int(tiles[((ix // 8) * tiles_y + iy // 8) * 64 + (ix % 8) * 8 + iy % 8])
             if occ[ix, iy]:
                 assert cell == 0
                 continue

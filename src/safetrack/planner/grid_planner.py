@@ -446,7 +446,7 @@ class GridPlannerRun(ReplanningRun):
 @numba.njit(cache=True)
 def _any_marked(mask: np.ndarray, cells: np.ndarray) -> bool:
     """Whether any of ``cells`` (k, 2) is marked in ``mask``: the first found ends the look
-    (a long path's every cell gathered, then tested, cost 8 µs a period on the warehouse)."""
+    (a long path's every cell gathered, then tested, cost 6 µs a period on the warehouse)."""
     for i in range(cells.shape[0]):  # noqa: SIM110 (numba compiles no generator into any())
         if mask[cells[i, 0], cells[i, 1]]:
             return True
