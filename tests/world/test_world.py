@@ -1,3 +1,5 @@
+import math
+
 import numpy as np
 import pytest
 
@@ -68,3 +70,14 @@ def test_raster_without_obstacles_is_infinitely_far():
     world = RasterWorld(np.zeros((4, 4), dtype=bool), resolution=0.5)
     assert world.is_empty
     assert np.all(np.isinf(world.signed_distance(np.array([[0.2, 0.3], [9.0, -4.0]]))))
+
+
+def test_a_raster_world_keeps_its_own_read_only_copy():
+    given = np.zeros((6, 7), dtype=bool)
+    given[2, 3] = True
+    world = RasterWorld(given, resolution=0.5)
+    given[0, 0] = True  # the caller's array stays theirs, and the world does not see it
+    assert given.flags.writeable and not world.occupied[0, 0]
+    with pytest.raises(ValueError, match="read-only"):
+        world.occupied[1, 1] = True
+    assert world.raycast(np.array([0.25, 1.75]), 0.0, math.pi / 2, 4, 10.0)[0] == 1.0 - 0.25

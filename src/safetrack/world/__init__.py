@@ -267,7 +267,8 @@ class RasterWorld(_ClearanceQueries):
     ``occupied[ix, iy]`` is cell [x0 + ix·res, x0 + (ix+1)·res) × [y0 + iy·res, …); the true
     obstacle set is the union of the occupied squares. Distances are exact outside: the
     squares that can be nearest are found from a distance transform of the cell centres
-    (computed once), then measured exactly (see ``_raster_signed_distance``).
+    (computed once), then measured exactly (see ``_raster_signed_distance``). The world keeps
+    a read-only copy of the raster: change a map by building a new world.
     """
 
     occupied: np.ndarray
@@ -275,7 +276,10 @@ class RasterWorld(_ClearanceQueries):
     resolution: float = 1.0
 
     def __post_init__(self) -> None:
-        occ = np.ascontiguousarray(np.asarray(self.occupied, dtype=bool))
+        # The world's own read-only copy: the distance transform and the cast's tiles are
+        # derived from it once, so a raster changed in place would leave them stale.
+        occ = np.array(self.occupied, dtype=bool, order="C", copy=True)
+        occ.setflags(write=False)
         if occ.ndim != 2 or occ.size == 0:
             raise InvalidParameterError("map", "must be a non-empty 2-D raster", occ.shape, "")
         if not (math.isfinite(self.resolution) and self.resolution > 0):
