@@ -117,6 +117,27 @@ def test_bad_input_stops_the_helper_at_once(monkeypatch, tmp_path, capsys):
     assert started[0].returncode != 0
 
 
+def test_build_hands_the_loop_over_before_the_start_checks_that_need_kernels():
+    """The first run compiles its layer in build's ``before_checks``, ahead of the start checks
+    (whose kernels the helper compiles meanwhile): the hook gets the loop that is returned, and
+    a start in collision is still refused, after the hook."""
+    from safetrack.errors import ScenarioError
+
+    seen = []
+    world = {"circles": [{"center": [4.0, 1.0], "radius": 0.6}]}
+    good = parse_scenario(
+        {"world": world, "start": [0.0, 0.0, 0.0], "path": [[0, 0, 0], [6, 0, 0]]}
+    )
+    loop, x0 = build(good, before_checks=lambda lp, x: seen.append((lp, x.copy())))
+    assert len(seen) == 1 and seen[0][0] is loop and np.array_equal(seen[0][1], x0)
+    bad = parse_scenario(
+        {"world": world, "start": [4.0, 1.2, 0.0], "path": [[4, 1.2, 0], [6, 0, 0]]}
+    )
+    with pytest.raises(ScenarioError, match="start: is in collision"):
+        build(bad, before_checks=lambda lp, x: seen.append((lp, x.copy())))
+    assert len(seen) == 2  # the hook ran before the check that refused it
+
+
 @numba.njit(cache=True)
 def _twice(x: float) -> float:
     return 2.0 * x

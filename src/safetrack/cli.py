@@ -328,9 +328,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     helper = start_helper(scenario)
     with locked_cache_saves() if helper is not None else contextlib.nullcontext():
         try:
-            loop, x0 = build(scenario, method=args.method)
-            if helper is not None:
-                compile_layer(loop, x0)
+            # On a cold cache the layer compiles here, before the start checks, while the
+            # helper compiles the checks' kernels (and the rest) on the other core.
+            ahead = compile_layer if helper is not None else None
+            loop, x0 = build(scenario, method=args.method, before_checks=ahead)
             steps = int(loop.config.t_max / loop.config.dt)
             bar, on_step = _progress(steps)
             try:

@@ -3,10 +3,12 @@
 numba compiles each kernel the first time it is called, one after another, on one core: a
 fresh install's first ``safetrack run`` spent ~40 s compiling, half of it the moving governor's
 one compiled step. Here the run's own process compiles its safety layer first (one call of a
-fresh layer on the start, with nothing in sight: the argument types of a real step), while a
-second process compiles the rest into the same cache (sensing, map, planner, plant, clearance:
-a few periods of the same scenario whose layer only says "go to g"). When the run then starts,
-its kernels load from the cache. Nothing here changes a result: the warm-up's layer and run
+fresh layer on the start, with nothing in sight: the argument types of a real step; done as
+soon as the loop is built, before the start checks that need the world's and the sensor's
+kernels), while a second process compiles the rest into the same cache (those checks' kernels
+first, as its own build checks the start, then sensing, map, planner, plant, clearance: a few
+periods of the same scenario whose layer only says "go to g"). When the run then starts, its
+kernels load from the cache. Nothing here changes a result: the warm-up's layer and run
 are thrown away, and a kernel the helper did not reach compiles where it is first called, as
 before. Set ``SAFETRACK_COMPILE_AHEAD=0`` to turn it off.
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -701,12 +701,15 @@ def _mujoco_physics(scenario: Scenario, plant: Plant, world: Obstacles) -> tuple
 
 
 def build(
-    scenario: Scenario, world: Obstacles | None = None, method: str | None = None
+    scenario: Scenario,
+    world: Obstacles | None = None,
+    method: str | None = None,
+    before_checks: Callable[[ClosedLoop, np.ndarray], object] | None = None,
 ) -> tuple[ClosedLoop, np.ndarray]:
     """The closed loop and initial state of a scenario; see :func:`build_loop`. Errors name
     the scenario's source (e.g. its file) before the field."""
     try:
-        return build_loop(scenario, world, method)
+        return build_loop(scenario, world, method, before_checks)
     except InvalidParameterError as exc:
         source = scenario.source
         # (a campaign's settings label, "--set", is no source for a field that names its world
@@ -720,13 +723,19 @@ def build(
 
 
 def build_loop(
-    scenario: Scenario, world: Obstacles | None = None, method: str | None = None
+    scenario: Scenario,
+    world: Obstacles | None = None,
+    method: str | None = None,
+    before_checks: Callable[[ClosedLoop, np.ndarray], object] | None = None,
 ) -> tuple[ClosedLoop, np.ndarray]:
     """The closed loop and initial state x0 = X·start (at rest at the start output).
 
     ``world`` replaces the scenario's own world section (e.g. a generated one); ``method``
     replaces the scenario's safety layer by a registered one with its default parameters.
-    Checks the start conditions of eq. (17) (:mod:`safetrack.config.start_checks`).
+    Checks the start conditions of eq. (17) (:mod:`safetrack.config.start_checks`): the
+    settings first, then, once the loop is built, what needs the world's and the sensor's
+    kernels; ``before_checks(loop, x0)`` runs in between (the first run compiles the layer
+    there while a helper compiles the checks' kernels: :mod:`safetrack.precompile`).
     """
     plant = build_plant(scenario.robot)
     system = plant.model
@@ -819,30 +828,6 @@ def build_loop(
         with fields_of("safety"):
             margin += planning_margin(layer_context(plant, design, sensor, config))
     reference = build_reference(scenario, start, m, m1, world, margin, noise, stuck)
-    # The start is checked against the world at t = 0, the goal against the static part (a
-    # mover may pass it).
-    still = world if moving is None else moving.at(0.0)
-    clearance = getattr(scenario.sensing, "start_clearance", 0.0)
-    if clearance > 0 and not still.is_empty:
-        room = float(still.clearance(start[:m1], footprint))
-        if room < clearance:
-            raise ScenarioError(
-                "sensing.start_clearance",
-                f"an obstacle is {room:.3g} m from the start's footprint, closer than stated",
-                clearance,
-                f"state at most {max(room, 0.0):.3g} m",
-            )
-    # The robot as the simulator checks its clearance: its footprint, or a body's covering discs.
-    discs = [(start, footprint)]
-    if pose is not None:
-        centres = plant.body.centres(start[None, :], np.array([plant.heading(pose)]))
-        discs = [(centre, plant.body.radius) for centre in centres]
-    for centre, radius in discs:
-        if moving is not None:
-            check_movers_clear(moving, centre[:m1], radius)
-        check_free(still, centre, radius, m1, "start")
-    if moving is None or moving.static is not None:
-        check_free(static_part(world), reference.goal, footprint, m1, "goal")
     if config.localization.active:
         if not hasattr(plant, "estimated_state"):
             raise ScenarioError(
@@ -895,11 +880,37 @@ def build_loop(
             )
         x0 = np.array(scenario.initial_state, dtype=float)
         check_initial_state(x0, start, design)
+    loop = ClosedLoop(plant, design, safety, sensor, reference, config, world, certified)
+    if before_checks is not None:
+        before_checks(loop, x0)
+    # The start is checked against the world at t = 0, the goal against the static part (a
+    # mover may pass it).
+    still = world if moving is None else moving.at(0.0)
+    clearance = getattr(scenario.sensing, "start_clearance", 0.0)
+    if clearance > 0 and not still.is_empty:
+        room = float(still.clearance(start[:m1], footprint))
+        if room < clearance:
+            raise ScenarioError(
+                "sensing.start_clearance",
+                f"an obstacle is {room:.3g} m from the start's footprint, closer than stated",
+                clearance,
+                f"state at most {max(room, 0.0):.3g} m",
+            )
+    # The robot as the simulator checks its clearance: its footprint, or a body's covering discs.
+    discs = [(start, footprint)]
+    if pose is not None:
+        centres = plant.body.centres(start[None, :], np.array([plant.heading(pose)]))
+        discs = [(centre, plant.body.radius) for centre in centres]
+    for centre, radius in discs:
+        if moving is not None:
+            check_movers_clear(moving, centre[:m1], radius)
+        check_free(still, centre, radius, m1, "start")
+    if moving is None or moving.static is not None:
+        check_free(static_part(world), reference.goal, footprint, m1, "goal")
     heading = float(plant.heading(x0)) if hasattr(plant, "heading") else 0.0
     check_initial_margin(sensor, design, plant.model_state(x0), start, m1, heading)
     if pose is not None and certifies_body:
         check_body_margin(sensor, centres, start, heading)
-    loop = ClosedLoop(plant, design, safety, sensor, reference, config, world, certified)
     with fields_of("safety"):
         safety.validate(loop.layer_context())
     start_radius = getattr(safety, "start_radius", None)
