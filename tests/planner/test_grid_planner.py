@@ -5,7 +5,7 @@ import shapely
 
 from safetrack.mapping.occupancy import GridParams
 from safetrack.planner.astar import _segment_max_cost
-from safetrack.planner.grid_planner import GridPlanner, GridPlannerParams
+from safetrack.planner.grid_planner import GridPlanner, GridPlannerParams, _cell_costs
 from safetrack.sensor.lidar import LidarParams, scan
 from safetrack.world import World
 
@@ -312,3 +312,32 @@ def test_a_governor_off_the_map_is_planned_back_from_the_nearest_cell():
         assert x0 <= back[0] <= x0 + nx * res and y0 <= back[1] <= y0 + ny * res
     # The lost-for-good verdict compares the same clamped cell.
     assert run.goal_lost(g) is None
+
+
+def test_kept_zone_costs_equal_fresh_ones_as_the_map_grows_and_forgets():
+    """The planner keeps its zones' costs and redoes them where the map changed: after every
+    scan they equal costs made afresh from the whole map, while obstacles come and go (the
+    map forgets the gone ones) and while stuck marks come and expire."""
+    run = GridPlanner(
+        goal=np.array([9.0, 0.0, 0.0]),
+        bounds=(-2, -6, 12, 6),
+        grid=GridParams(0.1, 0.3, 0.1, forget_after=3),
+        params=GridPlannerParams(inflation_cost=2.0),
+    ).begin()
+    rng = np.random.default_rng(3)
+    lidar = LidarParams(n_beams=180, max_range=8.0)
+    for k in range(40):
+        circles = [((float(x), float(y)), 0.3) for x, y in rng.uniform((-1, -5), (11, 5), (4, 2))]
+        if k % 10 < 5:
+            circles.append(((4.0, 0.0), 0.5))  # a box that stands, then goes, then comes back
+        position = rng.uniform((-1, -2), (3, 2))
+        run.grid.integrate(scan(World.from_shapes(circles=circles), position, lidar))
+        if k == 20:
+            run._stuck_cells = np.array([[30, 40], [31, 40]], dtype=np.int64)
+        if k == 25:
+            run._stuck_cells = np.zeros((0, 2), dtype=np.int64)
+        fresh = _cell_costs(run.grid.inflated, run.grid.lethal, 2.0, None)
+        fresh[run._stuck_cells[:, 0], run._stuck_cells[:, 1]] = np.inf
+        assert np.array_equal(run._cost(), fresh), k
+    assert run.grid.forgotten > 0
+    assert np.isfinite(run._cost()[30, 40]) == np.isfinite(fresh[30, 40])  # the mark is gone

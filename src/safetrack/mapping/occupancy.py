@@ -119,6 +119,8 @@ class OccupancyGrid:
         self._inflation_offsets = _disk_offsets(
             disk(max(params.inflation, params.lethal_radius) / res)
         )
+        # How far a cell's stamps reach (the inflation disc holds the lethal one).
+        self._stamp_reach = int(np.abs(self._inflation_offsets).max(initial=0))
         # Forgetting: scans that passed through each occupied cell since its last hit, and the
         # last scan that counted there (a cell counts once per scan).
         self.misses = np.zeros(self.shape, dtype=np.int32)
@@ -129,6 +131,24 @@ class OccupancyGrid:
         # The beams' (cos, sin) of the last read-only angles seen (a lidar's, the same array
         # every scan): computed once, not at every scan.
         self._kept_trig: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        # The window (lo, hi cells) where the lethal or inflated zone changed since it was last
+        # taken (the planner's costs are kept and redone there only).
+        self._zones_changed: tuple[np.ndarray, np.ndarray] | None = None
+
+    def take_zones_changed(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The window [lo, hi) of cells where the lethal or inflated zone may have changed
+        since the last call (None: nowhere), and forget it. For the one planner that keeps
+        costs derived from the zones."""
+        window, self._zones_changed = self._zones_changed, None
+        return window
+
+    def _zones_change(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        lo = np.maximum(lo, 0)
+        hi = np.minimum(hi, self.shape)
+        if self._zones_changed is not None:
+            lo = np.minimum(lo, self._zones_changed[0])
+            hi = np.maximum(hi, self._zones_changed[1])
+        self._zones_changed = (lo, hi)
 
     @property
     def resolution(self) -> float:
@@ -243,6 +263,7 @@ class OccupancyGrid:
         hi = np.minimum(cells.max(axis=0) + reach + 1, self.shape)
         self.inflated[lo[0] : hi[0], lo[1] : hi[1]] = False
         self.lethal[lo[0] : hi[0], lo[1] : hi[1]] = False
+        self._zones_change(lo, hi)
         # Every occupied cell within reach of the window stamps its discs again.
         wlo = np.maximum(lo - reach, 0)
         whi = np.minimum(hi + reach, self.shape)
@@ -257,6 +278,8 @@ class OccupancyGrid:
         # a warehouse-sized map; the stamps touch k · disc cells.)
         _stamp_offsets(self.inflated, new, self._inflation_offsets)
         _stamp_offsets(self.lethal, new, self._lethal_offsets)
+        reach = self._stamp_reach
+        self._zones_change(new.min(axis=0) - reach, new.max(axis=0) + reach + 1)
 
 
 def _disk_offsets(structure: np.ndarray) -> np.ndarray:

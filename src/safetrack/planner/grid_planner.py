@@ -315,19 +315,43 @@ class GridPlannerRun(ReplanningRun):
         self._stuck_cells = np.zeros((0, 2), dtype=np.int64)
         self._stuck_until = np.zeros(0)
         self.stuck_events = 0
+        # The zones' costs, kept between plans and redone where the map's zones changed
+        # (a whole warehouse-sized grid's costs were 0.3–0.6 ms a plan). Never written but
+        # here: a plan that changes costs (stuck marks, an escape) changes a copy.
+        self._zone_costs: np.ndarray | None = None
 
     def _cost(self) -> np.ndarray:
         params = self.config.params
-        extra = None
         if params.clearance_cost > 0:
+            # (the clearance term changes everywhere a new obstacle is near: made anew)
             occupied = self.grid.state == OCCUPIED
             extra = params.clearance_cost * clearance_costs(
                 occupied, self.grid.resolution, params.clearance_distance
             )
-        cost = _cell_costs(self.grid.inflated, self.grid.lethal, params.inflation_cost, extra)
+            cost = _cell_costs(self.grid.inflated, self.grid.lethal, params.inflation_cost, extra)
+        else:
+            cost = self._kept_zone_costs(params.inflation_cost)
         if len(self._stuck_cells):
+            cost = cost.copy()
             cost[self._stuck_cells[:, 0], self._stuck_cells[:, 1]] = np.inf
         return cost
+
+    def _kept_zone_costs(self, inflation_cost: float) -> np.ndarray:
+        """:func:`_cell_costs` of the map's zones (no extra term), kept and brought up to date
+        in the window where the zones changed since the last plan."""
+        grid = self.grid
+        changed = grid.take_zones_changed()
+        if self._zone_costs is None:
+            self._zone_costs = np.empty(grid.shape)
+            lo, hi = (0, 0), grid.shape
+        elif changed is None:
+            return self._zone_costs
+        else:
+            lo, hi = changed
+        _zone_costs_into(
+            self._zone_costs, grid.inflated, grid.lethal, inflation_cost, lo[0], hi[0], lo[1], hi[1]
+        )
+        return self._zone_costs
 
     def _map_only_grows(self) -> bool:
         grid = self.config.grid
@@ -451,6 +475,27 @@ def _any_marked(mask: np.ndarray, cells: np.ndarray) -> bool:
         if mask[cells[i, 0], cells[i, 1]]:
             return True
     return False
+
+
+@numba.njit(cache=True)
+def _zone_costs_into(
+    cost: np.ndarray,
+    inflated: np.ndarray,
+    lethal: np.ndarray,
+    inflation_cost: float,
+    x_lo: int,
+    x_hi: int,
+    y_lo: int,
+    y_hi: int,
+) -> None:
+    """:func:`_cell_costs` without the extra term, written into ``cost`` over the window
+    [x_lo, x_hi) × [y_lo, y_hi) only (the same values, cell by cell)."""
+    for i in range(x_lo, x_hi):
+        for j in range(y_lo, y_hi):
+            if lethal[i, j]:
+                cost[i, j] = np.inf
+            else:
+                cost[i, j] = 1.0 + inflation_cost if inflated[i, j] else 1.0
 
 
 @numba.njit(cache=True)
