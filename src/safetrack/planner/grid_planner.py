@@ -93,6 +93,13 @@ def clearance_costs(occupied: np.ndarray, resolution: float, distance: float) ->
     return np.maximum(0.0, 1.0 - d / distance)
 
 
+def opens_nothing(cost: np.ndarray, start: tuple[int, ...], force: bool = False) -> bool:
+    """Whether :func:`escape_start` returns None: the start is off the grid, or passable and
+    not ``force``."""
+    inside = all(0 <= s < n for s, n in zip(start, cost.shape, strict=True))
+    return not inside or (bool(np.isfinite(cost[tuple(start)])) and not force)
+
+
 def escape_start(
     cost: np.ndarray,
     start: tuple[int, ...],
@@ -109,8 +116,7 @@ def escape_start(
     succeed are unchanged. Any number of dimensions (the grid's cells or the voxels). ``force``
     opens the zone round a passable start too (None only off the grid). ``obstacles`` (a mask
     of the cost's shape): cells that stay impassable, the obstacles' own."""
-    inside = all(0 <= s < n for s, n in zip(start, cost.shape, strict=True))
-    if not inside or (np.isfinite(cost[tuple(start)]) and not force):
+    if opens_nothing(cost, start, force):
         return None
     cost = cost.copy()
     r = int(math.ceil(radius_cells))
@@ -389,6 +395,8 @@ class GridPlannerRun(ReplanningRun):
         near an obstacle it goes is the certificate's to decide — but an obstacle's own cells
         stay impassable, so no cut runs through a wall."""
         grid = self.config.grid
+        if opens_nothing(cost, start):
+            return cost  # (before the obstacles' mask: a whole grid's compare, every plan)
         radius = (grid.lethal_radius + grid.resolution) / grid.resolution
         opened = escape_start(cost, start, radius, 0.0, obstacles=self._obstacle_cells())
         return cost if opened is None else opened
