@@ -5,7 +5,12 @@ import shapely
 
 from safetrack.mapping.occupancy import GridParams
 from safetrack.planner.astar import _segment_max_cost
-from safetrack.planner.grid_planner import GridPlanner, GridPlannerParams, _cell_costs
+from safetrack.planner.grid_planner import (
+    GridPlanner,
+    GridPlannerParams,
+    _cell_costs,
+    escape_start,
+)
 from safetrack.sensor.lidar import LidarParams, scan
 from safetrack.world import World
 
@@ -265,6 +270,39 @@ def test_a_path_from_inside_the_lethal_zone_goes_round_the_wall_not_through_it()
         for s in np.linspace(0.0, 1.0, 400)
     }
     assert any(c != start and not np.isfinite(cost[c]) for c in crossed)
+
+
+def test_the_smoothing_opens_the_start_zone_in_the_kept_cost_and_shuts_it_again(monkeypatch):
+    """From a start in the lethal zone the path is smoothed on the cost with that zone opened
+    (escape_start's copy at cost 0, the wall's cells shut), opened in the planner's kept cost
+    itself; after the plan the kept cost is as it was, cell for cell."""
+    import safetrack.planner.grid_planner as gp
+    from safetrack.mapping.occupancy import OCCUPIED
+
+    wall = World.from_shapes(polygons=[[(-1.0, 2.0), (2.6, 2.0), (2.6, 2.1), (-1.0, 2.1)]])
+    run = GridPlanner(
+        goal=np.array([2.0, 3.0, 0.0]),
+        bounds=(-2, -1, 5, 5),
+        grid=GridParams(resolution=0.1, inflation=0.5, lethal_radius=0.35),
+        params=GridPlannerParams(),
+    ).begin()
+    g = np.array([2.0, 1.75, 0.0])
+    for x in (0.0, 1.0, 2.0):
+        run.grid.integrate(scan(wall, np.array([x, 1.75]), LidarParams(n_beams=720)))
+    before = run._cost().copy()
+    start = run._cell_of(g)
+    seen = []
+    shortcut = gp.shortcut_path
+    monkeypatch.setattr(
+        gp, "shortcut_path", lambda xy, cost, *a: seen.append(cost.copy()) or shortcut(xy, cost, *a)
+    )
+    run.plan(0.0, g)
+    radius = (0.35 + 0.1) / 0.1
+    expected = escape_start(before, start, radius, 0.0, obstacles=run.grid.state == OCCUPIED)
+    assert len(seen) == 1 and np.any(expected != before)
+    np.testing.assert_array_equal(seen[0], expected)
+    assert run._cost() is run._zone_costs
+    np.testing.assert_array_equal(run._cost(), before)
 
 
 def test_an_escape_from_the_lethal_zone_never_plans_through_a_wall():

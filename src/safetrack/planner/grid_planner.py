@@ -3,8 +3,10 @@ periodically and at once when the current path runs into newly occupied cells.""
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -119,6 +121,18 @@ def escape_start(
     if opens_nothing(cost, start, force):
         return None
     cost = cost.copy()
+    box, opened = start_zone(cost, start, radius_cells)
+    if obstacles is not None:
+        opened &= ~obstacles[box]
+    cost[box][opened] = escape_cost
+    return cost
+
+
+def start_zone(
+    cost: np.ndarray, start: tuple[int, ...], radius_cells: float
+) -> tuple[tuple[slice, ...], np.ndarray]:
+    """The box of cells round ``start`` (``radius_cells`` each way) and, in it, the mask of the
+    impassable cells within ``radius_cells`` of it: what :func:`escape_start` opens."""
     r = int(math.ceil(radius_cells))
     box = tuple(
         slice(max(0, s - r), min(n, s + r + 1)) for s, n in zip(start, cost.shape, strict=True)
@@ -126,12 +140,7 @@ def escape_start(
     offsets = np.mgrid[box]
     d2 = sum((axis - s) ** 2 for axis, s in zip(offsets, start, strict=True))
     near = d2 <= radius_cells * radius_cells + 1e-9
-    window = cost[box]
-    opened = near & ~np.isfinite(window)
-    if obstacles is not None:
-        opened &= ~obstacles[box]
-    window[opened] = escape_cost
-    return cost
+    return box, near & ~np.isfinite(cost[box])
 
 
 @dataclass(frozen=True, eq=False)
@@ -385,21 +394,31 @@ class GridPlannerRun(ReplanningRun):
         xy = merge_collinear(xy)
         if self.config.params.smooth:
             x0, y0 = self.grid.origin
-            smooth = self._smoothing_cost(cost, start)
-            xy = shortcut_path(np.ascontiguousarray(xy), smooth, x0, y0, self.grid.resolution)
+            with self._smoothing_cost(cost, start) as smooth:
+                xy = shortcut_path(np.ascontiguousarray(xy), smooth, x0, y0, self.grid.resolution)
         return self._adopt(t, g, xy, cells)
 
-    def _smoothing_cost(self, cost: np.ndarray, start: tuple[int, ...]) -> np.ndarray:
+    @contextlib.contextmanager
+    def _smoothing_cost(self, cost: np.ndarray, start: tuple[int, ...]) -> Iterator[np.ndarray]:
         """The cost the path is smoothed on: round a start inside the lethal zone, that zone
         (what an escape would open) counts nothing — the governor is in it already, and how
         near an obstacle it goes is the certificate's to decide — but an obstacle's own cells
-        stay impassable, so no cut runs through a wall."""
-        grid = self.config.grid
+        stay impassable, so no cut runs through a wall. The zone is opened in ``cost`` itself
+        and shut again on leaving (a copy of a warehouse-sized cost took 0.7 ms a plan)."""
         if opens_nothing(cost, start):
-            return cost  # (before the obstacles' mask: a whole grid's compare, every plan)
+            yield cost
+            return
+        grid = self.config.grid
         radius = (grid.lethal_radius + grid.resolution) / grid.resolution
-        opened = escape_start(cost, start, radius, 0.0, obstacles=self._obstacle_cells())
-        return cost if opened is None else opened
+        box, opened = start_zone(cost, start, radius)
+        opened &= self.grid.state[box] != self._occupied
+        window = cost[box]
+        shut = window[opened]
+        window[opened] = 0.0
+        try:
+            yield cost
+        finally:
+            window[opened] = shut
 
     def _path_hit(self, new_cells: np.ndarray) -> bool:
         if len(new_cells) == 0 or len(self._path_cells) == 0:
