@@ -133,21 +133,20 @@ class OccupancyGrid:
         self._kept_trig: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         # The window (lo, hi cells) where the lethal or inflated zone changed since it was last
         # taken (the planner's costs are kept and redone there only).
-        self._zones_changed: tuple[np.ndarray, np.ndarray] | None = None
+        self._zones_changed: tuple[tuple[int, int], tuple[int, int]] | None = None
 
-    def take_zones_changed(self) -> tuple[np.ndarray, np.ndarray] | None:
+    def take_zones_changed(self) -> tuple[tuple[int, int], tuple[int, int]] | None:
         """The window [lo, hi) of cells where the lethal or inflated zone may have changed
         since the last call (None: nowhere), and forget it. For the one planner that keeps
         costs derived from the zones."""
         window, self._zones_changed = self._zones_changed, None
         return window
 
-    def _zones_change(self, lo: np.ndarray, hi: np.ndarray) -> None:
-        lo = np.maximum(lo, 0)
-        hi = np.minimum(hi, self.shape)
+    def _zones_change(self, lo: tuple[int, int], hi: tuple[int, int]) -> None:
+        """Widen the changed window to hold [lo, hi) (already inside the grid)."""
         if self._zones_changed is not None:
-            lo = np.minimum(lo, self._zones_changed[0])
-            hi = np.maximum(hi, self._zones_changed[1])
+            (a, b), (c, d) = self._zones_changed
+            lo, hi = (min(lo[0], a), min(lo[1], b)), (max(hi[0], c), max(hi[1], d))
         self._zones_changed = (lo, hi)
 
     @property
@@ -263,7 +262,7 @@ class OccupancyGrid:
         hi = np.minimum(cells.max(axis=0) + reach + 1, self.shape)
         self.inflated[lo[0] : hi[0], lo[1] : hi[1]] = False
         self.lethal[lo[0] : hi[0], lo[1] : hi[1]] = False
-        self._zones_change(lo, hi)
+        self._zones_change((int(lo[0]), int(lo[1])), (int(hi[0]), int(hi[1])))
         # Every occupied cell within reach of the window stamps its discs again.
         wlo = np.maximum(lo - reach, 0)
         whi = np.minimum(hi + reach, self.shape)
@@ -276,15 +275,48 @@ class OccupancyGrid:
         # dilation. (scipy's binary_dilation of the new cells' bounding window did the same
         # work over the window: a full scan's window is the whole scan area, 83 % of a run on
         # a warehouse-sized map; the stamps touch k · disc cells.)
-        _stamp_offsets(self.inflated, new, self._inflation_offsets)
-        _stamp_offsets(self.lethal, new, self._lethal_offsets)
-        reach = self._stamp_reach
-        self._zones_change(new.min(axis=0) - reach, new.max(axis=0) + reach + 1)
+        x_lo, y_lo, x_hi, y_hi = _stamp_zones(
+            self.inflated,
+            self.lethal,
+            new,
+            self._inflation_offsets,
+            self._lethal_offsets,
+            self._stamp_reach,
+        )
+        self._zones_change((x_lo, y_lo), (x_hi, y_hi))
 
 
 def _disk_offsets(structure: np.ndarray) -> np.ndarray:
     """Offsets (k, 2) of a centred structuring element's True cells."""
     return (np.argwhere(structure) - np.asarray(structure.shape) // 2).astype(np.int64)
+
+
+@numba.njit(cache=True)
+def _stamp_zones(
+    inflated: np.ndarray,
+    lethal: np.ndarray,
+    cells: np.ndarray,
+    inflation_offsets: np.ndarray,
+    lethal_offsets: np.ndarray,
+    reach: int,
+) -> tuple[int, int, int, int]:
+    """Stamp each of ``cells`` (k ≥ 1, 2)'s inflation and lethal discs; returns the window
+    (x_lo, y_lo, x_hi, y_hi) of the cells the stamps can reach, clipped to the grid (numpy's
+    min, max and clips of the cells cost 7 µs a scan on a warehouse-sized map)."""
+    _stamp_offsets(inflated, cells, inflation_offsets)
+    _stamp_offsets(lethal, cells, lethal_offsets)
+    x_lo, y_lo = cells[0, 0], cells[0, 1]
+    x_hi, y_hi = x_lo, y_lo
+    for i in range(1, cells.shape[0]):
+        x_lo, x_hi = min(x_lo, cells[i, 0]), max(x_hi, cells[i, 0])
+        y_lo, y_hi = min(y_lo, cells[i, 1]), max(y_hi, cells[i, 1])
+    nx, ny = inflated.shape
+    return (
+        max(x_lo - reach, 0),
+        max(y_lo - reach, 0),
+        min(x_hi + reach + 1, nx),
+        min(y_hi + reach + 1, ny),
+    )
 
 
 @numba.njit(cache=True)
