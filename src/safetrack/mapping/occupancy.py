@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from scipy import ndimage
 
 from safetrack.errors import InvalidParameterError
 from safetrack.sensor.scan import LaserScan
@@ -96,6 +95,8 @@ def inflate(occupied: np.ndarray, radius: float, resolution: float) -> np.ndarra
     """Cells within ``radius`` of an occupied cell centre (scipy.ndimage binary dilation)."""
     if radius <= 0:
         return occupied.copy()
+    from scipy import ndimage  # (imported where used: the map itself stamps discs)
+
     return ndimage.binary_dilation(occupied, structure=disk(radius / resolution))
 
 

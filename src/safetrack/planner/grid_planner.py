@@ -12,7 +12,6 @@ from typing import Any
 
 import numba
 import numpy as np
-from scipy import ndimage
 
 from safetrack.errors import InvalidParameterError
 from safetrack.mapping.occupancy import OCCUPIED, GridParams, OccupancyGrid
@@ -91,6 +90,8 @@ def clearance_costs(occupied: np.ndarray, resolution: float, distance: float) ->
     centre (scipy.ndimage's exact Euclidean distance transform); 0 everywhere on an empty map."""
     if not occupied.any():
         return np.zeros(occupied.shape)
+    from scipy import ndimage  # (imported where used: 60 ms a process that never needs it)
+
     d = ndimage.distance_transform_edt(~occupied) * resolution
     return np.maximum(0.0, 1.0 - d / distance)
 

@@ -17,7 +17,6 @@ from typing import ClassVar
 import numba
 import numpy as np
 import shapely
-from scipy import ndimage
 
 from safetrack.errors import InvalidParameterError
 from safetrack.world.raycast import beam_trig, cast_grid, cast_shapes, raster_jump_tiles
@@ -287,6 +286,8 @@ class RasterWorld(_ClearanceQueries):
         object.__setattr__(self, "occupied", occ)
         # Distance from each cell centre to the nearest occupied cell's centre [m].
         if occ.any():
+            from scipy import ndimage  # (imported where used: 60 ms a process of shapes)
+
             center_cells = ndimage.distance_transform_edt(~occ)
         else:
             center_cells = np.full(occ.shape, np.inf)
