@@ -237,13 +237,9 @@ def test_a_governor_stuck_on_a_passable_path_gets_another_way():
     assert off.stuck_events == 0
 
 
-def test_a_path_from_inside_the_lethal_zone_goes_round_the_wall_not_through_it():
-    """A governor may rest in a wall's lethal zone (its cell impassable). The smoothed path from
-    it may cross that zone — how near it goes is the certificate's to decide — but never the
-    wall's own cells. (Before session 14 the start cell's infinite cost let every cut from it
-    pass: the path ran straight through the wall to a goal behind it.)"""
-    from safetrack.mapping.occupancy import OCCUPIED
-
+def _governor_in_a_walls_lethal_zone():
+    """A planner that has mapped a wall from three poses, and a governor 0.25 m below it: in
+    its lethal zone (lethal radius 0.35 m)."""
     wall = World.from_shapes(polygons=[[(-1.0, 2.0), (2.6, 2.0), (2.6, 2.1), (-1.0, 2.1)]])
     run = GridPlanner(
         goal=np.array([2.0, 3.0, 0.0]),
@@ -251,9 +247,19 @@ def test_a_path_from_inside_the_lethal_zone_goes_round_the_wall_not_through_it()
         grid=GridParams(resolution=0.1, inflation=0.5, lethal_radius=0.35),
         params=GridPlannerParams(),
     ).begin()
-    g = np.array([2.0, 1.75, 0.0])  # 0.25 m below the wall: in its lethal zone
     for x in (0.0, 1.0, 2.0):
         run.grid.integrate(scan(wall, np.array([x, 1.75]), LidarParams(n_beams=720)))
+    return run, np.array([2.0, 1.75, 0.0])
+
+
+def test_a_path_from_inside_the_lethal_zone_goes_round_the_wall_not_through_it():
+    """A governor may rest in a wall's lethal zone (its cell impassable). The smoothed path from
+    it may cross that zone — how near it goes is the certificate's to decide — but never the
+    wall's own cells. (Before session 14 the start cell's infinite cost let every cut from it
+    pass: the path ran straight through the wall to a goal behind it.)"""
+    from safetrack.mapping.occupancy import OCCUPIED
+
+    run, g = _governor_in_a_walls_lethal_zone()
     assert not np.isfinite(run._cost()[run._cell_of(g)])
     path = run.plan(0.0, g)
     assert run.status == "tracking"
@@ -279,16 +285,7 @@ def test_the_smoothing_opens_the_start_zone_in_the_kept_cost_and_shuts_it_again(
     import safetrack.planner.grid_planner as gp
     from safetrack.mapping.occupancy import OCCUPIED
 
-    wall = World.from_shapes(polygons=[[(-1.0, 2.0), (2.6, 2.0), (2.6, 2.1), (-1.0, 2.1)]])
-    run = GridPlanner(
-        goal=np.array([2.0, 3.0, 0.0]),
-        bounds=(-2, -1, 5, 5),
-        grid=GridParams(resolution=0.1, inflation=0.5, lethal_radius=0.35),
-        params=GridPlannerParams(),
-    ).begin()
-    g = np.array([2.0, 1.75, 0.0])
-    for x in (0.0, 1.0, 2.0):
-        run.grid.integrate(scan(wall, np.array([x, 1.75]), LidarParams(n_beams=720)))
+    run, g = _governor_in_a_walls_lethal_zone()
     before = run._cost().copy()
     start = run._cell_of(g)
     seen = []

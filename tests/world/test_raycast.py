@@ -117,6 +117,18 @@ def _true_ranges(occ, x0, y0, res, o, angles, max_range):
     return out
 
 
+def _hits_as_true(world, occ, origin, res, o, n, max_range):
+    """Cast n beams round ``o`` and check them against the slab test on every square: the same
+    beams hit, at the true range. Returns how many hit."""
+    step = 2.0 * math.pi / n
+    ranges = world.raycast(o, 0.0, step, n, max_range)
+    truth = _true_ranges(occ, origin[0], origin[1], res, o, step * np.arange(n), max_range)
+    assert np.array_equal(np.isfinite(ranges), np.isfinite(truth))
+    finite = np.isfinite(truth)
+    assert np.allclose(ranges[finite], truth[finite], rtol=0.0, atol=1e-9)
+    return int(finite.sum())
+
+
 def test_raster_ranges_are_the_true_entry_into_the_nearest_occupied_square():
     rng = np.random.default_rng(11)
     checked = 0
@@ -127,14 +139,7 @@ def test_raster_ranges_are_the_true_entry_into_the_nearest_occupied_square():
         world = RasterWorld(occ, (x0, y0), res)
         for _ in range(3):
             o = np.array([x0, y0]) + rng.uniform(0.0, 1.0, 2) * np.array([nx, ny]) * res
-            n = 180
-            step = 2.0 * math.pi / n
-            ranges = world.raycast(o, 0.0, step, n, 6.0)
-            truth = _true_ranges(occ, x0, y0, res, o, step * np.arange(n), 6.0)
-            assert np.array_equal(np.isfinite(ranges), np.isfinite(truth))
-            finite = np.isfinite(truth)
-            assert np.allclose(ranges[finite], truth[finite], rtol=0.0, atol=1e-9)
-            checked += int(finite.sum())
+            checked += _hits_as_true(world, occ, (x0, y0), res, o, 180, 6.0)
     assert checked > 1000
 
 
@@ -146,20 +151,13 @@ def test_long_jumps_and_beams_from_outside_a_thin_raster_end_at_the_true_range()
     res, x0, y0 = 0.05, 0.0, 0.0
     world = RasterWorld(occ, (x0, y0), res)
     assert int(world._jump_tiles.max()) == 255  # 1 + the cap
-    n = 720
-    step = 2.0 * math.pi / n
     checked = 0
     for o in ([-0.7, 0.2], [30.4, 0.3], [15.0, -0.4], [15.0, 0.23]):
-        o = np.array(o)
-        ranges = world.raycast(o, 0.0, step, n, 40.0)
-        truth = _true_ranges(occ, x0, y0, res, o, step * np.arange(n), 40.0)
-        assert np.array_equal(np.isfinite(ranges), np.isfinite(truth))
-        finite = np.isfinite(truth)
-        assert np.allclose(ranges[finite], truth[finite], rtol=0.0, atol=1e-9)
-        checked += int(finite.sum())
+        checked += _hits_as_true(world, occ, (x0, y0), res, np.array(o), 720, 40.0)
     assert checked > 20
     empty = RasterWorld(np.zeros((20, 30), dtype=bool), (x0, y0), res)
-    assert np.all(np.isinf(empty.raycast(np.array([0.5, 0.5]), 0.0, step, n, 20.0)))
+    ranges = empty.raycast(np.array([0.5, 0.5]), 0.0, 2.0 * math.pi / 720, 720, 20.0)
+    assert np.all(np.isinf(ranges))
 
 
 def test_a_raster_cells_jump_never_reaches_an_occupied_square():
