@@ -183,6 +183,9 @@ def test_a_governor_resting_in_a_lethal_cell_is_planned_out():
     i, j = start
     grid.lethal[i - 1 : i + 2, j - 1 : j + 2] = True
     grid.lethal[i + 1, j + 1] = False  # the diagonal: reachable only by cutting corners
+    # (zones written by hand, not by a scan: the map is told, as its stamps tell it, so the
+    # planner's kept costs are made again there)
+    grid._zones_change((0, 0), grid.shape)
     cost = run._cost()
     assert len(run._search(cost, start, (i + 10, j))) == 0  # the deadlock of issue 10
     opened = escape_start(cost, start, 1.5, 100.0)
@@ -194,10 +197,12 @@ def test_a_governor_resting_in_a_lethal_cell_is_planned_out():
     # runs on the opened costs; on the map's own, the start's infinite cost let it cut through).
     wall = int(grid.cells_of(np.array([[4.0, 0.0]]))[0][0])
     grid.lethal[wall : wall + 2, 3:] = True
+    grid._zones_change((0, 0), grid.shape)
     path = run.update(0.0, np.array([0.0, 0.0, 0.0]), None)
     assert run.status == "tracking" and len(path) >= 3
     x0, y0 = grid.origin
     cost = run._cost()
+    assert np.all(np.isinf(cost[wall : wall + 2, 3:]))  # the planner saw the wall
     beyond = [
         _segment_max_cost(*path[a, :2], *path[a + 1, :2], cost, x0, y0, grid.resolution)
         for a in range(1, len(path) - 1)

@@ -139,7 +139,9 @@ class OccupancyGrid:
     def take_zones_changed(self) -> tuple[tuple[int, int], tuple[int, int]] | None:
         """The window [lo, hi) of cells where the lethal or inflated zone may have changed
         since the last call (None: nowhere), and forget it. For the one planner that keeps
-        costs derived from the zones."""
+        costs derived from the zones. Only the map's own writes (scans, stamps, forgetting)
+        report here: code that writes ``lethal`` or ``inflated`` itself must report the
+        window too (``_zones_change``)."""
         window, self._zones_changed = self._zones_changed, None
         return window
 
