@@ -1,3 +1,4 @@
+import copy
 import itertools
 
 import numpy as np
@@ -181,10 +182,10 @@ def test_a_governor_resting_in_a_lethal_cell_is_planned_out():
     grid = run.grid
     start = tuple(int(v) for v in grid.cells_of(np.array([[0.0, 0.0]]))[0])
     i, j = start
-    grid.lethal[i - 1 : i + 2, j - 1 : j + 2] = True
-    grid.lethal[i + 1, j + 1] = False  # the diagonal: reachable only by cutting corners
-    # (zones written by hand, not by a scan: the map is told, as its stamps tell it, so the
-    # planner's kept costs are made again there)
+    # (zones written by hand, not by a scan, through the map's own arrays: it is told where,
+    # as its stamps tell it, so the planner's kept costs are made again there)
+    grid._lethal[i - 1 : i + 2, j - 1 : j + 2] = True
+    grid._lethal[i + 1, j + 1] = False  # the diagonal: reachable only by cutting corners
     grid._zones_change((0, 0), grid.shape)
     cost = run._cost()
     assert len(run._search(cost, start, (i + 10, j))) == 0  # the deadlock of issue 10
@@ -196,7 +197,7 @@ def test_a_governor_resting_in_a_lethal_cell_is_planned_out():
     # A wall beyond, open at one end: the way out leads round it, not through it (the smoothing
     # runs on the opened costs; on the map's own, the start's infinite cost let it cut through).
     wall = int(grid.cells_of(np.array([[4.0, 0.0]]))[0][0])
-    grid.lethal[wall : wall + 2, 3:] = True
+    grid._lethal[wall : wall + 2, 3:] = True
     grid._zones_change((0, 0), grid.shape)
     path = run.update(0.0, np.array([0.0, 0.0, 0.0]), None)
     assert run.status == "tracking" and len(path) >= 3
@@ -208,6 +209,23 @@ def test_a_governor_resting_in_a_lethal_cell_is_planned_out():
         for a in range(1, len(path) - 1)
     ]
     assert np.isfinite(max(beyond))
+
+
+def test_the_maps_zones_are_read_only_outside_it():
+    """The planner keeps costs made from the map's zones and redoes them where the map says
+    they changed: a zone written from outside would go unseen, so it cannot be written."""
+    import pytest
+
+    grid = _planner().grid
+    for zone in (grid.lethal, grid.inflated):
+        with pytest.raises(ValueError, match="read-only"):
+            zone[0, 0] = True
+    twin = copy.deepcopy(grid)  # (a copy's zones are its own, and still the ones it writes)
+    grid.integrate(scan(WALL, np.array([0.0, 0.0]), LidarParams(n_beams=360)))
+    assert grid.lethal.any() and grid.inflated.any()  # the map's own stamps show through
+    assert not twin.lethal.any()
+    twin.integrate(scan(WALL, np.array([0.0, 0.0]), LidarParams(n_beams=360)))
+    np.testing.assert_array_equal(twin.lethal, grid.lethal)
 
 
 def test_a_governor_stuck_on_a_passable_path_gets_another_way():

@@ -114,8 +114,10 @@ class OccupancyGrid:
         res = params.resolution
         self.shape = (int(math.ceil((xmax - xmin) / res)), int(math.ceil((ymax - ymin) / res)))
         self.state = np.full(self.shape, UNKNOWN, dtype=np.int8)
-        self.lethal = np.zeros(self.shape, dtype=bool)
-        self.inflated = np.zeros(self.shape, dtype=bool)
+        # The zones are the map's to write (its stamps report where they changed, and the
+        # planner keeps costs made from them): outside, they are read-only views.
+        self._lethal = np.zeros(self.shape, dtype=bool)
+        self._inflated = np.zeros(self.shape, dtype=bool)
         self._lethal_offsets = _disk_offsets(disk(params.lethal_radius / res))
         self._inflation_offsets = _disk_offsets(
             disk(max(params.inflation, params.lethal_radius) / res)
@@ -139,9 +141,8 @@ class OccupancyGrid:
     def take_zones_changed(self) -> tuple[tuple[int, int], tuple[int, int]] | None:
         """The window [lo, hi) of cells where the lethal or inflated zone may have changed
         since the last call (None: nowhere), and forget it. For the one planner that keeps
-        costs derived from the zones. Only the map's own writes (scans, stamps, forgetting)
-        report here: code that writes ``lethal`` or ``inflated`` itself must report the
-        window too (``_zones_change``)."""
+        costs derived from the zones. Only the map writes its zones (``lethal`` and
+        ``inflated`` are read-only views), so every change is reported here."""
         window, self._zones_changed = self._zones_changed, None
         return window
 
@@ -151,6 +152,21 @@ class OccupancyGrid:
             (a, b), (c, d) = self._zones_changed
             lo, hi = (min(lo[0], a), min(lo[1], b)), (max(hi[0], c), max(hi[1], d))
         self._zones_changed = (lo, hi)
+
+    @property
+    def lethal(self) -> np.ndarray:
+        """Cells within the lethal radius of an occupied cell (impassable), read-only."""
+        return _read_only(self._lethal)
+
+    @property
+    def inflated(self) -> np.ndarray:
+        """Cells within the inflation radius of an occupied cell, read-only."""
+        return _read_only(self._inflated)
+
+    def any_lethal(self, cells: np.ndarray) -> bool:
+        """Whether any of ``cells`` (k, 2) lies in the lethal zone (the first found ends the
+        look)."""
+        return bool(_any_marked(self._lethal, cells))
 
     @property
     def resolution(self) -> float:
@@ -263,8 +279,8 @@ class OccupancyGrid:
         reach = int(np.max(np.abs(self._inflation_offsets))) if len(self._inflation_offsets) else 0
         lo = np.maximum(cells.min(axis=0) - reach, 0)
         hi = np.minimum(cells.max(axis=0) + reach + 1, self.shape)
-        self.inflated[lo[0] : hi[0], lo[1] : hi[1]] = False
-        self.lethal[lo[0] : hi[0], lo[1] : hi[1]] = False
+        self._inflated[lo[0] : hi[0], lo[1] : hi[1]] = False
+        self._lethal[lo[0] : hi[0], lo[1] : hi[1]] = False
         self._zones_change((int(lo[0]), int(lo[1])), (int(hi[0]), int(hi[1])))
         # Every occupied cell within reach of the window stamps its discs again.
         wlo = np.maximum(lo - reach, 0)
@@ -279,14 +295,32 @@ class OccupancyGrid:
         # work over the window: a full scan's window is the whole scan area, 83 % of a run on
         # a warehouse-sized map; the stamps touch k · disc cells.)
         x_lo, y_lo, x_hi, y_hi = _stamp_zones(
-            self.inflated,
-            self.lethal,
+            self._inflated,
+            self._lethal,
             new,
             self._inflation_offsets,
             self._lethal_offsets,
             self._stamp_reach,
         )
         self._zones_change((x_lo, y_lo), (x_hi, y_hi))
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    """A read-only view of ``array`` (made at each call: a view kept beside its array would
+    stop being one in a deep copy of the map)."""
+    view = array.view()
+    view.setflags(write=False)
+    return view
+
+
+@numba.njit(cache=True)
+def _any_marked(mask: np.ndarray, cells: np.ndarray) -> bool:
+    """Whether any of ``cells`` (k, 2) is marked in ``mask``: the first found ends the look
+    (a long path's every cell gathered, then tested, cost 6 µs a period on the warehouse)."""
+    for i in range(cells.shape[0]):  # noqa: SIM110 (numba compiles no generator into any())
+        if mask[cells[i, 0], cells[i, 1]]:
+            return True
+    return False
 
 
 def _disk_offsets(structure: np.ndarray) -> np.ndarray:

@@ -424,7 +424,7 @@ class GridPlannerRun(ReplanningRun):
     def _path_hit(self, new_cells: np.ndarray) -> bool:
         if len(new_cells) == 0 or len(self._path_cells) == 0:
             return False
-        return _any_marked(self.grid.lethal, self._path_cells)
+        return self.grid.any_lethal(self._path_cells)
 
     def update(self, t: float, g: np.ndarray, observation: LaserScan | None) -> np.ndarray:
         new_cells = np.zeros((0, 2), dtype=np.int64)
@@ -493,16 +493,6 @@ class GridPlannerRun(ReplanningRun):
             "map_resolution": np.array(self.grid.resolution),
             **self.plan_arrays(),
         }
-
-
-@numba.njit(cache=True)
-def _any_marked(mask: np.ndarray, cells: np.ndarray) -> bool:
-    """Whether any of ``cells`` (k, 2) is marked in ``mask``: the first found ends the look
-    (a long path's every cell gathered, then tested, cost 6 µs a period on the warehouse)."""
-    for i in range(cells.shape[0]):  # noqa: SIM110 (numba compiles no generator into any())
-        if mask[cells[i, 0], cells[i, 1]]:
-            return True
-    return False
 
 
 @numba.njit(cache=True)
