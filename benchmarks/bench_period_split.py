@@ -7,8 +7,11 @@ own Python). Medians over 5 runs, per period, for each layer named.
 
 ``--world big-map`` splits the warehouse run of ``bench_big_map.py`` instead, and the lidar's
 ray cast through the world (``world.raycast``) is shown on its own as a part of the lidar.
+``--world gym`` splits the Gymnasium shield's episodes (``bench_gym.py``'s random policy, 90
+beams, no map): "the env's own" is its work round the loop's periods (actions, observations,
+rewards), spread over them.
 
-Run: python benchmarks/bench_period_split.py [--methods moving-governor,pbf] [--world big-map]
+Run: python benchmarks/bench_period_split.py [--methods moving-governor,pbf] [--world big-map|gym]
 """
 
 from __future__ import annotations
@@ -38,8 +41,80 @@ def _timed(function: Callable[..., Any], key: str, spent: dict[str, float]) -> C
     return timed
 
 
+def _instrument(run: LoopRun, spent: dict[str, float]) -> Callable[[], None]:
+    """Perf counters round the run's parts; returns what undoes the patches on objects the
+    run shares (its world, a frozen reference)."""
+    loop = run.loop
+    patched: list[Any] = []
+
+    def patch(owner: Any, name: str, key: str) -> None:
+        # (object.__setattr__: the world's static part and a fixed reference are frozen)
+        object.__setattr__(owner, name, _timed(getattr(owner, name), key, spent))
+        patched.append((owner, name))
+
+    patch(run, "_sense", "lidar")
+    # The lidar casts through the world's static part (a moving world's movers apart).
+    cast_through = static_part(loop.world) if loop.world is not None else None
+    if cast_through is not None and hasattr(cast_through, "raycast"):
+        patch(cast_through, "raycast", "of it ray cast")
+    patch(run, "_clearance", "clearance")
+    patch(run, "_advance", "plant")
+    patch(run.reference, "update", "map and planner")
+
+    def undo() -> None:
+        for owner, name in patched:
+            if name in vars(owner):
+                object.__delattr__(owner, name)
+
+    return undo
+
+
+def _per_period(run: LoopRun, wall: float, spent: dict[str, float]) -> dict[str, float]:
+    periods = run.k
+    row = {"period": wall, "layer": sum(run.step_times), **spent}
+    row = {k: v / periods * 1e6 for k, v in row.items()}
+    row["simulator"] = row["period"] - sum(
+        v for k, v in row.items() if k not in ("period", "of it ray cast")
+    )
+    return row
+
+
+def _gym_rows(method: str, repeats: int) -> list[dict[str, float]]:
+    """The Gymnasium shield's episodes (bench_gym's random policy), the env's own work per
+    agent step spread over its periods."""
+    import numpy as np
+
+    from safetrack.gym import NavigationEnv
+
+    env = NavigationEnv(method=method)
+    policy = np.random.default_rng(0)
+    rows = []
+    for seed in range(-1, repeats):
+        env.reset(seed=max(seed, 0))
+        run = env._run
+        spent: dict[str, float] = defaultdict(float)
+        undo = _instrument(run, spent)
+        run.step = _timed(run.step, "loop", spent)
+        start = time.perf_counter()
+        try:
+            done = False
+            while not done:
+                _, _, terminated, truncated, _ = env.step(policy.uniform(-1.0, 1.0, 2))
+                done = terminated or truncated
+        finally:
+            undo()
+        wall = time.perf_counter() - start
+        spent["the env's own"] = wall - spent.pop("loop")
+        if seed >= 0:  # (the first episode compiles and warms up)
+            rows.append(_per_period(run, wall, spent))
+    return rows
+
+
 def split(method: str, world: str, folder: Path, repeats: int = 5) -> dict[str, float]:
     """Median µs per period of each part over ``repeats`` runs of ``world`` under ``method``."""
+    if world == "gym":
+        rows = _gym_rows(method, repeats)
+        return {k: statistics.median(r[k] for r in rows) for k in rows[0]}
     if world == "big-map":
         sys.path.insert(0, str(Path(__file__).parent))
         import bench_big_map
@@ -54,36 +129,20 @@ def split(method: str, world: str, folder: Path, repeats: int = 5) -> dict[str, 
         spent: dict[str, float] = defaultdict(float)
         run = LoopRun(loop, x0)
         run.reset()
-        run._sense = _timed(run._sense, "lidar", spent)
-        # The lidar casts through the world's static part (a moving world's movers apart).
-        cast_through = static_part(loop.world) if loop.world is not None else None
-        if cast_through is not None and hasattr(cast_through, "raycast"):
-            timed = _timed(cast_through.raycast, "of it ray cast", spent)
-            object.__setattr__(cast_through, "raycast", timed)
-        run._clearance = _timed(run._clearance, "clearance", spent)
-        run._advance = _timed(run._advance, "plant", spent)
-        run.reference.update = _timed(run.reference.update, "map and planner", spent)
+        undo = _instrument(run, spent)
         start = time.perf_counter()
         try:
             run.run()
         finally:
-            if cast_through is not None and "raycast" in vars(cast_through):
-                object.__delattr__(cast_through, "raycast")
-        wall = time.perf_counter() - start
-        periods = run.k
-        row = {"period": wall, "layer": sum(run.step_times), **spent}
-        row = {k: v / periods * 1e6 for k, v in row.items()}
-        row["simulator"] = row["period"] - sum(
-            v for k, v in row.items() if k not in ("period", "of it ray cast")
-        )
-        rows.append(row)
+            undo()
+        rows.append(_per_period(run, time.perf_counter() - start, spent))
     return {k: statistics.median(r[k] for r in rows) for k in rows[0]}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--methods", default="moving-governor,pbf")
-    parser.add_argument("--world", default="fig4", help="a built-in scenario, or big-map")
+    parser.add_argument("--world", default="fig4", help="a built-in scenario, big-map or gym")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         for method in args.methods.split(","):
