@@ -155,3 +155,38 @@ def test_kept_beam_trig_serves_the_same_angles_only():
         np.testing.assert_array_equal(kept.state, fresh.state)
     assert kept._kept_trig is not None and kept._kept_trig[0] is scans[2].angles
     assert (kept.state == 1).sum() > 10 and (kept.state == 0).sum() > 100
+
+
+def test_a_keep_out_zone_is_marked_with_its_zones_and_never_forgotten():
+    """mark_occupied: the cells of the given points become occupied with their lethal and
+    inflated zones (scipy's dilation of the occupied cells), the map reports the change, and a
+    forgetting map keeps them while beams pass through the empty space they mark."""
+    grid = OccupancyGrid(
+        GridParams(resolution=0.1, inflation=0.4, lethal_radius=0.2, forget_after=3),
+        (-3, -3, 3, 3),
+    )
+    xs, ys = np.meshgrid(np.arange(1.0, 1.5, 0.05), np.arange(-0.3, 0.3, 0.05))
+    new = grid.mark_occupied(np.column_stack([xs.ravel(), ys.ravel()]))
+    assert len(new) == 5 * 6 and np.all(grid.state[new[:, 0], new[:, 1]] == 1)
+    occupied = grid.state == 1
+    np.testing.assert_array_equal(grid.lethal, inflate(occupied, 0.2, 0.1))
+    np.testing.assert_array_equal(grid.inflated, inflate(occupied, 0.4, 0.1))
+    lo, hi = grid.take_zones_changed()
+    assert lo[0] <= new[:, 0].min() - 4 and hi[0] >= new[:, 0].max() + 5
+    assert len(grid.mark_occupied(np.array([[1.2, 0.0], [9.0, 9.0]]))) == 0  # known; off the grid
+    # Nothing is there: every scan's beams pass through the zone, which stays.
+    empty = World.from_shapes(polygons=[[(2.8, -3), (3.0, -3), (3.0, 3), (2.8, 3)]])
+    for k in range(10):
+        grid.integrate(scan(empty, np.array([0.0, 0.0]), LidarParams(n_beams=360), stamp=0.1 * k))
+    assert np.all(grid.state[occupied] == 1) and np.all(grid.lethal[inflate(occupied, 0.2, 0.1)])
+    assert grid.misses[new[:, 0], new[:, 1]].max() >= 3  # (passed through: would be forgotten)
+
+
+def test_mark_occupied_refuses_points_that_are_not_rows_of_two():
+    grid = OccupancyGrid(GridParams(resolution=0.5), (-1, -1, 1, 1))
+    with pytest.raises(InvalidParameterError) as err:
+        grid.mark_occupied(np.array([0.2, 0.3]))
+    assert str(err.value) == (
+        "points: must be finite (k, 2) positions [m] (got (2,)); "
+        "give one (x, y) row per point to mark"
+    )

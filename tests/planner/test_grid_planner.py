@@ -228,6 +228,23 @@ def test_the_maps_zones_are_read_only_outside_it():
     np.testing.assert_array_equal(twin.lethal, grid.lethal)
 
 
+def test_a_keep_out_zone_marked_on_the_map_turns_the_next_plan():
+    """A zone marked occupied between two plans (OccupancyGrid.mark_occupied) reaches the
+    planner's kept costs: the next plan goes round it."""
+    run = _planner()
+    g = np.array([0.0, 0.0, 0.0])
+    straight = run.plan(0.0, g)
+    assert np.allclose(straight[:, 1], 0.0)  # nothing mapped: straight to the goal
+    xs, ys = np.meshgrid(np.arange(4.0, 5.0, 0.25), np.arange(-1.0, 1.0, 0.25))
+    run.grid.mark_occupied(np.column_stack([xs.ravel(), ys.ravel()]))
+    path = run.plan(0.1, g)
+    np.testing.assert_array_equal(
+        run._cost(), _cell_costs(run.grid.inflated, run.grid.lethal, 10.0, None)
+    )
+    assert not run.grid.any_lethal(run._path_cells)
+    assert np.max(np.abs(path[:, 1])) > 1.0  # round the zone
+
+
 def test_a_governor_stuck_on_a_passable_path_gets_another_way():
     """Standing still 3 s in front of a gap the map calls passable (the certificate does not):
     the path's next metre is marked impassable and the new plan goes another way; the mark

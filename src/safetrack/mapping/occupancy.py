@@ -130,6 +130,8 @@ class OccupancyGrid:
         self._counted = np.full(self.shape, -1, dtype=np.int64)
         self._scans = 0
         self.forgotten = 0
+        # Cells marked occupied from outside (mark_occupied): never forgotten.
+        self._pinned: np.ndarray | None = None
         self.last_hit = np.full(self.shape, -np.inf)
         # The beams' (cos, sin) of the last read-only angles seen (a lidar's, the same array
         # every scan): computed once, not at every scan.
@@ -155,13 +157,39 @@ class OccupancyGrid:
 
     @property
     def lethal(self) -> np.ndarray:
-        """Cells within the lethal radius of an occupied cell (impassable), read-only."""
+        """Cells within the lethal radius of an occupied cell (impassable), read-only: add an
+        obstacle with :meth:`mark_occupied`."""
         return _read_only(self._lethal)
 
     @property
     def inflated(self) -> np.ndarray:
-        """Cells within the inflation radius of an occupied cell, read-only."""
+        """Cells within the inflation radius of an occupied cell, read-only (see
+        :attr:`lethal`)."""
         return _read_only(self._inflated)
+
+    def mark_occupied(self, points: np.ndarray) -> np.ndarray:
+        """Mark the cells of ``points`` (k, 2) [m] occupied, with their lethal and inflated
+        zones, as hits would — a keep-out zone or a wall known beforehand. Such a cell is never
+        forgotten (a forgetting map's beams pass through a keep-out zone). Points off the grid
+        are left out; returns the cells newly occupied (k', 2)."""
+        pts = np.asarray(points, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 2 or not np.all(np.isfinite(pts)):
+            raise InvalidParameterError(
+                "points",
+                "must be finite (k, 2) positions [m]",
+                pts.shape,
+                "give one (x, y) row per point to mark",
+            )
+        cells = self.cells_of(pts)
+        cells = np.unique(cells[self.in_grid(cells)], axis=0).reshape(-1, 2)
+        if self._pinned is None:
+            self._pinned = np.zeros(self.shape, dtype=bool)
+        self._pinned[cells[:, 0], cells[:, 1]] = True
+        new = cells[self.state[cells[:, 0], cells[:, 1]] != OCCUPIED]
+        self.state[new[:, 0], new[:, 1]] = OCCUPIED
+        if len(new):
+            self._dilate_around(new)
+        return new
 
     def any_lethal(self, cells: np.ndarray) -> bool:
         """Whether any of ``cells`` (k, 2) lies in the lethal zone (the first found ends the
@@ -259,13 +287,12 @@ class OccupancyGrid:
             after = (
                 self.params.forget_after if self.params.forget_after > 0 else np.iinfo(np.int32).max
             )
-            stale = np.argwhere(
-                (self.state == 1)
-                & (
-                    (self.misses >= after)
-                    | (self.last_hit <= float(scan.stamp) - self.params.forget_time)
-                )
+            old = (self.misses >= after) | (
+                self.last_hit <= float(scan.stamp) - self.params.forget_time
             )
+            if self._pinned is not None:
+                old &= ~self._pinned
+            stale = np.argwhere((self.state == 1) & old)
             if len(stale):
                 self._forget(stale)
         return new
