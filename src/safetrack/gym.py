@@ -25,6 +25,7 @@ moving governor its chain slack — in that step),
 from __future__ import annotations
 
 import copy
+import math
 from typing import Any, ClassVar
 
 import gymnasium
@@ -39,6 +40,8 @@ from safetrack.simulator import LoopRun, Observation, Outcome
 from safetrack.world.generate import GOAL, KINDS, START, generate
 
 ENV_ID = "safetrack/Navigation-v0"
+#: ``info["decision"]`` of each status code.
+_DECISIONS = {int(status): status.name.lower() for status in Status}
 
 
 class NavigationEnv(gymnasium.Env):
@@ -81,12 +84,17 @@ class NavigationEnv(gymnasium.Env):
                 "goal": spaces.Box(-np.inf, np.inf, (2,), dtype=np.float32),
             }
         )
+        # (the action space's bounds as float64: what np.clip took them as)
+        self._low = self.action_space.low.astype(float)
+        self._high = self.action_space.high.astype(float)
         self._run: LoopRun | None = None
         self._observation: Observation | None = None
 
     def _obs(self, observation: Observation) -> dict[str, np.ndarray]:
         ranges = observation.scan.ranges if observation.scan is not None else np.zeros(0)
-        scan = np.where(np.isfinite(ranges), np.clip(ranges, 0.0, self._beta), self._beta)
+        # (np.minimum of np.maximum: np.clip's values, in a third of its time on 90 beams)
+        clipped = np.minimum(np.maximum(ranges, 0.0), self._beta)
+        scan = np.where(np.isfinite(ranges), clipped, self._beta)
         return {
             "scan": scan.astype(np.float32),
             "state": observation.x.astype(np.float32),
@@ -99,9 +107,9 @@ class NavigationEnv(gymnasium.Env):
         if self._observation is None:
             raise RuntimeError("call reset() before step()")
         action = np.asarray(action, dtype=float).reshape(-1)
-        if action.shape != (2,) or not np.all(np.isfinite(action)):
+        if action.shape != (2,) or not (math.isfinite(action[0]) and math.isfinite(action[1])):
             raise ValueError(f"action: must be 2 finite numbers in [-1, 1] (got {action.tolist()})")
-        unit = np.clip(action, self.action_space.low, self.action_space.high)
+        unit = np.minimum(np.maximum(action, self._low), self._high)
         return self._observation.y[:2] + self.action_range * unit
 
     def _distance_to_goal(self, observation: Observation) -> float:
@@ -145,7 +153,7 @@ class NavigationEnv(gymnasium.Env):
         info = {
             "collision": bool(collision),
             "delta_e": delta_e,
-            "decision": Status(int(status)).name.lower(),
+            "decision": _DECISIONS[int(status)],
             "g_bar": np.asarray(g_bar, dtype=float).copy(),
             "true_clearance": clearance,
             "reached": bool(reached),
