@@ -171,7 +171,9 @@ class OccupancyGrid:
         """Mark the cells of ``points`` (k, 2) [m] occupied, with their lethal and inflated
         zones, as hits would — a keep-out zone or a wall known beforehand. Such a cell is never
         forgotten (a forgetting map's beams pass through a keep-out zone). Points off the grid
-        are left out; returns the cells newly occupied (k', 2)."""
+        are left out; returns the cells newly occupied (k', 2). The zone steers the planner
+        only: the safety certificate reads the lidar, not the map, so it does not keep the
+        robot out of a zone that holds no obstacle."""
         pts = np.asarray(points, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != 2 or not np.all(np.isfinite(pts)):
             raise InvalidParameterError(
