@@ -305,7 +305,7 @@ class OccupancyGrid:
         self.state[cells[:, 0], cells[:, 1]] = 0
         self.misses[cells[:, 0], cells[:, 1]] = 0
         self.forgotten += len(cells)
-        reach = int(np.max(np.abs(self._inflation_offsets))) if len(self._inflation_offsets) else 0
+        reach = self._stamp_reach
         lo = np.maximum(cells.min(axis=0) - reach, 0)
         hi = np.minimum(cells.max(axis=0) + reach + 1, self.shape)
         self._inflated[lo[0] : hi[0], lo[1] : hi[1]] = False

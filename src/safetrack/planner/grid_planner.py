@@ -212,8 +212,7 @@ class ReplanningRun:
         if len(cells):
             self.unreachable_since = None
             return cells, cost
-        grid = self.config.grid
-        radius = (grid.lethal_radius + grid.resolution) / grid.resolution
+        radius = self._escape_radius_cells()
         finite = cost[np.isfinite(cost)]
         escape = 10.0 * float(np.max(finite)) if finite.size else 10.0
         obstacles = self._obstacle_cells()
@@ -251,6 +250,12 @@ class ReplanningRun:
             )
             return opened is not None and len(self._search(opened, start, goal)) == 0
         return True
+
+    def _escape_radius_cells(self) -> float:
+        """The radius [cells] of the zone round a start that an escape (and the smoothing)
+        opens: the lethal radius and a cell."""
+        grid = self.config.grid
+        return (grid.lethal_radius + grid.resolution) / grid.resolution
 
     def _map_only_grows(self) -> bool:
         """Whether no impassable cell of the cost can become passable again."""
@@ -365,7 +370,15 @@ class GridPlannerRun(ReplanningRun):
         else:
             lo, hi = changed
         _zone_costs_into(
-            self._zone_costs, grid.inflated, grid.lethal, inflation_cost, lo[0], hi[0], lo[1], hi[1]
+            self._zone_costs,
+            grid.inflated,
+            grid.lethal,
+            inflation_cost,
+            None,
+            lo[0],
+            hi[0],
+            lo[1],
+            hi[1],
         )
         return self._zone_costs
 
@@ -409,9 +422,7 @@ class GridPlannerRun(ReplanningRun):
         if opens_nothing(cost, start):
             yield cost
             return
-        grid = self.config.grid
-        radius = (grid.lethal_radius + grid.resolution) / grid.resolution
-        box, opened = start_zone(cost, start, radius)
+        box, opened = start_zone(cost, start, self._escape_radius_cells())
         opened &= self.grid.state[box] != self._occupied
         window = cost[box]
         shut = window[opened]
@@ -501,19 +512,23 @@ def _zone_costs_into(
     inflated: np.ndarray,
     lethal: np.ndarray,
     inflation_cost: float,
+    extra: np.ndarray | None,
     x_lo: int,
     x_hi: int,
     y_lo: int,
     y_hi: int,
 ) -> None:
-    """:func:`_cell_costs` without the extra term, written into ``cost`` over the window
-    [x_lo, x_hi) × [y_lo, y_hi) only (the same values, cell by cell)."""
+    """:func:`_cell_costs` written into ``cost`` over the window [x_lo, x_hi) × [y_lo, y_hi)
+    only (the planner's kept costs are redone where the map's zones changed)."""
     for i in range(x_lo, x_hi):
         for j in range(y_lo, y_hi):
             if lethal[i, j]:
                 cost[i, j] = np.inf
             else:
-                cost[i, j] = 1.0 + inflation_cost if inflated[i, j] else 1.0
+                c = 1.0 + inflation_cost if inflated[i, j] else 1.0
+                if extra is not None:
+                    c += extra[i, j]
+                cost[i, j] = c
 
 
 @numba.njit(cache=True)
@@ -525,13 +540,5 @@ def _cell_costs(
     run)."""
     nx, ny = inflated.shape
     cost = np.empty((nx, ny))
-    for i in range(nx):
-        for j in range(ny):
-            if lethal[i, j]:
-                cost[i, j] = np.inf
-            else:
-                c = 1.0 + inflation_cost if inflated[i, j] else 1.0
-                if extra is not None:
-                    c += extra[i, j]
-                cost[i, j] = c
+    _zone_costs_into(cost, inflated, lethal, inflation_cost, extra, 0, nx, 0, ny)
     return cost

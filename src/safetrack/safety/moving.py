@@ -80,7 +80,6 @@ _WHEEL_CHECKS_PER_PERIOD = 16
 #: makes it 0 exactly in exact arithmetic, a few ε·v̄ in floating point; 10⁻⁹ is far above
 #: that and far below any motion (2 nm/s at 2 m/s).
 _FORWARD_SLACK = 1e-9
-#: An empty position (:meth:`MovingGovernorRun._oldest` before half a second has passed).
 #: No scan polygons (ScanPolygons.arrays' types, none counted): the compiled step then builds
 #: the newest scan's.
 _NO_POLYGONS = (
