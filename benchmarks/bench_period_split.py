@@ -11,7 +11,16 @@ ray cast through the world (``world.raycast``) is shown on its own as a part of 
 beams, no map): "the env's own" is its work round the loop's periods (actions, observations,
 rewards), spread over them.
 
+``--kernels`` splits a period the other way: the time inside numba's compiled kernels, each
+call from Python timed, against the rest (Python, with the timing's own cost). Each call is
+also timed on a kernel that does nothing with the same arguments (numba's argument checks and
+unboxing), so "compiled work" = kernels − argument passing is what one compiled call of the
+whole period, doing the same arithmetic, would still cost (its results' boxing not
+subtracted: a floor from above). The real-time factor such a period would reach is printed
+beside the run's own.
+
 Run: python benchmarks/bench_period_split.py [--methods moving-governor,pbf] [--world big-map|gym]
+     [--kernels]
 """
 
 from __future__ import annotations
@@ -25,6 +34,8 @@ from collections import defaultdict
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+import numba
 
 from safetrack.config import build, load_builtin, parse_scenario
 from safetrack.simulator import LoopRun, simulate
@@ -69,17 +80,53 @@ def _instrument(run: LoopRun, spent: dict[str, float]) -> Callable[[], None]:
     return undo
 
 
+@numba.njit
+def _no_op(*args: Any) -> int:
+    """A kernel that only takes its arguments (numba's checks and unboxing of them)."""
+    return 0
+
+
+def _instrument_kernels(spent: dict[str, float]) -> Callable[[], None]:
+    """Perf counters round every call of a compiled kernel from Python (numba's dispatcher
+    class called, whoever holds the kernel), and the same arguments passed to :func:`_no_op`;
+    returns what undoes the patch. Calls between kernels are compiled code, not counted."""
+    dispatcher = numba.core.registry.CPUDispatcher
+    call_kernel = dispatcher.__call__
+
+    def call(kernel: Any, *args: Any, **kwargs: Any) -> Any:
+        start = time.perf_counter()
+        out = call_kernel(kernel, *args, **kwargs)
+        middle = time.perf_counter()
+        call_kernel(_no_op, *args, *kwargs.values())
+        spent["kernels"] += middle - start
+        spent["of it argument passing"] += time.perf_counter() - middle
+        return out
+
+    dispatcher.__call__ = call
+
+    def undo() -> None:
+        del dispatcher.__call__
+
+    return undo
+
+
 def _per_period(run: LoopRun, wall: float, spent: dict[str, float]) -> dict[str, float]:
     periods = run.k
     row = {"period": wall, "layer": sum(run.step_times), **spent}
     row = {k: v / periods * 1e6 for k, v in row.items()}
+    if "kernels" in row:
+        # (the no-op calls are outside the period's own time)
+        row["period"] -= row["of it argument passing"]
+        row["Python"] = row["period"] - row["kernels"]
+        row["compiled work"] = row["kernels"] - row["of it argument passing"]
+        return row
     row["simulator"] = row["period"] - sum(
         v for k, v in row.items() if k not in ("period", "of it ray cast")
     )
     return row
 
 
-def _gym_rows(method: str, repeats: int) -> list[dict[str, float]]:
+def _gym_rows(method: str, repeats: int, kernels: bool) -> list[dict[str, float]]:
     """The Gymnasium shield's episodes (bench_gym's random policy), the env's own work per
     agent step spread over its periods."""
     import numpy as np
@@ -93,8 +140,11 @@ def _gym_rows(method: str, repeats: int) -> list[dict[str, float]]:
         env.reset(seed=max(seed, 0))
         run = env._run
         spent: dict[str, float] = defaultdict(float)
-        undo = _instrument(run, spent)
-        run.step = _timed(run.step, "loop", spent)
+        if kernels:
+            undo = _instrument_kernels(spent) if seed >= 0 else lambda: None
+        else:
+            undo = _instrument(run, spent)
+            run.step = _timed(run.step, "loop", spent)
         start = time.perf_counter()
         try:
             done = False
@@ -104,16 +154,20 @@ def _gym_rows(method: str, repeats: int) -> list[dict[str, float]]:
         finally:
             undo()
         wall = time.perf_counter() - start
-        spent["the env's own"] = wall - spent.pop("loop")
+        if not kernels:
+            spent["the env's own"] = wall - spent.pop("loop")
         if seed >= 0:  # (the first episode compiles and warms up)
             rows.append(_per_period(run, wall, spent))
     return rows
 
 
-def split(method: str, world: str, folder: Path, repeats: int = 5) -> dict[str, float]:
-    """Median µs per period of each part over ``repeats`` runs of ``world`` under ``method``."""
+def split(
+    method: str, world: str, folder: Path, repeats: int = 5, kernels: bool = False
+) -> dict[str, float]:
+    """Median µs per period of each part over ``repeats`` runs of ``world`` under ``method``
+    (``kernels``: compiled kernels against Python)."""
     if world == "gym":
-        rows = _gym_rows(method, repeats)
+        rows = _gym_rows(method, repeats, kernels)
         return {k: statistics.median(r[k] for r in rows) for k in rows[0]}
     if world == "big-map":
         sys.path.insert(0, str(Path(__file__).parent))
@@ -129,7 +183,7 @@ def split(method: str, world: str, folder: Path, repeats: int = 5) -> dict[str, 
         spent: dict[str, float] = defaultdict(float)
         run = LoopRun(loop, x0)
         run.reset()
-        undo = _instrument(run, spent)
+        undo = _instrument_kernels(spent) if kernels else _instrument(run, spent)
         start = time.perf_counter()
         try:
             run.run()
@@ -143,16 +197,21 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--methods", default="moving-governor,pbf")
     parser.add_argument("--world", default="fig4", help="a built-in scenario, big-map or gym")
+    parser.add_argument(
+        "--kernels", action="store_true", help="compiled kernels against Python (see above)"
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         for method in args.methods.split(","):
-            parts = split(method, args.world, Path(tmp))
-            print(
-                f"{args.world}, {method}: "
-                + ", ".join(f"{k} {v:.1f} µs" for k, v in parts.items())
-                + " (a period; median of 5 runs)",
-                flush=True,
-            )
+            parts = split(method, args.world, Path(tmp), kernels=args.kernels)
+            line = ", ".join(f"{k} {v:.1f} µs" for k, v in parts.items())
+            if args.kernels:
+                # (a period is 0.01 s of simulated time in every run here)
+                line += (
+                    f"; real-time factor {1e4 / parts['period']:.0f}x, at the compiled work "
+                    f"alone {1e4 / parts['compiled work']:.0f}x"
+                )
+            print(f"{args.world}, {method}: {line} (a period; median of 5 runs)", flush=True)
 
 
 if __name__ == "__main__":
