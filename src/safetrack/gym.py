@@ -132,19 +132,13 @@ class NavigationEnv(gymnasium.Env):
             raise RuntimeError("call reset() before step()")
         before = self._distance_to_goal(self._observation)
         target = self.target_of(action)
-        collision, delta_e, clearance = False, np.inf, np.inf
-        status, g_bar = Status.HOLDING, self._observation.g
-        last = self._observation
-        for _ in range(self.action_repeat):
-            out = self._run.step(target)
-            status, g_bar = out.status, out.command.g_bar
-            delta_e = min(delta_e, float(out.command.record.get("delta_e", np.inf)))
-            clearance = min(clearance, out.true_clearance)
-            collision |= out.true_clearance < 0
-            if out.done:
-                break
-            last = out.observation
-        self._observation = last
+        # The action_repeat periods in one compiled call when the run is its case
+        # (safetrack.compiled_loop), else one step at a time: the same record either way.
+        out = self._run.step_toward(target, self.action_repeat)
+        status, g_bar = out.status, out.g_bar
+        delta_e, clearance = out.min_delta_e, out.min_true_clearance
+        collision = clearance < 0
+        self._observation = last = out.observation
         result_done = self._run.done
         reached = result_done and self._run.stop == Outcome.REACHED
         terminated = bool(reached or collision)

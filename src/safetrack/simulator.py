@@ -37,7 +37,7 @@ from safetrack.regulator.design import RegulatorDesign
 from safetrack.safety.base import LayerContext, Observation, SafetyCommand, SafetyLayer
 from safetrack.sensor.distance import DistanceSensor
 from safetrack.sensor.localization import LocalizationParams, next_error, placed_scan
-from safetrack.sensor.scan import LaserScan
+from safetrack.sensor.scan import LaserScan, simulated_scan
 from safetrack.world import Obstacles
 from safetrack.world.movers import MovingWorld
 
@@ -293,6 +293,25 @@ class StepResult(NamedTuple):
     observation: Observation | None
 
 
+class TowardResult(NamedTuple):
+    """What :meth:`LoopRun.step_toward` did: the periods run, the last one's status and ḡ, the
+    least ``delta_e`` and true clearance over them, and the observation the next period starts
+    from (the last period's own when the run ended in it)."""
+
+    periods: int
+    status: Status
+    g_bar: np.ndarray
+    min_delta_e: float
+    min_true_clearance: float
+    observation: Observation
+
+
+def _selects(matrix: np.ndarray) -> bool:
+    """Whether each row of ``matrix`` is one 1 and zeros (its product picks entries exactly)."""
+    ones = matrix == 1.0
+    return bool(np.all(ones | (matrix == 0.0)) and np.all(ones.sum(axis=1) == 1))
+
+
 class _Recorder:
     """Per-step rows; arrays on demand, even mid-run."""
 
@@ -384,6 +403,10 @@ class LoopRun:
             max(1, round(cfg.scan_record_period / cfg.dt)) if cfg.scan_record_period > 0 else 0
         )
         self.observation: Observation | None = None
+        #: step_toward's periods in one compiled call when the run is its case (False: always
+        #: one step() at a time, the reference).
+        self.compiled_periods = True
+        self._toward: tuple[Any, ...] | None = None
         self.reference: Any = None
         self.layer: Any = None
         self._clear(None)
@@ -453,6 +476,7 @@ class LoopRun:
         self._clear(seed)
         self.reference = loop.reference.begin()
         self.layer = loop.safety.begin(loop.layer_context())
+        self._toward = None
         self._sub_positions = np.empty((loop.config.substeps + 1, loop.n_constrained))
         self._delayed = self._delay_integrators()
         self._substeps_held: dict[int, np.ndarray] = {}
@@ -902,6 +926,10 @@ class LoopRun:
             self.invariant_violations += 1
 
     def _with_target(self, obs: Observation, target: np.ndarray) -> Observation:
+        return obs._replace(path=np.array((obs.g, self._target_point(obs, target)), dtype=float))
+
+    def _target_point(self, obs: Observation, target: np.ndarray) -> np.ndarray:
+        """The point in the output space a target names (its coordinates over the goal's)."""
         target = np.asarray(target, dtype=float).reshape(-1)
         point = obs.goal.copy()
         if target.shape[0] not in (point.shape[0], self.loop.n_constrained):
@@ -912,7 +940,274 @@ class LoopRun:
                 "",
             )
         point[: target.shape[0]] = target
-        return obs._replace(path=np.array((obs.g, point), dtype=float))
+        return point
+
+    # -- periods toward a held target ------------------------------------------------------
+    def step_toward(self, target: np.ndarray, periods: int) -> TowardResult:
+        """Up to ``periods`` control periods of :meth:`step` with the same ``target`` (a
+        shield holding an agent's proposal), stopping early when the run ends.
+
+        In the common case (see :mod:`safetrack.compiled_loop`) the periods run in one
+        compiled call with the same kernels, inputs and order as :meth:`step`'s, so the record
+        is the same; otherwise (or with ``compiled_periods`` set False) they are :meth:`step`.
+        """
+        if self.done or self.observation is None:
+            raise RuntimeError("the run is over (or not started): call reset()")
+        if not (isinstance(periods, int) and periods >= 1):
+            raise InvalidParameterError("periods", "must be a whole number >= 1", periods, "")
+        plan = self._toward_plan() if self.compiled_periods else None
+        if plan is None:
+            return self._step_toward_each(target, periods)
+        return self._step_toward_compiled(plan, target, periods)
+
+    def _step_toward_each(self, target: np.ndarray, periods: int) -> TowardResult:
+        """:meth:`step_toward` one :meth:`step` at a time."""
+        delta_e = clearance = math.inf
+        last = self.observation
+        assert last is not None
+        status, g_bar, done = Status.HOLDING, last.g, 0
+        for _ in range(periods):
+            out = self.step(target)
+            done += 1
+            status, g_bar = out.status, out.command.g_bar
+            value = float(out.command.record.get("delta_e", math.inf))
+            # (min's choice: the first unless the next is less, so NaN never wins)
+            delta_e = value if value < delta_e else delta_e
+            clearance = out.true_clearance if out.true_clearance < clearance else clearance
+            if out.done:
+                break
+            last = out.observation
+        return TowardResult(done, status, np.asarray(g_bar, dtype=float), delta_e, clearance, last)
+
+    def _toward_plan(self) -> tuple[Any, ...] | None:
+        """What :func:`safetrack.compiled_loop.periods_to_target` takes that stays the same
+        over the run (from the polygons to the velocity map, then ``run`` and ``statuses``),
+        or None if the run is not its case (:mod:`safetrack.compiled_loop`); made once a run."""
+        if self._toward is None:
+            self._toward = self._make_toward_plan() or ()
+        return self._toward or None
+
+    def _make_toward_plan(self) -> tuple[Any, ...] | None:
+        from safetrack.planner.reference import FixedReference
+        from safetrack.plant.omni import omni_period
+        from safetrack.safety.moving import _NO_POLYGONS, MovingGovernorRun
+        from safetrack.sensor.lidar import LidarDistanceSensor
+        from safetrack.world import World
+        from safetrack.world.raycast import beam_trig
+
+        loop, cfg = self.loop, self.loop.config
+        sensor, world, plant = loop.sensor, loop.world, loop.plant
+        lidar = getattr(sensor, "lidar", None)
+        C = np.ascontiguousarray(loop.design.system.C, dtype=float)
+        velocity = np.ascontiguousarray(plant.maps.velocity, dtype=float)
+        if not (
+            isinstance(self.layer, MovingGovernorRun)
+            and self.layer.steps_in_one_call
+            and getattr(self._advance, "kernel", None) is omni_period
+            and self.x.shape[0] == loop.design.system.n_states  # (no lagged actuator)
+            and float(getattr(plant, "pushed_by", 0.0)) <= 0.0
+            and isinstance(sensor, LidarDistanceSensor)
+            and isinstance(world, World)
+            and sensor.world is world
+            and not world.is_empty
+            and sensor.obstacle_speed == 0.0
+            and lidar.full_circle
+            and lidar.noise_std == 0.0
+            and lidar.dropout == 0.0
+            and self._sweep_time == 0.0
+            and self._scan_period == 0.0
+            and self._latency == 0.0
+            and self._scan_every == 1
+            and self._pose_error is None
+            and self._delayed is None
+            and not cfg.control_delay_steps
+            and self._body is None
+            and isinstance(self.reference, FixedReference)
+            and _selects(C)
+            and _selects(velocity)
+        ):
+            return None
+        beams = (
+            lidar.angle_min,
+            lidar.angle_step,
+            lidar.n_beams,
+            lidar.max_range,
+            True,
+            *beam_trig(lidar.angle_min, lidar.angle_step, lidar.n_beams),
+        )
+        shapes = (
+            world.circle_centers,
+            world.circle_radii,
+            world.edges,
+            world._edge_owner,
+            len(world.polygons),
+        )
+        run = np.array(
+            [
+                cfg.dt,
+                cfg.n_steps,
+                cfg.goal_tolerance**2,
+                cfg.footprint_radius,
+                float(cfg.stop_on_collision),
+                AT_FAULT_SPEED,
+                loop.n_constrained,
+            ]
+        )
+        statuses = np.array([Status.TRACKING, Status.HOLDING, Status.GOAL_REACHED])
+        return (
+            _NO_POLYGONS,
+            lidar.angles,
+            lidar.directions,
+            lidar.all_valid,
+            sensor.estimator_constants,
+            beams,
+            shapes,
+            self._advance.kernel_arguments,
+            C,
+            velocity,
+            run,
+            statuses,
+        )
+
+    def _step_toward_compiled(
+        self, plan: tuple[Any, ...], target: np.ndarray, periods: int
+    ) -> TowardResult:
+        from safetrack.compiled_loop import VALUE_KEYS, periods_to_target
+
+        loop, cfg = self.loop, self.loop.config
+        obs = self.observation
+        assert obs is not None
+        point = self._target_point(obs, target)
+        layer_fixed, *layer_state = self.layer.one_call_state(obs)
+        known = np.zeros(4)
+        if self._end_distance is not None:
+            (kx, ky), _, kd = self._end_distance
+            known[:] = (kx, ky, kd, 1.0)
+        ranges = obs.scan.ranges
+        k0 = self.k
+        tick = time.perf_counter()
+        (
+            n,
+            ended,
+            times,
+            xs,
+            ys,
+            g_at,
+            setpoints,
+            clearances,
+            codes,
+            values,
+            broken,
+            at_fault,
+            scans,
+            x,
+            g,
+            *layer_after,
+            fallbacks,
+            sent,
+        ) = periods_to_target(
+            layer_fixed,
+            *layer_state,
+            *plan[:-2],
+            self.x,
+            self.g,
+            ranges if ranges.flags.writeable else ranges.copy(),
+            k0,
+            periods,
+            plan[-2],
+            obs.goal,
+            point,
+            known,
+            plan[-1],
+        )
+        share = (time.perf_counter() - tick) / n
+        layer_g, layer_w, *cert = layer_after
+        self.layer.took_steps(layer_g, layer_w, tuple(cert), fallbacks)
+        self._end_distance = ((float(known[0]), float(known[1])), math.nan, float(known[2]))
+        invariants = loop.safety.invariants
+        for i in range(n):
+            record = {"sigma": math.nan, **dict(zip(VALUE_KEYS, values[i].tolist(), strict=True))}
+            if broken[i]:
+                if self.invariant_violations == 0:
+                    key = next(k for k in invariants if not record.get(k, math.nan) >= 0)
+                    log.warning("invariant %s = %.3g < 0 at t = %.3f s", key, record[key], times[i])
+                self.invariant_violations += 1
+            row = (float(times[i]), xs[i], ys[i], setpoints[i], setpoints[i])
+            self.recorder.add((*row, float(clearances[i]), int(codes[i])), record)
+            self._contact_moving.append(bool(at_fault[i]))
+            self.step_times.append(share)
+        for i in range(scans.shape[0]):
+            k = k0 + i + 1
+            if self._scan_stride and k % self._scan_stride == 0:
+                scan = self._scan_from(scans[i].copy(), ys[i + 1], k * cfg.dt)
+                self.recorder.scans.append((k, scan))
+        status = Status(int(codes[-1]))
+        last_values = dict(zip(VALUE_KEYS, values[-1].tolist(), strict=True))
+        delta_e = math.inf
+        for value in values[:, 0].tolist():
+            delta_e = value if value < delta_e else delta_e
+        clearance = math.inf
+        for value in clearances.tolist():
+            clearance = value if value < clearance else clearance
+        g_bar = setpoints[-1].copy()
+        from safetrack.compiled_loop import COLLIDED, DIVERGED, REACHED, TIMED_OUT
+
+        if ended in (REACHED, TIMED_OUT):
+            # The final sample: the state stays there (nothing integrated).
+            self.x, self.g, self.k = xs[-1].copy(), g_at[-1].copy(), k0 + n - 1
+            if ended == REACHED:
+                self.stop, self.time_to_goal = Outcome.REACHED, float(times[-1])
+        else:
+            self.x, self.g, self.k = x, g, k0 + n
+        if ended == DIVERGED:
+            raise FloatingPointError(f"the plant state diverged at t = {times[-1]:.3f} s")
+        if ended == COLLIDED:
+            self.stop = Outcome.COLLISION
+        if ended in (REACHED, TIMED_OUT, COLLIDED):
+            command = SafetyCommand(
+                g_bar, setpoint=g_bar, u_held=sent, status=status, record=last_values
+            )
+            self._finish(command, status, float(clearances[-1]))
+            last = obs if n == 1 else self._inner_observation(k0, n - 1, times, xs, ys, g_at, scans)
+        else:
+            self.observation = last = self._observe()
+        return TowardResult(n, status, g_bar, delta_e, clearance, last)
+
+    def _scan_from(self, ranges: np.ndarray, y: np.ndarray, stamp: float) -> LaserScan:
+        """The scan a compiled loop cast from the output ``y`` at ``stamp`` (lidar.scan's)."""
+        lidar = self.loop.sensor.lidar
+        pose = np.array([y[0], y[1], 0.0])
+        return simulated_scan(
+            ranges,
+            lidar.angle_min,
+            lidar.angle_step,
+            lidar.max_range,
+            pose,
+            stamp,
+            lidar.angles,
+            lidar.directions,
+            lidar.all_valid,
+        )
+
+    def _inner_observation(
+        self,
+        k0: int,
+        i: int,
+        times: np.ndarray,
+        xs: np.ndarray,
+        ys: np.ndarray,
+        g_at: np.ndarray,
+        scans: np.ndarray,
+    ) -> Observation:
+        """The observation a compiled loop's period ``i`` (> 0) started from (:meth:`_observe`'s
+        for that sample)."""
+        t, state = float(times[i]), xs[i].copy()
+        scan = self._scan_from(scans[i - 1].copy(), ys[i], t)
+        path = self.reference.update(t, g_at[i], scan)
+        x = self.loop.plant.model_state(state)
+        theta = float(self.loop.plant.heading(state))
+        y, g = ys[i].copy(), g_at[i].copy()
+        return Observation(t, k0 + i, x, y, g, path, self.reference.goal, scan, state, theta)
 
     def _finish(self, command: SafetyCommand, status: Status, clearance: float) -> StepResult:
         self.done = True

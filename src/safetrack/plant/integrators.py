@@ -132,6 +132,9 @@ def compiled_rk4_period_integrator(
         p = params if disturbance is None else np.concatenate([params, disturbance])
         return period(p, x, g, g_bar, K, F, C, h, substeps, decay, held, u)
 
+    # What a compiled loop calls the kernel with (safetrack.compiled_loop): the same arguments.
+    step.kernel = period  # type: ignore[attr-defined]
+    step.kernel_arguments = (params, K, F, C, h, substeps, decay)  # type: ignore[attr-defined]
     return step
 
 

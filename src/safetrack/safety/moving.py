@@ -830,10 +830,7 @@ class MovingGovernorRun:
                     ctx.heading_error,
                 )
             x = self._predictor.predict(x, self._sent)
-        if self.g is None:
-            # Start on the robot: e = 0 when the state is its position and velocity.
-            self.g = np.array(observation.y, dtype=float)
-            self.w = self.CA @ x
+        self._start_on(observation, x)
         g, w = self.g, self.w
         c, m = self._constants, self._matrices
         path = np.ascontiguousarray(observation.path, dtype=float)
@@ -911,13 +908,39 @@ class MovingGovernorRun:
         values = (slack, dhat0, V, r_clear, speed_now, input_margin, speed_margin, decrease)
         return self._command(setpoint, sent, status, record, tuple(map(float, values)))
 
+    @property
+    def steps_in_one_call(self) -> bool:
+        """Whether each step is one compiled call that keeps nothing between steps but its own
+        arrays (no scan memory): what a compiled loop of periods can run
+        (safetrack.compiled_loop)."""
+        return self._one_call and self._memory_size == 0
+
+    def one_call_state(self, observation: Observation) -> tuple[Any, ...]:
+        """The compiled step's fixed arguments and the layer's state (g, w, the ring of recent
+        positions, the counters, the committed chain) as moving_step.compiled_step takes them;
+        the layer starts on ``observation`` if it has not yet."""
+        self._start_on(observation, np.ascontiguousarray(observation.x, dtype=float))
+        cert = self.cert if self.cert is not None else self._no_cert
+        return (self._step_arguments, self.g, self.w, self._recent_positions, self._counters, *cert)
+
+    def took_steps(
+        self, g: np.ndarray, w: np.ndarray, cert: tuple[np.ndarray, ...], fallbacks: int
+    ) -> None:
+        """The layer's state after steps a compiled loop took for it (:meth:`one_call_state`)."""
+        self.g, self.w, self.cert = g, w, cert
+        self.fallbacks += fallbacks
+
+    def _start_on(self, observation: Observation, x: np.ndarray) -> None:
+        """Start on the robot: e = 0 when the state is its position and velocity."""
+        if self.g is None:
+            self.g = np.array(observation.y, dtype=float)
+            self.w = self.CA @ x
+
     def _step_in_one_call(self, observation: Observation) -> SafetyCommand:
         """:meth:`step` for the omni robot in a static world with a lidar, without a delay or
         a lag: one compiled call (moving_step.compiled_step), the same arithmetic."""
         x = np.ascontiguousarray(observation.x, dtype=float)
-        if self.g is None:
-            self.g = np.array(observation.y, dtype=float)
-            self.w = self.CA @ x
+        self._start_on(observation, x)
         g = self.g
         scan = observation.scan
         arc = self._arc_lengths(np.ascontiguousarray(observation.path, dtype=float))

@@ -1,0 +1,309 @@
+"""Control periods toward a held target in one compiled call: the simulator's loop for a shield.
+
+A shield (the Gymnasium env, :meth:`safetrack.simulator.LoopRun.step_toward`) holds the agent's
+target for several control periods. In the common case — the omni robot under the moving
+governor's one-call step, a static world of circles and polygons, a full-circle lidar without
+noise scanning it every period, a fixed reference, nothing delayed, lagged, pushed or
+mis-localised — each period is the same five compiled kernels with Python in between: the
+layer's step (:func:`~safetrack.safety.moving_step.compiled_step`), the plant's RK4 period
+(:func:`~safetrack.plant.omni.omni_period`), the true distance of its sub-steps
+(:func:`~safetrack.world._signed_distance_kernel`) and the next scan's ray cast
+(:func:`~safetrack.world.raycast.cast_shapes`). :func:`periods_to_target` runs those periods in
+one call, with the same kernels on the same inputs in the same order, and returns each period's
+record for the simulator to keep (``LoopRun.step_toward``; the Python loop stays the reference,
+and a test checks the two against each other bit for bit).
+
+The only arithmetic written here rather than called is exact for the matrices it is given:
+the output y = Cx and the velocity Pᵥx, both selections (each row one 1, the rest 0: a sum of
+one entry and zeros), and the one-segment path's arc length, numpy's sum of squares in its order
+(:func:`~safetrack.governor.path_arc_lengths`). The goal test sums |y − goal|² in index order.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from safetrack.plant.omni import omni_period
+from safetrack.safety.moving_step import TRACKING, compiled_step
+from safetrack.world import _signed_distance_kernel
+from safetrack.world.raycast import cast_shapes
+
+#: How a call of :func:`periods_to_target` ended: the periods asked for were run, the goal was
+#: reached or the last sample passed without it (the run is over either way), a collision
+#: stopped the run, or the plant state diverged.
+RAN, REACHED, TIMED_OUT, COLLIDED, DIVERGED = 0, 1, 2, 3, 4
+#: The record's values per period, in :func:`periods_to_target`'s ``values`` columns.
+VALUE_KEYS = (
+    "delta_e",
+    "distance",
+    "lyapunov",
+    "radius",
+    "speed",
+    "input_margin",
+    "speed_margin",
+    "lyapunov_decrease",
+)
+
+
+@numba.njit(cache=True)
+def _selected(matrix: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """matrix @ x for a selection matrix (each row one 1): exactly the selected entries."""
+    out = np.zeros(matrix.shape[0])
+    for i in range(matrix.shape[0]):
+        total = 0.0
+        for j in range(matrix.shape[1]):
+            total += matrix[i, j] * x[j]
+        out[i] = total
+    return out
+
+
+@numba.njit(cache=True)
+def _squared_gap(a: np.ndarray, b: np.ndarray, n: int) -> float:
+    """Σ (a_i − b_i)² over the first n entries, in index order."""
+    total = 0.0
+    for i in range(n):
+        d = a[i] - b[i]
+        total += d * d
+    return total
+
+
+@numba.njit(cache=True)
+def _finite_square(x: np.ndarray) -> bool:
+    """Whether Σ xᵢ² is finite (the simulator's divergence test)."""
+    total = 0.0
+    for v in x:
+        total += v * v
+    return math.isfinite(total)
+
+
+@numba.njit(cache=True)
+def periods_to_target(
+    layer_arguments: tuple,
+    layer_g: np.ndarray,
+    layer_w: np.ndarray,
+    recent: np.ndarray,
+    counters: np.ndarray,
+    cert_points: np.ndarray,
+    cert_lengths: np.ndarray,
+    cert_dhat: np.ndarray,
+    polygons: tuple,
+    angles: np.ndarray,
+    directions: np.ndarray,
+    valid: np.ndarray,
+    scan_constants: np.ndarray,
+    beams: tuple,
+    shapes: tuple,
+    plant: tuple,
+    output_map: np.ndarray,
+    velocity_map: np.ndarray,
+    x: np.ndarray,
+    g: np.ndarray,
+    ranges: np.ndarray,
+    k0: int,
+    periods: int,
+    run: np.ndarray,
+    goal: np.ndarray,
+    target: np.ndarray,
+    known: np.ndarray,
+    statuses: np.ndarray,
+) -> tuple:
+    """Up to ``periods`` control periods from sample ``k0`` (state ``x``, set point ``g``, the
+    scan ``ranges`` taken there) toward ``target`` (the layer sees the path from g to it, as
+    ``LoopRun.step`` with a target), the loop of ``LoopRun.step`` and ``_observe`` for the case
+    of the module doc.
+
+    ``layer_arguments``: the layer's fixed arguments; ``layer_g`` … ``cert_dhat`` its state
+    (``recent`` and ``counters`` updated in place); ``beams`` = (angle_min, angle step, count,
+    range β, full circle, cos, sin); ``shapes`` = (circle centres, radii, edges, edge owners,
+    polygon count); ``plant`` = (parameters, K, F, C, h, sub-steps, decay) of ``omni_period``;
+    ``run`` = (dt, last sample, tolerance², footprint radius, stop on collision, at-fault
+    speed, constrained outputs m₁); ``known`` = (x, y, d, 1) the last point checked and its
+    true distance (0 in the last entry: none); ``statuses`` = (tracking, holding, goal
+    reached) codes.
+
+    Returns (periods run, how it ended, t, x, y, g at the sample, the set point (ḡ), true
+    clearance, status, the record's
+    values (:data:`VALUE_KEYS`), an invariant broken, an at-fault contact per period, the scans
+    cast after each period but the last (ranges, rows), the next x and g, the layer's g, w,
+    committed chain, fallbacks and last held input, the last point checked)."""
+    dt, last_sample, tol2, footprint = run[0], int(run[1]), run[2], run[3]
+    stop_on_collision, at_fault_speed, m1 = run[4] > 0.0, run[5], int(run[6])
+    angle_min, angle_step, n_beams, max_range, full_circle, cosines, sines = beams
+    centers, radii, edges, owner, n_polygons = shapes
+    params, K, F, C, h, substeps, decay = plant
+    nx, m = x.shape[0], g.shape[0]
+    times = np.empty(periods)
+    xs, ys, g_at = np.empty((periods, nx)), np.empty((periods, m)), np.empty((periods, m))
+    g_bars = np.empty((periods, m))
+    clearances = np.empty(periods)
+    status_codes = np.empty(periods, dtype=np.int8)
+    values = np.empty((periods, len(VALUE_KEYS)))
+    broken = np.zeros(periods, dtype=np.bool_)
+    at_fault = np.zeros(periods, dtype=np.bool_)
+    scans = np.empty((max(periods - 1, 0), n_beams))
+    fallbacks = 0
+    ended = RAN
+    done = 0
+    sent = np.zeros(0)
+    path = np.empty((2, m))
+    arc = np.zeros(2)
+    y = _selected(output_map, x)
+    origin = y[:2].copy()
+    for i in range(periods):
+        k = k0 + i
+        t = k * dt
+        at_goal = _squared_gap(y, goal, m) <= tol2 and _squared_gap(g, goal, m) <= tol2
+        path[0, :] = g
+        path[1, :] = target
+        arc[1] = math.sqrt(_squared_gap(path[1], path[0], m1))
+        (
+            code,
+            fell_back,
+            slack,
+            dhat0,
+            V,
+            r_clear,
+            speed_now,
+            sent,
+            g_next_layer,
+            w_next,
+            input_margin,
+            speed_margin,
+            decrease,
+            cert_points,
+            cert_lengths,
+            cert_dhat,
+        ) = compiled_step(
+            *layer_arguments,
+            layer_g,
+            layer_w,
+            x,
+            path,
+            arc,
+            recent,
+            counters,
+            cert_points,
+            cert_lengths,
+            cert_dhat,
+            polygons,
+            origin,
+            angles,
+            directions,
+            ranges,
+            valid,
+            max_range,
+            full_circle,
+            scan_constants,
+        )
+        setpoint = layer_g.copy()
+        layer_g, layer_w = g_next_layer, w_next
+        fallbacks += fell_back
+        values[i, 0], values[i, 1], values[i, 2], values[i, 3] = slack, dhat0, V, r_clear
+        values[i, 4], values[i, 5], values[i, 6], values[i, 7] = (
+            speed_now,
+            input_margin,
+            speed_margin,
+            decrease,
+        )
+        broken[i] = not (
+            slack >= 0.0 and input_margin >= 0.0 and speed_margin >= 0.0 and decrease >= 0.0
+        )
+        status = statuses[2] if at_goal else statuses[0] if code == TRACKING else statuses[1]
+        last = at_goal or k == last_sample
+        x_next, g_next = x, setpoint
+        if last:
+            point = y[:m1].copy().reshape(1, m1)
+            d = _signed_distance_kernel(point, centers, radii, edges, owner, n_polygons)
+            least = d[0]
+            known[0], known[1], known[2], known[3] = point[0, 0], point[0, 1], d[0], 1.0
+            moved = 0.0
+        else:
+            x_next, g_next, outputs = omni_period(
+                params, x, setpoint, setpoint, K, F, C, h, substeps, decay, True, sent
+            )
+            subs = np.empty((outputs.shape[0] + 1, m1))
+            subs[0, :] = y[:m1]
+            subs[1:, :] = outputs[:, :m1]
+            if known[3] > 0.0 and known[0] == subs[0, 0] and known[1] == subs[0, 1]:
+                d = _signed_distance_kernel(subs[1:], centers, radii, edges, owner, n_polygons)
+                least = d.min()
+                if known[2] < least:  # (Python's min(least, known): the first unless less)
+                    least = known[2]
+            else:
+                d = _signed_distance_kernel(subs, centers, radii, edges, owner, n_polygons)
+                least = d.min()
+            known[0], known[1], known[2], known[3] = subs[-1, 0], subs[-1, 1], d[-1], 1.0
+            moved = 0.0
+            if least - footprint < 0.0:
+                rows = outputs.shape[0]
+                previous = 0.0
+                for j in range(rows):
+                    now = dt * (j + 1) / rows
+                    step = math.hypot(subs[j + 1, 0] - subs[j, 0], subs[j + 1, 1] - subs[j, 1])
+                    speed = step / ((t + now) - (t + previous))
+                    moved = speed if j == 0 or speed > moved else moved
+                    previous = now
+        clearance = least - footprint
+        times[i] = t
+        xs[i], ys[i], g_at[i], g_bars[i] = x, y, g, setpoint
+        clearances[i], status_codes[i] = clearance, status
+        if clearance < 0.0:
+            v = _selected(velocity_map, x)
+            true_speed = math.sqrt(v[0] * v[0] + v[1] * v[1])
+            speed = true_speed if true_speed > moved else moved
+            at_fault[i] = speed > at_fault_speed
+        done = i + 1
+        if last:
+            ended = REACHED if at_goal else TIMED_OUT
+            break
+        x, g = x_next, g_next
+        if stop_on_collision and clearance < 0.0:
+            ended = COLLIDED
+            break
+        if not _finite_square(x):
+            ended = DIVERGED
+            break
+        if i + 1 < periods:
+            y = _selected(output_map, x)
+            origin = y[:2].copy()
+            ranges = cast_shapes(
+                origin[0],
+                origin[1],
+                angle_min,
+                angle_step,
+                n_beams,
+                max_range,
+                centers,
+                radii,
+                edges,
+                cosines,
+                sines,
+            )
+            scans[i] = ranges
+    return (
+        done,
+        ended,
+        times[:done],
+        xs[:done],
+        ys[:done],
+        g_at[:done],
+        g_bars[:done],
+        clearances[:done],
+        status_codes[:done],
+        values[:done],
+        broken[:done],
+        at_fault[:done],
+        scans[: max(done - 1, 0)],
+        x,
+        g,
+        layer_g,
+        layer_w,
+        cert_points,
+        cert_lengths,
+        cert_dhat,
+        fallbacks,
+        sent,
+    )

@@ -1,0 +1,158 @@
+"""Periods toward a held target in one compiled call (safetrack.compiled_loop): the record of
+LoopRun.step_toward is the record of LoopRun.step, bit for bit, in every way a call can end."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from safetrack.config import build, parse_scenario
+from safetrack.errors import InvalidParameterError
+from safetrack.gym import NavigationEnv
+from safetrack.simulator import LoopRun, Outcome
+
+SMALL = {
+    "robot": {"model": "omni", "max_speed": 2.0, "max_acceleration": 4.0},
+    "safety": {"method": "moving-governor"},
+    "sensing": {"type": "lidar", "n_beams": 90, "gap_margin": True, "trusted_range": 5.0},
+    "world": {
+        "circles": [{"center": [4.0, 0.8], "radius": 0.6}],
+        "polygons": [[[2.0, -1.6], [3.0, -1.6], [3.0, -0.9], [2.0, -0.9]]],
+    },
+    "start": [0.0, 0.0, 0.0],
+    "path": [[0.0, 0.0, 0.0], [7.0, 0.0, 0.0]],
+    "simulation": {"t_max": 12.0},
+}
+
+
+def _runs(scenario: dict, config_change: dict | None = None) -> tuple[LoopRun, LoopRun]:
+    """Two fresh runs of ``scenario``: compiled periods, and one step at a time."""
+    loop, x0 = build(parse_scenario(scenario))
+    if config_change:
+        loop = dataclasses.replace(loop, config=dataclasses.replace(loop.config, **config_change))
+    compiled, stepped = loop.begin(x0), loop.begin(x0)
+    stepped.compiled_periods = False
+    compiled.reset()
+    stepped.reset()
+    return compiled, stepped
+
+
+def _targets(run: LoopRun, i: int) -> np.ndarray:
+    """A target that wanders round the goal's direction, the same for both runs."""
+    obs = run.observation
+    toward = obs.goal[:2] - obs.y[:2]
+    wobble = np.array([np.cos(0.7 * i), np.sin(1.3 * i)])
+    return obs.y[:2] + 1.5 * toward / max(np.linalg.norm(toward), 1e-9) + wobble
+
+
+def _same_result(a: LoopRun, b: LoopRun) -> None:
+    ra, rb = a.result(), b.result()
+    assert ra.outcome == rb.outcome and ra.steps == rb.steps
+    arrays_a, arrays_b = ra.arrays, rb.arrays
+    assert set(arrays_a) == set(arrays_b)
+    for key, value in arrays_a.items():
+        assert np.array_equal(value, arrays_b[key], equal_nan=value.dtype.kind == "f"), key
+    sa, sb = ra.summary(), rb.summary()
+    for key, value in sa.items():
+        if "time" in key or key.endswith("_us") or "real_time" in key:
+            continue  # (wall clock)
+        assert str(value) == str(sb[key]), key
+    assert a.layer.fallbacks == b.layer.fallbacks
+    assert a.invariant_violations == b.invariant_violations
+
+
+def _drive(a: LoopRun, b: LoopRun, periods: int) -> int:
+    """Both runs to the end, the same targets; every call's result compared. Returns calls."""
+    calls = 0
+    while not a.done:
+        target = _targets(a, calls)
+        out_a, out_b = a.step_toward(target, periods), b.step_toward(target, periods)
+        calls += 1
+        assert out_a.periods == out_b.periods and out_a.status == out_b.status
+        assert np.array_equal(out_a.g_bar, out_b.g_bar)
+        assert str(out_a.min_delta_e) == str(out_b.min_delta_e)
+        assert out_a.min_true_clearance == out_b.min_true_clearance
+        for field in ("t", "step", "x", "y", "g", "goal", "plant_state"):
+            assert np.array_equal(
+                getattr(out_a.observation, field), getattr(out_b.observation, field)
+            )
+        assert np.array_equal(out_a.observation.scan.ranges, out_b.observation.scan.ranges)
+        assert np.array_equal(out_a.observation.scan.pose, out_b.observation.scan.pose)
+        assert a.done == b.done and a.k == b.k
+    assert b.done
+    return calls
+
+
+@pytest.mark.parametrize("periods", [1, 7, 10])
+def test_periods_toward_a_target_are_its_steps_bit_for_bit(periods):
+    a, b = _runs(SMALL)
+    assert a._toward_plan() is not None  # the compiled loop is what runs
+    calls = _drive(a, b, periods)
+    assert a.stop == Outcome.REACHED  # the goal reached inside a call
+    assert calls >= a.k // periods
+    _same_result(a, b)
+    # The scans kept every 0.1 s, also those cast inside the compiled loop.
+    steps = a.result().arrays["scan_step"]
+    np.testing.assert_array_equal(steps[:3], [0, 10, 20])
+
+
+def test_the_time_limit_ends_both_alike():
+    scenario = {**SMALL, "simulation": {"t_max": 1.23}}
+    a, b = _runs(scenario)
+    _drive(a, b, 10)
+    assert a.stop == Outcome.TIMEOUT and a.k == 123
+    _same_result(a, b)
+
+
+def test_a_collision_stops_both_alike():
+    # The true footprint larger than the layer's: a contact the certificate knows nothing of.
+    a, b = _runs(SMALL, {"footprint_radius": 1.1, "stop_on_collision": True})
+    _drive(a, b, 10)
+    assert a.stop == Outcome.COLLISION
+    result = a.result()
+    assert result.trajectory["true_clearance"][-1] < 0
+    assert result.summary()["collisions"] >= 1
+    _same_result(a, b)
+
+
+def test_a_run_not_its_case_steps_one_at_a_time():
+    # A noisy lidar: the compiled loop has no noise, so the run is stepped.
+    scenario = {**SMALL, "sensing": {**SMALL["sensing"], "noise_std": 0.01, "noise_k": 3.0}}
+    a, b = _runs(scenario)
+    assert a._toward_plan() is None
+    _drive(a, b, 10)
+    _same_result(a, b)
+
+
+def test_the_shields_episodes_are_the_same_either_way():
+    """The Gymnasium env's observations, rewards, flags and infos."""
+
+    def episode(compiled: bool) -> list:
+        env = NavigationEnv(kind="polygons", action_repeat=10, t_max=8.0)
+        obs, _ = env.reset(seed=3)
+        env._run.compiled_periods = compiled
+        assert env._run._toward_plan() is not None
+        rng, steps, done = np.random.default_rng(1), [], False
+        while not done:
+            action = np.clip(obs["goal"] / 3.0 + rng.normal(0.0, 0.4, 2), -1.0, 1.0)
+            obs, reward, terminated, truncated, info = env.step(action)
+            steps.append((obs, reward, terminated, truncated, info))
+            done = terminated or truncated
+        return steps
+
+    a, b = episode(True), episode(False)
+    assert len(a) == len(b) and len(a) > 10
+    for (oa, *rest_a, ia), (ob, *rest_b, ib) in zip(a, b, strict=True):
+        assert all(np.array_equal(oa[k], ob[k]) for k in oa)
+        assert rest_a == rest_b
+        assert ia.keys() == ib.keys()
+        for key, value in ia.items():
+            assert np.array_equal(np.asarray(value), np.asarray(ib[key])), key
+
+
+def test_bad_periods_are_refused():
+    a, _ = _runs(SMALL)
+    with pytest.raises(InvalidParameterError, match="periods"):
+        a.step_toward(np.array([1.0, 0.0]), 0)
+    with pytest.raises(InvalidParameterError, match="target"):
+        a.step_toward(np.array([1.0, 0.0, 0.0, 0.0]), 3)
