@@ -128,9 +128,9 @@ def test_the_shields_episodes_are_the_same_either_way():
     """The Gymnasium env's observations, rewards, flags and infos."""
 
     def episode(compiled: bool) -> list:
-        env = NavigationEnv(kind="polygons", action_repeat=10, t_max=8.0)
+        env = NavigationEnv(kind="polygons", action_repeat=10, t_max=8.0, compiled_periods=compiled)
         obs, _ = env.reset(seed=3)
-        env._run.compiled_periods = compiled
+        assert env._run.compiled_periods == compiled
         assert env._run._toward_plan() is not None
         rng, steps, done = np.random.default_rng(1), [], False
         while not done:

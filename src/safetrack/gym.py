@@ -57,6 +57,7 @@ class NavigationEnv(gymnasium.Env):
         t_max: float = 60.0,
         n_beams: int = 90,
         method: str = DEFAULT_LAYER,
+        compiled_periods: bool = True,
     ) -> None:
         if kind not in KINDS:
             raise ValueError(f"kind: must be one of {', '.join(KINDS)} (got {kind!r})")
@@ -64,6 +65,9 @@ class NavigationEnv(gymnasium.Env):
             raise ValueError("action_range, t_max > 0, action_repeat >= 1, n_beams >= 4")
         self.kind = kind
         self.action_repeat = int(action_repeat)
+        #: An agent step's periods in one compiled call where the run is its case
+        #: (safetrack.compiled_loop); False steps them one at a time (the same record).
+        self.compiled_periods = bool(compiled_periods)
         template = copy.deepcopy(AUDIT_TEMPLATE)
         template["planner"] = {"type": "fixed"}
         template.pop("mapping")
@@ -122,6 +126,7 @@ class NavigationEnv(gymnasium.Env):
         world = generate(self.kind, self.np_random).world
         loop, x0 = build(self._scenario, world)
         self._run = loop.begin(x0)
+        self._run.compiled_periods = self.compiled_periods
         self._observation = self._run.reset(seed=int(self.np_random.integers(2**31)))
         return self._obs(self._observation), {"world": self.kind}
 
