@@ -203,6 +203,9 @@ def _runs_with_and_without_reusing_the_start(monkeypatch, scenario, t_max):
         return original_clearance(self, points, times)
 
     monkeypatch.setattr(simulator, "_signed_distance", counting)
+    # (the Python loop's check: a compiled loop of periods reuses in its own kernel, and
+    # tests/test_compiled_loop.py holds its record to this one's)
+    monkeypatch.setattr(LoopRun, "_compiled_periods_now", lambda self: None)
     reused = simulate(loop, x0)
     points_reused, asked[0] = asked[0], 0
     monkeypatch.setattr(LoopRun, "_clearance", forgetting)

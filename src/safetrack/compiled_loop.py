@@ -26,6 +26,7 @@ import math
 import numba
 import numpy as np
 
+from safetrack.mapping.occupancy import _mark_hits
 from safetrack.plant.omni import omni_period
 from safetrack.safety.moving_step import TRACKING, compiled_step
 from safetrack.world import _signed_distance_kernel
@@ -106,34 +107,47 @@ def periods_to_target(
     periods: int,
     run: np.ndarray,
     goal: np.ndarray,
+    path: np.ndarray,
+    arc: np.ndarray,
+    follow_target: bool,
     target: np.ndarray,
+    hits: tuple,
+    steady: np.ndarray,
     known: np.ndarray,
     statuses: np.ndarray,
 ) -> tuple:
     """Up to ``periods`` control periods from sample ``k0`` (state ``x``, set point ``g``, the
-    scan ``ranges`` taken there) toward ``target`` (the layer sees the path from g to it, as
-    ``LoopRun.step`` with a target), the loop of ``LoopRun.step`` and ``_observe`` for the case
-    of the module doc.
+    scan ``ranges`` taken there), the loop of ``LoopRun.step`` and ``_observe`` for the case of
+    the module doc: toward ``target`` (``follow_target``: the layer sees the path from g to it,
+    as ``step(target)``) or along ``path`` (its arc lengths ``arc``), and with a map, its hits
+    marked at every scan (``hits`` = ((state, cos, sin), (origin, resolution, hit offset,
+    misses, last hit)) of ``OccupancyGrid.hits_kernel_arguments``; empty arrays: no map).
 
     ``layer_arguments``: the layer's fixed arguments; ``layer_g`` … ``cert_dhat`` its state
     (``recent`` and ``counters`` updated in place); ``beams`` = (angle_min, angle step, count,
     range β, full circle, cos, sin); ``shapes`` = (circle centres, radii, edges, edge owners,
     polygon count); ``plant`` = (parameters, K, F, C, h, sub-steps, decay) of ``omni_period``;
     ``run`` = (dt, last sample, tolerance², footprint radius, stop on collision, at-fault
-    speed, constrained outputs m₁); ``known`` = (x, y, d, 1) the last point checked and its
-    true distance (0 in the last entry: none); ``statuses`` = (tracking, holding, goal
-    reached) codes.
+    speed, constrained outputs m₁); ``steady``: the planner's ``GridPlannerRun.steady_state``
+    (its anchor updated here; a sample whose scan marks new cells, whose plan is due or whose
+    stuck clock has run out ends the call for the planner to go on in Python), or empty (no
+    planner); ``known`` = (x, y, d, 1) the last point checked and its true distance (0 in the
+    last entry: none), updated; ``statuses`` = (tracking, holding, goal reached, blocked).
 
     Returns (periods run, how it ended, t, x, y, g at the sample, the set point (ḡ), true
-    clearance, status, the record's
-    values (:data:`VALUE_KEYS`), an invariant broken, an at-fault contact per period, the scans
-    cast after each period but the last (ranges, rows), the next x and g, the layer's g, w,
-    committed chain, fallbacks and last held input, the last point checked)."""
+    clearance, status, the record's values (:data:`VALUE_KEYS`), an invariant broken, an
+    at-fault contact per period, the scans cast after each period (rows), the next x and g,
+    the layer's g, w, committed chain, fallbacks and last held input, and the cells the last
+    scan occupied anew)."""
     dt, last_sample, tol2, footprint = run[0], int(run[1]), run[2], run[3]
     stop_on_collision, at_fault_speed, m1 = run[4] > 0.0, run[5], int(run[6])
     angle_min, angle_step, n_beams, max_range, full_circle, cosines, sines = beams
     centers, radii, edges, owner, n_polygons = shapes
     params, K, F, C, h, substeps, decay = plant
+    (state, map_cos, map_sin), (map_origin, map_res, hit_offset, misses, last_hit) = hits
+    mapping = state.shape[0] > 0
+    planning = steady.shape[0] > 0
+    blocked = planning and steady[6 + m1] > 0.0
     nx, m = x.shape[0], g.shape[0]
     times = np.empty(periods)
     xs, ys, g_at = np.empty((periods, nx)), np.empty((periods, m)), np.empty((periods, m))
@@ -143,22 +157,22 @@ def periods_to_target(
     values = np.empty((periods, len(VALUE_KEYS)))
     broken = np.zeros(periods, dtype=np.bool_)
     at_fault = np.zeros(periods, dtype=np.bool_)
-    scans = np.empty((max(periods - 1, 0), n_beams))
+    scans = np.empty((periods, n_beams))
+    new_cells = np.zeros((0, 2), dtype=np.int64)
     fallbacks = 0
     ended = RAN
     done = 0
     sent = np.zeros(0)
-    path = np.empty((2, m))
-    arc = np.zeros(2)
     y = _selected(output_map, x)
     origin = y[:2].copy()
     for i in range(periods):
         k = k0 + i
         t = k * dt
         at_goal = _squared_gap(y, goal, m) <= tol2 and _squared_gap(g, goal, m) <= tol2
-        path[0, :] = g
-        path[1, :] = target
-        arc[1] = math.sqrt(_squared_gap(path[1], path[0], m1))
+        if follow_target:
+            path[0, :] = g
+            path[1, :] = target
+            arc[1] = math.sqrt(_squared_gap(path[1], path[0], m1))
         (
             code,
             fell_back,
@@ -212,6 +226,8 @@ def periods_to_target(
             slack >= 0.0 and input_margin >= 0.0 and speed_margin >= 0.0 and decrease >= 0.0
         )
         status = statuses[2] if at_goal else statuses[0] if code == TRACKING else statuses[1]
+        if status == statuses[1] and blocked:
+            status = statuses[3]
         last = at_goal or k == last_sample
         x_next, g_next = x, setpoint
         if last:
@@ -266,23 +282,57 @@ def periods_to_target(
         if not _finite_square(x):
             ended = DIVERGED
             break
-        if i + 1 < periods:
-            y = _selected(output_map, x)
-            origin = y[:2].copy()
-            ranges = cast_shapes(
-                origin[0],
-                origin[1],
-                angle_min,
-                angle_step,
-                n_beams,
-                max_range,
-                centers,
-                radii,
-                edges,
-                cosines,
-                sines,
+        # The next sample's observation: its scan (and the map's hits).
+        t_next = (k + 1) * dt
+        y = _selected(output_map, x)
+        origin = y[:2].copy()
+        ranges = cast_shapes(
+            origin[0],
+            origin[1],
+            angle_min,
+            angle_step,
+            n_beams,
+            max_range,
+            centers,
+            radii,
+            edges,
+            cosines,
+            sines,
+        )
+        scans[i] = ranges
+        if mapping:
+            new_cells = _mark_hits(
+                state,
+                origin,
+                map_cos,
+                map_sin,
+                ranges,
+                valid,
+                map_origin,
+                map_res,
+                hit_offset,
+                misses,
+                last_hit,
+                t_next,
             )
-            scans[i] = ranges
+        if i + 1 == periods or new_cells.shape[0] > 0:
+            break  # (the rest of this sample's update is the planner's, in Python)
+        if planning:
+            # GridPlannerRun._stuck, up to where it would need Python.
+            anchored = steady[5 + m1] > 0.0
+            gap = math.sqrt(_squared_gap(g, steady[5 : 5 + m1], m1)) if anchored else 0.0
+            if not anchored or gap > steady[2]:
+                anchor_now = True
+            elif steady[3] <= 0.0 or t_next - steady[4] < steady[3]:
+                anchor_now = False
+            else:
+                break  # the stuck clock has run out
+            if t_next - steady[0] >= steady[1] - 1e-9:
+                break  # a plan is due
+            if anchor_now:
+                steady[4] = t_next
+                steady[5 : 5 + m1] = g[:m1]
+                steady[5 + m1] = 1.0
     return (
         done,
         ended,
@@ -296,7 +346,7 @@ def periods_to_target(
         values[:done],
         broken[:done],
         at_fault[:done],
-        scans[: max(done - 1, 0)],
+        scans[:done] if ended == RAN else scans[: max(done - 1, 0)],
         x,
         g,
         layer_g,
@@ -306,4 +356,5 @@ def periods_to_target(
         cert_dhat,
         fallbacks,
         sent,
+        new_cells,
     )

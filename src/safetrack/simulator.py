@@ -306,6 +306,18 @@ class TowardResult(NamedTuple):
     observation: Observation
 
 
+#: The most periods :meth:`LoopRun.run` runs in one compiled call (a plan due, a scan that
+#: marks new cells or the end of the run ends one sooner).
+RUN_PERIODS = 200
+
+#: A compiled loop's map and planner arguments for a run without a map (empty: none).
+_NO_HITS = (
+    (np.zeros((0, 0), dtype=np.int8), np.zeros(0), np.zeros(0)),
+    (np.zeros(2), 1.0, 0.0, np.zeros((0, 0), dtype=np.int32), np.zeros((0, 0))),
+)
+_NO_STEADY = np.zeros(0)
+
+
 def _selects(matrix: np.ndarray) -> bool:
     """Whether each row of ``matrix`` is one 1 and zeros (its product picks entries exactly)."""
     ones = matrix == 1.0
@@ -702,7 +714,9 @@ class LoopRun:
             return ()
         return (float(self.loop.plant.heading(self.x)),)
 
-    def _observe(self) -> Observation:
+    def _observe(self, sensed: tuple[np.ndarray, np.ndarray | None] | None = None) -> Observation:
+        """The observation at this sample; ``sensed``: its scan's ranges as a compiled loop
+        cast them, and the cells they occupied anew on the reference's map (None: no map)."""
         loop = self.loop
         t = self.k * loop.config.dt
         x = loop.plant.model_state(self.x)
@@ -720,7 +734,9 @@ class LoopRun:
             self._seen = (seen_state, seen, loop.design.system.C @ seen)
         # A sensor may scan every few periods (the 3-D one): in between, the last scan stands
         # (a static world: it still bounds the distance from below) and the map is not fed.
-        if self._scan_period > 0.0 or self._latency > 0.0:
+        if sensed is not None:
+            scan, fresh = self._scan_from(sensed[0], y, t), True
+        elif self._scan_period > 0.0 or self._latency > 0.0:
             scan, fresh = self._timed_scan(position, t)
         else:
             fresh = self._last_scan is None or self.k % self._scan_every == 0
@@ -728,7 +744,10 @@ class LoopRun:
         self._last_scan = scan
         if isinstance(scan, LaserScan) and self._scan_stride and self.k % self._scan_stride == 0:
             self.recorder.scans.append((self.k, scan))
-        path = self.reference.update(t, self.g, scan if fresh else None)
+        if sensed is not None and sensed[1] is not None:
+            path = self.reference.update_marked(t, self.g, sensed[1], scan.stamp)
+        else:
+            path = self.reference.update(t, self.g, scan if fresh else None)
         state = self.x
         if self._pose_error is not None:
             # The layer sees the estimate; the step checks and records the truth.
@@ -955,7 +974,7 @@ class LoopRun:
             raise RuntimeError("the run is over (or not started): call reset()")
         if not (isinstance(periods, int) and periods >= 1):
             raise InvalidParameterError("periods", "must be a whole number >= 1", periods, "")
-        plan = self._toward_plan() if self.compiled_periods else None
+        plan = self._compiled_periods_now()
         if plan is None:
             return self._step_toward_each(target, periods)
         return self._step_toward_compiled(plan, target, periods)
@@ -988,6 +1007,7 @@ class LoopRun:
         return self._toward or None
 
     def _make_toward_plan(self) -> tuple[Any, ...] | None:
+        from safetrack.planner.grid_planner import GridPlannerRun
         from safetrack.planner.reference import FixedReference
         from safetrack.plant.omni import omni_period
         from safetrack.safety.moving import _NO_POLYGONS, MovingGovernorRun
@@ -1022,7 +1042,7 @@ class LoopRun:
             and self._delayed is None
             and not cfg.control_delay_steps
             and self._body is None
-            and isinstance(self.reference, FixedReference)
+            and (isinstance(self.reference, (FixedReference, GridPlannerRun)))
             and _selects(C)
             and _selects(velocity)
         ):
@@ -1053,7 +1073,7 @@ class LoopRun:
                 loop.n_constrained,
             ]
         )
-        statuses = np.array([Status.TRACKING, Status.HOLDING, Status.GOAL_REACHED])
+        statuses = np.array([Status.TRACKING, Status.HOLDING, Status.GOAL_REACHED, Status.BLOCKED])
         return (
             _NO_POLYGONS,
             lidar.angles,
@@ -1072,13 +1092,55 @@ class LoopRun:
     def _step_toward_compiled(
         self, plan: tuple[Any, ...], target: np.ndarray, periods: int
     ) -> TowardResult:
-        from safetrack.compiled_loop import VALUE_KEYS, periods_to_target
+        assert self.observation is not None
+        return self._periods_compiled(plan, self._target_point(self.observation, target), periods)
 
-        loop, cfg = self.loop, self.loop.config
+    def _compiled_periods_now(self) -> tuple[Any, ...] | None:
+        """:meth:`_toward_plan` and the reference's part for periods from this sample on, or
+        None if they cannot run compiled now (a planner between plans only: see
+        ``GridPlannerRun.steady_state``)."""
+        plan = self._toward_plan() if self.compiled_periods else None
+        if plan is None:
+            return None
+        grid = getattr(self.reference, "grid", None)
+        if grid is None:
+            return (*plan, _NO_HITS, _NO_STEADY, False)
+        steady = self.reference.steady_state()
+        if steady is None:
+            return None
+        hits = grid.hits_kernel_arguments(self.loop.sensor.lidar.angles)
+        return (*plan, hits, steady, True)
+
+    def _periods_compiled(
+        self, plan: tuple[Any, ...], point: np.ndarray | None, periods: int
+    ) -> TowardResult:
+        """Up to ``periods`` periods in one compiled call (:mod:`safetrack.compiled_loop`),
+        toward ``point`` (None: along the reference's path); ``plan`` from
+        :meth:`_compiled_periods_now`. Keeps their record as :meth:`step` would."""
+        from safetrack.compiled_loop import (
+            COLLIDED,
+            DIVERGED,
+            RAN,
+            REACHED,
+            TIMED_OUT,
+            VALUE_KEYS,
+            periods_to_target,
+        )
+
+        *fixed, run_array, statuses, hits, steady, planning = plan
+        cfg = self.loop.config
         obs = self.observation
         assert obs is not None
-        point = self._target_point(obs, target)
         layer_fixed, *layer_state = self.layer.one_call_state(obs)
+        # (every array as the kernel's one signature has it: fresh, writable copies)
+        goal = np.array(obs.goal, dtype=float)
+        follow_target = point is not None
+        if point is None:
+            path = np.array(obs.path, dtype=float)
+            arc = self.layer.path_arc_lengths(obs.path)
+            point = goal
+        else:
+            path, arc = np.empty((2, goal.shape[0])), np.zeros(2)
         known = np.zeros(4)
         if self._end_distance is not None:
             (kx, ky), _, kd = self._end_distance
@@ -1105,26 +1167,34 @@ class LoopRun:
             *layer_after,
             fallbacks,
             sent,
+            new_cells,
         ) = periods_to_target(
             layer_fixed,
             *layer_state,
-            *plan[:-2],
+            *fixed,
             self.x,
             self.g,
             ranges if ranges.flags.writeable else ranges.copy(),
             k0,
             periods,
-            plan[-2],
-            obs.goal,
+            run_array,
+            goal,
+            path,
+            arc,
+            follow_target,
             point,
+            hits,
+            steady,
             known,
-            plan[-1],
+            statuses,
         )
         share = (time.perf_counter() - tick) / n
         layer_g, layer_w, *cert = layer_after
         self.layer.took_steps(layer_g, layer_w, tuple(cert), fallbacks)
+        if planning:
+            self.reference.took_periods(steady)
         self._end_distance = ((float(known[0]), float(known[1])), math.nan, float(known[2]))
-        invariants = loop.safety.invariants
+        invariants = self.loop.safety.invariants
         for i in range(n):
             record = {"sigma": math.nan, **dict(zip(VALUE_KEYS, values[i].tolist(), strict=True))}
             if broken[i]:
@@ -1136,13 +1206,14 @@ class LoopRun:
             self.recorder.add((*row, float(clearances[i]), int(codes[i])), record)
             self._contact_moving.append(bool(at_fault[i]))
             self.step_times.append(share)
-        for i in range(scans.shape[0]):
+        # The scans cast inside the call, kept as _observe keeps them (the last one is the
+        # next observation's, kept there).
+        for i in range(min(scans.shape[0], n - 1)):
             k = k0 + i + 1
             if self._scan_stride and k % self._scan_stride == 0:
                 scan = self._scan_from(scans[i].copy(), ys[i + 1], k * cfg.dt)
                 self.recorder.scans.append((k, scan))
         status = Status(int(codes[-1]))
-        last_values = dict(zip(VALUE_KEYS, values[-1].tolist(), strict=True))
         delta_e = math.inf
         for value in values[:, 0].tolist():
             delta_e = value if value < delta_e else delta_e
@@ -1150,8 +1221,6 @@ class LoopRun:
         for value in clearances.tolist():
             clearance = value if value < clearance else clearance
         g_bar = setpoints[-1].copy()
-        from safetrack.compiled_loop import COLLIDED, DIVERGED, REACHED, TIMED_OUT
-
         if ended in (REACHED, TIMED_OUT):
             # The final sample: the state stays there (nothing integrated).
             self.x, self.g, self.k = xs[-1].copy(), g_at[-1].copy(), k0 + n - 1
@@ -1163,14 +1232,16 @@ class LoopRun:
             raise FloatingPointError(f"the plant state diverged at t = {times[-1]:.3f} s")
         if ended == COLLIDED:
             self.stop = Outcome.COLLISION
-        if ended in (REACHED, TIMED_OUT, COLLIDED):
+        if ended == RAN:
+            sensed = (scans[-1].copy(), new_cells if planning else None)
+            self.observation = last = self._observe(sensed)
+        else:
+            last_values = dict(zip(VALUE_KEYS, values[-1].tolist(), strict=True))
             command = SafetyCommand(
                 g_bar, setpoint=g_bar, u_held=sent, status=status, record=last_values
             )
             self._finish(command, status, float(clearances[-1]))
             last = obs if n == 1 else self._inner_observation(k0, n - 1, times, xs, ys, g_at, scans)
-        else:
-            self.observation = last = self._observe()
         return TowardResult(n, status, g_bar, delta_e, clearance, last)
 
     def _scan_from(self, ranges: np.ndarray, y: np.ndarray, stamp: float) -> LaserScan:
@@ -1225,11 +1296,23 @@ class LoopRun:
         try:
             if self.observation is None:
                 self.reset(seed)
+            dt = self.loop.config.dt
             while not self.done:
                 k = self.k
-                out = self.step()
-                if on_step is not None and not out.done:
-                    on_step(k, k * self.loop.config.dt)
+                plan = self._compiled_periods_now()
+                if plan is None:
+                    out = self.step()
+                    if on_step is not None and not out.done:
+                        on_step(k, k * dt)
+                    continue
+                try:
+                    ran = self._periods_compiled(plan, None, RUN_PERIODS).periods
+                except Exception:
+                    k = self.k - 1  # (the period that failed, as step() would name it)
+                    raise
+                if on_step is not None:
+                    for j in range(ran - 1 if self.done else ran):
+                        on_step(k + j, (k + j) * dt)
         except KeyboardInterrupt:
             self._interrupted(k)
         except Exception as exc:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numba
 import numpy as np
@@ -251,7 +252,6 @@ class OccupancyGrid:
                 self.origin,
                 self.resolution,
             )
-        forget = self.params.forget_after > 0 or math.isfinite(self.params.forget_time)
         if self.params.forget_after > 0:
             _pass_through(
                 self.state,
@@ -283,21 +283,43 @@ class OccupancyGrid:
             self.last_hit,
             float(scan.stamp),
         )
+        self.after_hits(new, float(scan.stamp))
+        return new
+
+    @property
+    def only_marks_hits(self) -> bool:
+        """Whether a scan only marks its hits (no beams cleared, nothing forgotten): all
+        :meth:`integrate` does then is :func:`_mark_hits` and :meth:`after_hits`."""
+        p = self.params
+        return not p.clear_free and p.forget_after <= 0 and not math.isfinite(p.forget_time)
+
+    def hits_kernel_arguments(self, angles: np.ndarray) -> tuple[Any, ...]:
+        """What :func:`_mark_hits` takes besides the scan's origin, ranges, valid mask and
+        stamp, in its order split round them: (state, cos, sin) and (origin, resolution, hit
+        offset, misses, last hit) for beams at ``angles`` (the arrays themselves: a kernel
+        marking hits marks this map)."""
+        cosines, sines = self._beam_trig(angles)
+        return (
+            (self.state, cosines, sines),
+            (self.origin, self.resolution, self.params.hit_offset, self.misses, self.last_hit),
+        )
+
+    def after_hits(self, new: np.ndarray, stamp: float) -> None:
+        """What :meth:`integrate` does once a scan's hits are marked (``new``: the cells newly
+        occupied, at the scan's ``stamp``): their zones, and forgetting."""
+        forget = self.params.forget_after > 0 or math.isfinite(self.params.forget_time)
         if len(new):
             self._dilate_around(new)
         if forget:
             after = (
                 self.params.forget_after if self.params.forget_after > 0 else np.iinfo(np.int32).max
             )
-            old = (self.misses >= after) | (
-                self.last_hit <= float(scan.stamp) - self.params.forget_time
-            )
+            old = (self.misses >= after) | (self.last_hit <= stamp - self.params.forget_time)
             if self._pinned is not None:
                 old &= ~self._pinned
             stale = np.argwhere((self.state == 1) & old)
             if len(stale):
                 self._forget(stale)
-        return new
 
     def _forget(self, cells: np.ndarray) -> None:
         """Free ``cells`` and rebuild the lethal and inflated zones around them from the

@@ -441,10 +441,63 @@ class GridPlannerRun(ReplanningRun):
         new_cells = np.zeros((0, 2), dtype=np.int64)
         if isinstance(observation, LaserScan):
             new_cells = self.grid.integrate(observation)
+        return self.update_after_hits(t, g, new_cells)
+
+    def update_marked(
+        self, t: float, g: np.ndarray, new_cells: np.ndarray, stamp: float
+    ) -> np.ndarray:
+        """:meth:`update` for a scan (stamped ``stamp``) whose hits a compiled loop has already
+        marked on the map (``new_cells``: the cells they occupied anew): the rest of the map's
+        integration, then :meth:`update_after_hits`."""
+        self.grid.after_hits(new_cells, stamp)
+        return self.update_after_hits(t, g, new_cells)
+
+    def update_after_hits(self, t: float, g: np.ndarray, new_cells: np.ndarray) -> np.ndarray:
+        """:meth:`update` once the scan is on the map (``new_cells``: the cells it occupied
+        anew): the stuck test, then a plan if stuck, due or the path is hit."""
         stuck = self._stuck(t, g)
         if stuck or self._due(t, self.config.params.replan_period) or self._path_hit(new_cells):
             return self.plan(t, g)
         return self.path
+
+    def steady_state(self) -> np.ndarray | None:
+        """While nothing but a scan's hits can change the plan — a map that only marks hits, a
+        path in force, no stuck marks, the goal not lost — what a compiled loop needs to tell
+        when the next sample needs :meth:`update_after_hits` (new cells, a plan due, the stuck
+        test's clock run out): (last plan, replan period, stuck progress, stuck time, the
+        anchor's time and point (m₁ entries), whether there is one, whether the path is
+        "blocked"); None otherwise."""
+        params = self.config.params
+        if (
+            not self.grid.only_marks_hits
+            or self.path is None
+            or len(self._stuck_until)
+            or self.unreachable_since is not None
+        ):
+            return None
+        m1 = self.config.n_constrained
+        anchor = (
+            np.zeros(m1 + 1)
+            if self._anchor is None
+            else np.array([self._anchor[0], *self._anchor[1]])
+        )
+        return np.array(
+            [
+                self._last_plan,
+                params.replan_period,
+                params.stuck_progress,
+                params.stuck_time,
+                *anchor,
+                float(self._anchor is not None),
+                float(self.status == "blocked"),
+            ]
+        )
+
+    def took_periods(self, steady: np.ndarray) -> None:
+        """The stuck test's anchor after periods a compiled loop ran (:meth:`steady_state`)."""
+        m1 = self.config.n_constrained
+        if steady[5 + m1] > 0.0:
+            self._anchor = (float(steady[4]), steady[5 : 5 + m1].copy())
 
     def _stuck(self, t: float, g: np.ndarray) -> bool:
         """Whether the governor has stood still on a passable path for ``stuck_time``; if so,

@@ -923,6 +923,10 @@ class MovingGovernorRun:
         cert = self.cert if self.cert is not None else self._no_cert
         return (self._step_arguments, self.g, self.w, self._recent_positions, self._counters, *cert)
 
+    def path_arc_lengths(self, path: np.ndarray) -> np.ndarray:
+        """The arc lengths of ``path`` as the step takes them (kept while the path stays)."""
+        return self._arc_lengths(np.ascontiguousarray(path, dtype=float))
+
     def took_steps(
         self, g: np.ndarray, w: np.ndarray, cert: tuple[np.ndarray, ...], fallbacks: int
     ) -> None:
