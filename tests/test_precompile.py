@@ -40,7 +40,10 @@ def test_the_layer_warm_up_compiles_the_types_of_a_real_step(monkeypatch):
     assert precompile.compile_layer(loop, x0)
     assert len(calls) == 1
     warm_up = calls[0]
-    after = simulate(loop, x0)
+    # (stepped one period at a time, as a first run is: its compiled loop is not cached yet)
+    run = loop.begin(x0)
+    run.compiled_periods = False
+    after = run.run()
     assert len(calls) == 1 + after.steps and all(types == warm_up for types in calls[1:])
     fresh, x0 = build(load_builtin("fig4"))
     before = simulate(fresh, x0)
@@ -83,15 +86,22 @@ def test_the_helper_is_started_only_for_a_cold_cache(monkeypatch):
     assert precompile.start_helper(scenario) is None
     monkeypatch.setenv(precompile.SWITCH, "1")
     monkeypatch.setattr(precompile, "kernels_cached", lambda: True)
+    monkeypatch.setattr(precompile, "loop_kernel_cached", lambda: True)
     assert precompile.start_helper(scenario) is None
+    # Only the compiled loop missing: a helper for it alone, which nothing waits for.
+    monkeypatch.setattr(precompile, "loop_kernel_cached", lambda: False)
+    helper = precompile.start_helper(scenario)
+    assert helper is not None and helper.safetrack_mode == "loop"
+    precompile.finish_helper(helper)
+    assert helper.wait(timeout=300) == 0
     monkeypatch.setattr(precompile, "kernels_cached", lambda: False)
     monkeypatch.setattr(numba.config, "DISABLE_JIT", True)
     assert precompile.start_helper(scenario) is None  # pure Python: nothing to compile
     monkeypatch.setattr(numba.config, "DISABLE_JIT", False)
     helper = precompile.start_helper(scenario)
-    assert helper is not None
-    precompile.finish_helper(helper)
-    assert helper.returncode == 0
+    assert helper is not None and helper.safetrack_mode == "all"
+    precompile.finish_helper(helper)  # (after its first phase: the run's kernels)
+    assert helper.wait(timeout=300) == 0  # then the compiled loop, in the background
 
 
 def test_bad_input_stops_the_helper_at_once(monkeypatch, tmp_path, capsys):
@@ -177,3 +187,11 @@ def test_the_helper_process_ends_cleanly(scenario):
         timeout=300,
     )
     assert done.returncode == 0, done.stderr.decode()[-2000:]
+
+
+def test_the_helper_compiles_the_loop_its_later_runs_use():
+    from safetrack.compiled_loop import periods_to_target
+
+    assert precompile.compile_loop(load_builtin("fig4"))  # the moving governor's, planned
+    assert periods_to_target.signatures and precompile.loop_kernel_cached()
+    assert not precompile.compile_loop(load_builtin("fig3"))  # pbf: no compiled loop

@@ -244,7 +244,8 @@ def periods_to_target(
             subs[0, :] = y[:m1]
             subs[1:, :] = outputs[:, :m1]
             if known[3] > 0.0 and known[0] == subs[0, 0] and known[1] == subs[0, 1]:
-                d = _signed_distance_kernel(subs[1:], centers, radii, edges, owner, n_polygons)
+                rest = np.ascontiguousarray(subs[1:])
+                d = _signed_distance_kernel(rest, centers, radii, edges, owner, n_polygons)
                 least = d.min()
                 if known[2] < least:  # (Python's min(least, known): the first unless less)
                     least = known[2]

@@ -85,21 +85,38 @@ def _can_help() -> bool:
     return cores >= 2
 
 
+def loop_kernel_cached() -> bool:
+    """Whether numba's cache holds the compiled loop of periods
+    (:func:`safetrack.compiled_loop.periods_to_target`), or this process has it."""
+    from safetrack.compiled_loop import periods_to_target
+
+    if periods_to_target.signatures:
+        return True
+    index = _index_path(periods_to_target)
+    return index is not None and index.exists()
+
+
 def start_helper(scenario: Any) -> subprocess.Popen[bytes] | None:
     """When the cache is cold (and ``SAFETRACK_COMPILE_AHEAD`` is not 0, numba compiles and
     two cores are there), a second process that compiles the scenario's kernels other than its
-    safety layer's; None otherwise."""
-    if not _can_help() or kernels_cached():
+    safety layer's, then (in the background: :func:`finish_helper` does not wait for it) the
+    compiled loop of periods the runs after this one use; with only that loop missing, a
+    helper for the loop alone. None otherwise."""
+    if not _can_help():
+        return None
+    mode = "loop" if kernels_cached() else "all"
+    if mode == "loop" and loop_kernel_cached():
         return None
     data = scenario.plain_data()
-    request = {"scenario": data, "base_dir": str(scenario.base_dir or Path.cwd())}
+    request = {"scenario": data, "base_dir": str(scenario.base_dir or Path.cwd()), "mode": mode}
     try:
         helper = subprocess.Popen(
             [sys.executable, "-m", "safetrack.precompile"],
             stdin=subprocess.PIPE,
-            stdout=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,
         )
+        helper.safetrack_mode = mode  # type: ignore[attr-defined]
     except OSError as exc:
         log.debug("no compile helper: %s", exc)
         return None
@@ -113,17 +130,20 @@ def start_helper(scenario: Any) -> subprocess.Popen[bytes] | None:
             log.debug("the compile helper could not be told its scenario: %s", exc)
             return None
         raise
-    log.info("numba's cache is cold: compiling on two cores")
+    if mode == "all":
+        log.info("numba's cache is cold: compiling on two cores")
     return helper
 
 
 def finish_helper(helper: subprocess.Popen[bytes] | None) -> None:
-    """After a run that ended well: wait for the helper to finish what it compiles (what it
-    caches is the next run's); an interrupt while waiting stops it."""
+    """After a run that ended well: wait for the helper to finish compiling the run's kernels
+    (what it caches is the next run's), not for the compiled loop it goes on with (its own
+    cache, for later runs); an interrupt while waiting stops it."""
     if helper is None:
         return
     try:
-        helper.wait()
+        if getattr(helper, "safetrack_mode", "all") == "all" and helper.stdout is not None:
+            helper.stdout.readline()  # (its first phase's end, or its exit)
     except BaseException:
         stop_helper(helper)
         raise
@@ -246,14 +266,33 @@ def run_helper(scenario: Any, periods: int = HELPER_PERIODS) -> list[np.ndarray 
     return held
 
 
+def compile_loop(scenario: Any) -> bool:
+    """Compile the compiled loop of periods (:mod:`safetrack.compiled_loop`) for the scenario,
+    if its runs use one: one period of a fresh run through it (thrown away). Whether it ran."""
+    from safetrack.config import build
+
+    loop, x0 = build(scenario)
+    run = loop.begin(x0)
+    run.reset()
+    plan = run._compiled_periods_now(require_ready=False)
+    if plan is None:
+        return False
+    run._periods_compiled(plan, None, 1)
+    return True
+
+
 def main() -> int:
-    """The helper process: the scenario (JSON on stdin) compiled as :func:`run_helper` does."""
+    """The helper process: the scenario (JSON on stdin) compiled as :func:`run_helper` does,
+    a line on stdout, then its compiled loop (:func:`compile_loop`) for later runs."""
     from safetrack.config import parse_scenario
 
     request = json.loads(sys.stdin.read())
     scenario = parse_scenario(request["scenario"], "precompile", request["base_dir"])
     with locked_cache_saves():
-        run_helper(scenario)
+        if request.get("mode", "all") == "all":
+            run_helper(scenario)
+        print("compiled", flush=True)
+        compile_loop(scenario)
     return 0
 
 

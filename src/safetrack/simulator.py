@@ -419,6 +419,7 @@ class LoopRun:
         #: one step() at a time, the reference).
         self.compiled_periods = True
         self._toward: tuple[Any, ...] | None = None
+        self._loop_ready: bool | None = None  # (asked once a run)
         self.reference: Any = None
         self.layer: Any = None
         self._clear(None)
@@ -489,6 +490,7 @@ class LoopRun:
         self.reference = loop.reference.begin()
         self.layer = loop.safety.begin(loop.layer_context())
         self._toward = None
+        self._loop_ready = None
         self._sub_positions = np.empty((loop.config.substeps + 1, loop.n_constrained))
         self._delayed = self._delay_integrators()
         self._substeps_held: dict[int, np.ndarray] = {}
@@ -974,7 +976,7 @@ class LoopRun:
             raise RuntimeError("the run is over (or not started): call reset()")
         if not (isinstance(periods, int) and periods >= 1):
             raise InvalidParameterError("periods", "must be a whole number >= 1", periods, "")
-        plan = self._compiled_periods_now()
+        plan = self._compiled_periods_now(require_ready=False)
         if plan is None:
             return self._step_toward_each(target, periods)
         return self._step_toward_compiled(plan, target, periods)
@@ -1095,13 +1097,22 @@ class LoopRun:
         assert self.observation is not None
         return self._periods_compiled(plan, self._target_point(self.observation, target), periods)
 
-    def _compiled_periods_now(self) -> tuple[Any, ...] | None:
+    def _compiled_periods_now(self, require_ready: bool = True) -> tuple[Any, ...] | None:
         """:meth:`_toward_plan` and the reference's part for periods from this sample on, or
         None if they cannot run compiled now (a planner between plans only: see
-        ``GridPlannerRun.steady_state``)."""
+        ``GridPlannerRun.steady_state``). ``require_ready``: and only once the compiled loop
+        is compiled or in numba's cache (a first run does not wait ~30 s for it to compile;
+        its helper compiles it for the runs after, :mod:`safetrack.precompile`)."""
         plan = self._toward_plan() if self.compiled_periods else None
         if plan is None:
             return None
+        if require_ready:
+            if self._loop_ready is None:
+                from safetrack.precompile import loop_kernel_cached
+
+                self._loop_ready = loop_kernel_cached()
+            if not self._loop_ready:
+                return None
         grid = getattr(self.reference, "grid", None)
         if grid is None:
             return (*plan, _NO_HITS, _NO_STEADY, False)

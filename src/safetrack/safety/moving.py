@@ -60,7 +60,6 @@ from safetrack.safety.registry import register_layer
 from safetrack.sensor.lidar import (
     LidarDistanceSensor,
     ScanPolygons,
-    read_only_view,
     scan_kernel_args,
     scan_polygons,
 )
@@ -80,8 +79,15 @@ _WHEEL_CHECKS_PER_PERIOD = 16
 #: makes it 0 exactly in exact arithmetic, a few ε·v̄ in floating point; 10⁻⁹ is far above
 #: that and far below any motion (2 nm/s at 2 m/s).
 _FORWARD_SLACK = 1e-9
+
+
 #: No scan polygons (ScanPolygons.arrays' types, none counted): the compiled step then builds
 #: the newest scan's.
+def _writable(array: np.ndarray) -> np.ndarray:
+    """``array`` itself when it is writable, else a copy (one signature of a kernel)."""
+    return array if array.flags.writeable else array.copy()
+
+
 _NO_POLYGONS = (
     np.zeros((0, 0)),
     np.zeros((0, 0)),
@@ -792,8 +798,8 @@ class MovingGovernorRun:
         if path is not self._path:
             self._path = path
             self._arc = path_arc_lengths(np.ascontiguousarray(path[:, : self.m1]))
-            # (read-only, as the scan's arrays go to the compiled step: one signature)
-            self._path_view = read_only_view(path)
+            # (writable, as a compiled loop's own path is: one signature of the compiled step)
+            self._path_view = path if path.flags.writeable else path.copy()
         return self._arc
 
     def step(self, observation: Observation) -> SafetyCommand:
@@ -949,8 +955,10 @@ class MovingGovernorRun:
         scan = observation.scan
         arc = self._arc_lengths(np.ascontiguousarray(observation.path, dtype=float))
         polygons = self._held_polygons(observation).arrays if self._memory else _NO_POLYGONS
-        # (the scan's arrays as read-only views: some come cached read-only, some fresh, and
-        # each combination of flags would be a compile of its own)
+        # (the scan's beams as read-only views, its origin and ranges writable: some come
+        # cached read-only, some fresh, and each combination of flags would be a compile of
+        # its own; a compiled loop of periods casts fresh origins and ranges)
+        _, angles, dirs, _, valid, beta, full = scan_kernel_args(scan, read_only=True)
         (
             code,
             fell_back,
@@ -977,7 +985,13 @@ class MovingGovernorRun:
             self._counters,
             *(self.cert if self.cert is not None else self._no_cert),
             polygons,
-            *scan_kernel_args(scan, read_only=True),
+            _writable(scan.origin),
+            angles,
+            dirs,
+            _writable(scan.ranges),
+            valid,
+            beta,
+            full,
             self.context.sensor.scan_constants(scan),
         )
         self.cert = tuple(chain)
