@@ -44,6 +44,9 @@ SWITCH = "SAFETRACK_COMPILE_AHEAD"
 HELPER_PERIODS = 2
 #: The lock both processes take round a cache save (one for the machine: saves are short).
 LOCK_FILE = Path(tempfile.gettempdir()) / "safetrack-numba-cache.lock"
+#: The lock a helper holds while it compiles the compiled loop in the background: one at a
+#: time (the runs started meanwhile start none of their own).
+LOOP_LOCK_FILE = Path(tempfile.gettempdir()) / "safetrack-compiled-loop.lock"
 
 
 def kernels_cached() -> bool:
@@ -105,7 +108,7 @@ def start_helper(scenario: Any) -> subprocess.Popen[bytes] | None:
     if not _can_help():
         return None
     mode = "loop" if kernels_cached() else "all"
-    if mode == "loop" and loop_kernel_cached():
+    if mode == "loop" and (loop_kernel_cached() or _loop_being_compiled()):
         return None
     data = scenario.plain_data()
     request = {"scenario": data, "base_dir": str(scenario.base_dir or Path.cwd()), "mode": mode}
@@ -133,6 +136,29 @@ def start_helper(scenario: Any) -> subprocess.Popen[bytes] | None:
     if mode == "all":
         log.info("numba's cache is cold: compiling on two cores")
     return helper
+
+
+def _loop_being_compiled() -> bool:
+    """Whether a helper holds :data:`LOOP_LOCK_FILE` (compiling the loop now)."""
+    with _loop_lock() as held:
+        return not held
+
+
+@contextlib.contextmanager
+def _loop_lock() -> Iterator[bool]:
+    """Inside: whether this process got :data:`LOOP_LOCK_FILE` (not waiting for it)."""
+    import fcntl
+
+    with open(LOOP_LOCK_FILE, "a") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def finish_helper(helper: subprocess.Popen[bytes] | None) -> None:
@@ -292,7 +318,9 @@ def main() -> int:
         if request.get("mode", "all") == "all":
             run_helper(scenario)
         print("compiled", flush=True)
-        compile_loop(scenario)
+        with _loop_lock() as held:
+            if held:  # (else another helper is compiling it)
+                compile_loop(scenario)
     return 0
 
 
