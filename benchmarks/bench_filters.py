@@ -105,9 +105,11 @@ def own_runs() -> None:
     steps = {}
     for method in ("moving-governor", "pbf", "cbf-qp"):
         loop, x0 = build(load_builtin("fig4"), method=method)
-        simulate(loop, x0)  # compile and warm up
+        # (stepped one period at a time: each layer step timed alone)
+        simulate(loop, x0, compiled_periods=False)  # compile and warm up
         steps[method] = statistics.median(
-            simulate(loop, x0).extras["step_time_median_us"] for _ in range(3)
+            simulate(loop, x0, compiled_periods=False).extras["step_time_median_us"]
+            for _ in range(3)
         )
     mg, cbf = steps["moving-governor"], steps["cbf-qp"]
     print(

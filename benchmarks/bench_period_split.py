@@ -11,13 +11,14 @@ ray cast through the world (``world.raycast``) is shown on its own as a part of 
 beams, no map): "the env's own" is its work round the loop's periods (actions, observations,
 rewards), spread over them.
 
-``--kernels`` splits a period the other way: the time inside numba's compiled kernels, each
-call from Python timed, against the rest (Python, with the timing's own cost). Each call is
-also timed on a kernel that does nothing with the same arguments (numba's argument checks and
-unboxing), so "compiled work" = kernels − argument passing is what one compiled call of the
-whole period, doing the same arithmetic, would still cost (its results' boxing not
-subtracted: a floor from above). The real-time factor such a period would reach is printed
-beside the run's own.
+The parts are the Python loop's (the periods stepped one at a time). ``--kernels`` splits a
+period the other way, of the run as it runs (a compiled loop of periods is one kernel): the
+time inside numba's compiled kernels, each call from Python timed, against the rest (Python,
+with the timing's own cost). Each call is also timed on a kernel that does nothing with the
+same arguments (numba's argument checks and unboxing), so "compiled work" = kernels −
+argument passing is what one compiled call of the whole period, doing the same arithmetic,
+would still cost (its results' boxing not subtracted: a floor from above). The real-time
+factor such a period would reach is printed beside the run's own.
 
 Run: python benchmarks/bench_period_split.py [--methods moving-governor,pbf] [--world big-map|gym]
      [--kernels]
@@ -133,7 +134,7 @@ def _gym_rows(method: str, repeats: int, kernels: bool) -> list[dict[str, float]
 
     from safetrack.gym import NavigationEnv
 
-    env = NavigationEnv(method=method)
+    env = NavigationEnv(method=method, compiled_periods=kernels)
     policy = np.random.default_rng(0)
     rows = []
     for seed in range(-1, repeats):
@@ -177,11 +178,13 @@ def split(
     else:
         config = load_builtin(world)
     loop, x0 = build(config, method=method)
-    simulate(loop, x0)  # compile and warm up
+    simulate(loop, x0, compiled_periods=kernels)  # compile and warm up
     rows = []
     for _ in range(repeats):
         spent: dict[str, float] = defaultdict(float)
         run = LoopRun(loop, x0)
+        # (the Python loop's parts; with --kernels, the run as it runs)
+        run.compiled_periods = kernels
         run.reset()
         undo = _instrument_kernels(spent) if kernels else _instrument(run, spent)
         start = time.perf_counter()

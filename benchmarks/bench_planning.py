@@ -55,12 +55,14 @@ def main() -> None:
         runs = [simulate(loop, x0) for _ in range(5)]
         wall = statistics.median(r.wall_time_s for r in runs)
         sim = float(runs[0].trajectory["t"][-1])
-        layer = statistics.median(r.extras["step_time_median_us"] for r in runs)
+        timed = [r.extras["step_time_median_us"] for r in runs if "step_time_median_us" in r.extras]
+        # (a run whose periods ran in one compiled call has no layer step timed alone)
+        layer = f"safety layer {statistics.median(timed):.0f} µs" if timed else "compiled loop"
         print(
             f"default run 'fig4' with {method} (360-beam scan + map update every 0.01 s, A* "
             f"every 1 s): {sim:.2f} s simulated, median wall {wall:.3f} s over 5 runs -> "
             f"real-time factor {sim / wall:.0f}x, {wall / runs[0].steps * 1e6:.0f} µs/step "
-            f"(safety layer {layer:.0f} µs)"
+            f"({layer})"
         )
 
 

@@ -1158,7 +1158,6 @@ class LoopRun:
             known[:] = (kx, ky, kd, 1.0)
         ranges = obs.scan.ranges
         k0 = self.k
-        tick = time.perf_counter()
         (
             n,
             ended,
@@ -1199,7 +1198,6 @@ class LoopRun:
             known,
             statuses,
         )
-        share = (time.perf_counter() - tick) / n
         layer_g, layer_w, *cert = layer_after
         self.layer.took_steps(layer_g, layer_w, tuple(cert), fallbacks)
         if planning:
@@ -1216,7 +1214,8 @@ class LoopRun:
             row = (float(times[i]), xs[i], ys[i], setpoints[i], setpoints[i])
             self.recorder.add((*row, float(clearances[i]), int(codes[i])), record)
             self._contact_moving.append(bool(at_fault[i]))
-            self.step_times.append(share)
+            # (the layer's step is not timed alone inside the compiled loop)
+            self.step_times.append(math.nan)
         # The scans cast inside the call, kept as _observe keeps them (the last one is the
         # next observation's, kept there).
         for i in range(min(scans.shape[0], n - 1)):
@@ -1384,8 +1383,9 @@ class LoopRun:
             result.extras["invariant_violations"] = self.invariant_violations
             if self._body is not None:
                 result.extras["wheel_clipping_max"] = self.wheel_clipping
-        if self.step_times:
-            times = np.array(self.step_times) * 1e6
+        times = np.array(self.step_times) * 1e6
+        times = times[np.isfinite(times)]  # (NaN: a compiled loop's period, not timed alone)
+        if times.size:
             result.extras["step_time_median_us"] = float(np.median(times))
             result.extras["step_time_p99_us"] = float(np.percentile(times, 99))
         result.arrays.update(self.recorder.scan_arrays())
@@ -1413,9 +1413,14 @@ def simulate(
     g0: np.ndarray | None = None,
     on_step: Callable[[int, float], None] | None = None,
     seed: int | None = None,
+    compiled_periods: bool = True,
 ) -> SimulationResult:
-    """Run the closed loop (16) from x0 with g0 = y(t0) (eq. 17) until the goal or t_max."""
-    return loop.begin(x0, g0).run(on_step, seed)
+    """Run the closed loop (16) from x0 with g0 = y(t0) (eq. 17) until the goal or t_max.
+    ``compiled_periods`` False steps every period in Python (:attr:`LoopRun.compiled_periods`:
+    the same record, and each layer step timed alone)."""
+    run = loop.begin(x0, g0)
+    run.compiled_periods = compiled_periods
+    return run.run(on_step, seed)
 
 
 def _caused_by_interrupt(exc: BaseException) -> bool:

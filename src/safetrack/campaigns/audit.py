@@ -113,6 +113,9 @@ class AuditSettings:
     scen_resolution: float = 1.0
     #: The robot (:data:`ROBOTS`).
     robot: str = "omni"
+    #: Step every period in Python, so that each layer step is timed alone (the bench's
+    #: comparison); else a compiled loop may run them (the same rows, no step times).
+    time_layers: bool = False
 
     @property
     def scenario_overrides(self) -> tuple[tuple[str, Any], ...]:
@@ -261,7 +264,7 @@ def audit_run(index: int, settings: AuditSettings) -> dict[str, Any]:
             "steps": 0,
             "error": str(exc),
         }
-    result = simulate(loop, x0)
+    result = simulate(loop, x0, compiled_periods=not settings.time_layers)
     summary = result.summary()
     status = result.trajectory["status"]
     blocked_fraction = float(np.mean(status == Status.BLOCKED)) if len(status) else 0.0

@@ -35,7 +35,8 @@ def run_bench(
     Every method's settings are checked before the first run (:func:`check_settings`)."""
     all_rows: list[dict[str, Any]] = []
     table: dict[str, dict[str, Any]] = {}
-    campaigns = [dataclasses.replace(base, method=method) for method in methods]
+    # (each layer's steps timed alone: the comparison's step-time columns)
+    campaigns = [dataclasses.replace(base, method=m, time_layers=True) for m in methods]
     for settings in campaigns:
         check_settings(settings)
     for method, settings in zip(methods, campaigns, strict=True):
