@@ -156,3 +156,28 @@ def test_bad_periods_are_refused():
         a.step_toward(np.array([1.0, 0.0]), 0)
     with pytest.raises(InvalidParameterError, match="target"):
         a.step_toward(np.array([1.0, 0.0, 0.0, 0.0]), 3)
+
+
+def test_a_planned_run_through_the_loop_is_its_steps_bit_for_bit():
+    """fig4 on an unknown map: the loop marks the hits and keeps the stuck anchor, and hands
+    the planner its samples (new cells, a plan due); the record and the planner's are the
+    stepped run's."""
+    from safetrack.config import load_builtin
+    from safetrack.simulator import simulate
+
+    scenario = load_builtin("fig4")
+    sim = scenario.simulation.model_copy(update={"t_max": 8.0})
+    loop, x0 = build(scenario.model_copy(update={"simulation": sim}))
+    compiled = loop.begin(x0)
+    compiled.reset()
+    assert compiled._compiled_periods_now(require_ready=False) is not None
+    compiled._periods_compiled(compiled._compiled_periods_now(require_ready=False), None, 1)
+    a = loop.begin(x0)  # (the loop compiled now: run() takes it)
+    whole = a.run()
+    b = simulate(loop, x0, compiled_periods=False)
+    assert np.isnan(a.step_times).sum() > 0.9 * whole.steps  # most periods in the loop
+    assert not np.isnan(b.extras["step_time_median_us"])
+    assert whole.summary()["replans"] == b.summary()["replans"] >= 8
+    for key, value in whole.arrays.items():
+        assert np.array_equal(value, b.arrays[key], equal_nan=value.dtype.kind == "f"), key
+    assert a.reference.stuck_events == 0 and a.reference._anchor is not None
