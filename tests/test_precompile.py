@@ -195,3 +195,27 @@ def test_the_helper_compiles_the_loop_its_later_runs_use():
     assert precompile.compile_loop(load_builtin("fig4"))  # the moving governor's, planned
     assert periods_to_target.signatures and precompile.loop_kernel_cached()
     assert not precompile.compile_loop(load_builtin("fig3"))  # pbf: no compiled loop
+
+
+def test_the_loop_counts_as_cached_only_by_numba_s_own_reading_of_its_index(monkeypatch):
+    import types
+
+    import safetrack.compiled_loop as compiled_loop
+
+    def kernel(index):
+        cache_file = types.SimpleNamespace(_load_index=index)
+        return types.SimpleNamespace(
+            signatures=[], _cache=types.SimpleNamespace(_cache_file=cache_file)
+        )
+
+    monkeypatch.setattr(compiled_loop, "periods_to_target", kernel(lambda: {"a signature": 0}))
+    assert precompile.loop_kernel_cached()
+    # Missing, of another numba version or stale (a source changed): numba reads it as empty.
+    monkeypatch.setattr(compiled_loop, "periods_to_target", kernel(lambda: {}))
+    assert not precompile.loop_kernel_cached()
+
+    def unreadable():
+        raise EOFError("truncated index")
+
+    monkeypatch.setattr(compiled_loop, "periods_to_target", kernel(unreadable))
+    assert not precompile.loop_kernel_cached()

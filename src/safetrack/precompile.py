@@ -95,8 +95,14 @@ def loop_kernel_cached() -> bool:
 
     if periods_to_target.signatures:
         return True
-    index = _index_path(periods_to_target)
-    return index is not None and index.exists()
+    # (numba's own reading of its index: empty when missing, of another version or stale —
+    # a source changed since — so that a run never stalls on a compile it was told was done)
+    cache_file = getattr(getattr(periods_to_target, "_cache", None), "_cache_file", None)
+    load = getattr(cache_file, "_load_index", None)
+    try:
+        return bool(load()) if load is not None else False
+    except Exception:  # (an unreadable index: numba would compile)
+        return False
 
 
 def start_helper(scenario: Any) -> subprocess.Popen[bytes] | None:
