@@ -45,13 +45,17 @@ def _targets(run: LoopRun, i: int) -> np.ndarray:
     return obs.y[:2] + 1.5 * toward / max(np.linalg.norm(toward), 1e-9) + wobble
 
 
+def _same_arrays(a: dict, b: dict) -> None:
+    assert set(a) == set(b)
+    for key, value in a.items():
+        assert np.array_equal(value, b[key], equal_nan=value.dtype.kind == "f"), key
+
+
 def _same_result(a: LoopRun, b: LoopRun) -> None:
     ra, rb = a.result(), b.result()
     assert ra.outcome == rb.outcome and ra.steps == rb.steps
-    arrays_a, arrays_b = ra.arrays, rb.arrays
-    assert set(arrays_a) == set(arrays_b)
-    for key, value in arrays_a.items():
-        assert np.array_equal(value, arrays_b[key], equal_nan=value.dtype.kind == "f"), key
+    _same_arrays(ra.trajectory, rb.trajectory)  # every period's record
+    _same_arrays(ra.arrays, rb.arrays)  # the map, the plans, the scans
     sa, sb = ra.summary(), rb.summary()
     for key, value in sa.items():
         if "time" in key or key.endswith("_us") or "real_time" in key:
@@ -178,6 +182,37 @@ def test_a_planned_run_through_the_loop_is_its_steps_bit_for_bit():
     assert np.isnan(a.step_times).sum() > 0.9 * whole.steps  # most periods in the loop
     assert not np.isnan(b.extras["step_time_median_us"])
     assert whole.summary()["replans"] == b.summary()["replans"] >= 8
-    for key, value in whole.arrays.items():
-        assert np.array_equal(value, b.arrays[key], equal_nan=value.dtype.kind == "f"), key
+    _same_arrays(whole.trajectory, b.trajectory)
+    _same_arrays(whole.arrays, b.arrays)
     assert a.reference.stuck_events == 0 and a.reference._anchor is not None
+
+
+def test_a_stuck_governor_is_handed_to_the_planner_alike():
+    """A stuck test that fires (a short clock, a large progress): the loop hands over at the
+    clock's end, and the stuck marks and the runs afterwards are the stepped run's."""
+    from safetrack.config import load_builtin
+
+    data = load_builtin("fig4").plain_data()
+    data["planner"] = {**data["planner"], "stuck_time": 0.3, "stuck_progress": 0.5}
+    data["simulation"] = {**data.get("simulation", {}), "t_max": 10.0}
+    loop, x0 = build(parse_scenario(data))
+    a, b = loop.begin(x0), loop.begin(x0)
+    b.compiled_periods = False
+    a.reset()
+    a._periods_compiled(a._compiled_periods_now(require_ready=False), None, 1)  # (compile)
+    a = loop.begin(x0)
+    ra, rb = a.run(), b.run()
+    assert a.reference.stuck_events == b.reference.stuck_events > 0
+    assert np.isnan(a.step_times).sum() > 0  # (the loop ran between the marks)
+    _same_arrays(ra.trajectory, rb.trajectory)
+    _same_arrays(ra.arrays, rb.arrays)
+
+
+def test_pure_python_steps_every_period(monkeypatch):
+    import numba
+
+    from safetrack import precompile
+
+    monkeypatch.setattr(numba.config, "DISABLE_JIT", True)
+    a, _ = _runs(SMALL)
+    assert a._toward_plan() is None and not precompile.loop_kernel_cached()

@@ -90,6 +90,7 @@ def test_the_helper_is_started_only_for_a_cold_cache(monkeypatch):
     assert precompile.start_helper(scenario) is None
     # Only the compiled loop missing: a helper for it alone, which nothing waits for.
     monkeypatch.setattr(precompile, "loop_kernel_cached", lambda: False)
+    assert precompile.start_helper(scenario, "pbf") is None  # (its runs have no such loop)
     helper = precompile.start_helper(scenario)
     assert helper is not None and helper.safetrack_mode == "loop"
     precompile.finish_helper(helper)
@@ -110,8 +111,8 @@ def test_bad_input_stops_the_helper_at_once(monkeypatch, tmp_path, capsys):
     started = []
     original = precompile.start_helper
 
-    def start(scenario):
-        helper = original(scenario)
+    def start(scenario, method=None):
+        helper = original(scenario, method)
         started.append(helper)
         return helper
 

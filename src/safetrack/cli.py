@@ -325,7 +325,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         data = scenario.plain_data()
         scenario = parse_scenario(apply_overrides(data, overrides), "--set", scenario.base_dir)
-    helper = start_helper(scenario)
+    helper = start_helper(scenario, args.method)
     with locked_cache_saves() if helper is not None else contextlib.nullcontext():
         try:
             # On a cold cache the layer compiles here, before the start checks, while the

@@ -91,8 +91,12 @@ def _can_help() -> bool:
 def loop_kernel_cached() -> bool:
     """Whether numba's cache holds the compiled loop of periods
     (:func:`safetrack.compiled_loop.periods_to_target`), or this process has it."""
+    import numba
+
     from safetrack.compiled_loop import periods_to_target
 
+    if numba.config.DISABLE_JIT:
+        return False  # (pure Python: the stepped loop is the one to run)
     if periods_to_target.signatures:
         return True
     # (numba's own reading of its index: empty when missing, of another version or stale —
@@ -105,7 +109,7 @@ def loop_kernel_cached() -> bool:
         return False
 
 
-def start_helper(scenario: Any) -> subprocess.Popen[bytes] | None:
+def start_helper(scenario: Any, method: str | None = None) -> subprocess.Popen[bytes] | None:
     """When the cache is cold (and ``SAFETRACK_COMPILE_AHEAD`` is not 0, numba compiles and
     two cores are there), a second process that compiles the scenario's kernels other than its
     safety layer's, then (in the background: :func:`finish_helper` does not wait for it) the
@@ -114,10 +118,17 @@ def start_helper(scenario: Any) -> subprocess.Popen[bytes] | None:
     if not _can_help():
         return None
     mode = "loop" if kernels_cached() else "all"
-    if mode == "loop" and (loop_kernel_cached() or _loop_being_compiled()):
+    if mode == "loop" and (
+        not _may_use_the_loop(scenario, method) or loop_kernel_cached() or _loop_being_compiled()
+    ):
         return None
     data = scenario.plain_data()
-    request = {"scenario": data, "base_dir": str(scenario.base_dir or Path.cwd()), "mode": mode}
+    request = {
+        "scenario": data,
+        "base_dir": str(scenario.base_dir or Path.cwd()),
+        "mode": mode,
+        "method": method,
+    }
     try:
         helper = subprocess.Popen(
             [sys.executable, "-m", "safetrack.precompile"],
@@ -144,6 +155,15 @@ def start_helper(scenario: Any) -> subprocess.Popen[bytes] | None:
     return helper
 
 
+def _may_use_the_loop(scenario: Any, method: str | None) -> bool:
+    """Whether a run of ``scenario`` (under ``method``, else its own) can be the compiled
+    loop's case at all: the moving governor on the omni robot (the rest is decided when the
+    loop is built)."""
+    return (method or scenario.safety.method) == "moving-governor" and (
+        scenario.robot.model == "omni"
+    )
+
+
 def _loop_being_compiled() -> bool:
     """Whether a helper holds :data:`LOOP_LOCK_FILE` (compiling the loop now)."""
     with _loop_lock() as held:
@@ -155,7 +175,12 @@ def _loop_lock() -> Iterator[bool]:
     """Inside: whether this process got :data:`LOOP_LOCK_FILE` (not waiting for it)."""
     import fcntl
 
-    with open(LOOP_LOCK_FILE, "a") as handle:
+    try:
+        handle = open(LOOP_LOCK_FILE, "a")  # noqa: SIM115  (closed below)
+    except OSError:  # (another user's file, a read-only /tmp: as if someone held it)
+        yield False
+        return
+    with handle:
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -298,12 +323,13 @@ def run_helper(scenario: Any, periods: int = HELPER_PERIODS) -> list[np.ndarray 
     return held
 
 
-def compile_loop(scenario: Any) -> bool:
-    """Compile the compiled loop of periods (:mod:`safetrack.compiled_loop`) for the scenario,
-    if its runs use one: one period of a fresh run through it (thrown away). Whether it ran."""
+def compile_loop(scenario: Any, method: str | None = None) -> bool:
+    """Compile the compiled loop of periods (:mod:`safetrack.compiled_loop`) for the scenario
+    (under ``method``, else its own), if its runs use one: one period of a fresh run through
+    it (thrown away). Whether it ran."""
     from safetrack.config import build
 
-    loop, x0 = build(scenario)
+    loop, x0 = build(scenario, method=method)
     run = loop.begin(x0)
     run.reset()
     plan = run._compiled_periods_now(require_ready=False)
@@ -326,7 +352,7 @@ def main() -> int:
         print("compiled", flush=True)
         with _loop_lock() as held:
             if held:  # (else another helper is compiling it)
-                compile_loop(scenario)
+                compile_loop(scenario, request.get("method"))
     return 0
 
 

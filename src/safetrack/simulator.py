@@ -1009,6 +1009,10 @@ class LoopRun:
         return self._toward or None
 
     def _make_toward_plan(self) -> tuple[Any, ...] | None:
+        import numba
+
+        if numba.config.DISABLE_JIT:
+            return None  # (pure Python: step() is the loop)
         from safetrack.planner.grid_planner import GridPlannerRun
         from safetrack.planner.reference import FixedReference
         from safetrack.plant.omni import omni_period
@@ -1252,6 +1256,7 @@ class LoopRun:
             )
             self._finish(command, status, float(clearances[-1]))
             last = obs if n == 1 else self._inner_observation(k0, n - 1, times, xs, ys, g_at, scans)
+            self.observation = last  # (as step() leaves it: the last period's own)
         return TowardResult(n, status, g_bar, delta_e, clearance, last)
 
     def _scan_from(self, ranges: np.ndarray, y: np.ndarray, stamp: float) -> LaserScan:
@@ -1284,7 +1289,8 @@ class LoopRun:
         for that sample)."""
         t, state = float(times[i]), xs[i].copy()
         scan = self._scan_from(scans[i - 1].copy(), ys[i], t)
-        path = self.reference.update(t, g_at[i], scan)
+        # (the path in force then: the call ran on it, nothing replanned since)
+        path = self.reference.path
         x = self.loop.plant.model_state(state)
         theta = float(self.loop.plant.heading(state))
         y, g = ys[i].copy(), g_at[i].copy()
