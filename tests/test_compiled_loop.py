@@ -128,11 +128,13 @@ def test_a_run_not_its_case_steps_one_at_a_time():
     _same_result(a, b)
 
 
-def test_the_shields_episodes_are_the_same_either_way():
-    """The Gymnasium env's observations, rewards, flags and infos."""
+@pytest.mark.parametrize("kind", ["polygons", "maze"])
+def test_the_shields_episodes_are_the_same_either_way(kind):
+    """The Gymnasium env's observations, rewards, flags and infos, among shapes and in a
+    raster maze."""
 
     def episode(compiled: bool) -> list:
-        env = NavigationEnv(kind="polygons", action_repeat=10, t_max=8.0, compiled_periods=compiled)
+        env = NavigationEnv(kind=kind, action_repeat=10, t_max=8.0, compiled_periods=compiled)
         obs, _ = env.reset(seed=3)
         assert env._run.compiled_periods == compiled
         assert env._run._toward_plan() is not None
@@ -142,9 +144,10 @@ def test_the_shields_episodes_are_the_same_either_way():
             obs, reward, terminated, truncated, info = env.step(action)
             steps.append((obs, reward, terminated, truncated, info))
             done = terminated or truncated
-        return steps
+        return steps, env._run.result().trajectory
 
-    a, b = episode(True), episode(False)
+    (a, trajectory_a), (b, trajectory_b) = episode(True), episode(False)
+    _same_arrays(trajectory_a, trajectory_b)
     assert len(a) == len(b) and len(a) > 10
     for (oa, *rest_a, ia), (ob, *rest_b, ib) in zip(a, b, strict=True):
         assert all(np.array_equal(oa[k], ob[k]) for k in oa)

@@ -2,13 +2,13 @@
 
 A shield (the Gymnasium env, :meth:`safetrack.simulator.LoopRun.step_toward`) holds the agent's
 target for several control periods. In the common case — the omni robot under the moving
-governor's one-call step, a static world of circles and polygons, a full-circle lidar without
+governor's one-call step, a static world (shapes or a raster), a full-circle lidar without
 noise scanning it every period, a fixed reference, nothing delayed, lagged, pushed or
-mis-localised — each period is the same five compiled kernels with Python in between: the
+mis-localised — each period is the same compiled kernels with Python in between: the
 layer's step (:func:`~safetrack.safety.moving_step.compiled_step`), the plant's RK4 period
-(:func:`~safetrack.plant.omni.omni_period`), the true distance of its sub-steps
-(:func:`~safetrack.world._signed_distance_kernel`) and the next scan's ray cast
-(:func:`~safetrack.world.raycast.cast_shapes`). :func:`periods_to_target` runs those periods in
+(:func:`~safetrack.plant.omni.omni_period`), the true distance of its sub-steps and the next
+scan's ray cast (the world's own kernels: circles and polygons, or a raster), and the map's
+hits when a planner maps the scans. :func:`periods_to_target` runs those periods in
 one call, with the same kernels on the same inputs in the same order, and returns each period's
 record for the simulator to keep (``LoopRun.step_toward``; the Python loop stays the reference,
 and a test checks the two against each other bit for bit).
@@ -29,8 +29,8 @@ import numpy as np
 from safetrack.mapping.occupancy import _mark_hits
 from safetrack.plant.omni import omni_period
 from safetrack.safety.moving_step import TRACKING, compiled_step
-from safetrack.world import _signed_distance_kernel
-from safetrack.world.raycast import cast_shapes
+from safetrack.world import _raster_signed_distance, _signed_distance_kernel
+from safetrack.world.raycast import cast_grid, cast_shapes
 
 #: How a call of :func:`periods_to_target` ended: the periods asked for were run, the goal was
 #: reached or the last sample passed without it (the run is over either way), a collision
@@ -81,6 +81,48 @@ def _finite_square(x: np.ndarray) -> bool:
 
 
 @numba.njit(cache=True)
+def _true_distance(points: np.ndarray, shapes: tuple, raster: tuple) -> np.ndarray:
+    """The world's signed distance at ``points`` (C-contiguous (k, 2)): a raster's
+    (``RasterWorld.signed_distance``) when ``raster`` has cells, else the shapes'
+    (``World.signed_distance``)."""
+    occupied, center_distance, _tiles, x0, y0, res = raster
+    if occupied.shape[0] > 0:
+        return _raster_signed_distance(points, occupied, center_distance, x0, y0, res)
+    centers, radii, edges, owner, n_polygons = shapes
+    return _signed_distance_kernel(points, centers, radii, edges, owner, n_polygons)
+
+
+@numba.njit(cache=True)
+def _cast(ox: float, oy: float, beams: tuple, shapes: tuple, raster: tuple) -> np.ndarray:
+    """The world's ranges of the lidar's beams from (ox, oy) (``World.raycast`` or
+    ``RasterWorld.raycast``, as for ``_true_distance``)."""
+    angle_min, angle_step, n_beams, max_range, _full, cosines, sines = beams
+    occupied, _center_distance, tiles, x0, y0, res = raster
+    if occupied.shape[0] > 0:
+        nx, ny = occupied.shape
+        return cast_grid(
+            ox,
+            oy,
+            angle_min,
+            angle_step,
+            n_beams,
+            max_range,
+            tiles,
+            nx,
+            ny,
+            x0,
+            y0,
+            res,
+            cosines,
+            sines,
+        )
+    centers, radii, edges, _owner, _n = shapes
+    return cast_shapes(
+        ox, oy, angle_min, angle_step, n_beams, max_range, centers, radii, edges, cosines, sines
+    )
+
+
+@numba.njit(cache=True)
 def periods_to_target(
     layer_arguments: tuple,
     layer_g: np.ndarray,
@@ -97,6 +139,7 @@ def periods_to_target(
     scan_constants: np.ndarray,
     beams: tuple,
     shapes: tuple,
+    raster: tuple,
     plant: tuple,
     output_map: np.ndarray,
     velocity_map: np.ndarray,
@@ -126,13 +169,15 @@ def periods_to_target(
     ``layer_arguments``: the layer's fixed arguments; ``layer_g`` … ``cert_dhat`` its state
     (``recent`` and ``counters`` updated in place); ``beams`` = (angle_min, angle step, count,
     range β, full circle, cos, sin); ``shapes`` = (circle centres, radii, edges, edge owners,
-    polygon count); ``plant`` = (parameters, K, F, C, h, sub-steps, decay) of ``omni_period``;
-    ``run`` = (dt, last sample, tolerance², footprint radius, stop on collision, at-fault
-    speed, constrained outputs m₁); ``steady``: the planner's ``GridPlannerRun.steady_state``
-    (its anchor updated here; a sample whose scan marks new cells, whose plan is due or whose
-    stuck clock has run out ends the call for the planner to go on in Python), or empty (no
-    planner); ``known`` = (x, y, d, 1) the last point checked and its true distance (0 in the
-    last entry: none), updated; ``statuses`` = (tracking, holding, goal reached, blocked).
+    polygon count) of a ``World``, or ``raster`` = (occupied cells, their centres' distance,
+    the cast's tiles, x₀, y₀, resolution) of a ``RasterWorld`` (the other one empty);
+    ``plant`` = (parameters, K, F, C, h, sub-steps, decay) of ``omni_period``; ``run`` = (dt,
+    last sample, tolerance², footprint radius, stop on collision, at-fault speed, constrained
+    outputs m₁); ``steady``: the planner's ``GridPlannerRun.steady_state`` (its anchor updated
+    here; a sample whose scan marks new cells, whose plan is due or whose stuck clock has run
+    out ends the call for the planner to go on in Python), or empty (no planner); ``known`` =
+    (x, y, d, 1) the last point checked and its true distance (0 in the last entry: none),
+    updated; ``statuses`` = (tracking, holding, goal reached, blocked).
 
     Returns (periods run, how it ended, t, x, y, g at the sample, the set point (ḡ), true
     clearance, status, the record's values (:data:`VALUE_KEYS`), an invariant broken, an
@@ -141,8 +186,7 @@ def periods_to_target(
     scan occupied anew)."""
     dt, last_sample, tol2, footprint = run[0], int(run[1]), run[2], run[3]
     stop_on_collision, at_fault_speed, m1 = run[4] > 0.0, run[5], int(run[6])
-    angle_min, angle_step, n_beams, max_range, full_circle, cosines, sines = beams
-    centers, radii, edges, owner, n_polygons = shapes
+    n_beams, max_range, full_circle = beams[2], beams[3], beams[4]
     params, K, F, C, h, substeps, decay = plant
     (state, map_cos, map_sin), (map_origin, map_res, hit_offset, misses, last_hit) = hits
     mapping = state.shape[0] > 0
@@ -232,7 +276,7 @@ def periods_to_target(
         x_next, g_next = x, setpoint
         if last:
             point = y[:m1].copy().reshape(1, m1)
-            d = _signed_distance_kernel(point, centers, radii, edges, owner, n_polygons)
+            d = _true_distance(point, shapes, raster)
             least = d[0]
             known[0], known[1], known[2], known[3] = point[0, 0], point[0, 1], d[0], 1.0
             moved = 0.0
@@ -244,13 +288,12 @@ def periods_to_target(
             subs[0, :] = y[:m1]
             subs[1:, :] = outputs[:, :m1]
             if known[3] > 0.0 and known[0] == subs[0, 0] and known[1] == subs[0, 1]:
-                rest = np.ascontiguousarray(subs[1:])
-                d = _signed_distance_kernel(rest, centers, radii, edges, owner, n_polygons)
+                d = _true_distance(np.ascontiguousarray(subs[1:]), shapes, raster)
                 least = d.min()
                 if known[2] < least:  # (Python's min(least, known): the first unless less)
                     least = known[2]
             else:
-                d = _signed_distance_kernel(subs, centers, radii, edges, owner, n_polygons)
+                d = _true_distance(subs, shapes, raster)
                 least = d.min()
             known[0], known[1], known[2], known[3] = subs[-1, 0], subs[-1, 1], d[-1], 1.0
             moved = 0.0
@@ -287,19 +330,7 @@ def periods_to_target(
         t_next = (k + 1) * dt
         y = _selected(output_map, x)
         origin = y[:2].copy()
-        ranges = cast_shapes(
-            origin[0],
-            origin[1],
-            angle_min,
-            angle_step,
-            n_beams,
-            max_range,
-            centers,
-            radii,
-            edges,
-            cosines,
-            sines,
-        )
+        ranges = _cast(origin[0], origin[1], beams, shapes, raster)
         scans[i] = ranges
         if mapping:
             new_cells = _mark_hits(

@@ -316,6 +316,17 @@ _NO_HITS = (
     (np.zeros(2), 1.0, 0.0, np.zeros((0, 0), dtype=np.int32), np.zeros((0, 0))),
 )
 _NO_STEADY = np.zeros(0)
+#: A compiled loop's world arguments for the kind of world a run does not have (empty).
+_NO_SHAPES = (np.zeros((0, 2)), np.zeros(0), np.zeros((0, 4)), np.zeros(0, dtype=np.int64), 0)
+_NO_RASTER = (
+    np.zeros((0, 0), dtype=bool),
+    np.zeros((0, 0)),
+    np.zeros(0, dtype=np.uint8),
+    0.0,
+    0.0,
+    1.0,
+)
+_NO_RASTER[0].setflags(write=False)  # (as a RasterWorld's own cells: one signature)
 
 
 def _selects(matrix: np.ndarray) -> bool:
@@ -1018,7 +1029,7 @@ class LoopRun:
         from safetrack.plant.omni import omni_period
         from safetrack.safety.moving import _NO_POLYGONS, MovingGovernorRun
         from safetrack.sensor.lidar import LidarDistanceSensor
-        from safetrack.world import World
+        from safetrack.world import RasterWorld, World
         from safetrack.world.raycast import beam_trig
 
         loop, cfg = self.loop, self.loop.config
@@ -1033,7 +1044,7 @@ class LoopRun:
             and self.x.shape[0] == loop.design.system.n_states  # (no lagged actuator)
             and float(getattr(plant, "pushed_by", 0.0)) <= 0.0
             and isinstance(sensor, LidarDistanceSensor)
-            and isinstance(world, World)
+            and isinstance(world, (World, RasterWorld))
             and sensor.world is world
             and not world.is_empty
             and sensor.obstacle_speed == 0.0
@@ -1061,13 +1072,26 @@ class LoopRun:
             True,
             *beam_trig(lidar.angle_min, lidar.angle_step, lidar.n_beams),
         )
-        shapes = (
-            world.circle_centers,
-            world.circle_radii,
-            world.edges,
-            world._edge_owner,
-            len(world.polygons),
-        )
+        if isinstance(world, World):
+            shapes = (
+                world.circle_centers,
+                world.circle_radii,
+                world.edges,
+                world._edge_owner,
+                len(world.polygons),
+            )
+            raster = _NO_RASTER
+        else:
+            shapes = _NO_SHAPES
+            x0, y0 = world.origin
+            raster = (
+                world.occupied,
+                world._center_distance,
+                world._jump_tiles,
+                float(x0),
+                float(y0),
+                float(world.resolution),
+            )
         run = np.array(
             [
                 cfg.dt,
@@ -1088,6 +1112,7 @@ class LoopRun:
             sensor.estimator_constants,
             beams,
             shapes,
+            raster,
             self._advance.kernel_arguments,
             C,
             velocity,
