@@ -219,3 +219,27 @@ def test_pure_python_steps_every_period(monkeypatch):
     monkeypatch.setattr(numba.config, "DISABLE_JIT", True)
     a, _ = _runs(SMALL)
     assert a._toward_plan() is None and not precompile.loop_kernel_cached()
+
+
+def test_an_interrupt_waits_for_the_calls_bookkeeping(monkeypatch):
+    """Ctrl-C while a compiled call's rows are being kept: the run ends interrupted with its
+    record and its sample count agreeing (no row past the sample it stands at)."""
+    import os
+    import signal
+
+    a, _ = _runs(SMALL)
+    a._periods_compiled(a._compiled_periods_now(require_ready=False), None, 1)  # (compiled)
+    run = a.loop.begin(a.x0)
+    original, added = type(run.recorder).add, []
+
+    def add(recorder, row, record):
+        added.append(row)
+        if len(added) == 40:  # inside a call's rows
+            os.kill(os.getpid(), signal.SIGINT)
+        original(recorder, row, record)
+
+    monkeypatch.setattr(type(run.recorder), "add", add)
+    result = run.run()
+    assert result.outcome == Outcome.INTERRUPTED
+    assert len(result.trajectory["t"]) == run.k > 40
+    assert np.array_equal(result.trajectory["t"], np.arange(run.k) * run.loop.config.dt)

@@ -15,11 +15,14 @@ checked at every integrator sub-step, so between samples as well as at them.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
 import math
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any, NamedTuple
@@ -327,6 +330,26 @@ _NO_RASTER = (
     1.0,
 )
 _NO_RASTER[0].setflags(write=False)  # (as a RasterWorld's own cells: one signature)
+
+
+@contextlib.contextmanager
+def _interrupts_deferred() -> Iterator[None]:
+    """Inside: Ctrl-C (SIGINT) is held and delivered on leaving, so a block of bookkeeping is
+    never left half done (the main thread only: signals are not delivered elsewhere)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[Any] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: held.append(frame))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if held:
+        if callable(previous):
+            previous(signal.SIGINT, held[0])
+        elif previous == signal.SIG_DFL:
+            raise KeyboardInterrupt
 
 
 def _selects(matrix: np.ndarray) -> bool:
@@ -1187,86 +1210,94 @@ class LoopRun:
             known[:] = (kx, ky, kd, 1.0)
         ranges = obs.scan.ranges
         k0 = self.k
-        (
-            n,
-            ended,
-            times,
-            xs,
-            ys,
-            g_at,
-            setpoints,
-            clearances,
-            codes,
-            values,
-            broken,
-            at_fault,
-            scans,
-            x,
-            g,
-            *layer_after,
-            fallbacks,
-            sent,
-            new_cells,
-        ) = periods_to_target(
-            layer_fixed,
-            *layer_state,
-            *fixed,
-            self.x,
-            self.g,
-            ranges if ranges.flags.writeable else ranges.copy(),
-            k0,
-            periods,
-            run_array,
-            goal,
-            path,
-            arc,
-            follow_target,
-            point,
-            hits,
-            steady,
-            known,
-            statuses,
-        )
-        layer_g, layer_w, *cert = layer_after
-        self.layer.took_steps(layer_g, layer_w, tuple(cert), fallbacks)
-        if planning:
-            self.reference.took_periods(steady)
-        self._end_distance = ((float(known[0]), float(known[1])), math.nan, float(known[2]))
-        invariants = self.loop.safety.invariants
-        for i in range(n):
-            record = {"sigma": math.nan, **dict(zip(VALUE_KEYS, values[i].tolist(), strict=True))}
-            if broken[i]:
-                if self.invariant_violations == 0:
-                    key = next(k for k in invariants if not record.get(k, math.nan) >= 0)
-                    log.warning("invariant %s = %.3g < 0 at t = %.3f s", key, record[key], times[i])
-                self.invariant_violations += 1
-            row = (float(times[i]), xs[i], ys[i], setpoints[i], setpoints[i])
-            self.recorder.add((*row, float(clearances[i]), int(codes[i])), record)
-            self._contact_moving.append(bool(at_fault[i]))
-            # (the layer's step is not timed alone inside the compiled loop)
-            self.step_times.append(math.nan)
-        # The scans cast inside the call, kept as _observe keeps them (the last one is the
-        # next observation's, kept there).
-        for i in range(min(scans.shape[0], n - 1)):
-            k = k0 + i + 1
-            if self._scan_stride and k % self._scan_stride == 0:
-                scan = self._scan_from(scans[i].copy(), ys[i + 1], k * cfg.dt)
-                self.recorder.scans.append((k, scan))
-        status = Status(int(codes[-1]))
-        delta_e = math.inf
-        for value in values[:, 0].tolist():
-            delta_e = value if value < delta_e else delta_e
-        clearance = math.inf
-        for value in clearances.tolist():
-            clearance = value if value < clearance else clearance
-        g_bar = setpoints[-1].copy()
-        if ended in (REACHED, TIMED_OUT):
-            # The final sample: the state stays there (nothing integrated).
-            self.x, self.g, self.k = xs[-1].copy(), g_at[-1].copy(), k0 + n - 1
-            if ended == REACHED:
-                self.stop, self.time_to_goal = Outcome.REACHED, float(times[-1])
-        else:
-            self.x, self.g, self.k = x, g, k0 + n
+        # (an interrupt waits till the state and the rows agree: the record never runs past
+        # the sample the run stands at, nor the kernel's in-place arrays past the record)
+        with _interrupts_deferred():
+            (
+                n,
+                ended,
+                times,
+                xs,
+                ys,
+                g_at,
+                setpoints,
+                clearances,
+                codes,
+                values,
+                broken,
+                at_fault,
+                scans,
+                x,
+                g,
+                *layer_after,
+                fallbacks,
+                sent,
+                new_cells,
+            ) = periods_to_target(
+                layer_fixed,
+                *layer_state,
+                *fixed,
+                self.x,
+                self.g,
+                ranges if ranges.flags.writeable else ranges.copy(),
+                k0,
+                periods,
+                run_array,
+                goal,
+                path,
+                arc,
+                follow_target,
+                point,
+                hits,
+                steady,
+                known,
+                statuses,
+            )
+            layer_g, layer_w, *cert = layer_after
+            self.layer.took_steps(layer_g, layer_w, tuple(cert), fallbacks)
+            if planning:
+                self.reference.took_periods(steady)
+            self._end_distance = ((float(known[0]), float(known[1])), math.nan, float(known[2]))
+            invariants = self.loop.safety.invariants
+            for i in range(n):
+                record = {
+                    "sigma": math.nan,
+                    **dict(zip(VALUE_KEYS, values[i].tolist(), strict=True)),
+                }
+                if broken[i]:
+                    if self.invariant_violations == 0:
+                        key = next(k for k in invariants if not record.get(k, math.nan) >= 0)
+                        log.warning(
+                            "invariant %s = %.3g < 0 at t = %.3f s", key, record[key], times[i]
+                        )
+                    self.invariant_violations += 1
+                row = (float(times[i]), xs[i], ys[i], setpoints[i], setpoints[i])
+                self.recorder.add((*row, float(clearances[i]), int(codes[i])), record)
+                self._contact_moving.append(bool(at_fault[i]))
+                # (the layer's step is not timed alone inside the compiled loop)
+                self.step_times.append(math.nan)
+            # The scans cast inside the call, kept as _observe keeps them (the last one is the
+            # next observation's, kept there).
+            for i in range(min(scans.shape[0], n - 1)):
+                k = k0 + i + 1
+                if self._scan_stride and k % self._scan_stride == 0:
+                    scan = self._scan_from(scans[i].copy(), ys[i + 1], k * cfg.dt)
+                    self.recorder.scans.append((k, scan))
+            status = Status(int(codes[-1]))
+            delta_e = math.inf
+            for value in values[:, 0].tolist():
+                delta_e = value if value < delta_e else delta_e
+            clearance = math.inf
+            for value in clearances.tolist():
+                clearance = value if value < clearance else clearance
+            g_bar = setpoints[-1].copy()
+            if ended in (REACHED, TIMED_OUT):
+                # The final sample: the state stays there (nothing integrated).
+                self.x, self.g, self.k = xs[-1].copy(), g_at[-1].copy(), k0 + n - 1
+                if ended == REACHED:
+                    self.stop, self.time_to_goal = Outcome.REACHED, float(times[-1])
+            else:
+                self.x, self.g, self.k = x, g, k0 + n
         if ended == DIVERGED:
             raise FloatingPointError(f"the plant state diverged at t = {times[-1]:.3f} s")
         if ended == COLLIDED:
