@@ -1,17 +1,21 @@
-"""Control periods toward a held target in one compiled call: the simulator's loop for a shield.
+"""Control periods in one compiled call: the simulator's loop for its common case.
 
 A shield (the Gymnasium env, :meth:`safetrack.simulator.LoopRun.step_toward`) holds the agent's
-target for several control periods. In the common case — the omni robot under the moving
+target for several control periods, and a run (:meth:`~safetrack.simulator.LoopRun.run`)
+follows its planner's path between plans. In the common case — the omni robot under the moving
 governor's one-call step, a static world (shapes or a raster), a full-circle lidar without
-noise scanning it every period, a fixed reference, nothing delayed, lagged, pushed or
-mis-localised — each period is the same compiled kernels with Python in between: the
-layer's step (:func:`~safetrack.safety.moving_step.compiled_step`), the plant's RK4 period
-(:func:`~safetrack.plant.omni.omni_period`), the true distance of its sub-steps and the next
-scan's ray cast (the world's own kernels: circles and polygons, or a raster), and the map's
-hits when a planner maps the scans. :func:`periods_to_target` runs those periods in
-one call, with the same kernels on the same inputs in the same order, and returns each period's
-record for the simulator to keep (``LoopRun.step_toward``; the Python loop stays the reference,
-and a test checks the two against each other bit for bit).
+noise scanning it every period, a fixed reference or the grid planner, nothing delayed,
+lagged, pushed or mis-localised — each period is the same compiled kernels with Python in
+between: the layer's step (:func:`~safetrack.safety.moving_step.compiled_step`), the plant's
+RK4 period (:func:`~safetrack.plant.omni.omni_period`), the true distance of its sub-steps and
+the next scan's ray cast (the world's own kernels), and the map's hits when a planner maps the
+scans. :func:`periods_to_target` runs those periods in one call, with the same kernels on the
+same inputs in the same order, and returns each period's record for the simulator to keep
+(``LoopRun._periods_compiled``; the Python loop stays the reference, and tests check the two
+against each other bit for bit). The simulator's bookkeeping that needs no Python (the goal
+test, the status, the clearance's reuse of the last point checked, at-fault contacts, the
+collision stop, the divergence test, the planner's stuck anchor) is written here beside them;
+the invariants and the record are kept in Python from the values returned.
 
 The only arithmetic written here rather than called is exact for the matrices it is given:
 the output y = Cx and the velocity Pᵥx, both selections (each row one 1, the rest 0: a sum of
@@ -36,17 +40,8 @@ from safetrack.world.raycast import cast_grid, cast_shapes
 #: reached or the last sample passed without it (the run is over either way), a collision
 #: stopped the run, or the plant state diverged.
 RAN, REACHED, TIMED_OUT, COLLIDED, DIVERGED = 0, 1, 2, 3, 4
-#: The record's values per period, in :func:`periods_to_target`'s ``values`` columns.
-VALUE_KEYS = (
-    "delta_e",
-    "distance",
-    "lyapunov",
-    "radius",
-    "speed",
-    "input_margin",
-    "speed_margin",
-    "lyapunov_decrease",
-)
+#: The record's values a period (``MovingGovernorRun.record_of``'s, in its order).
+N_VALUES = 8
 
 
 @numba.njit(cache=True)
@@ -180,8 +175,8 @@ def periods_to_target(
     updated; ``statuses`` = (tracking, holding, goal reached, blocked).
 
     Returns (periods run, how it ended, t, x, y, g at the sample, the set point (ḡ), true
-    clearance, status, the record's values (:data:`VALUE_KEYS`), an invariant broken, an
-    at-fault contact per period, the scans cast after each period (rows), the next x and g,
+    clearance, status, the record's values (``MovingGovernorRun.record_of``'s), an at-fault
+    contact per period, the scans cast after each period (rows), the next x and g,
     the layer's g, w, committed chain, fallbacks and last held input, and the cells the last
     scan occupied anew)."""
     dt, last_sample, tol2, footprint = run[0], int(run[1]), run[2], run[3]
@@ -198,8 +193,7 @@ def periods_to_target(
     g_bars = np.empty((periods, m))
     clearances = np.empty(periods)
     status_codes = np.empty(periods, dtype=np.int8)
-    values = np.empty((periods, len(VALUE_KEYS)))
-    broken = np.zeros(periods, dtype=np.bool_)
+    values = np.empty((periods, N_VALUES))
     at_fault = np.zeros(periods, dtype=np.bool_)
     scans = np.empty((periods, n_beams))
     new_cells = np.zeros((0, 2), dtype=np.int64)
@@ -265,9 +259,6 @@ def periods_to_target(
             input_margin,
             speed_margin,
             decrease,
-        )
-        broken[i] = not (
-            slack >= 0.0 and input_margin >= 0.0 and speed_margin >= 0.0 and decrease >= 0.0
         )
         status = statuses[2] if at_goal else statuses[0] if code == TRACKING else statuses[1]
         if status == statuses[1] and blocked:
@@ -376,7 +367,6 @@ def periods_to_target(
         clearances[:done],
         status_codes[:done],
         values[:done],
-        broken[:done],
         at_fault[:done],
         scans[:done] if ended == RAN else scans[: max(done - 1, 0)],
         x,

@@ -40,7 +40,7 @@ from safetrack.regulator.design import RegulatorDesign
 from safetrack.safety.base import LayerContext, Observation, SafetyCommand, SafetyLayer
 from safetrack.sensor.distance import DistanceSensor
 from safetrack.sensor.localization import LocalizationParams, next_error, placed_scan
-from safetrack.sensor.scan import LaserScan, simulated_scan
+from safetrack.sensor.scan import LaserScan
 from safetrack.world import Obstacles
 from safetrack.world.movers import MovingWorld
 
@@ -816,7 +816,7 @@ class LoopRun:
         tick = time.perf_counter()
         command = self.layer.step(obs)
         self.step_times.append(time.perf_counter() - tick)
-        self._check_invariants(command, t)
+        self._check_invariants(command.record, t)
         if command.setpoint is not None:
             g = np.asarray(command.setpoint, dtype=float)
         status = Status.GOAL_REACHED if at_goal else command.status
@@ -953,11 +953,10 @@ class LoopRun:
                 )
             self.obstacle_speed_violations += 1
 
-    def _check_invariants(self, command: SafetyCommand, t: float) -> None:
+    def _check_invariants(self, record: dict[str, Any], t: float) -> None:
         """Every invariant the layer's guarantee rests on is >= 0 at this sample (a missing or
         NaN value counts as a violation); samples with a violation are counted and the first is
         logged."""
-        record = command.record
         for key in self.loop.safety.invariants:
             value = record.get(key, math.nan)
             if not value >= 0:
@@ -1013,7 +1012,7 @@ class LoopRun:
         plan = self._compiled_periods_now(require_ready=False)
         if plan is None:
             return self._step_toward_each(target, periods)
-        return self._step_toward_compiled(plan, target, periods)
+        return self._periods_compiled(plan, self._target_point(self.observation, target), periods)
 
     def _step_toward_each(self, target: np.ndarray, periods: int) -> TowardResult:
         """:meth:`step_toward` one :meth:`step` at a time."""
@@ -1095,26 +1094,11 @@ class LoopRun:
             True,
             *beam_trig(lidar.angle_min, lidar.angle_step, lidar.n_beams),
         )
+        # (the loop takes both kinds of world's arrays, the other one empty: one signature)
         if isinstance(world, World):
-            shapes = (
-                world.circle_centers,
-                world.circle_radii,
-                world.edges,
-                world._edge_owner,
-                len(world.polygons),
-            )
-            raster = _NO_RASTER
+            shapes, raster = world.kernel_arrays, _NO_RASTER
         else:
-            shapes = _NO_SHAPES
-            x0, y0 = world.origin
-            raster = (
-                world.occupied,
-                world._center_distance,
-                world._jump_tiles,
-                float(x0),
-                float(y0),
-                float(world.resolution),
-            )
+            shapes, raster = _NO_SHAPES, world.kernel_arrays
         run = np.array(
             [
                 cfg.dt,
@@ -1143,12 +1127,6 @@ class LoopRun:
             statuses,
         )
 
-    def _step_toward_compiled(
-        self, plan: tuple[Any, ...], target: np.ndarray, periods: int
-    ) -> TowardResult:
-        assert self.observation is not None
-        return self._periods_compiled(plan, self._target_point(self.observation, target), periods)
-
     def _compiled_periods_now(self, require_ready: bool = True) -> tuple[Any, ...] | None:
         """:meth:`_toward_plan` and the reference's part for periods from this sample on, or
         None if they cannot run compiled now (a planner between plans only: see
@@ -1167,12 +1145,11 @@ class LoopRun:
                 return None
         grid = getattr(self.reference, "grid", None)
         if grid is None:
-            return (*plan, _NO_HITS, _NO_STEADY, False)
+            return (*plan, _NO_HITS, _NO_STEADY)
         steady = self.reference.steady_state()
         if steady is None:
             return None
-        hits = grid.hits_kernel_arguments(self.loop.sensor.lidar.angles)
-        return (*plan, hits, steady, True)
+        return (*plan, grid.hits_kernel_arguments(self.loop.sensor.lidar.angles), steady)
 
     def _periods_compiled(
         self, plan: tuple[Any, ...], point: np.ndarray | None, periods: int
@@ -1186,11 +1163,11 @@ class LoopRun:
             RAN,
             REACHED,
             TIMED_OUT,
-            VALUE_KEYS,
             periods_to_target,
         )
 
-        *fixed, run_array, statuses, hits, steady, planning = plan
+        *fixed, run_array, statuses, hits, steady = plan
+        planning = steady.shape[0] > 0
         cfg = self.loop.config
         obs = self.observation
         assert obs is not None
@@ -1224,7 +1201,6 @@ class LoopRun:
                 clearances,
                 codes,
                 values,
-                broken,
                 at_fault,
                 scans,
                 x,
@@ -1258,19 +1234,9 @@ class LoopRun:
             if planning:
                 self.reference.took_periods(steady)
             self._end_distance = ((float(known[0]), float(known[1])), math.nan, float(known[2]))
-            invariants = self.loop.safety.invariants
             for i in range(n):
-                record = {
-                    "sigma": math.nan,
-                    **dict(zip(VALUE_KEYS, values[i].tolist(), strict=True)),
-                }
-                if broken[i]:
-                    if self.invariant_violations == 0:
-                        key = next(k for k in invariants if not record.get(k, math.nan) >= 0)
-                        log.warning(
-                            "invariant %s = %.3g < 0 at t = %.3f s", key, record[key], times[i]
-                        )
-                    self.invariant_violations += 1
+                record = self.layer.record_of(tuple(values[i].tolist()))
+                self._check_invariants(record, float(times[i]))
                 row = (float(times[i]), xs[i], ys[i], setpoints[i], setpoints[i])
                 self.recorder.add((*row, float(clearances[i]), int(codes[i])), record)
                 self._contact_moving.append(bool(at_fault[i]))
@@ -1306,10 +1272,7 @@ class LoopRun:
             sensed = (scans[-1].copy(), new_cells if planning else None)
             self.observation = last = self._observe(sensed)
         else:
-            last_values = dict(zip(VALUE_KEYS, values[-1].tolist(), strict=True))
-            command = SafetyCommand(
-                g_bar, setpoint=g_bar, u_held=sent, status=status, record=last_values
-            )
+            command = self.layer.command_of(g_bar, sent, status, {}, tuple(values[-1].tolist()))
             self._finish(command, status, float(clearances[-1]))
             last = obs if n == 1 else self._inner_observation(k0, n - 1, times, xs, ys, g_at, scans)
             self.observation = last  # (as step() leaves it: the last period's own)
@@ -1317,18 +1280,11 @@ class LoopRun:
 
     def _scan_from(self, ranges: np.ndarray, y: np.ndarray, stamp: float) -> LaserScan:
         """The scan a compiled loop cast from the output ``y`` at ``stamp`` (lidar.scan's)."""
+        from safetrack.sensor.lidar import scan_from_ranges
+
         lidar = self.loop.sensor.lidar
-        pose = np.array([y[0], y[1], 0.0])
-        return simulated_scan(
-            ranges,
-            lidar.angle_min,
-            lidar.angle_step,
-            lidar.max_range,
-            pose,
-            stamp,
-            lidar.angles,
-            lidar.directions,
-            lidar.all_valid,
+        return scan_from_ranges(
+            ranges, y, lidar, stamp, lidar.angle_min, lidar.angles, lidar.directions
         )
 
     def _inner_observation(

@@ -81,13 +81,13 @@ _WHEEL_CHECKS_PER_PERIOD = 16
 _FORWARD_SLACK = 1e-9
 
 
-#: No scan polygons (ScanPolygons.arrays' types, none counted): the compiled step then builds
-#: the newest scan's.
 def _writable(array: np.ndarray) -> np.ndarray:
     """``array`` itself when it is writable, else a copy (one signature of a kernel)."""
     return array if array.flags.writeable else array.copy()
 
 
+#: No scan polygons (ScanPolygons.arrays' types, none counted): the compiled step then builds
+#: the newest scan's.
 _NO_POLYGONS = (
     np.zeros((0, 0)),
     np.zeros((0, 0)),
@@ -912,7 +912,7 @@ class MovingGovernorRun:
         if self._predictor is not None or self._lag > 0.0:
             self._sent.append(u)
         values = (slack, dhat0, V, r_clear, speed_now, input_margin, speed_margin, decrease)
-        return self._command(setpoint, sent, status, record, tuple(map(float, values)))
+        return self.command_of(setpoint, sent, status, record, tuple(map(float, values)))
 
     @property
     def steps_in_one_call(self) -> bool:
@@ -921,11 +921,15 @@ class MovingGovernorRun:
         (safetrack.compiled_loop)."""
         return self._one_call and self._memory_size == 0
 
-    def one_call_state(self, observation: Observation) -> tuple[Any, ...]:
+    def one_call_state(
+        self, observation: Observation, x: np.ndarray | None = None
+    ) -> tuple[Any, ...]:
         """The compiled step's fixed arguments and the layer's state (g, w, the ring of recent
         positions, the counters, the committed chain) as moving_step.compiled_step takes them;
-        the layer starts on ``observation`` if it has not yet."""
-        self._start_on(observation, np.ascontiguousarray(observation.x, dtype=float))
+        the layer starts on ``observation`` (its state ``x``, contiguous) if it has not yet."""
+        if x is None:
+            x = np.ascontiguousarray(observation.x, dtype=float)
+        self._start_on(observation, x)
         cert = self.cert if self.cert is not None else self._no_cert
         return (self._step_arguments, self.g, self.w, self._recent_positions, self._counters, *cert)
 
@@ -950,8 +954,7 @@ class MovingGovernorRun:
         """:meth:`step` for the omni robot in a static world with a lidar, without a delay or
         a lag: one compiled call (moving_step.compiled_step), the same arithmetic."""
         x = np.ascontiguousarray(observation.x, dtype=float)
-        self._start_on(observation, x)
-        g = self.g
+        fixed, g, w, recent, counters, *cert = self.one_call_state(observation, x)
         scan = observation.scan
         arc = self._arc_lengths(np.ascontiguousarray(observation.path, dtype=float))
         polygons = self._held_polygons(observation).arrays if self._memory else _NO_POLYGONS
@@ -975,15 +978,15 @@ class MovingGovernorRun:
             decrease,
             *chain,
         ) = compiled_step(
-            *self._step_arguments,
+            *fixed,
             g,
-            self.w,
+            w,
             x,
             self._path_view,
             arc,
-            self._recent_positions,
-            self._counters,
-            *(self.cert if self.cert is not None else self._no_cert),
+            recent,
+            counters,
+            *cert,
             polygons,
             _writable(scan.origin),
             angles,
@@ -997,7 +1000,7 @@ class MovingGovernorRun:
         self.cert = tuple(chain)
         self.fallbacks += fell_back
         self._remember(observation)
-        return self._command(
+        return self.command_of(
             g.copy(),
             sent,
             Status.TRACKING if code == ms.TRACKING else Status.HOLDING,
@@ -1006,16 +1009,30 @@ class MovingGovernorRun:
         )
 
     @staticmethod
-    def _command(
+    def command_of(
         setpoint: np.ndarray,
         sent: np.ndarray,
         status: Status,
         record: dict[str, float],
         values: tuple[float, ...],
     ) -> SafetyCommand:
-        """The command and its record (``values``: Python floats, as the record keeps them)."""
+        """The command and its record (``values`` as :meth:`record_of` takes them)."""
+        values = MovingGovernorRun.record_of(values)
+        return SafetyCommand(
+            setpoint,
+            setpoint=setpoint,
+            u_held=sent,
+            status=status,
+            record=record | values if record else values,
+        )
+
+    @staticmethod
+    def record_of(values: tuple[float, ...]) -> dict[str, float]:
+        """A step's record from its values (Python floats, as the record keeps them): the
+        chain slack, d̂ at g, V, the radius, the speed, the input and speed margins and V's
+        decrease — the order of the compiled step's results (and of a compiled loop's)."""
         slack, dhat0, V, r_clear, speed_now, input_margin, speed_margin, decrease = values
-        values = {
+        return {
             "sigma": math.nan,
             "delta_e": slack,
             "distance": dhat0,
@@ -1026,13 +1043,6 @@ class MovingGovernorRun:
             "speed_margin": speed_margin,
             "lyapunov_decrease": decrease,
         }
-        return SafetyCommand(
-            setpoint,
-            setpoint=setpoint,
-            u_held=sent,
-            status=status,
-            record=record | values if record else values,
-        )
 
     @property
     def steps(self) -> int:

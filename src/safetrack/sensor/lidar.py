@@ -167,6 +167,25 @@ def scan(
             ranges = np.where(hit, np.clip(noisy, 0.0, params.max_range), ranges)
         if params.dropout > 0:
             ranges = np.where(rng.random(params.n_beams) >= params.dropout, ranges, np.nan)
+    return scan_from_ranges(
+        ranges, origin, params, stamp, angle_min, angles, directions, sweep, beam_yaw
+    )
+
+
+def scan_from_ranges(
+    ranges: np.ndarray,
+    origin: np.ndarray,
+    params: LidarParams,
+    stamp: float,
+    angle_min: float,
+    angles: np.ndarray,
+    directions: np.ndarray | None,
+    sweep: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0),
+    beam_yaw: np.ndarray | None = None,
+) -> LaserScan:
+    """The scan :func:`scan` makes of ``ranges`` cast from ``origin`` (its beams from
+    ``angle_min`` at world ``angles``, their ``directions``), stamped ``stamp``: also what a
+    compiled loop's own casts become (safetrack.compiled_loop)."""
     return simulated_scan(
         ranges,
         angle_min,

@@ -152,15 +152,20 @@ class World(_ClearanceQueries):
         """
         pts = np.asarray(points, dtype=float)
         flat = np.ascontiguousarray(pts.reshape(-1, 2))
-        signed = _signed_distance_kernel(
-            flat,
+        signed = _signed_distance_kernel(flat, *self.kernel_arrays)
+        return signed.reshape(pts.shape[:-1])
+
+    @property
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+        """What :func:`_signed_distance_kernel` takes after the points: circle centres, radii,
+        edges, each edge's polygon, the polygon count (a compiled loop takes them too)."""
+        return (
             self.circle_centers,
             self.circle_radii,
             self.edges,
             self._edge_owner,
             len(self.polygons),
         )
-        return signed.reshape(pts.shape[:-1])
 
     def signed_distance_shapely(self, points: np.ndarray) -> np.ndarray:
         """The same signed distance to the polygons computed with shapely (reference)."""
@@ -312,15 +317,23 @@ class RasterWorld(_ClearanceQueries):
         the cell's own boundary (a lower bound on the depth)."""
         pts = np.asarray(points, dtype=float)
         flat = np.ascontiguousarray(pts.reshape(-1, 2))
-        out = _raster_signed_distance(
-            flat,
+        occupied, center_distance, _, x0, y0, res = self.kernel_arrays
+        out = _raster_signed_distance(flat, occupied, center_distance, x0, y0, res)
+        return out.reshape(pts.shape[:-1])
+
+    @property
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float]:
+        """The raster as its kernels take it: the occupied cells, their centres' distance to
+        the nearest occupied centre, the cast's tiles (:func:`raster_jump_tiles`), x₀, y₀ and
+        the resolution (a compiled loop takes them too)."""
+        return (
             self.occupied,
             self._center_distance,
+            self._jump_tiles,
             float(self.origin[0]),
             float(self.origin[1]),
             float(self.resolution),
         )
-        return out.reshape(pts.shape[:-1])
 
     def raycast(
         self, origin: np.ndarray, angle_min: float, step: float, n: int, max_range: float
