@@ -188,6 +188,11 @@ def test_a_planned_run_through_the_loop_is_its_steps_bit_for_bit():
     _same_arrays(whole.trajectory, b.trajectory)
     _same_arrays(whole.arrays, b.arrays)
     assert a.reference.stuck_events == 0 and a.reference._anchor is not None
+    # Against the true geometry, not the stepped run: each period's clearance is at most the
+    # world's distance at its sample (the period's other points can only lower it), and > 0.
+    y, clearance = whole.trajectory["y"][:, :2], whole.trajectory["true_clearance"]
+    at_samples = loop.world.signed_distance(y) - loop.config.footprint_radius
+    assert np.all(clearance <= at_samples) and clearance.min() > 0.0
 
 
 def test_a_stuck_governor_is_handed_to_the_planner_alike():
