@@ -31,6 +31,14 @@ import numba
 import numpy as np
 
 from safetrack.mapping.occupancy import _mark_hits
+from safetrack.planner.grid_planner import (
+    STEADY_ANCHOR,
+    STEADY_ANCHOR_TIME,
+    STEADY_LAST_PLAN,
+    STEADY_PROGRESS,
+    STEADY_REPLAN_PERIOD,
+    STEADY_TIME,
+)
 from safetrack.plant.omni import omni_period
 from safetrack.safety.moving_step import TRACKING, compiled_step
 from safetrack.world import _raster_signed_distance, _signed_distance_kernel
@@ -186,7 +194,7 @@ def periods_to_target(
     (state, map_cos, map_sin), (map_origin, map_res, hit_offset, misses, last_hit) = hits
     mapping = state.shape[0] > 0
     planning = steady.shape[0] > 0
-    blocked = planning and steady[6 + m1] > 0.0
+    blocked = planning and steady[STEADY_ANCHOR + m1 + 1] > 0.0
     nx, m = x.shape[0], g.shape[0]
     times = np.empty(periods)
     xs, ys, g_at = np.empty((periods, nx)), np.empty((periods, m)), np.empty((periods, m))
@@ -342,20 +350,22 @@ def periods_to_target(
             break  # (the rest of this sample's update is the planner's, in Python)
         if planning:
             # GridPlannerRun._stuck, up to where it would need Python.
-            anchored = steady[5 + m1] > 0.0
-            gap = math.sqrt(_squared_gap(g, steady[5 : 5 + m1], m1)) if anchored else 0.0
-            if not anchored or gap > steady[2]:
+            point = steady[STEADY_ANCHOR : STEADY_ANCHOR + m1]
+            anchored = steady[STEADY_ANCHOR + m1] > 0.0
+            gap = math.sqrt(_squared_gap(g, point, m1)) if anchored else 0.0
+            stuck_time = steady[STEADY_TIME]
+            if not anchored or gap > steady[STEADY_PROGRESS]:
                 anchor_now = True
-            elif steady[3] <= 0.0 or t_next - steady[4] < steady[3]:
+            elif stuck_time <= 0.0 or t_next - steady[STEADY_ANCHOR_TIME] < stuck_time:
                 anchor_now = False
             else:
                 break  # the stuck clock has run out
-            if t_next - steady[0] >= steady[1] - 1e-9:
+            if t_next - steady[STEADY_LAST_PLAN] >= steady[STEADY_REPLAN_PERIOD] - 1e-9:
                 break  # a plan is due
             if anchor_now:
-                steady[4] = t_next
-                steady[5 : 5 + m1] = g[:m1]
-                steady[5 + m1] = 1.0
+                steady[STEADY_ANCHOR_TIME] = t_next
+                point[:] = g[:m1]
+                steady[STEADY_ANCHOR + m1] = 1.0
     return (
         done,
         ended,

@@ -321,6 +321,13 @@ class ReplanningRun:
         }
 
 
+#: Where :meth:`GridPlannerRun.steady_state` keeps what: the last plan's time, the replan
+#: period, the stuck progress and time, the stuck anchor's time, then from ``STEADY_ANCHOR``
+#: the anchor's point (m₁ entries), whether there is one, and whether the path is "blocked".
+STEADY_LAST_PLAN, STEADY_REPLAN_PERIOD, STEADY_PROGRESS, STEADY_TIME, STEADY_ANCHOR_TIME = range(5)
+STEADY_ANCHOR = 5
+
+
 class GridPlannerRun(ReplanningRun):
     """The mutable state of one run: the map, the current path, replanning bookkeeping."""
 
@@ -464,9 +471,7 @@ class GridPlannerRun(ReplanningRun):
         """While nothing but a scan's hits can change the plan — a map that only marks hits, a
         path in force, no stuck marks, the goal not lost — what a compiled loop needs to tell
         when the next sample needs :meth:`update_after_hits` (new cells, a plan due, the stuck
-        test's clock run out): (last plan, replan period, stuck progress, stuck time, the
-        anchor's time and point (m₁ entries), whether there is one, whether the path is
-        "blocked"); None otherwise."""
+        test's clock run out), laid out as the ``STEADY_*`` indices say; None otherwise."""
         params = self.config.params
         if (
             not self.grid.only_marks_hits
@@ -496,8 +501,9 @@ class GridPlannerRun(ReplanningRun):
     def took_periods(self, steady: np.ndarray) -> None:
         """The stuck test's anchor after periods a compiled loop ran (:meth:`steady_state`)."""
         m1 = self.config.n_constrained
-        if steady[5 + m1] > 0.0:
-            self._anchor = (float(steady[4]), steady[5 : 5 + m1].copy())
+        if steady[STEADY_ANCHOR + m1] > 0.0:
+            point = steady[STEADY_ANCHOR : STEADY_ANCHOR + m1].copy()
+            self._anchor = (float(steady[STEADY_ANCHOR_TIME]), point)
 
     def _stuck(self, t: float, g: np.ndarray) -> bool:
         """Whether the governor has stood still on a passable path for ``stuck_time``; if so,
